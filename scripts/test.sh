@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Runs the whole test suite (installing what it needs): bash scripts/test.sh [pytest args]
+set -euo pipefail
+source "$(dirname "$0")/_env.sh" tests
+ruff check sb3_offline hvac_gym tests benchmarks
+ruff format --check sb3_offline hvac_gym tests benchmarks
+python -m pytest -n 2 "$@"
