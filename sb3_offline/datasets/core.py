@@ -1,0 +1,808 @@
+"""The offline dataset object, its validation, and the one exception type loaders raise.
+
+A dataset is a flat table of ``N`` transitions in the D4RL layout:
+
+=====================  ==========================  =========================================
+field                  shape                       dtype
+=====================  ==========================  =========================================
+``observations``       ``(N, *obs_shape)``         float32
+``actions``            ``(N,)`` / ``(N, act_dim)``  int64 (Discrete) / float32 (Box)
+``rewards``            ``(N,)``                    float32
+``next_observations``  ``(N, *obs_shape)``         float32
+``terminals``          ``(N,)``                    bool (true MDP termination, no bootstrap)
+``timeouts``           ``(N,)``                    bool (truncation, e.g. a time limit)
+``action_masks``       ``(N, n_actions)`` or None  bool (True = action allowed)
+``infos``              dict of ``(N, ...)`` arrays or None
+=====================  ==========================  =========================================
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+REQUIRED_KEYS = ("observations", "actions", "rewards", "next_observations", "terminals")
+OPTIONAL_KEYS = ("timeouts", "action_masks", "infos")
+
+
+class DatasetError(ValueError):
+    """The one exception raised for bad offline data, on every loading and validation path.
+
+    The message names the source (a file path, ``"<dict>"`` or ``"<memory>"``), the field, the
+    first bad index (``-`` when not applicable), what was expected and what was found. The same
+    pieces are available as attributes ``source``, ``field``, ``index``, ``expected``, ``got``.
+    """
+
+    def __init__(
+        self,
+        source: str,
+        field: str,
+        expected: str,
+        got: str,
+        index: int | tuple | None = None,
+    ) -> None:
+        self.source = str(source)
+        self.field = str(field)
+        self.index = index
+        self.expected = str(expected)
+        self.got = str(got)
+        idx = "-" if index is None else str(index)
+        super().__init__(
+            f"{self.source}: field '{self.field}', index {idx}: expected {self.expected}, got {self.got}"
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# Spaces <-> JSON (never pickles)
+# --------------------------------------------------------------------------------------------
+
+
+def _float_list(a: np.ndarray) -> list:
+    """Nested list of floats with +-inf encoded as strings so the JSON is strict."""
+
+    def enc(x: float) -> float | str:
+        x = float(x)
+        if math.isinf(x):
+            return "inf" if x > 0 else "-inf"
+        if math.isnan(x):
+            return "nan"
+        return x
+
+    flat = [enc(x) for x in np.asarray(a, dtype=np.float64).ravel()]
+    return flat
+
+
+def _float_array(v: Any, shape: tuple[int, ...]) -> np.ndarray:
+    arr = np.array([float(x) for x in v], dtype=np.float64)
+    return arr.reshape(shape)
+
+
+def space_to_json(space: spaces.Space | None) -> dict | None:
+    """A JSON-serialisable description of a Discrete or Box space (``None`` passes through)."""
+    if space is None:
+        return None
+    if isinstance(space, spaces.Discrete):
+        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
+    if isinstance(space, spaces.Box):
+        return {
+            "type": "Box",
+            "shape": [int(s) for s in space.shape],
+            "dtype": np.dtype(space.dtype).name,
+            "low": _float_list(space.low),
+            "high": _float_list(space.high),
+        }
+    raise TypeError(f"unsupported space for serialisation: {space!r} (Discrete and Box are supported)")
+
+
+def space_from_json(
+    desc: Mapping | None, source: str = "<memory>", field: str = "space"
+) -> spaces.Space | None:
+    """Inverse of :func:`space_to_json`; raises :class:`DatasetError` for a malformed description."""
+    if desc is None:
+        return None
+    try:
+        kind = desc["type"]
+        if kind == "Discrete":
+            n = int(desc["n"])
+            if n <= 0:
+                raise ValueError("n must be positive")
+            return spaces.Discrete(n, start=int(desc.get("start", 0)))
+        if kind == "Box":
+            shape = tuple(int(s) for s in desc["shape"])
+            low = _float_array(desc["low"], shape)
+            high = _float_array(desc["high"], shape)
+            dtype = np.dtype(desc.get("dtype", "float32"))
+            if dtype.kind not in "fiu":
+                raise ValueError(f"dtype {dtype}")
+            if dtype.kind in "iu":
+                return spaces.Box(low=low.astype(dtype), high=high.astype(dtype), shape=shape, dtype=dtype)
+            return spaces.Box(low=low.astype(dtype), high=high.astype(dtype), shape=shape, dtype=dtype)
+        raise ValueError(f"unknown space type {kind!r}")
+    except DatasetError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - any malformed description is a data error
+        raise DatasetError(
+            source, field, "a Discrete/Box space description", f"{desc!r:.200} ({exc})"
+        ) from exc
+
+
+# --------------------------------------------------------------------------------------------
+# Helpers for checks
+# --------------------------------------------------------------------------------------------
+
+
+def _first_bad(mask: np.ndarray) -> int | tuple:
+    """Index (int for 1-D, tuple otherwise) of the first True entry of ``mask``."""
+    idx = np.argwhere(mask)[0]
+    return int(idx[0]) if idx.size == 1 else tuple(int(i) for i in idx)
+
+
+def _as_numeric(source: str, field: str, value: Any) -> np.ndarray:
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # noqa: BLE001
+        raise DatasetError(source, field, "an array", f"{type(value).__name__} ({exc})") from exc
+    if arr.dtype.kind not in "biuf":
+        raise DatasetError(source, field, "a numeric or boolean array", f"dtype {arr.dtype}")
+    return arr
+
+
+def _check_finite(source: str, field: str, arr: np.ndarray) -> None:
+    if arr.dtype.kind == "f":
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            i = _first_bad(bad)
+            raise DatasetError(source, field, "finite values", f"{arr[i].item()!r}", index=i)
+
+
+def _to_bool(source: str, field: str, value: Any, n: int) -> np.ndarray:
+    arr = _as_numeric(source, field, value)
+    if arr.ndim == 2 and arr.shape[1] == 1:
+        arr = arr[:, 0]
+    if arr.shape != (n,):
+        raise DatasetError(source, field, f"shape ({n},)", f"shape {arr.shape}")
+    if arr.dtype.kind != "b":
+        bad = ~((arr == 0) | (arr == 1))
+        if bad.any():
+            i = _first_bad(bad)
+            raise DatasetError(source, field, "boolean values (bool, or 0/1)", f"{arr[i]!r}", index=i)
+        arr = arr != 0
+    return np.ascontiguousarray(arr, dtype=bool)
+
+
+def _json_check(source: str, metadata: Any) -> dict:
+    if metadata is None:
+        return {}
+    if not isinstance(metadata, Mapping):
+        raise DatasetError(source, "metadata", "a dict", type(metadata).__name__)
+    try:
+        return json.loads(json.dumps(dict(metadata), allow_nan=False))
+    except (TypeError, ValueError) as exc:
+        raise DatasetError(source, "metadata", "a JSON-serialisable dict", str(exc)) from exc
+
+
+# --------------------------------------------------------------------------------------------
+# The dataset
+# --------------------------------------------------------------------------------------------
+
+
+class OfflineDataset:
+    """Transitions of an offline RL dataset (D4RL layout) with its spaces and metadata.
+
+    Arrays are coerced to the canonical dtypes (see the module docstring) and checked on
+    construction; any problem raises :class:`DatasetError`. Spaces are taken from the arguments
+    or inferred: a Box from the data for observations; ``Discrete(n)`` for integer actions with
+    ``n`` from the mask width, ``metadata["n_actions"]`` or ``max + 1``; a Box for float actions with
+    bounds from ``metadata["action_low"/"action_high"]``, else ``[-1, 1]`` when all actions lie
+    inside, else the per-dimension min/max.
+
+    ``metadata`` is a JSON-serialisable dict; conventional keys: ``env_id``, ``behavior_score``,
+    ``ref_min_score`` (random policy return), ``ref_max_score`` (expert return).
+    """
+
+    def __init__(
+        self,
+        observations: Any,
+        actions: Any,
+        rewards: Any,
+        next_observations: Any,
+        terminals: Any,
+        timeouts: Any = None,
+        action_masks: Any = None,
+        infos: Mapping[str, Any] | None = None,
+        metadata: Mapping[str, Any] | None = None,
+        observation_space: spaces.Space | None = None,
+        action_space: spaces.Space | None = None,
+        source: str = "<memory>",
+    ) -> None:
+        self.source = str(source)
+        src = self.source
+        self.metadata: dict = _json_check(src, metadata)
+
+        obs = _as_numeric(src, "observations", observations)
+        if obs.ndim < 2:
+            raise DatasetError(src, "observations", "an array of shape (N, *obs_shape)", f"shape {obs.shape}")
+        n = obs.shape[0]
+        if n == 0:
+            raise DatasetError(src, "observations", "at least one transition", "0 transitions")
+        obs = np.ascontiguousarray(obs, dtype=np.float32)
+        _check_finite(src, "observations", obs)
+
+        nobs = _as_numeric(src, "next_observations", next_observations)
+        if nobs.shape != obs.shape:
+            raise DatasetError(src, "next_observations", f"shape {obs.shape}", f"shape {nobs.shape}")
+        nobs = np.ascontiguousarray(nobs, dtype=np.float32)
+        _check_finite(src, "next_observations", nobs)
+
+        rew = _as_numeric(src, "rewards", rewards)
+        if rew.ndim == 2 and rew.shape[1] == 1:
+            rew = rew[:, 0]
+        if rew.shape != (n,):
+            raise DatasetError(src, "rewards", f"shape ({n},)", f"shape {rew.shape}")
+        rew = np.ascontiguousarray(rew, dtype=np.float32)
+        _check_finite(src, "rewards", rew)
+
+        term = _to_bool(src, "terminals", terminals, n)
+        tout = np.zeros(n, dtype=bool) if timeouts is None else _to_bool(src, "timeouts", timeouts, n)
+
+        masks = None
+        if action_masks is not None:
+            masks = _as_numeric(src, "action_masks", action_masks)
+            if masks.ndim != 2 or masks.shape[0] != n or masks.shape[1] == 0:
+                raise DatasetError(src, "action_masks", f"shape ({n}, n_actions)", f"shape {masks.shape}")
+            if masks.dtype.kind != "b":
+                bad = ~((masks == 0) | (masks == 1))
+                if bad.any():
+                    i = _first_bad(bad)
+                    raise DatasetError(src, "action_masks", "boolean values", f"{masks[i]!r}", index=i)
+            masks = np.ascontiguousarray(masks != 0 if masks.dtype.kind != "b" else masks, dtype=bool)
+
+        act = _as_numeric(src, "actions", actions)
+        discrete = isinstance(action_space, spaces.Discrete) or (
+            action_space is None and (act.dtype.kind in "biu" or masks is not None)
+        )
+        if action_space is not None and not isinstance(action_space, spaces.Discrete | spaces.Box):
+            raise DatasetError(src, "action_space", "a Discrete or Box space", repr(action_space))
+        if discrete:
+            if act.ndim == 2 and act.shape[1] == 1:
+                act = act[:, 0]
+            if act.shape != (n,):
+                raise DatasetError(src, "actions", f"shape ({n},) of discrete actions", f"shape {act.shape}")
+            if act.dtype.kind == "f":
+                _check_finite(src, "actions", act)
+                bad = act != np.round(act)
+                if bad.any():
+                    i = _first_bad(bad)
+                    raise DatasetError(
+                        src, "actions", "integer-valued discrete actions", f"{act[i]!r}", index=i
+                    )
+                big = np.abs(act) > 2**53
+                if big.any():
+                    i = _first_bad(big)
+                    raise DatasetError(src, "actions", "a valid discrete action", f"{act[i]!r}", index=i)
+            act = np.ascontiguousarray(act, dtype=np.int64)
+        else:
+            if act.ndim == 1:
+                act = act[:, None]
+            if act.ndim != 2 or act.shape[0] != n:
+                raise DatasetError(src, "actions", f"shape ({n}, act_dim)", f"shape {act.shape}")
+            act = np.ascontiguousarray(act, dtype=np.float32)
+            _check_finite(src, "actions", act)
+
+        info_arrays: dict[str, np.ndarray] | None = None
+        if infos is not None:
+            if not isinstance(infos, Mapping):
+                raise DatasetError(src, "infos", "a dict of arrays", type(infos).__name__)
+            info_arrays = {}
+            for key, val in infos.items():
+                arr = _as_numeric(src, f"infos/{key}", val)
+                if arr.ndim == 0 or arr.shape[0] != n:
+                    raise DatasetError(src, f"infos/{key}", f"length {n}", f"shape {arr.shape}")
+                info_arrays[str(key)] = np.ascontiguousarray(arr)
+
+        self.observations: np.ndarray = obs
+        self.actions: np.ndarray = act
+        self.rewards: np.ndarray = rew
+        self.next_observations: np.ndarray = nobs
+        self.terminals: np.ndarray = term
+        self.timeouts: np.ndarray = tout
+        self.action_masks: np.ndarray | None = masks
+        self.infos: dict[str, np.ndarray] | None = info_arrays
+
+        self.observation_space: spaces.Space = (
+            observation_space if observation_space is not None else self._infer_observation_space()
+        )
+        self.action_space: spaces.Space = (
+            action_space if action_space is not None else self._infer_action_space()
+        )
+        self.validate()
+
+    # ---------------------------------------------------------------- inference
+    def _infer_observation_space(self) -> spaces.Box:
+        both = np.concatenate([self.observations, self.next_observations], axis=0)
+        low = both.min(axis=0)
+        high = both.max(axis=0)
+        return spaces.Box(low=low, high=high, shape=low.shape, dtype=np.float32)
+
+    def _infer_action_space(self) -> spaces.Space:
+        meta = self.metadata
+        if self.actions.dtype == np.int64:
+            amin = int(self.actions.min())
+            if self.action_masks is not None:
+                n = self.action_masks.shape[1]
+            elif "n_actions" in meta:
+                try:
+                    n = int(meta["n_actions"])
+                except (TypeError, ValueError) as exc:
+                    raise DatasetError(
+                        self.source, "metadata/n_actions", "an integer", repr(meta["n_actions"])
+                    ) from exc
+            else:
+                n = int(self.actions.max()) + 1
+            if amin < 0:
+                raise DatasetError(
+                    self.source,
+                    "actions",
+                    "non-negative discrete actions",
+                    str(amin),
+                    index=int(np.argmin(self.actions)),
+                )
+            if n <= 0:
+                raise DatasetError(self.source, "metadata/n_actions", "a positive integer", str(n))
+            return spaces.Discrete(n)
+        dim = self.actions.shape[1]
+        if "action_low" in meta and "action_high" in meta:
+            try:
+                low = np.broadcast_to(np.asarray(meta["action_low"], dtype=np.float32), (dim,))
+                high = np.broadcast_to(np.asarray(meta["action_high"], dtype=np.float32), (dim,))
+                return spaces.Box(low=low.copy(), high=high.copy(), dtype=np.float32)
+            except (TypeError, ValueError) as exc:
+                raise DatasetError(
+                    self.source,
+                    "metadata/action_low",
+                    f"bounds of shape ({dim},)",
+                    f"{meta['action_low']!r:.100}",
+                ) from exc
+        if np.all(np.abs(self.actions) <= 1.0):
+            return spaces.Box(low=-1.0, high=1.0, shape=(dim,), dtype=np.float32)
+        return spaces.Box(low=self.actions.min(axis=0), high=self.actions.max(axis=0), dtype=np.float32)
+
+    # ---------------------------------------------------------------- validation
+    def validate(
+        self,
+        observation_space: spaces.Space | None = None,
+        action_space: spaces.Space | None = None,
+        check_observation_bounds: bool = False,
+    ) -> None:
+        """Check the data against the spaces (the dataset's own, or the given env spaces).
+
+        Checks: observation shape (and bounds when ``check_observation_bounds``), actions inside
+        the action space, action masks of the right width that allow every logged action.
+        Raises :class:`DatasetError` on the first problem.
+        """
+        src = self.source
+        obs_space = observation_space if observation_space is not None else self.observation_space
+        act_space = action_space if action_space is not None else self.action_space
+        if not isinstance(obs_space, spaces.Box):
+            raise DatasetError(src, "observation_space", "a Box space", repr(obs_space))
+        if tuple(obs_space.shape) != tuple(self.observations.shape[1:]):
+            raise DatasetError(
+                src,
+                "observations",
+                f"observation shape {tuple(obs_space.shape)} (the space)",
+                f"{tuple(self.observations.shape[1:])}",
+            )
+        if check_observation_bounds:
+            for field, arr in (
+                ("observations", self.observations),
+                ("next_observations", self.next_observations),
+            ):
+                bad = (arr < obs_space.low) | (arr > obs_space.high)
+                if bad.any():
+                    i = _first_bad(bad)
+                    raise DatasetError(src, field, f"values inside {obs_space}", f"{arr[i]!r}", index=i)
+
+        if isinstance(act_space, spaces.Discrete):
+            if self.actions.dtype != np.int64 or self.actions.ndim != 1:
+                raise DatasetError(
+                    src,
+                    "actions",
+                    f"integer actions of shape (N,) for {act_space}",
+                    f"dtype {self.actions.dtype}, shape {self.actions.shape}",
+                )
+            lo, hi = int(act_space.start), int(act_space.start) + int(act_space.n)
+            bad = (self.actions < lo) | (self.actions >= hi)
+            if bad.any():
+                i = _first_bad(bad)
+                raise DatasetError(
+                    src, "actions", f"actions in [{lo}, {hi})", str(int(self.actions[i])), index=i
+                )
+            if self.action_masks is not None:
+                if self.action_masks.shape[1] != int(act_space.n):
+                    raise DatasetError(
+                        src,
+                        "action_masks",
+                        f"width {int(act_space.n)} (the action space)",
+                        f"width {self.action_masks.shape[1]}",
+                    )
+                allowed = self.action_masks[np.arange(len(self)), self.actions - lo]
+                if not allowed.all():
+                    i = _first_bad(~allowed)
+                    raise DatasetError(
+                        src,
+                        "action_masks",
+                        "the logged action to be allowed by its mask",
+                        f"action {int(self.actions[i])} masked out",
+                        index=i,
+                    )
+        elif isinstance(act_space, spaces.Box):
+            if self.actions.dtype != np.float32 or self.actions.shape[1:] != tuple(act_space.shape):
+                raise DatasetError(
+                    src,
+                    "actions",
+                    f"float actions of shape (N, {act_space.shape}) for the Box",
+                    f"dtype {self.actions.dtype}, shape {self.actions.shape}",
+                )
+            low = act_space.low.astype(np.float32)
+            high = act_space.high.astype(np.float32)
+            bad = (self.actions < low) | (self.actions > high)
+            if bad.any():
+                i = _first_bad(bad)
+                raise DatasetError(
+                    src,
+                    "actions",
+                    f"actions within [{act_space.low}, {act_space.high}]",
+                    f"{self.actions[i]!r}",
+                    index=i,
+                )
+            if self.action_masks is not None:
+                raise DatasetError(src, "action_masks", "no masks for a continuous action space", "masks")
+        else:
+            raise DatasetError(src, "action_space", "a Discrete or Box space", repr(act_space))
+
+    # ---------------------------------------------------------------- basic protocol
+    def __len__(self) -> int:
+        return int(self.observations.shape[0])
+
+    def __repr__(self) -> str:
+        return (
+            f"OfflineDataset(n={len(self)}, episodes={self.n_episodes}, obs={self.observation_space}, "
+            f"act={self.action_space}, source={self.source!r})"
+        )
+
+    @property
+    def is_discrete(self) -> bool:
+        """True for a Discrete action space."""
+        return isinstance(self.action_space, spaces.Discrete)
+
+    @property
+    def n_actions(self) -> int | None:
+        """Number of discrete actions (None for a Box action space)."""
+        return int(self.action_space.n) if self.is_discrete else None
+
+    @property
+    def dones(self) -> np.ndarray:
+        """``terminals | timeouts`` as bool (N,)."""
+        return self.terminals | self.timeouts
+
+    def to_dict(self) -> dict[str, Any]:
+        """D4RL-style dict of the arrays (no copies); optional keys only when present."""
+        d: dict[str, Any] = {
+            "observations": self.observations,
+            "actions": self.actions,
+            "rewards": self.rewards,
+            "next_observations": self.next_observations,
+            "terminals": self.terminals,
+            "timeouts": self.timeouts,
+        }
+        if self.action_masks is not None:
+            d["action_masks"] = self.action_masks
+        if self.infos is not None:
+            d["infos"] = dict(self.infos)
+        return d
+
+    def header(self) -> dict:
+        """JSON description stored next to the arrays in every file format."""
+        return {
+            "format": "sb3_offline.OfflineDataset",
+            "version": 1,
+            "metadata": self.metadata,
+            "observation_space": space_to_json(self.observation_space),
+            "action_space": space_to_json(self.action_space),
+        }
+
+    # ---------------------------------------------------------------- episodes
+    def episode_bounds(self) -> np.ndarray:
+        """``(n_episodes, 2)`` int64 array of ``[start, stop)`` rows.
+
+        An episode ends after a terminal or timeout, and a new one starts wherever
+        ``next_observations[i - 1] != observations[i]`` (data stitched from several runs).
+        The last transition always closes an episode (possibly an unfinished one).
+        """
+        n = len(self)
+        starts = np.zeros(n, dtype=bool)
+        starts[0] = True
+        if n > 1:
+            starts[1:] |= self.dones[:-1]
+            flat_next = self.next_observations[:-1].reshape(n - 1, -1)
+            flat_obs = self.observations[1:].reshape(n - 1, -1)
+            starts[1:] |= np.any(flat_next != flat_obs, axis=1)
+        idx = np.flatnonzero(starts)
+        stops = np.append(idx[1:], n)
+        return np.stack([idx, stops], axis=1).astype(np.int64)
+
+    @property
+    def episode_starts(self) -> np.ndarray:
+        """Start index of each episode, int64 (n_episodes,)."""
+        return self.episode_bounds()[:, 0]
+
+    @property
+    def n_episodes(self) -> int:
+        """Number of episodes (see :meth:`episode_bounds`)."""
+        return int(self.episode_bounds().shape[0])
+
+    def episodes(self) -> list[slice]:
+        """One ``slice`` into the arrays per episode."""
+        return [slice(int(a), int(b)) for a, b in self.episode_bounds()]
+
+    def episode_returns(self, complete_only: bool = False) -> np.ndarray:
+        """Undiscounted return of each episode, float64 (n_episodes,).
+
+        With ``complete_only`` only episodes that end in a terminal or a timeout are counted.
+        """
+        b = self.episode_bounds()
+        csum = np.concatenate([[0.0], np.cumsum(self.rewards, dtype=np.float64)])
+        rets = csum[b[:, 1]] - csum[b[:, 0]]
+        if complete_only:
+            rets = rets[self.dones[b[:, 1] - 1]]
+        return rets
+
+    def episode_lengths(self) -> np.ndarray:
+        """Length of each episode in transitions, int64 (n_episodes,)."""
+        b = self.episode_bounds()
+        return b[:, 1] - b[:, 0]
+
+    def subset(self, index: Any, source: str | None = None) -> OfflineDataset:
+        """A new dataset with the transitions selected by ``index`` (slice, int or bool array)."""
+        infos = None if self.infos is None else {k: v[index] for k, v in self.infos.items()}
+        return OfflineDataset(
+            self.observations[index],
+            self.actions[index],
+            self.rewards[index],
+            self.next_observations[index],
+            self.terminals[index],
+            self.timeouts[index],
+            action_masks=None if self.action_masks is None else self.action_masks[index],
+            infos=infos,
+            metadata=self.metadata,
+            observation_space=self.observation_space,
+            action_space=self.action_space,
+            source=source or self.source,
+        )
+
+    def split(self, val_fraction: float = 0.1, seed: int = 0) -> tuple[OfflineDataset, OfflineDataset]:
+        """Split by whole episodes into ``(train, validation)``.
+
+        ``val_fraction`` of the episodes (at least one, and at least one left for training) are
+        drawn at random with ``seed``. Needs two or more episodes.
+        """
+        if not 0.0 < val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in (0, 1), got {val_fraction}")
+        bounds = self.episode_bounds()
+        n_ep = bounds.shape[0]
+        if n_ep < 2:
+            raise DatasetError(self.source, "episodes", "at least 2 episodes to split", f"{n_ep}")
+        n_val = min(max(1, int(round(val_fraction * n_ep))), n_ep - 1)
+        rng = np.random.default_rng(seed)
+        val_ep = np.zeros(n_ep, dtype=bool)
+        val_ep[rng.choice(n_ep, size=n_val, replace=False)] = True
+        lengths = bounds[:, 1] - bounds[:, 0]
+        per_step = np.repeat(val_ep, lengths)
+        return self.subset(~per_step), self.subset(per_step)
+
+    # ---------------------------------------------------------------- statistics
+    def summary(self) -> dict[str, Any]:
+        """JSON-serialisable statistics: size, episodes, return distribution, action coverage, ranges."""
+        rets = self.episode_returns()
+        lens = self.episode_lengths()
+        out: dict[str, Any] = {
+            "size": len(self),
+            "episodes": int(rets.size),
+            "terminals": int(self.terminals.sum()),
+            "timeouts": int(self.timeouts.sum()),
+            "episode_length": {"mean": float(lens.mean()), "min": int(lens.min()), "max": int(lens.max())},
+            "returns": {
+                "mean": float(rets.mean()),
+                "std": float(rets.std()),
+                "min": float(rets.min()),
+                "p25": float(np.percentile(rets, 25)),
+                "median": float(np.median(rets)),
+                "p75": float(np.percentile(rets, 75)),
+                "max": float(rets.max()),
+            },
+            "reward": {
+                "mean": float(self.rewards.mean()),
+                "min": float(self.rewards.min()),
+                "max": float(self.rewards.max()),
+            },
+        }
+        if self.is_discrete:
+            n = int(self.action_space.n)
+            counts = np.bincount(self.actions - int(self.action_space.start), minlength=n)
+            out["action_coverage"] = {
+                "counts": [int(c) for c in counts],
+                "fraction": [float(c) / len(self) for c in counts],
+                "unseen_actions": [
+                    int(a) + int(self.action_space.start) for a in np.flatnonzero(counts == 0)
+                ],
+            }
+            if self.action_masks is not None:
+                out["action_coverage"]["allowed_fraction"] = [
+                    float(x) for x in self.action_masks.mean(axis=0)
+                ]
+        else:
+            out["action_coverage"] = {
+                "min": [float(x) for x in self.actions.min(axis=0)],
+                "max": [float(x) for x in self.actions.max(axis=0)],
+                "mean": [float(x) for x in self.actions.mean(axis=0)],
+                "std": [float(x) for x in self.actions.std(axis=0)],
+            }
+        flat = self.observations.reshape(len(self), -1)
+        out["observation_ranges"] = {
+            "min": [float(x) for x in flat.min(axis=0)],
+            "max": [float(x) for x in flat.max(axis=0)],
+            "mean": [float(x) for x in flat.mean(axis=0)],
+            "std": [float(x) for x in flat.std(axis=0)],
+        }
+        return out
+
+    def normalized_score(self, score: float | np.ndarray) -> float | np.ndarray:
+        """D4RL score ``100 * (score - ref_min) / (ref_max - ref_min)`` with the metadata references."""
+        try:
+            lo = float(self.metadata["ref_min_score"])
+            hi = float(self.metadata["ref_max_score"])
+        except KeyError as exc:
+            raise DatasetError(
+                self.source, f"metadata/{exc.args[0]}", "a reference score", "missing"
+            ) from exc
+        return d4rl_score(score, lo, hi)
+
+    # ---------------------------------------------------------------- combination
+    @classmethod
+    def concatenate(cls, datasets: list[OfflineDataset], metadata: Mapping | None = None) -> OfflineDataset:
+        """Join datasets with identical spaces (metadata from the first unless given)."""
+        if not datasets:
+            raise DatasetError("<memory>", "datasets", "at least one dataset", "none")
+        first = datasets[0]
+        has_masks = first.action_masks is not None
+        keys = set(first.infos) if first.infos is not None else None
+        for d in datasets[1:]:
+            if (d.action_masks is not None) != has_masks:
+                raise DatasetError(d.source, "action_masks", "masks in all or none of the datasets", "a mix")
+            if (set(d.infos) if d.infos is not None else None) != keys:
+                raise DatasetError(
+                    d.source, "infos", f"the same info keys {keys}", f"{d.infos and set(d.infos)}"
+                )
+        cat = lambda name: np.concatenate([getattr(d, name) for d in datasets])  # noqa: E731
+        return cls(
+            cat("observations"),
+            cat("actions"),
+            cat("rewards"),
+            cat("next_observations"),
+            cat("terminals"),
+            cat("timeouts"),
+            action_masks=cat("action_masks") if has_masks else None,
+            infos=None if keys is None else {k: np.concatenate([d.infos[k] for d in datasets]) for k in keys},
+            metadata=first.metadata if metadata is None else metadata,
+            observation_space=first.observation_space,
+            action_space=first.action_space,
+            source=first.source,
+        )
+
+    # ---------------------------------------------------------------- I/O (see io.py)
+    def save(self, path: Any) -> None:
+        """Save atomically (temporary file + ``os.replace``); format by extension:
+        ``.npz`` (default), ``.h5``/``.hdf5`` (D4RL layout), ``.csv``, ``.parquet``."""
+        from sb3_offline.datasets import io
+
+        io.save(self, path)
+
+    @classmethod
+    def load(cls, path: Any, **kw: Any) -> OfflineDataset:
+        """Load a file saved by :meth:`save` (or a D4RL HDF5 / tabular log); see :func:`io.load`."""
+        from sb3_offline.datasets import io
+
+        return io.load(path, **kw)
+
+    @classmethod
+    def from_dict(
+        cls,
+        data: Mapping[str, Any],
+        observation_space: spaces.Space | None = None,
+        action_space: spaces.Space | None = None,
+        source: str = "<dict>",
+        metadata: Mapping | None = None,
+    ) -> OfflineDataset:
+        """Build from a D4RL-style dict; missing required keys raise :class:`DatasetError`."""
+        if not isinstance(data, Mapping):
+            raise DatasetError(source, "<root>", "a dict of arrays", type(data).__name__)
+        for key in REQUIRED_KEYS:
+            if key not in data:
+                raise DatasetError(source, key, "the key to be present", f"keys {sorted(map(str, data))}")
+        meta = dict(data.get("metadata", {}) or {}) if isinstance(data.get("metadata"), Mapping) else {}
+        if metadata:
+            meta.update(metadata)
+        return cls(
+            data["observations"],
+            data["actions"],
+            data["rewards"],
+            data["next_observations"],
+            data["terminals"],
+            data.get("timeouts"),
+            action_masks=data.get("action_masks"),
+            infos=data.get("infos"),
+            metadata=meta,
+            observation_space=observation_space,
+            action_space=action_space,
+            source=source,
+        )
+
+
+def d4rl_score(score: float | np.ndarray, random_score: float, expert_score: float) -> float | np.ndarray:
+    """D4RL normalised score: ``100 * (score - random_score) / (expert_score - random_score)``."""
+    if expert_score == random_score:
+        raise ValueError("expert_score and random_score must differ")
+    out = 100.0 * (np.asarray(score, dtype=np.float64) - random_score) / (expert_score - random_score)
+    return float(out) if np.ndim(out) == 0 else out
+
+
+def as_dataset(
+    data: Any,
+    observation_space: spaces.Space | None = None,
+    action_space: spaces.Space | None = None,
+    *,
+    allow_pickle: bool = False,
+) -> OfflineDataset:
+    """Turn ``data`` into a validated :class:`OfflineDataset`.
+
+    ``data`` may be an :class:`OfflineDataset`, a D4RL-style dict of arrays, a path
+    (``.npz``, ``.h5``/``.hdf5``, ``.csv``, ``.parquet``; an SB3 replay-buffer ``.pkl`` only with
+    ``allow_pickle=True`` because unpickling can run arbitrary code), a pandas DataFrame in the
+    default column layout, a Minari dataset id or directory, or a registered dataset id
+    (see :mod:`sb3_offline.datasets.registry`). When spaces are given (usually the env's), the
+    data is validated against them and they become the dataset's spaces.
+    """
+    from sb3_offline.datasets import io
+
+    if isinstance(data, OfflineDataset):
+        ds = data
+    elif isinstance(data, Mapping):
+        ds = OfflineDataset.from_dict(data, observation_space=observation_space, action_space=action_space)
+    else:
+        ds = io.load_any(
+            data, allow_pickle=allow_pickle, observation_space=observation_space, action_space=action_space
+        )
+    obs_differs = observation_space is not None and observation_space != ds.observation_space
+    act_differs = action_space is not None and action_space != ds.action_space
+    if obs_differs or act_differs:
+        # Rebuild with the env's spaces (coerces the actions and validates against them).
+        ds = OfflineDataset(
+            ds.observations,
+            ds.actions,
+            ds.rewards,
+            ds.next_observations,
+            ds.terminals,
+            ds.timeouts,
+            action_masks=ds.action_masks,
+            infos=ds.infos,
+            metadata=ds.metadata,
+            observation_space=observation_space if observation_space is not None else ds.observation_space,
+            action_space=action_space if action_space is not None else ds.action_space,
+            source=ds.source,
+        )
+    return ds

@@ -1,0 +1,309 @@
+"""Reading and writing offline datasets: ``.npz``, D4RL-style HDF5, CSV/parquet/DataFrame logs.
+
+Every loader raises only :class:`~sb3_offline.datasets.core.DatasetError` for bad data, reads the
+whole file into memory before building the dataset (so a failing file leaves nothing half-loaded),
+and every writer writes a temporary file in the target directory and renames it into place.
+No loader unpickles anything except :func:`load_replay_buffer`, which must be asked for explicitly.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from sb3_offline.datasets.core import DatasetError, OfflineDataset, space_from_json
+
+HEADER_KEY = "__sb3_offline__"
+INFO_PREFIX = "infos/"
+_ARRAY_KEYS = (
+    "observations",
+    "actions",
+    "rewards",
+    "next_observations",
+    "terminals",
+    "timeouts",
+    "action_masks",
+)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[str]:
+    """Yield a temporary file name next to ``path``; on success rename it onto ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{suffix}", dir=path.parent)
+    os.close(fd)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
+
+
+def _header_decode(raw: Any, source: str) -> dict:
+    try:
+        if isinstance(raw, np.ndarray):
+            if raw.dtype.kind not in "US" or raw.size != 1:
+                raise ValueError(f"dtype {raw.dtype}, shape {raw.shape}")
+            raw = raw.reshape(()).item()
+        if isinstance(raw, bytes):
+            raw = raw.decode("utf-8")
+        header = json.loads(raw)
+        if not isinstance(header, dict):
+            raise ValueError("not a JSON object")
+        return header
+    except Exception as exc:  # noqa: BLE001
+        raise DatasetError(source, HEADER_KEY, "a JSON header string", f"{exc}") from exc
+
+
+def _from_parts(
+    arrays: Mapping[str, Any],
+    infos: Mapping[str, Any] | None,
+    header: Mapping | None,
+    source: str,
+    observation_space: spaces.Space | None = None,
+    action_space: spaces.Space | None = None,
+    metadata: Mapping | None = None,
+) -> OfflineDataset:
+    header = header or {}
+    meta = header.get("metadata", {}) or {}
+    if not isinstance(meta, Mapping):
+        raise DatasetError(source, "metadata", "a JSON object", type(meta).__name__)
+    meta = dict(meta)
+    if metadata:
+        meta.update(metadata)
+    obs_space = observation_space or space_from_json(
+        header.get("observation_space"), source, "observation_space"
+    )
+    act_space = action_space or space_from_json(header.get("action_space"), source, "action_space")
+    data = dict(arrays)
+    if infos:
+        data["infos"] = dict(infos)
+    data["metadata"] = meta
+    return OfflineDataset.from_dict(data, observation_space=obs_space, action_space=act_space, source=source)
+
+
+# --------------------------------------------------------------------------------------------
+# .npz
+# --------------------------------------------------------------------------------------------
+
+
+def save_npz(ds: OfflineDataset, path: str | os.PathLike, compress: bool = False) -> None:
+    """Write ``ds`` as ``.npz`` (no object arrays; the header is a JSON string array)."""
+    arrays: dict[str, np.ndarray] = {k: v for k, v in ds.to_dict().items() if k != "infos"}
+    for k, v in (ds.infos or {}).items():
+        arrays[INFO_PREFIX + k] = v
+    arrays[HEADER_KEY] = np.array(json.dumps(ds.header()))
+    with atomic_path(path, ".npz") as tmp:
+        with open(tmp, "wb") as f:
+            (np.savez_compressed if compress else np.savez)(f, **arrays)
+
+
+def load_npz(path: str | os.PathLike, **kw: Any) -> OfflineDataset:
+    """Read an ``.npz`` written by :func:`save_npz` or any npz with D4RL keys (never unpickles)."""
+    source = str(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            files = list(z.files)
+            arrays = {k: np.array(z[k]) for k in files if k in _ARRAY_KEYS}
+            infos = {k[len(INFO_PREFIX) :]: np.array(z[k]) for k in files if k.startswith(INFO_PREFIX)}
+            header = _header_decode(z[HEADER_KEY], source) if HEADER_KEY in files else None
+    except DatasetError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - corrupt zip, pickled object arrays, I/O errors, ...
+        raise DatasetError(
+            source, "<file>", "a readable .npz file without pickled objects", f"{type(exc).__name__}: {exc}"
+        ) from exc
+    return _from_parts(arrays, infos or None, header, source, **kw)
+
+
+# --------------------------------------------------------------------------------------------
+# HDF5 (D4RL layout)
+# --------------------------------------------------------------------------------------------
+
+
+def save_hdf5(ds: OfflineDataset, path: str | os.PathLike, compression: str | None = None) -> None:
+    """Write ``ds`` in the D4RL HDF5 layout (root datasets, ``infos/`` and ``metadata/`` groups)."""
+    import h5py
+
+    with atomic_path(path, ".h5") as tmp:
+        with h5py.File(tmp, "w") as f:
+            for k, v in ds.to_dict().items():
+                if k == "infos":
+                    continue
+                f.create_dataset(k, data=v, compression=compression)
+            if ds.infos:
+                g = f.create_group("infos")
+                for k, v in ds.infos.items():
+                    g.create_dataset(k, data=v, compression=compression)
+            f.attrs[HEADER_KEY] = json.dumps(ds.header())
+
+
+def _h5_scalar(v: Any) -> Any:
+    if isinstance(v, bytes):
+        return v.decode("utf-8", "replace")
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist() if v.dtype.kind in "biuf" else None
+    return v
+
+
+def load_hdf5(path: str | os.PathLike, **kw: Any) -> OfflineDataset:
+    """Read a D4RL-style HDF5 file (ours, or D4RL's own: ``metadata/*`` entries become metadata)."""
+    import h5py
+
+    source = str(path)
+    try:
+        with h5py.File(path, "r") as f:
+            arrays = {}
+            for k in _ARRAY_KEYS:
+                if k in f:
+                    if not isinstance(f[k], h5py.Dataset):
+                        raise DatasetError(source, k, "an HDF5 dataset", "a group")
+                    arrays[k] = np.array(f[k][()])
+            infos = {}
+            if "infos" in f and isinstance(f["infos"], h5py.Group):
+                for k, v in f["infos"].items():
+                    if isinstance(v, h5py.Dataset):
+                        infos[k] = np.array(v[()])
+            header = _header_decode(f.attrs[HEADER_KEY], source) if HEADER_KEY in f.attrs else None
+            d4rl_meta = {}
+            if header is None and "metadata" in f and isinstance(f["metadata"], h5py.Group):
+                for k, v in f["metadata"].items():
+                    if isinstance(v, h5py.Dataset) and v.size <= 64:
+                        val = _h5_scalar(v[()])
+                        if val is not None:
+                            d4rl_meta[k] = val
+    except DatasetError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - unreadable/corrupt HDF5
+        raise DatasetError(source, "<file>", "a readable HDF5 file", f"{type(exc).__name__}: {exc}") from exc
+    if header is None and d4rl_meta:
+        header = {"metadata": _json_safe(d4rl_meta)}
+    return _from_parts(arrays, infos or None, header, source, **kw)
+
+
+def _json_safe(meta: Mapping) -> dict:
+    out = {}
+    for k, v in meta.items():
+        try:
+            json.dumps(v, allow_nan=False)
+            out[k] = v
+        except (TypeError, ValueError):
+            out[k] = str(v)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Dispatch
+# --------------------------------------------------------------------------------------------
+
+_SAVERS = {".npz": save_npz, ".h5": save_hdf5, ".hdf5": save_hdf5}
+
+
+def _suffix(path: str | os.PathLike) -> str:
+    name = str(path).lower()
+    for ext in (".parquet", ".hdf5", ".h5", ".npz", ".csv", ".pkl", ".pickle"):
+        if name.endswith(ext):
+            return ext
+    return Path(name).suffix
+
+
+def save(ds: OfflineDataset, path: str | os.PathLike) -> None:
+    """Save by extension: ``.npz`` (also when there is no extension), ``.h5``/``.hdf5``,
+    ``.csv`` (plus a ``.meta.json`` sidecar), ``.parquet``."""
+    ext = _suffix(path)
+    if ext in _SAVERS:
+        _SAVERS[ext](ds, path)
+    elif ext in (".csv", ".parquet"):
+        from sb3_offline.datasets import tabular
+
+        tabular.save_table(ds, path)
+    elif ext == "":
+        save_npz(ds, path)
+    else:
+        raise ValueError(
+            f"unknown dataset extension {ext!r} for {path}; use .npz, .h5, .hdf5, .csv or .parquet"
+        )
+
+
+def load(path: str | os.PathLike, allow_pickle: bool = False, **kw: Any) -> OfflineDataset:
+    """Load a dataset file by extension (see :func:`save`; ``.pkl`` needs ``allow_pickle=True``)."""
+    ext = _suffix(path)
+    if not Path(path).exists():
+        raise DatasetError(str(path), "<file>", "an existing file or directory", "no such path")
+    if ext == ".npz":
+        return load_npz(path, **kw)
+    if ext in (".h5", ".hdf5"):
+        return load_hdf5(path, **kw)
+    if ext in (".csv", ".parquet"):
+        from sb3_offline.datasets import tabular
+
+        return tabular.load_table(path, **kw)
+    if ext in (".pkl", ".pickle"):
+        if not allow_pickle:
+            raise DatasetError(
+                str(path),
+                "<file>",
+                "allow_pickle=True to read a pickled SB3 replay buffer (unpickling runs arbitrary code)",
+                "allow_pickle=False",
+            )
+        from sb3_offline.datasets.formats import load_replay_buffer
+
+        return load_replay_buffer(path, **kw)
+    raise DatasetError(
+        str(path), "<file>", "a .npz, .h5, .hdf5, .csv, .parquet or .pkl file", f"extension {ext!r}"
+    )
+
+
+def load_any(
+    data: Any,
+    allow_pickle: bool = False,
+    observation_space: spaces.Space | None = None,
+    action_space: spaces.Space | None = None,
+) -> OfflineDataset:
+    """Load a path, a DataFrame, a Minari dataset (id or directory) or a registered dataset id."""
+    kw = {"observation_space": observation_space, "action_space": action_space}
+    if isinstance(data, str | os.PathLike):
+        p = Path(data)
+        if p.is_file():
+            return load(p, allow_pickle=allow_pickle, **kw)
+        if p.is_dir():
+            from sb3_offline.datasets.formats import load_minari
+
+            return load_minari(p, **kw)
+        name = str(data)
+        from sb3_offline.datasets import registry
+
+        if name in registry.list_datasets():
+            return registry.load_registered(name, **kw)
+        if _suffix(name) in (".npz", ".h5", ".hdf5", ".csv", ".parquet", ".pkl", ".pickle"):
+            raise DatasetError(name, "<file>", "an existing file", "no such file")
+        from sb3_offline.datasets.formats import load_minari
+
+        return load_minari(name, **kw)
+    try:
+        import pandas as pd
+    except ImportError:  # pragma: no cover
+        pd = None
+    if pd is not None and isinstance(data, pd.DataFrame):
+        from sb3_offline.datasets import tabular
+
+        return tabular.from_dataframe(data, **kw)
+    raise DatasetError(
+        f"<{type(data).__name__}>",
+        "<root>",
+        "an OfflineDataset, a dict of arrays, a path, a DataFrame or a dataset id",
+        type(data).__name__,
+    )
