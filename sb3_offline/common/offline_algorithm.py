@@ -1,0 +1,486 @@
+"""Base class of the offline algorithms: an SB3 ``OffPolicyAlgorithm`` that can hold a frozen dataset.
+
+What it adds to SB3:
+
+* construction from a dataset (``load_dataset``) with or without an env; the spaces then come from the
+  dataset or are given explicitly;
+* ``learn_offline``: gradient steps on the frozen buffer, one callback step per gradient step, so SB3
+  callbacks (``EvalCallback``, ``CheckpointCallback``, ...) work unchanged; ``learn`` trains offline too
+  whenever the model holds a dataset, which is how rl-zoo3 drives it;
+* ``finetune``: online fine-tuning (thesis §4.4.1) with the online transitions appended to the offline
+  data in the same buffer;
+* state normalisation from the dataset statistics, stored in the policy (see ``common.policies``).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common import utils
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import safe_mean
+
+from sb3_offline.common.buffers import TensorReplayBuffer
+from sb3_offline.common.policies import get_normalization, set_normalization
+
+SelfOffline = TypeVar("SelfOffline", bound="OfflineAlgorithm")
+
+#: gradient steps between two dumps of the logger in offline training, unless told otherwise
+DEFAULT_OFFLINE_LOG_INTERVAL = 1000
+
+
+class OfflineAlgorithm(OffPolicyAlgorithm):
+    """Common machinery of :class:`~sb3_offline.TD3BC` and :class:`~sb3_offline.TD4BC`.
+
+    :param dataset: logged transitions: a path, a dict of arrays with D4RL keys, an
+        ``sb3_offline.datasets.OfflineDataset`` or a registered dataset id. ``None`` trains online.
+    :param observation_space: spaces to use when there is neither an env nor space information in the data
+    :param normalize_observations: normalise states with the dataset mean/std (thesis eq. 4.7)
+    :param normalization_eps: the ``eps`` of ``(s - mu) / (sigma + eps)``
+    :param evict_offline: once ``buffer_size`` is reached, let online transitions overwrite offline ones
+        (by default only the oldest online transitions are overwritten)
+    :param buffer_size: cap on the number of stored transitions (``None``: grow without limit)
+    """
+
+    replay_buffer: TensorReplayBuffer  # type: ignore[assignment]
+
+    def __init__(
+        self,
+        policy: str | type,
+        env: GymEnv | str | None,
+        learning_rate: float | Schedule,
+        dataset: Any = None,
+        buffer_size: int | None = None,
+        learning_starts: int = 0,
+        batch_size: int = 256,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        action_noise: Any = None,
+        policy_delay: int = 2,
+        alpha: float = 2.5,
+        use_bc: bool = True,
+        normalize_observations: bool = True,
+        normalization_eps: float = 1e-3,
+        evict_offline: bool = False,
+        observation_space: spaces.Space | None = None,
+        action_space: spaces.Space | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        supported_action_spaces: tuple[type[spaces.Space], ...] | None = None,
+        _init_setup_model: bool = True,
+    ) -> None:
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]
+            learning_rate,
+            buffer_size=0,  # replaced: see self.buffer_size below
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            sde_support=False,
+            supported_action_spaces=supported_action_spaces,
+        )
+        self.buffer_size = buffer_size  # type: ignore[assignment]
+        self.policy_delay = policy_delay
+        self.alpha = alpha
+        self.use_bc = use_bc
+        self.normalize_observations = normalize_observations
+        self.normalization_eps = normalization_eps
+        self.evict_offline = evict_offline
+        self.dataset_source = dataset if isinstance(dataset, str) else None
+        self._dataset = None
+        self._finetune_start = 0
+        self._finetune_steps = 0
+        self._exploration_eps: tuple[float, float, int] | None = None  # (start, end, decay steps)
+        self._stat_sums: dict[str, th.Tensor] = {}
+        self._stat_counts: dict[str, int] = {}
+
+        if dataset is not None:
+            from sb3_offline.datasets import as_dataset
+
+            self._dataset = as_dataset(
+                dataset,
+                observation_space=self.observation_space if env is not None else observation_space,
+                action_space=self.action_space if env is not None else action_space,
+            )
+        if env is None:
+            if observation_space is None or action_space is None:
+                if self._dataset is None:
+                    if not _init_setup_model:  # SB3's load() fills the spaces afterwards
+                        return
+                    raise ValueError(
+                        f"{type(self).__name__} needs an env, a dataset or explicit observation_space and "
+                        "action_space to know its spaces."
+                    )
+                observation_space = observation_space or self._dataset.observation_space
+                action_space = action_space or self._dataset.action_space
+            if supported_action_spaces is not None and not isinstance(action_space, supported_action_spaces):
+                raise ValueError(
+                    f"{type(self).__name__} supports action spaces {supported_action_spaces}, got {action_space}"
+                )
+            self.observation_space = observation_space
+            self.action_space = action_space
+            self.n_envs = 1
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def load_dataset(
+        cls: type[SelfOffline], dataset: Any, env: GymEnv | str | None = None, **kwargs: Any
+    ) -> SelfOffline:
+        """Builds a model on a frozen buffer of logged transitions.
+
+        :param dataset: a path, dict of arrays with D4RL keys, ``OfflineDataset`` or registered dataset id
+        :param env: optional env (gives the spaces and is used by ``finetune``/evaluation)
+        :param kwargs: any constructor argument (``alpha``, ``policy_delay``, ``learning_rate``, ...)
+        """
+        policy = kwargs.pop("policy", "MlpPolicy")
+        return cls(policy, env, dataset=dataset, **kwargs)
+
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self.policy = self.policy_class(
+            self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
+        ).to(self.device)
+        self._convert_train_freq()
+        self._create_aliases()
+        discrete = isinstance(self.action_space, spaces.Discrete)
+        n_rows = 0 if self._dataset is None else len(self._dataset)
+        self.replay_buffer = TensorReplayBuffer(
+            self.observation_space,
+            self.action_space,
+            device=self.device,
+            capacity=max(n_rows, 1024)
+            if self.buffer_size is None
+            else min(max(n_rows, 1024), self.buffer_size),
+            max_size=self.buffer_size,
+            evict_offline=self.evict_offline,
+            with_masks=discrete,
+        )
+        if self._dataset is not None:
+            self._load_into_buffer(self._dataset)
+
+    def _create_aliases(self) -> None:
+        self.actor = self.policy.actor
+        self.actor_target = self.policy.actor_target
+        self.critic = self.policy.critic
+        self.critic_target = self.policy.critic_target
+
+    def _load_into_buffer(self, dataset: Any) -> None:
+        """Copies the dataset to the device, sets the normalisation statistics from it."""
+        obs = np.asarray(dataset.observations, dtype=np.float32).reshape(len(dataset), -1)
+        if self.normalize_observations:
+            mean = obs.mean(axis=0, dtype=np.float64)
+            std = obs.std(axis=0, dtype=np.float64) + self.normalization_eps
+        else:
+            mean, std = np.zeros(obs.shape[1]), np.ones(obs.shape[1])
+        set_normalization(self.policy, mean, std)
+        actions = np.asarray(dataset.actions)
+        if isinstance(self.action_space, spaces.Box):
+            actions = self.policy.scale_action(actions.reshape(len(dataset), -1).astype(np.float32))
+        masks, next_masks = self._dataset_masks(dataset)
+        self.replay_buffer.extend(
+            dataset.observations,
+            actions,
+            dataset.rewards,
+            dataset.next_observations,
+            np.asarray(dataset.terminals, dtype=bool),  # time-outs are not terminals: they bootstrap
+            action_masks=masks,
+            next_action_masks=next_masks,
+            offline=True,
+        )
+
+    def _dataset_masks(self, dataset: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Masks of ``s`` and ``s'`` for every transition (discrete actions only).
+
+        From ``action_mask_fn`` when given (applied to ``observations`` and ``next_observations``); else
+        from the dataset's ``action_masks``, where the mask of ``s'`` is that of the next row of the same
+        episode (all-True after an episode end, where it is not needed or not known).
+        """
+        if not isinstance(self.action_space, spaces.Discrete):
+            return None, None
+        if getattr(self, "action_mask_fn", None) is not None:
+            return self._masks_from_fn(dataset.observations), self._masks_from_fn(dataset.next_observations)
+        masks = getattr(dataset, "action_masks", None)
+        if masks is None:
+            return None, None
+        masks = np.asarray(masks, dtype=bool)
+        ends = np.asarray(dataset.terminals, dtype=bool) | np.asarray(dataset.timeouts, dtype=bool)
+        next_masks = np.ones_like(masks)
+        same_episode = ~ends[:-1]
+        next_masks[:-1][same_episode] = masks[1:][same_episode]
+        return masks, next_masks
+
+    # ------------------------------------------------------------------ masks (overridden by TD4BC)
+    def _masks_from_fn(self, observations: np.ndarray) -> np.ndarray | None:
+        return None
+
+    # ------------------------------------------------------------------ statistics
+    @property
+    def has_offline_data(self) -> bool:
+        """True while the buffer holds a dataset (offline rows)."""
+        return self.replay_buffer is not None and self.replay_buffer.n_offline > 0
+
+    @property
+    def observation_normalization(self) -> tuple[np.ndarray, np.ndarray]:
+        """(mean, std) applied to raw observations, std including ``normalization_eps``."""
+        return get_normalization(self.policy)
+
+    def _accumulate(self, **values: th.Tensor) -> None:
+        """Adds per-step training statistics (detached tensors: no device sync per step)."""
+        for key, value in values.items():
+            value = value.detach()
+            self._stat_sums[key] = self._stat_sums[key] + value if key in self._stat_sums else value
+            self._stat_counts[key] = self._stat_counts.get(key, 0) + 1
+
+    def _record_train_stats(self) -> None:
+        for key, total in self._stat_sums.items():
+            self.logger.record(f"train/{key}", (total / self._stat_counts[key]).item())
+        self._stat_sums, self._stat_counts = {}, {}
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+
+    def dump_logs(self) -> None:
+        self._record_train_stats()
+        super().dump_logs()
+
+    # ------------------------------------------------------------------ learning
+    def learn(
+        self: SelfOffline,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int | None = None,
+        tb_log_name: str | None = None,
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfOffline:
+        """Offline training (``total_timesteps`` gradient steps) when the model holds a dataset, otherwise
+        SB3's online off-policy training. ``log_interval`` counts gradient steps offline, episodes online."""
+        if self.has_offline_data:
+            return self.learn_offline(
+                total_timesteps,
+                callback=callback,
+                log_interval=DEFAULT_OFFLINE_LOG_INTERVAL if log_interval is None else log_interval,
+                tb_log_name=tb_log_name or type(self).__name__,
+                reset_num_timesteps=reset_num_timesteps,
+                progress_bar=progress_bar,
+            )
+        if self.env is None:
+            raise ValueError(f"{type(self).__name__}.learn() needs an env when the model holds no dataset.")
+        return super().learn(
+            total_timesteps,
+            callback=callback,
+            log_interval=4 if log_interval is None else log_interval,
+            tb_log_name=tb_log_name or type(self).__name__,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _setup_offline_learn(
+        self,
+        total_steps: int,
+        callback: MaybeCallback,
+        reset_num_timesteps: bool,
+        tb_log_name: str,
+        progress_bar: bool,
+    ) -> tuple[int, BaseCallback]:
+        """``BaseAlgorithm._setup_learn`` without touching an env (there may be none)."""
+        self.start_time = time.time_ns()
+        if self.ep_info_buffer is None or reset_num_timesteps:
+            self.ep_info_buffer = deque(maxlen=self._stats_window_size)
+            self.ep_success_buffer = deque(maxlen=self._stats_window_size)
+        if reset_num_timesteps:
+            self.num_timesteps = 0
+            self._episode_num = 0
+        else:
+            total_steps += self.num_timesteps
+        self._total_timesteps = total_steps
+        self._num_timesteps_at_start = self.num_timesteps
+        if not self._custom_logger:
+            self._logger = utils.configure_logger(
+                self.verbose, self.tensorboard_log, tb_log_name, reset_num_timesteps
+            )
+        return total_steps, self._init_callback(callback, progress_bar)
+
+    def learn_offline(
+        self: SelfOffline,
+        total_steps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = DEFAULT_OFFLINE_LOG_INTERVAL,
+        progress_bar: bool = False,
+        eval_env: GymEnv | None = None,
+        eval_freq: int = 5000,
+        n_eval_episodes: int = 10,
+        tb_log_name: str | None = None,
+        reset_num_timesteps: bool = True,
+    ) -> SelfOffline:
+        """Gradient steps on the frozen buffer only, no environment interaction.
+
+        :param total_steps: number of gradient steps (``num_timesteps`` counts them)
+        :param callback: SB3 callback(s); ``on_step`` is called once per gradient step
+        :param log_interval: gradient steps between logger dumps (0 or None: never)
+        :param eval_env: if given, an ``EvalCallback`` on it every ``eval_freq`` steps (deterministic policy)
+        :return: self
+        """
+        if not self.has_offline_data:
+            raise ValueError(f"{type(self).__name__}.learn_offline() needs a model built with a dataset.")
+        if eval_env is not None:
+            evaluation = EvalCallback(
+                eval_env, n_eval_episodes=n_eval_episodes, eval_freq=eval_freq, verbose=self.verbose
+            )
+            callback = CallbackList([evaluation] + ([] if callback is None else [callback]))  # type: ignore[list-item]
+        total_steps, callback = self._setup_offline_learn(
+            total_steps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
+        )
+        callback.on_training_start(locals(), globals())
+        while self.num_timesteps < total_steps:
+            self.train(gradient_steps=1, batch_size=self.batch_size)
+            self.num_timesteps += 1
+            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+            callback.update_locals(locals())
+            if not callback.on_step():
+                break
+            if log_interval and self.num_timesteps % log_interval == 0:
+                self._dump_offline_logs()
+        callback.on_training_end()
+        return self
+
+    def _dump_offline_logs(self) -> None:
+        elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
+        self._record_train_stats()
+        self.logger.record(
+            "time/gradient_steps_per_s", int((self.num_timesteps - self._num_timesteps_at_start) / elapsed)
+        )
+        self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        if self.ep_info_buffer:
+            self.logger.record("rollout/ep_rew_mean", safe_mean([info["r"] for info in self.ep_info_buffer]))
+        self.logger.dump(step=self.num_timesteps)
+
+    # ------------------------------------------------------------------ fine-tuning
+    def finetune(
+        self: SelfOffline,
+        env: GymEnv,
+        total_timesteps: int,
+        conservative: bool = True,
+        eps_start: float = 0.2,
+        eps_end: float = 0.02,
+        eps_decay_steps: int | None = None,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "finetune",
+        reset_num_timesteps: bool = False,
+        progress_bar: bool = False,
+    ) -> SelfOffline:
+        """Online fine-tuning (thesis §4.4.1): act in ``env`` with exploration decayed linearly from
+        ``eps_start`` to ``eps_end`` over ``eps_decay_steps`` env steps (default: 10 % of
+        ``total_timesteps``), then held; every new transition is appended to the buffer that holds the
+        offline data, and one update is made per transition.
+
+        :param conservative: True (TD4-BC-FTC) keeps the offline update unchanged; False (TD4-BC-FT)
+            drops the BC term and alpha (``lambda = 1 / mean |Q|``)
+        """
+        if self.env is None or self.env is not env:
+            self.set_env(env)
+        decay = max(1, int(0.1 * total_timesteps) if eps_decay_steps is None else int(eps_decay_steps))
+        self._exploration_eps = (float(eps_start), float(eps_end), decay)
+        self._finetune_start = self.num_timesteps if not reset_num_timesteps else 0
+        previous = (self.use_bc, self.learning_starts, self.train_freq, self.gradient_steps)
+        self.use_bc = conservative
+        self.learning_starts = 0
+        self.train_freq, self.gradient_steps = 1, 1  # one update per new transition
+        self._convert_train_freq()
+        try:
+            OffPolicyAlgorithm.learn(
+                self,
+                total_timesteps,
+                callback=callback,
+                log_interval=log_interval,
+                tb_log_name=tb_log_name,
+                reset_num_timesteps=reset_num_timesteps,
+                progress_bar=progress_bar,
+            )
+        finally:
+            self.use_bc, self.learning_starts, self.train_freq, self.gradient_steps = previous
+            self._exploration_eps = None
+        return self
+
+    @property
+    def exploration_rate(self) -> float:
+        """Current epsilon (TD4BC) / Gaussian noise std (TD3BC) during ``finetune``."""
+        if self._exploration_eps is None:
+            return 0.0
+        start, end, decay = self._exploration_eps
+        frac = min(1.0, (self.num_timesteps - self._finetune_start) / decay)
+        return start + frac * (end - start)
+
+    def _excluded_save_params(self) -> list[str]:
+        return super()._excluded_save_params() + ["_dataset", "_stat_sums", "_stat_counts"]
+
+    # ------------------------------------------------------------------ offline diagnostics
+    def _target_q(
+        self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: Any
+    ) -> th.Tensor:
+        raise NotImplementedError
+
+    def _q1(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        raise NotImplementedError
+
+    def validation_td_error(self, dataset: Any, batch_size: int = 4096) -> float:
+        """Mean squared TD error ``(Q_1(s, a) - y)^2`` of the critic on held-out transitions (an offline
+        model-selection signal that needs no environment). ``dataset``: anything ``load_dataset`` accepts."""
+        from sb3_offline.datasets import as_dataset
+
+        data = as_dataset(dataset, observation_space=self.observation_space, action_space=self.action_space)
+        actions = np.asarray(data.actions)
+        if isinstance(self.action_space, spaces.Box):
+            actions = self.policy.scale_action(actions.reshape(len(data), -1).astype(np.float32))
+        masks, next_masks = self._dataset_masks(data)
+        total, n = 0.0, len(data)
+        with th.no_grad():
+            for start in range(0, n, batch_size):
+                sl = slice(start, start + batch_size)
+
+                def t(x: Any, dtype: th.dtype = th.float32) -> th.Tensor:
+                    return th.as_tensor(np.asarray(x[sl]), device=self.device).to(dtype)
+
+                obs = t(data.observations).reshape(-1, spaces.flatdim(self.observation_space))
+                nxt = t(data.next_observations).reshape(obs.shape)
+                act = t(actions, th.long if isinstance(self.action_space, spaces.Discrete) else th.float32)
+                y = self._target_q(
+                    nxt,
+                    t(data.rewards),
+                    t(data.terminals),
+                    None if next_masks is None else t(next_masks, th.bool),
+                )
+                total += float(((self._q1(obs, act) - y) ** 2).sum())
+        return total / max(n, 1)
+
+    def _masks_callable(self) -> Callable | None:
+        return getattr(self, "action_mask_fn", None)

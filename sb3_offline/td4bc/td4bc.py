@@ -1,0 +1,310 @@
+"""TD4-BC: discrete-action TD3+BC (thesis §4.4, Algorithm 7)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_offline.common.offline_algorithm import OfflineAlgorithm
+from sb3_offline.td4bc.policies import MlpPolicy, TD4BCPolicy, apply_mask
+
+SelfTD4BC = TypeVar("SelfTD4BC", bound="TD4BC")
+
+TARGET_POLICIES = ("sample", "expectation")
+
+
+class TD4BC(OfflineAlgorithm):
+    """Discrete TD3+BC (TD4-BC).
+
+    Actor: a categorical policy over logits. Critics: twin ``Q(s, .)`` networks with targets. Per step:
+
+    * critic update with ``y = r + gamma (1 - done) min_i Q'_i(s', a~)``, ``a~ ~ softmax(pi'(s'))``
+      (``target_policy="sample"``, the thesis) or ``sum_a pi'(a|s') min_i Q'_i(s', a)``
+      (``target_policy="expectation"``);
+    * every ``policy_delay`` critic updates: ``E_pi Q = sum_a softmax(pi(s))_a Q_1(s, a)``,
+      ``lambda = alpha / mean |E_pi Q|`` (detached), actor loss ``-lambda mean E_pi Q + CE(logits, a)``,
+      then Polyak updates of all targets. With ``use_bc=False`` (naive fine-tuning, "TD4 online"),
+      ``lambda = 1 / mean |E_pi Q|`` and no cross-entropy.
+
+    Infeasible actions (masks from the dataset's ``action_masks``, from ``env.action_masks()`` online, or
+    from ``action_mask_fn(raw_obs)``) get probability 0 in acting, in the target-action distribution and
+    in ``E_pi Q``.
+
+    :param alpha: weight of the RL term against BC (thesis-tuned 5.0, Tables 6.1-6.2)
+    :param policy_delay: critic updates per actor/target update (thesis "p-freq", tuned 3)
+    :param target_policy: ``"sample"`` or ``"expectation"``, see above
+    :param use_bc: keep the BC term (TD4-BC); False gives the unregularised discrete TD3 ("TD4")
+    :param action_mask_fn: optional ``raw_obs (obs_dim,) or (B, obs_dim) -> bool mask (n,) or (B, n)``
+    :param exploration_initial_eps: epsilon at the start of online ``learn`` without a dataset
+    :param exploration_final_eps: final epsilon of online ``learn``
+    :param exploration_fraction: fraction of online ``learn`` over which epsilon decays linearly
+    Other parameters as in SB3's TD3 / :class:`~sb3_offline.common.offline_algorithm.OfflineAlgorithm`.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    policy: TD4BCPolicy
+
+    def __init__(
+        self,
+        policy: str | type[TD4BCPolicy] = "MlpPolicy",
+        env: GymEnv | str | None = None,
+        learning_rate: float | Schedule = 3e-4,
+        dataset: Any = None,
+        buffer_size: int | None = None,
+        learning_starts: int = 0,
+        batch_size: int = 256,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        alpha: float = 5.0,
+        policy_delay: int = 3,
+        target_policy: str = "sample",
+        use_bc: bool = True,
+        action_mask_fn: Callable[[np.ndarray], np.ndarray] | None = None,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float = 0.02,
+        exploration_fraction: float = 0.1,
+        normalize_observations: bool = True,
+        normalization_eps: float = 1e-3,
+        evict_offline: bool = False,
+        observation_space: spaces.Space | None = None,
+        action_space: spaces.Space | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        if target_policy not in TARGET_POLICIES:
+            raise ValueError(f"target_policy must be one of {TARGET_POLICIES}, got {target_policy!r}")
+        if policy_delay < 1:
+            raise ValueError(f"policy_delay must be >= 1, got {policy_delay}")
+        self.target_policy = target_policy
+        self.action_mask_fn = action_mask_fn
+        self.exploration_initial_eps = exploration_initial_eps
+        self.exploration_final_eps = exploration_final_eps
+        self.exploration_fraction = exploration_fraction
+        self._last_action_masks: np.ndarray | None = None
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            dataset=dataset,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            policy_delay=policy_delay,
+            alpha=alpha,
+            use_bc=use_bc,
+            normalize_observations=normalize_observations,
+            normalization_eps=normalization_eps,
+            evict_offline=evict_offline,
+            observation_space=observation_space,
+            action_space=action_space,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            supported_action_spaces=(spaces.Discrete,),
+            _init_setup_model=_init_setup_model,
+        )
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._online_params = list(self.actor.parameters()) + list(self.critic.parameters())
+        self._target_params = list(self.actor_target.parameters()) + list(self.critic_target.parameters())
+        self._np_random = np.random.default_rng(self.seed)  # epsilon-greedy draws
+
+    # ------------------------------------------------------------------ the update (Algorithm 7)
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            # Sample a mini-batch of N transitions (s, a, r, s') from the buffer
+            batch = self.replay_buffer.sample(batch_size)
+
+            # y = r + gamma (1 - done) min_i Q'_i(s', a~),  a~ ~ softmax(pi'(s'))  (masked)
+            target_q = self._target_q(
+                batch.next_observations, batch.rewards, batch.dones, batch.next_action_masks
+            )
+
+            # Critic update: sum_i mean (Q_i(s, a) - y)^2
+            current_q = [
+                q.gather(1, batch.actions[:, None]).squeeze(1) for q in self.critic(batch.observations)
+            ]
+            critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
+            self.critic.optimizer.zero_grad(set_to_none=True)
+            critic_loss.backward()
+            self.critic.optimizer.step()
+            self._accumulate(critic_loss=critic_loss, q_mean=current_q[0].mean())
+
+            if self._n_updates % self.policy_delay == 0:
+                # E_pi Q = sum_a softmax(pi(s))_a Q_1(s, a); Q_1 does not depend on the actor's weights
+                logits = apply_mask(self.actor(batch.observations), batch.action_masks)
+                probs = th.softmax(logits, dim=1)
+                with th.no_grad():
+                    q1_all = self.critic.q1_forward(batch.observations)
+                q_pi = (probs * q1_all).sum(dim=1)
+                # lambda = alpha / mean |E_pi Q| (detached); without BC: 1 / mean |E_pi Q|
+                scale = self.alpha if self.use_bc else 1.0
+                lmbda = scale / q_pi.abs().mean().detach().clamp_min(1e-8)
+                # BC = CrossEntropy(logits, a) on the logged actions
+                bc_loss = F.cross_entropy(logits, batch.actions)
+                actor_loss = -lmbda * q_pi.mean() + (bc_loss if self.use_bc else 0.0)
+                self.actor.optimizer.zero_grad(set_to_none=True)
+                actor_loss.backward()
+                self.actor.optimizer.step()
+                # theta'_i <- tau theta_i + (1 - tau) theta'_i ; phi' <- tau phi + (1 - tau) phi'
+                with th.no_grad():
+                    th._foreach_lerp_(self._target_params, self._online_params, self.tau)
+                self._accumulate(
+                    actor_loss=actor_loss, bc_loss=bc_loss, q_pi_mean=q_pi.mean(), **{"lambda": lmbda}
+                )
+                self._accumulate(bc_coef=th.tensor(float(self.use_bc)))
+
+    def _target_q(
+        self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: th.Tensor | None
+    ) -> th.Tensor:
+        """``y = r + gamma (1 - done) V'(s')`` with ``V'`` the min over target critics at the target
+        actor's action (sampled, or its expectation), shape (B,)."""
+        with th.no_grad():
+            next_probs = th.softmax(apply_mask(self.actor_target(next_obs), next_masks), dim=1)
+            next_q = (
+                th.minimum(*self.critic_target(next_obs)[:2])
+                if self.policy.n_critics > 1
+                else self.critic_target(next_obs)[0]
+            )
+            if self.target_policy == "sample":
+                next_action = th.multinomial(next_probs, 1)
+                next_v = next_q.gather(1, next_action).squeeze(1)
+            else:
+                next_v = (next_probs * next_q).sum(dim=1)
+            return rewards + (1.0 - dones) * self.gamma * next_v
+
+    def _q1(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        return self.critic.q1_forward(obs).gather(1, actions.long()[:, None]).squeeze(1)
+
+    # ------------------------------------------------------------------ masks
+    def _masks_from_fn(self, observations: np.ndarray) -> np.ndarray | None:
+        """``action_mask_fn`` applied to raw observations (N, obs_dim) -> bool (N, n)."""
+        if self.action_mask_fn is None:
+            return None
+        obs = np.asarray(observations)
+        n = int(self.action_space.n)
+        masks = np.asarray(self.action_mask_fn(obs), dtype=bool)
+        if masks.shape != (len(obs), n):  # a function written for one observation
+            masks = np.stack([np.asarray(self.action_mask_fn(o), dtype=bool).reshape(n) for o in obs])
+        if not masks.any(axis=1).all():
+            bad = int(np.flatnonzero(~masks.any(axis=1))[0])
+            raise ValueError(f"action_mask_fn forbids every action for observation index {bad}: {obs[bad]}")
+        return masks
+
+    def _current_masks(self, observation: np.ndarray, env: VecEnv | None = None) -> np.ndarray | None:
+        """Masks for a batch of raw observations: ``action_mask_fn`` first, else the env's ``action_masks()``."""
+        masks = self._masks_from_fn(
+            np.asarray(observation).reshape(-1, spaces.flatdim(self.observation_space))
+        )
+        if masks is None and env is not None and env.has_attr("action_masks"):
+            masks = np.stack(env.env_method("action_masks")).astype(bool)
+        return masks
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+        action_masks: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Greedy (``deterministic``) or sampled action. Masks: ``action_masks`` if given, else
+        ``action_mask_fn(observation)``; masked actions are never returned."""
+        if action_masks is None and self.action_mask_fn is not None:
+            obs = np.asarray(observation)
+            masks = self._masks_from_fn(obs.reshape(-1, spaces.flatdim(self.observation_space)))
+            action_masks = masks if obs.ndim > 1 else masks[0]
+        if action_masks is not None:
+            action_masks = np.asarray(action_masks, dtype=bool)
+            if not action_masks.reshape(-1, int(self.action_space.n)).any(axis=1).all():
+                raise ValueError("action_masks forbid every action for at least one observation")
+        return self.policy.predict(
+            observation, state, episode_start, deterministic, action_masks=action_masks
+        )
+
+    # ------------------------------------------------------------------ online acting
+    def _on_step(self) -> None:
+        self.logger.record("rollout/exploration_rate", self._epsilon())
+
+    def _epsilon(self) -> float:
+        if self._exploration_eps is not None:  # finetune
+            return self.exploration_rate
+        start, end = self.exploration_initial_eps, self.exploration_final_eps
+        progress = 1.0 - self._current_progress_remaining
+        return start + min(1.0, progress / max(self.exploration_fraction, 1e-8)) * (end - start)
+
+    def _sample_action(
+        self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Epsilon-greedy over feasible actions: with probability epsilon a uniformly random feasible
+        action, otherwise the greedy masked action."""
+        assert self._last_obs is not None
+        masks = self._current_masks(self._last_obs, self.env)
+        self._last_action_masks = masks
+        n = int(self.action_space.n)
+        feasible = np.ones((n_envs, n), dtype=bool) if masks is None else masks.reshape(n_envs, n)
+        greedy, _ = self.predict(self._last_obs, deterministic=True, action_masks=masks)
+        eps = 1.0 if self.num_timesteps < learning_starts else self._epsilon()
+        explore = self._np_random.random(n_envs) < eps
+        actions = np.asarray(greedy).reshape(n_envs).copy()
+        for i in np.flatnonzero(explore):
+            actions[i] = self._np_random.choice(np.flatnonzero(feasible[i]))
+        return actions, actions
+
+    def _store_transition(
+        self,
+        replay_buffer: Any,
+        buffer_action: np.ndarray,
+        new_obs: Any,
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """SB3's storing, plus the masks of ``s`` (used to act) and of ``s'``: from ``action_mask_fn`` on the
+        true next observation, else the env's masks (all-True after an episode end, where the env has
+        already reset)."""
+        next_obs = np.array(new_obs, copy=True)
+        for i, done in enumerate(dones):
+            if done and infos[i].get("terminal_observation") is not None:
+                next_obs[i] = infos[i]["terminal_observation"]
+        next_masks = self._masks_from_fn(next_obs.reshape(len(dones), -1))
+        if next_masks is None and self._last_action_masks is not None:
+            next_masks = self._current_masks(new_obs, self.env)
+            if next_masks is not None:
+                next_masks[np.asarray(dones, dtype=bool)] = True
+        replay_buffer.stage_masks(self._last_action_masks, next_masks)
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    def _excluded_save_params(self) -> list[str]:
+        return super()._excluded_save_params() + [
+            "_online_params",
+            "_target_params",
+            "_np_random",
+            "_last_action_masks",
+        ]
