@@ -119,8 +119,8 @@ class TensorReplayBuffer:
         span = self.max_size - first
         if span <= 0:
             raise ValueError(
-                f"The buffer is full of offline data (max_size={self.max_size}, offline rows={self.n_offline}) "
-                "and evict_offline=False: raise max_size or allow eviction."
+                f"The buffer is full of offline data (max_size={self.max_size}, "
+                f"offline rows={self.n_offline}) and evict_offline=False: raise max_size or allow eviction."
             )
         free = self.max_size - self.size
         rows = []
@@ -231,9 +231,9 @@ class TensorReplayBuffer:
             next_action_masks=d["next_action_masks"][idx] if self.with_masks else None,
         )
 
-    def field(self, name: str) -> th.Tensor:
-        """The stored rows of one field, e.g. ``field("observations")`` of shape (size, obs_dim)."""
-        return self._data[name][: self.size]
+    def fields(self) -> dict[str, th.Tensor]:
+        """The stored rows of every field, e.g. ``fields()["observations"]`` of shape (size, obs_dim)."""
+        return {name: values[: self.size] for name, values in self._data.items()}
 
     def to(self, device: th.device | str) -> TensorReplayBuffer:
         self.device = th.device(device)

@@ -17,7 +17,6 @@ from __future__ import annotations
 import sys
 import time
 from collections import deque
-from collections.abc import Callable
 from typing import Any, TypeVar
 
 import numpy as np
@@ -141,7 +140,8 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
                 action_space = action_space or self._dataset.action_space
             if supported_action_spaces is not None and not isinstance(action_space, supported_action_spaces):
                 raise ValueError(
-                    f"{type(self).__name__} supports action spaces {supported_action_spaces}, got {action_space}"
+                    f"{type(self).__name__} supports action spaces {supported_action_spaces}, "
+                    f"got {action_space}"
                 )
             self.observation_space = observation_space
             self.action_space = action_space
@@ -202,19 +202,23 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         else:
             mean, std = np.zeros(obs.shape[1]), np.ones(obs.shape[1])
         set_normalization(self.policy, mean, std)
+        self.replay_buffer.extend(**self._buffer_rows(dataset), offline=True)
+
+    def _buffer_rows(self, dataset: Any) -> dict[str, Any]:
+        """The dataset as ``TensorReplayBuffer.extend`` arguments: Box actions scaled to [-1, 1], masks of
+        ``s`` and ``s'``, and ``dones`` = terminals (time-outs are not terminals: they bootstrap)."""
         actions = np.asarray(dataset.actions)
         if isinstance(self.action_space, spaces.Box):
             actions = self.policy.scale_action(actions.reshape(len(dataset), -1).astype(np.float32))
         masks, next_masks = self._dataset_masks(dataset)
-        self.replay_buffer.extend(
-            dataset.observations,
-            actions,
-            dataset.rewards,
-            dataset.next_observations,
-            np.asarray(dataset.terminals, dtype=bool),  # time-outs are not terminals: they bootstrap
+        return dict(
+            observations=dataset.observations,
+            actions=actions,
+            rewards=dataset.rewards,
+            next_observations=dataset.next_observations,
+            dones=np.asarray(dataset.terminals, dtype=bool),
             action_masks=masks,
             next_action_masks=next_masks,
-            offline=True,
         )
 
     def _dataset_masks(self, dataset: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -458,29 +462,20 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         from sb3_offline.datasets import as_dataset
 
         data = as_dataset(dataset, observation_space=self.observation_space, action_space=self.action_space)
-        actions = np.asarray(data.actions)
-        if isinstance(self.action_space, spaces.Box):
-            actions = self.policy.scale_action(actions.reshape(len(data), -1).astype(np.float32))
-        masks, next_masks = self._dataset_masks(data)
-        total, n = 0.0, len(data)
+        held_out = TensorReplayBuffer(
+            self.observation_space,
+            self.action_space,
+            device=self.device,
+            capacity=len(data),
+            with_masks=self.replay_buffer.with_masks,
+        )
+        held_out.extend(**self._buffer_rows(data), offline=True)
+        total = 0.0
         with th.no_grad():
-            for start in range(0, n, batch_size):
-                sl = slice(start, start + batch_size)
-
-                def t(x: Any, dtype: th.dtype = th.float32) -> th.Tensor:
-                    return th.as_tensor(np.asarray(x[sl]), device=self.device).to(dtype)
-
-                obs = t(data.observations).reshape(-1, spaces.flatdim(self.observation_space))
-                nxt = t(data.next_observations).reshape(obs.shape)
-                act = t(actions, th.long if isinstance(self.action_space, spaces.Discrete) else th.float32)
-                y = self._target_q(
-                    nxt,
-                    t(data.rewards),
-                    t(data.terminals),
-                    None if next_masks is None else t(next_masks, th.bool),
-                )
-                total += float(((self._q1(obs, act) - y) ** 2).sum())
-        return total / max(n, 1)
-
-    def _masks_callable(self) -> Callable | None:
-        return getattr(self, "action_mask_fn", None)
+            for start in range(0, len(held_out), batch_size):
+                rows = slice(start, start + batch_size)
+                f = {name: values[rows] for name, values in held_out.fields().items()}
+                next_masks = f.get("next_action_masks")
+                y = self._target_q(f["next_observations"], f["rewards"], f["dones"], next_masks)
+                total += float(((self._q1(f["observations"], f["actions"]) - y) ** 2).sum())
+        return total / max(len(held_out), 1)

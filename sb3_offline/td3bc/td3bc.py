@@ -34,9 +34,9 @@ class TD3BC(OfflineAlgorithm):
 
     Per step: ``a~ = clip(pi'(s') + clip(N(0, target_policy_noise), -c, c), -1, 1)``,
     ``y = r + gamma (1 - done) min_i Q'_i(s', a~)``, MSE critic loss; every ``policy_delay`` steps the actor
-    minimises ``-lambda mean Q_1(s, pi(s)) + mean (pi(s) - a)^2`` with ``lambda = alpha / mean |Q_1(s, pi(s))|``
-    (detached, per mini-batch), then Polyak updates of the targets. Dataset actions are mapped to SB3's
-    scaled [-1, 1] space when loaded.
+    minimises ``-lambda mean Q_1(s, pi(s)) + mean (pi(s) - a)^2`` with
+    ``lambda = alpha / mean |Q_1(s, pi(s))|`` (detached, per mini-batch), then Polyak updates of the
+    targets. Dataset actions are mapped to SB3's scaled [-1, 1] space when loaded.
 
     :param alpha: weight of the RL term (2.5, the reference value)
     :param policy_delay: critic updates per actor/target update (2)
@@ -133,7 +133,8 @@ class TD3BC(OfflineAlgorithm):
             # Sample a mini-batch of N transitions (s, a, r, s') from the buffer
             batch = self.replay_buffer.sample(batch_size)
 
-            # a~ = clip(pi'(s') + clip(N(0, sigma~), -c, c), -1, 1);  y = r + gamma (1 - done) min_i Q'_i(s', a~)
+            # a~ = clip(pi'(s') + clip(N(0, sigma~), -c, c), -1, 1)
+            # y = r + gamma (1 - done) min_i Q'_i(s', a~)
             target_q = self._target_q(batch.next_observations, batch.rewards, batch.dones, None)
 
             # Critic update: sum_i mean (Q_i(s, a) - y)^2

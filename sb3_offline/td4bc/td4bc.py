@@ -218,7 +218,7 @@ class TD4BC(OfflineAlgorithm):
         return masks
 
     def _current_masks(self, observation: np.ndarray, env: VecEnv | None = None) -> np.ndarray | None:
-        """Masks for a batch of raw observations: ``action_mask_fn`` first, else the env's ``action_masks()``."""
+        """Masks for raw observations: ``action_mask_fn`` first, else the env's ``action_masks()``."""
         masks = self._masks_from_fn(
             np.asarray(observation).reshape(-1, spaces.flatdim(self.observation_space))
         )
