@@ -1,0 +1,106 @@
+"""``python -m sb3_offline.zoo {train,enjoy,plot_train,...} [rl-zoo3 flags]`` (= ``sb3-offline-zoo``).
+
+``train`` accepts every flag of rl-zoo3's ``train`` plus the sweep options below; ``enjoy`` and the
+plotting scripts are rl-zoo3's, with ``td3bc`` / ``td4bc`` registered.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+from collections.abc import Sequence
+from unittest import mock
+
+from sb3_offline.zoo import register
+
+SCRIPTS: tuple[str, ...] = ("train", "enjoy", "plot_train", "plot_from_file", "all_plots")
+SAMPLERS: tuple[str, ...] = ("random", "tpe", "auto", "grid")
+
+USAGE = f"""usage: sb3-offline-zoo {{{",".join(SCRIPTS)}}} [options]
+
+  train   rl-zoo3's train (see `sb3-offline-zoo train --help`) with td3bc/td4bc, plus:
+            --sampler {{{",".join(SAMPLERS)}}}   grid = the thesis grid alpha x lr x policy_delay (18 points)
+            --objective {{online,offline}}  online: mean evaluation return (default);
+                                          offline: minus the critics' TD error on held-out episodes
+            --val-fraction F              episodes held out by --objective offline (default 0.1)
+            --heartbeat-interval S        database storages: heartbeat period in s (default 60, 0 = off)
+            --grace-period S              seconds without heartbeat before a trial is failed (default 2*S)
+            --max-retry N                 times a failed trial is re-queued (default 3, -1 = unlimited)
+            --conf-key KEY                read the YAML entry KEY instead of the --env one
+                                          (e.g. HVACSupermarket-v0-B-pi-const in hyperparams/td4bc.yml)
+  enjoy   rl-zoo3's enjoy
+"""
+
+
+def _extra_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("--sampler", choices=SAMPLERS, default=None)
+    parser.add_argument("--objective", choices=("online", "offline"), default="online")
+    parser.add_argument("--val-fraction", type=float, default=0.1)
+    parser.add_argument("--heartbeat-interval", type=int, default=60)
+    parser.add_argument("--grace-period", type=int, default=None)
+    parser.add_argument("--max-retry", type=int, default=3)
+    parser.add_argument("--conf-key", default=None)
+    return parser
+
+
+def train(argv: Sequence[str]) -> None:
+    """rl-zoo3's ``train`` on ``argv``, with the offline algorithms and :class:`OfflineExperimentManager`."""
+    import rl_zoo3.train
+
+    from sb3_offline.zoo.exp_manager import OfflineExperimentManager, ZooOptions
+
+    extra, rest = _extra_parser().parse_known_args(list(argv))
+    if not 0.0 < extra.val_fraction < 1.0:
+        raise SystemExit(f"--val-fraction must lie in (0, 1), got {extra.val_fraction}")
+    options = ZooOptions(
+        sampler=extra.sampler,
+        objective=extra.objective,
+        val_fraction=extra.val_fraction,
+        heartbeat_interval=extra.heartbeat_interval,
+        grace_period=extra.grace_period,
+        max_retry=None if extra.max_retry is not None and extra.max_retry < 0 else extra.max_retry,
+        conf_key=extra.conf_key,
+    )
+    if extra.sampler is not None and extra.sampler != "grid":
+        rest += ["--sampler", extra.sampler]
+    manager = functools.partial(OfflineExperimentManager, zoo_options=options)
+    with (
+        mock.patch.object(sys, "argv", ["sb3-offline-zoo train", *rest]),
+        mock.patch.object(rl_zoo3.train, "ExperimentManager", manager),
+    ):
+        rl_zoo3.train.train()
+
+
+def _run_rl_zoo_script(name: str, argv: Sequence[str]) -> None:
+    if name == "enjoy":
+        from rl_zoo3.enjoy import enjoy as script
+    else:
+        import rl_zoo3.plots
+
+        script = getattr(rl_zoo3.plots, name)
+    with mock.patch.object(sys, "argv", [f"sb3-offline-zoo {name}", *argv]):
+        script()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; ``argv`` defaults to ``sys.argv[1:]``. Returns the exit status."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help"):
+        print(USAGE)
+        return 0 if args else 2
+    script, rest = (args[0], args[1:]) if not args[0].startswith("-") else ("train", args)
+    if script not in SCRIPTS:
+        print(f"unknown script {script!r}; expected one of {SCRIPTS}\n\n{USAGE}", file=sys.stderr)
+        return 2
+    register()
+    if script == "train":
+        train(rest)
+    else:
+        _run_rl_zoo_script(script, rest)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

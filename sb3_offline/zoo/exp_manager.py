@@ -1,0 +1,328 @@
+"""rl-zoo3's :class:`~rl_zoo3.exp_manager.ExperimentManager`, taught about offline algorithms.
+
+What changes with respect to rl-zoo3, for ``td3bc`` and ``td4bc`` only:
+
+* the ``dataset`` hyperparameter is required and goes to the constructor; the model trains from it
+  offline (``learn`` runs gradient steps) while rl-zoo3's ``EvalCallback`` evaluates it online;
+* ``normalize`` (VecNormalize) is refused with an explanation: the algorithms normalise
+  observations with the frozen dataset's statistics themselves, and a VecNormalize wrapper would
+  apply running statistics of the *evaluation* environment on top of them;
+* ``--sampler grid`` enumerates the thesis grid; ``--objective offline`` scores a trial by the
+  critics' TD error on held-out transitions instead of an online evaluation;
+* RDB storages (PostgreSQL, ...) get a heartbeat and retry of trials whose worker died.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle as pkl
+import socket
+import sys
+import time
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import optuna
+from huggingface_sb3 import EnvironmentName
+from optuna.study import MaxTrialsCallback
+from optuna.trial import TrialState
+from rl_zoo3.exp_manager import ExperimentManager
+from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
+from rl_zoo3.utils import ALGOS
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_offline.zoo.samplers import grid_sampler
+from sb3_offline.zoo.storage import make_storage
+
+#: rl-zoo3 names of the algorithms this package registers.
+OFFLINE_ALGOS: tuple[str, ...] = ("td3bc", "td4bc")
+
+OBJECTIVES: tuple[str, ...] = ("online", "offline")
+
+NORMALIZE_ERROR = (
+    "hyperparameter 'normalize: {value!r}' asks rl-zoo3 to wrap the environment in VecNormalize, which is "
+    "wrong for {algo}: the policy is trained from a frozen dataset and the algorithm already normalises "
+    "observations with the dataset's mean/std (normalize_observations=True, the same statistics are "
+    "applied at prediction time). VecNormalize would add running statistics of the evaluation "
+    "environment on top and silently shift every observation. Remove 'normalize' from the YAML entry "
+    "(or set it to false); use 'normalize_observations: false' to turn the dataset normalisation off."
+)
+
+
+@dataclass
+class ZooOptions:
+    """Options of ``sb3-offline-zoo train`` that rl-zoo3's own parser does not know."""
+
+    #: ``"grid"`` to enumerate :data:`~sb3_offline.zoo.samplers.THESIS_GRID`; ``None`` keeps rl-zoo3's.
+    sampler: str | None = None
+    #: ``"online"``: mean evaluation return (rl-zoo3's); ``"offline"``: minus the validation TD error.
+    objective: str = "online"
+    #: share of the dataset's episodes held out for the offline objective.
+    val_fraction: float = 0.1
+    #: RDB storages: seconds between heartbeats (0 disables heartbeat and retries).
+    heartbeat_interval: int = 60
+    #: RDB storages: seconds without heartbeat before a running trial is declared dead.
+    grace_period: int | None = None
+    #: how many times a dead trial is re-queued.
+    max_retry: int | None = 3
+    #: seed of the grid order; identical for all workers of a study (see ``grid_sampler``).
+    grid_seed: int = 0
+    #: YAML entry to read instead of the one named after ``--env`` (e.g. ``HVACSupermarket-v0-B-fqi``).
+    conf_key: str | None = None
+
+
+def load_dataset(value: Any) -> Any:
+    """Resolve a ``dataset`` hyperparameter once (path, registry id, ...) with ``sb3_offline.datasets``.
+
+    Returns ``value`` unchanged when the datasets module is unavailable; the algorithm then resolves
+    it itself.
+    """
+    try:
+        from sb3_offline.datasets import as_dataset
+    except ImportError:  # pragma: no cover - the datasets module is part of the package
+        return value
+    return as_dataset(value)
+
+
+class ValidationTDErrorCallback(BaseCallback):
+    """Reports ``-validation_td_error(val)`` to an Optuna trial every ``eval_freq`` gradient steps.
+
+    The negative sign turns the error into a score to maximise (the study's direction). A trial whose
+    error is not finite, or that the pruner stops, ends training early and is marked pruned.
+    """
+
+    def __init__(self, trial: optuna.Trial, val_dataset: Any, eval_freq: int, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.trial = trial
+        self.val_dataset = val_dataset
+        self.eval_freq = max(int(eval_freq), 1)
+        self.eval_idx = 0
+        self.last_score = -np.inf
+        self.is_pruned = False
+
+    def evaluate(self) -> float:
+        error = float(self.model.validation_td_error(self.val_dataset))  # type: ignore[attr-defined]
+        self.last_score = -error if np.isfinite(error) else -np.inf
+        return self.last_score
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.eval_freq != 0:
+            return True
+        score = self.evaluate()
+        self.eval_idx += 1
+        if not np.isfinite(score):
+            self.is_pruned = True
+            return False
+        self.trial.report(score, self.eval_idx)
+        if self.trial.should_prune():
+            self.is_pruned = True
+            return False
+        return True
+
+
+class OfflineExperimentManager(ExperimentManager):
+    """:class:`rl_zoo3.exp_manager.ExperimentManager` for ``td3bc`` / ``td4bc`` (and every other algo).
+
+    Constructed by ``rl_zoo3.train.train()`` with its usual arguments, plus ``zoo_options``.
+    """
+
+    def __init__(self, *args: Any, zoo_options: ZooOptions | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.zoo_options = zoo_options or ZooOptions()
+        if self.zoo_options.objective not in OBJECTIVES:
+            raise ValueError(f"--objective must be one of {OBJECTIVES}, not {self.zoo_options.objective!r}")
+        if self.zoo_options.sampler is not None:
+            self.sampler = self.zoo_options.sampler
+        if self.zoo_options.objective == "offline" and self.algo not in OFFLINE_ALGOS:
+            raise ValueError(
+                f"--objective offline needs an offline algorithm ({OFFLINE_ALGOS}), not {self.algo!r}"
+            )
+
+    @property
+    def is_offline(self) -> bool:
+        return self.algo in OFFLINE_ALGOS
+
+    # --- hyperparameters ---------------------------------------------------------------------------------
+
+    def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """rl-zoo3's reader; with ``--conf-key KEY`` the YAML entry ``KEY`` is read instead of ``--env``'s."""
+        key = self.zoo_options.conf_key
+        if key is None:
+            return super().read_hyperparameters()
+        env_name = self.env_name
+        self.env_name = EnvironmentName(key)  # only the lookup uses it; restored below
+        try:
+            return super().read_hyperparameters()
+        finally:
+            self.env_name = env_name
+
+    def _preprocess_normalization(self, hyperparams: dict[str, Any]) -> dict[str, Any]:
+        if self.is_offline and "normalize" in hyperparams:
+            value = hyperparams["normalize"]
+            if value not in (False, None, "False", "false"):
+                raise ValueError(NORMALIZE_ERROR.format(value=value, algo=self.algo))
+            del hyperparams["normalize"]
+        return super()._preprocess_normalization(hyperparams)
+
+    def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> Any:
+        if self.is_offline and hyperparams.get("dataset") is None and not self.continue_training:
+            raise ValueError(
+                f"{self.algo} trains from a dataset, but the hyperparameters for {self.env_name.gym_id} in "
+                f"{self.config} have no 'dataset' key. Add one to the YAML entry or pass it on the command "
+                "line: -params dataset:\"'path/to/data.npz'\" (a path or a registered dataset id)."
+            )
+        return super()._preprocess_hyperparams(hyperparams)
+
+    # --- sweeps ------------------------------------------------------------------------------------------
+
+    def _create_sampler(self, sampler_method: str) -> optuna.samplers.BaseSampler:
+        if sampler_method == "grid":
+            return grid_sampler(self.zoo_options.grid_seed)
+        return super()._create_sampler(sampler_method)
+
+    def objective(self, trial: optuna.Trial) -> float:
+        # which worker ran the trial: shows the distribution over machines in the report
+        trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
+        if self.zoo_options.objective == "offline":
+            return self.offline_objective(trial)
+        return super().objective(trial)
+
+    def offline_objective(self, trial: optuna.Trial) -> float:
+        """Train on the dataset minus held-out episodes; score = minus the critics' TD error on them.
+
+        The environment is created only to read its spaces; it is never reset or stepped.
+        """
+        kwargs = self._hyperparams.copy()
+        kwargs.update(HYPERPARAMS_SAMPLER[self.algo](trial, self.n_actions, 1, {}))
+        dataset = load_dataset(kwargs.pop("dataset"))
+        if not hasattr(dataset, "split"):
+            raise TypeError(
+                f"--objective offline needs a dataset with .split(), got {type(dataset).__name__}"
+            )
+        train_set, val_set = dataset.split(self.zoo_options.val_fraction, seed=self.seed)
+        env = self.create_envs(1, no_log=True)
+        observation_space, action_space = env.observation_space, env.action_space
+        env.close()
+        model = ALGOS[self.algo](
+            env=None,
+            dataset=train_set,
+            observation_space=observation_space,
+            action_space=action_space,
+            tensorboard_log=None,
+            seed=None,
+            verbose=self.verbose if self.verbose >= 2 else 0,
+            device=self.device,
+            **kwargs,
+        )
+        eval_freq = max(int(self.n_timesteps / max(self.n_evaluations or 1, 1)), 1)
+        callback = ValidationTDErrorCallback(trial, val_set, eval_freq)
+        try:
+            model.learn(self.n_timesteps, callback=callback)
+        except (AssertionError, ValueError) as error:
+            print(f"trial {trial.number} failed ({error}); pruned")
+            raise optuna.exceptions.TrialPruned() from error
+        if callback.is_pruned:
+            raise optuna.exceptions.TrialPruned()
+        score = callback.evaluate() if callback.n_calls % callback.eval_freq else callback.last_score
+        trial.set_user_attr("validation_td_error", -score)
+        return score
+
+    def hyperparameters_optimization(self) -> None:
+        """rl-zoo3's optimisation loop, with this package's storages, samplers and objective."""
+        if self.verbose > 0:
+            print(f"Optimizing hyperparameters (objective: {self.zoo_options.objective})")
+        if self.storage is not None and self.study_name is None:
+            warnings.warn(
+                f"--storage {self.storage} without --study-name: Optuna generates a name, so other workers "
+                "cannot join this study. Pass the same --study-name to every worker.",
+                stacklevel=2,
+            )
+        self.tensorboard_log = None
+        if self.is_offline and "dataset" in self._hyperparams:
+            # resolve (generate, download, read) the dataset once, not once per trial
+            self._hyperparams["dataset"] = load_dataset(self._hyperparams["dataset"])
+
+        sampler = self._create_sampler(self.sampler)
+        pruner = self._create_pruner(self.pruner)
+        storage = make_storage(
+            self.storage,
+            heartbeat_interval=self.zoo_options.heartbeat_interval,
+            grace_period=self.zoo_options.grace_period,
+            max_retry=self.zoo_options.max_retry,
+        )
+        if self.verbose > 0:
+            print(f"Sampler: {self.sampler} - Pruner: {self.pruner} - Storage: {self.storage or 'in memory'}")
+        study = optuna.create_study(
+            sampler=sampler,
+            pruner=pruner,
+            storage=storage,
+            study_name=self.study_name,
+            load_if_exists=True,
+            direction="maximize",
+        )
+        if "command" not in study.user_attrs:
+            study.set_user_attr("command", " ".join(sys.orig_argv))
+            study.set_user_attr("objective", self.zoo_options.objective)
+            for key in sorted(self._hyperparams):
+                study.set_user_attr(key, str(self._hyperparams[key]))
+
+        try:
+            if self.max_total_trials is not None:
+                counted = [TrialState.COMPLETE, TrialState.RUNNING, TrialState.PRUNED]
+                if len(study.get_trials(states=counted)) < self.max_total_trials:
+                    study.optimize(
+                        self.objective,
+                        n_jobs=self.n_jobs,
+                        callbacks=[MaxTrialsCallback(self.max_total_trials, states=counted)],
+                        gc_after_trial=True,
+                    )
+            else:
+                study.optimize(
+                    self.objective, n_jobs=self.n_jobs, n_trials=self.n_trials, gc_after_trial=True
+                )
+        except KeyboardInterrupt:
+            pass
+        self.write_report(study)
+
+    def write_report(self, study: optuna.Study) -> str:
+        """Print the best trial, write rl-zoo3's report (``report_*.csv``, ``.pkl``); returns its stem."""
+        print("Number of finished trials: ", len(study.trials))
+        try:
+            best = study.best_trial
+        except ValueError:
+            best = None
+            print("No trial completed.")
+        if best is not None:
+            print("Best trial:")
+            print("Value: ", best.value)
+            print("Params: ")
+            for key, value in best.params.items():
+                print(f"    {key}: {value}")
+            print("User Attributes: ")
+            for key, value in best.user_attrs.items():
+                print(f"    {key}: {value}")
+        report_name = (
+            f"report_{self.env_name}_{self.n_trials}-trials-{self.n_timesteps}"
+            f"-{self.sampler}-{self.pruner}_{int(time.time())}"
+        )
+        log_path = os.path.join(self.log_folder, self.algo, report_name)
+        if self.verbose:
+            print(f"Writing report to {log_path}")
+        os.makedirs(os.path.dirname(log_path), exist_ok=True)
+        study.trials_dataframe().to_csv(f"{log_path}.csv")
+        try:
+            with open(f"{log_path}.pkl", "wb+") as f:
+                pkl.dump(study, f)
+        except (TypeError, AttributeError, pkl.PicklingError) as error:
+            print(f"study not pickled ({error}); the CSV report is complete")
+        if not self.no_optim_plots and best is not None:
+            try:
+                from optuna.visualization import plot_optimization_history, plot_param_importances
+
+                plot_optimization_history(study).show()
+                plot_param_importances(study).show()
+            except (ValueError, ImportError, RuntimeError):
+                pass
+        return log_path
