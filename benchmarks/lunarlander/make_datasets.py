@@ -1,0 +1,81 @@
+"""Generate the LunarLander-v3 random / medium / expert datasets of thesis §5.1.3 (Tables 5.4-5.5).
+
+Examples::
+
+    python benchmarks/lunarlander/make_datasets.py --variant discrete            # 10^6 transitions each
+    python benchmarks/lunarlander/make_datasets.py --variant both --quick        # CI smoke test
+    python benchmarks/lunarlander/make_datasets.py --variant continuous --n-transitions 200000 --out DIR
+
+Datasets go to the registry cache (``$SB3_OFFLINE_CACHE`` or ``~/.cache/sb3_offline``, ``quick/`` in
+quick mode) unless ``--out`` is given, so ``load_dataset("lunarlander-discrete-medium-v0")`` finds them.
+The behaviour agents are saved under ``<out>/agents/``; a summary with scores and timings is written to
+``<out>/lunarlander-<variant>-summary.json`` and copied to ``--results`` (default next to this script).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+import torch
+
+from sb3_offline.datasets import lunarlander
+from sb3_offline.datasets.registry import cache_dir
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--variant", choices=["discrete", "continuous", "both"], default="both")
+    p.add_argument("--n-transitions", type=int, default=None, help="per dataset (default 10^6, quick 2000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quick", action="store_true", help="tiny training and datasets for smoke tests")
+    p.add_argument("--epsilon", type=float, default=0.0, help="exploration while collecting medium/expert")
+    p.add_argument("--max-timesteps", type=int, default=1_500_000, help="cap on behaviour-agent training")
+    p.add_argument("--n-envs", type=int, default=16, help="parallel envs while collecting")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: the registry cache)")
+    p.add_argument("--results", type=Path, default=Path(__file__).parent / "results")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--retrain", action="store_true", help="retrain agents even if saved ones exist")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+
+    torch.set_num_threads(args.threads)
+    out = args.out or cache_dir(quick=args.quick)
+    n = args.n_transitions or (2_000 if args.quick else lunarlander.DEFAULT_N_TRANSITIONS)
+    variants = lunarlander.VARIANTS if args.variant == "both" else (args.variant,)
+    for variant in variants:
+        t0 = time.time()
+        print(f"[make_datasets] {variant}: n={n} seed={args.seed} quick={args.quick} out={out}", flush=True)
+        datasets = lunarlander.make_datasets(
+            variant,
+            out,
+            n_transitions=n,
+            seed=args.seed,
+            quick=args.quick,
+            epsilon=args.epsilon,
+            n_envs=args.n_envs,
+            max_timesteps=args.max_timesteps,
+            progress_bar=not args.no_progress,
+            retrain=args.retrain,
+        )
+        for quality, ds in datasets.items():
+            m = ds.metadata
+            print(
+                f"  {quality:7s} size={len(ds)} episodes={ds.n_episodes} behaviour={m['behavior_score']:.2f} "
+                f"D4RL={m['d4rl_score']:.2f}",
+                flush=True,
+            )
+        summary = out / f"lunarlander-{variant}-summary.json"
+        args.results.mkdir(parents=True, exist_ok=True)
+        suffix = "-quick" if args.quick else ""
+        shutil.copy(summary, args.results / f"lunarlander-{variant}{suffix}-summary.json")
+        print(f"[make_datasets] {variant} done in {time.time() - t0:.0f} s", flush=True)
+        print(json.dumps(json.loads(summary.read_text())["seconds"]), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

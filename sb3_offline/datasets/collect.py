@@ -1,0 +1,192 @@
+"""Collecting an offline dataset by running a behaviour policy in an environment."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+
+from sb3_offline.datasets.core import OfflineDataset
+
+Policy = BaseAlgorithm | Callable[[np.ndarray], Any] | str
+
+
+def _env_masks(venv: VecEnv) -> np.ndarray | None:
+    """Action masks ``(n_envs, n)`` when the env exposes ``action_masks()`` (sb3-contrib style)."""
+    try:
+        masks = venv.env_method("action_masks")
+    except AttributeError:
+        return None
+    return np.stack([np.asarray(m, dtype=bool) for m in masks])
+
+
+def _random_actions(
+    space: spaces.Space, n: int, rng: np.random.Generator, masks: np.ndarray | None
+) -> np.ndarray:
+    if isinstance(space, spaces.Discrete):
+        if masks is None:
+            return rng.integers(0, int(space.n), size=n) + int(space.start)
+        out = np.empty(n, dtype=np.int64)
+        for i in range(n):
+            allowed = np.flatnonzero(masks[i])
+            out[i] = rng.choice(allowed) + int(space.start)
+        return out
+    if isinstance(space, spaces.Box):
+        low = np.where(np.isfinite(space.low), space.low, -1.0)
+        high = np.where(np.isfinite(space.high), space.high, 1.0)
+        return rng.uniform(low, high, size=(n, *space.shape)).astype(space.dtype)
+    raise TypeError(f"unsupported action space {space}")
+
+
+def per_env_returns(rew_buf: np.ndarray, keep: np.ndarray) -> list[float]:
+    """Sum of the kept rewards of each sub-env (used when no episode completed)."""
+    return [float(rew_buf[: keep[i], i].sum()) for i in range(rew_buf.shape[1])]
+
+
+def collect_dataset(
+    env: gym.Env | VecEnv,
+    policy: Policy,
+    n_transitions: int,
+    epsilon: float = 0.0,
+    seed: int | None = 0,
+    deterministic: bool = True,
+    progress_bar: bool = True,
+    metadata: dict | None = None,
+) -> OfflineDataset:
+    """Run ``policy`` in ``env`` and record exactly ``n_transitions`` transitions.
+
+    :param env: a Gymnasium env or an SB3 ``VecEnv`` (transitions of each sub-env are stored
+        contiguously, so episodes stay contiguous).
+    :param policy: an SB3 model (``predict`` is called with ``deterministic``; maskable models get the
+        masks), a callable mapping one observation to one action, or ``"random"`` (uniform over the
+        action space, or over the allowed actions when the env provides masks).
+    :param epsilon: probability of replacing the policy's action by a uniformly random (allowed) one.
+    :param seed: seeds the env's first reset, its action space and the exploration RNG.
+    :returns: a dataset whose ``timeouts`` mark truncations (time limits) and ``terminals`` true
+        terminations, with ``action_masks`` when the env has an ``action_masks()`` method, and
+        ``metadata["behavior_score"]`` = mean return of the episodes completed during collection.
+    """
+    if n_transitions <= 0:
+        raise ValueError("n_transitions must be positive")
+    venv = env if isinstance(env, VecEnv) else DummyVecEnv([lambda: env])
+    n_envs = venv.num_envs
+    act_space = venv.action_space
+    rng = np.random.default_rng(seed)
+    if seed is not None:
+        venv.seed(seed)
+        act_space.seed(seed)
+    obs = venv.reset()
+    masks = _env_masks(venv)
+    steps = -(-n_transitions // n_envs)
+    keep = np.full(n_envs, n_transitions // n_envs)
+    keep[: n_transitions % n_envs] += 1
+
+    shape = (steps, n_envs)
+    obs_buf = np.empty((*shape, *venv.observation_space.shape), dtype=np.float32)
+    next_buf = np.empty_like(obs_buf)
+    if isinstance(act_space, spaces.Discrete):
+        act_buf = np.empty(shape, dtype=np.int64)
+    else:
+        act_buf = np.empty((*shape, *act_space.shape), dtype=np.float32)
+    rew_buf = np.empty(shape, dtype=np.float32)
+    term_buf = np.zeros(shape, dtype=bool)
+    tout_buf = np.zeros(shape, dtype=bool)
+    mask_buf = None if masks is None else np.empty((*shape, masks.shape[1]), dtype=bool)
+
+    is_model = isinstance(policy, BaseAlgorithm)
+    maskable = is_model and "action_masks" in type(policy).predict.__code__.co_varnames
+    ep_ret = np.zeros(n_envs)
+    completed: list[float] = []
+
+    bar = None
+    if progress_bar:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=n_transitions, desc="collect", unit="tr", mininterval=2.0)
+    for t in range(steps):
+        if isinstance(policy, str):
+            if policy != "random":
+                raise ValueError(f"unknown policy string {policy!r} (only 'random')")
+            actions = _random_actions(act_space, n_envs, rng, masks)
+        elif is_model:
+            kw = {"action_masks": masks} if maskable and masks is not None else {}
+            actions, _ = policy.predict(obs, deterministic=deterministic, **kw)
+        else:
+            actions = np.stack([np.asarray(policy(o)) for o in obs])
+        actions = np.asarray(actions)
+        if isinstance(act_space, spaces.Discrete):
+            actions = actions.reshape(n_envs).astype(np.int64)
+        else:
+            actions = actions.reshape(n_envs, *act_space.shape).astype(np.float32)
+        if epsilon > 0.0:
+            explore = rng.random(n_envs) < epsilon
+            if explore.any():
+                actions = actions.copy()
+                actions[explore] = _random_actions(act_space, n_envs, rng, masks)[explore]
+        new_obs, rewards, dones, infos = venv.step(actions)
+
+        obs_buf[t] = obs
+        act_buf[t] = actions
+        rew_buf[t] = rewards
+        if mask_buf is not None:
+            mask_buf[t] = masks
+        nxt = np.array(new_obs, dtype=np.float32, copy=True)
+        for i, done in enumerate(dones):
+            if done:
+                truncated = bool(infos[i].get("TimeLimit.truncated", False))
+                tout_buf[t, i] = truncated
+                term_buf[t, i] = not truncated
+                if "terminal_observation" in infos[i]:
+                    nxt[i] = infos[i]["terminal_observation"]
+        next_buf[t] = nxt
+        ep_ret += rewards
+        for i in np.flatnonzero(dones):
+            if t < keep[i]:
+                completed.append(float(ep_ret[i]))
+            ep_ret[i] = 0.0
+        obs = new_obs
+        if masks is not None:
+            masks = _env_masks(venv)
+        if bar is not None:
+            bar.update(min(n_envs, n_transitions - t * n_envs))
+    if bar is not None:
+        bar.close()
+
+    def per_env(buf: np.ndarray) -> np.ndarray:
+        return np.concatenate([buf[: keep[i], i] for i in range(n_envs)])
+
+    meta = dict(metadata or {})
+    meta.setdefault("n_envs", int(n_envs))
+    meta.setdefault("epsilon", float(epsilon))
+    meta.setdefault("seed", seed)
+    partial = not completed
+    if partial:  # no episode finished: fall back to the returns of the unfinished ones
+        completed = [float(buf_sum) for buf_sum in per_env_returns(rew_buf, keep)]
+    meta.setdefault("behavior_score", float(np.mean(completed)))
+    meta.setdefault("behavior_score_std", float(np.std(completed)))
+    meta.setdefault("behavior_episodes", 0 if partial else len(completed))
+    meta.setdefault("behavior_score_partial", partial)
+    if isinstance(act_space, spaces.Box):
+        meta.setdefault("action_low", [float(x) for x in np.ravel(act_space.low)])
+        meta.setdefault("action_high", [float(x) for x in np.ravel(act_space.high)])
+    obs_space = venv.observation_space
+    return OfflineDataset(
+        per_env(obs_buf),
+        per_env(act_buf),
+        per_env(rew_buf),
+        per_env(next_buf),
+        per_env(term_buf),
+        per_env(tout_buf),
+        action_masks=None if mask_buf is None else per_env(mask_buf),
+        metadata=meta,
+        observation_space=spaces.Box(obs_space.low, obs_space.high, obs_space.shape, np.float32)
+        if isinstance(obs_space, spaces.Box)
+        else None,
+        action_space=act_space,
+        source=f"<collect {type(policy).__name__ if not isinstance(policy, str) else policy}>",
+    )
