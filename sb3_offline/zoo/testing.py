@@ -13,29 +13,52 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
+COLUMNS: tuple[str, ...] = (
+    "observations",
+    "actions",
+    "rewards",
+    "next_observations",
+    "terminals",
+    "timeouts",
+)
+
 
 def write_random_dataset(
-    path: str | Path, env_id: str = "LunarLander-v3", n: int = 2000, seed: int = 0
+    path: str | Path,
+    env_id: str = "LunarLander-v3",
+    n: int = 2000,
+    seed: int = 0,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> Path:
     """Save ``n`` transitions of a random policy as ``.npz`` (observations, actions, rewards,
-    next_observations, terminals, timeouts); the last transition is a timeout unless terminal."""
-    env = gym.make(env_id)
+    next_observations, terminals, timeouts); the last transition is a timeout unless terminal.
+
+    An environment with ``action_masks()`` (HVACSupermarket-v0) gets uniformly random *feasible*
+    actions, and the masks are saved as ``action_masks``.
+    """
+    env = gym.make(env_id, **(env_kwargs or {}))
+    masked = hasattr(env.unwrapped, "action_masks")
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
-    columns: dict[str, list[Any]] = {
-        k: [] for k in ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts")
-    }
+    columns: dict[str, list[Any]] = {k: [] for k in COLUMNS}
+    masks: list[np.ndarray] = []
     for i in range(n):
-        action = env.action_space.sample()
+        if masked:
+            mask = np.asarray(env.unwrapped.action_masks(), dtype=bool)  # type: ignore[attr-defined]
+            masks.append(mask)
+            action = env.action_space.sample(mask=mask.astype(np.int8))
+        else:
+            action = env.action_space.sample()
         next_obs, reward, terminated, truncated, _ = env.step(action)
         truncated = truncated or (i == n - 1 and not terminated)
-        for key, value in zip(columns, (obs, action, reward, next_obs, terminated, truncated)):
+        for key, value in zip(COLUMNS, (obs, action, reward, next_obs, terminated, truncated)):
             columns[key].append(value)
         obs = next_obs
         if terminated or truncated:
             obs, _ = env.reset()
     env.close()
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
+    extra = {"action_masks": np.asarray(masks, dtype=bool)} if masked else {}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez(
@@ -46,6 +69,7 @@ def write_random_dataset(
         next_observations=np.asarray(columns["next_observations"], dtype=np.float32),
         terminals=np.asarray(columns["terminals"], dtype=bool),
         timeouts=np.asarray(columns["timeouts"], dtype=bool),
+        **extra,
     )
     return path
 

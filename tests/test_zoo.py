@@ -1,0 +1,309 @@
+"""rl-zoo3 / Optuna integration: CLI training, YAMLs, samplers, sweeps with a journal storage."""
+
+from __future__ import annotations
+
+import inspect
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+import pandas as pd
+import pytest
+import yaml
+
+from sb3_offline import TD3BC, TD4BC
+from sb3_offline.zoo import THESIS_GRID, register, sample_offline_params
+from sb3_offline.zoo.__main__ import main
+from sb3_offline.zoo.samplers import ALPHA_RANGE, LEARNING_RATE_RANGE, POLICY_DELAY_RANGE, grid_sampler
+from sb3_offline.zoo.storage import make_storage
+from sb3_offline.zoo.testing import write_random_dataset, write_tiny_config
+
+REPO = Path(__file__).resolve().parents[1]
+HYPERPARAMS = REPO / "hyperparams"
+# keys rl-zoo3's ExperimentManager consumes itself (never passed to the constructor)
+ZOO_KEYS = {
+    "n_timesteps",
+    "env_kwargs",
+    "n_envs",
+    "frame_stack",
+    "env_wrapper",
+    "vec_env_wrapper",
+    "callback",
+}
+ENV = "LunarLander-v3"
+FAST = ["--eval-episodes", "1", "--seed", "0", "--num-threads", "1", "--verbose", "0"]
+
+optuna.logging.set_verbosity(optuna.logging.WARNING)
+
+
+@pytest.fixture(scope="module")
+def lunar_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_random_dataset(tmp_path_factory.mktemp("data") / "lunar-random-2k.npz", ENV, n=2000, seed=0)
+
+
+def _yaml_entries(name: str) -> dict[str, dict[str, Any]]:
+    return yaml.safe_load((HYPERPARAMS / name).read_text())
+
+
+def _constructor_kwargs(entry: dict[str, Any]) -> dict[str, Any]:
+    kwargs = {k: v for k, v in entry.items() if k not in ZOO_KEYS}
+    if isinstance(kwargs.get("policy_kwargs"), str):
+        kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"])  # rl-zoo3 does the same
+    return kwargs
+
+
+def test_register_adds_offline_algorithms_to_rl_zoo_tables() -> None:
+    from rl_zoo3 import ALGOS
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
+
+    assert register() == {"td3bc": TD3BC, "td4bc": TD4BC}
+    assert register() == {"td3bc": TD3BC, "td4bc": TD4BC}  # idempotent
+    assert ALGOS["td3bc"] is TD3BC and ALGOS["td4bc"] is TD4BC
+    assert HYPERPARAMS_SAMPLER["td4bc"] is sample_offline_params
+    assert HYPERPARAMS_CONVERTER["td3bc"]({"policy_delay": 3.0}) == {"policy_delay": 3}
+
+
+@pytest.mark.parametrize(("name", "cls"), [("td3bc.yml", TD3BC), ("td4bc.yml", TD4BC)])
+def test_yaml_keys_are_constructor_arguments(name: str, cls: type) -> None:
+    accepted = set(inspect.signature(cls.__init__).parameters)
+    for env_id, entry in _yaml_entries(name).items():
+        unknown = set(_constructor_kwargs(entry)) - accepted
+        assert not unknown, f"{name}:{env_id}: not {cls.__name__} arguments: {unknown}"
+        assert "normalize" not in entry, f"{name}:{env_id} asks for VecNormalize"
+        assert isinstance(entry["dataset"], str) and entry["n_timesteps"] > 0
+
+
+def test_yaml_lunarlander_entries_construct_models(lunar_dataset: Path) -> None:
+    import gymnasium as gym
+
+    for name, cls, env_id in [("td3bc.yml", TD3BC, "LunarLanderContinuous-v3"), ("td4bc.yml", TD4BC, ENV)]:
+        kwargs = _constructor_kwargs(_yaml_entries(name)[env_id])
+        kwargs["policy_kwargs"] = {"net_arch": [16, 16]}
+        if cls is TD3BC:  # a continuous dataset for the continuous entry
+            kwargs["dataset"] = write_random_dataset(lunar_dataset.with_name("cont.npz"), env_id, n=300)
+        else:
+            kwargs["dataset"] = lunar_dataset
+        model = cls(env=gym.make(env_id), seed=0, device="cpu", **kwargs)
+        assert model.alpha == kwargs["alpha"] and model.policy_delay == kwargs["policy_delay"]
+
+
+def test_yaml_hold_thesis_values_and_comment_every_key() -> None:
+    td3 = _yaml_entries("td3bc.yml")["LunarLanderContinuous-v3"]
+    assert (td3["alpha"], td3["policy_delay"], td3["learning_rate"]) == (2.5, 2, 3e-4)
+    td4 = _yaml_entries("td4bc.yml")
+    assert set(td4) == {
+        ENV,
+        *(f"HVACSupermarket-v0{s}" for s in ("", "-E-fqi", "-E-pi-const", "-B-fqi", "-B-pi-const")),
+    }
+    for entry in td4.values():
+        assert (entry["alpha"], entry["learning_rate"], entry["policy_delay"]) == (5.0, 3e-4, 3)
+    hvac = {k: v for k, v in td4.items() if k.startswith("HVAC")}
+    assert {(e["env_kwargs"]["zone"], e["dataset"]) for e in hvac.values()} == {
+        (z, f"hvac-{z}-{c}-2016-v0") for z in "EB" for c in ("fqi", "pi-const")
+    }
+    from sb3_offline.datasets import registry
+
+    for entry in [td3, *td4.values()]:
+        assert entry["dataset"] in registry.list_datasets()
+    for name in ("td3bc.yml", "td4bc.yml"):
+        for line in (HYPERPARAMS / name).read_text().splitlines():
+            if re.match(r"^\s+\w+:\s*\S", line):  # a "key: value" line inside an entry
+                assert "#" in line, f"{name}: no source comment on {line!r}"
+
+
+def test_hvac_yaml_env_kwargs_are_accepted_by_the_environment() -> None:
+    import gymnasium as gym
+
+    import hvac_gym  # noqa: F401 - registers HVACSupermarket-v0
+
+    for entry in (v for k, v in _yaml_entries("td4bc.yml").items() if k.startswith("HVAC")):
+        env = gym.make("HVACSupermarket-v0", **entry["env_kwargs"])
+        assert env.action_space.n == 15
+        env.close()
+
+
+def test_grid_sampler_enumerates_the_thesis_grid_once() -> None:
+    study = optuna.create_study(sampler=grid_sampler(0), direction="maximize")
+    seen = []
+
+    def objective(trial: optuna.Trial) -> float:
+        params = sample_offline_params(trial, 0, 1, {})
+        seen.append((params["alpha"], params["learning_rate"], params["policy_delay"]))
+        return 0.0
+
+    study.optimize(objective, n_trials=30)  # the sampler stops the study after 18
+    grid = {(a, lr, p) for a in THESIS_GRID["alpha"] for lr in THESIS_GRID["learning_rate"] for p in (2, 3)}
+    assert len(seen) == 18 and set(seen) == grid
+
+
+@pytest.mark.parametrize(
+    "sampler", [optuna.samplers.RandomSampler(seed=1), optuna.samplers.TPESampler(seed=2)]
+)
+def test_continuous_sampler_proposes_only_valid_values(sampler: optuna.samplers.BaseSampler) -> None:
+    study = optuna.create_study(sampler=sampler, direction="maximize")
+    proposals: list[dict[str, Any]] = []
+
+    def objective(trial: optuna.Trial) -> float:
+        params = sample_offline_params(trial, 0, 1, {})
+        proposals.append(params)
+        return -abs(np.log10(params["learning_rate"]) + 4) - abs(params["alpha"] - 5)
+
+    study.optimize(objective, n_trials=40)
+    for p in proposals:
+        assert set(p) == {"alpha", "learning_rate", "policy_delay"}
+        assert ALPHA_RANGE[0] <= p["alpha"] <= ALPHA_RANGE[1]
+        assert LEARNING_RATE_RANGE[0] <= p["learning_rate"] <= LEARNING_RATE_RANGE[1]
+        assert isinstance(p["policy_delay"], int) and POLICY_DELAY_RANGE[0] <= p["policy_delay"] <= 4
+    # the extremes are accepted by the constructor
+    for extreme in (min, max):
+        kwargs = {k: extreme(p[k] for p in proposals) for k in proposals[0]}
+        TD4BC(observation_space=_lunar_obs_space(), action_space=_lunar_act_space(), device="cpu", **kwargs)
+
+
+def _lunar_obs_space():  # noqa: ANN202 - gymnasium space
+    import gymnasium as gym
+
+    return gym.make(ENV).observation_space
+
+
+def _lunar_act_space():  # noqa: ANN202
+    import gymnasium as gym
+
+    return gym.make(ENV).action_space
+
+
+def test_cli_train_writes_rl_zoo_run_directory_and_enjoy_loads_it(
+    lunar_dataset: Path, tmp_path: Path
+) -> None:
+    # the YAML's dataset does not exist: the command line's -params override must win
+    conf = write_tiny_config(tmp_path / "tiny.yml", ENV, tmp_path / "missing.npz", alpha=5.0, policy_delay=3)
+    logs = tmp_path / "logs"
+    argv = ["train", "--algo", "td4bc", "--env", ENV, "--conf-file", str(conf), "-n", "200"]
+    argv += ["--eval-freq", "100", *FAST, "-f", str(logs), "-P", "-params", f"dataset:'{lunar_dataset}'"]
+    assert main(argv) == 0
+    run = logs / "td4bc" / f"{ENV}_1"
+    for name in (f"{ENV}.zip", "best_model.zip", "evaluations.npz", f"{ENV}/config.yml", f"{ENV}/args.yml"):
+        assert (run / name).is_file(), name
+    evaluations = np.load(run / "evaluations.npz")
+    assert evaluations["timesteps"].tolist() == [100, 200]  # gradient steps, evaluated online
+    assert evaluations["results"].shape == (2, 1)
+    config = yaml.load((run / ENV / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
+    assert dict(config)["dataset"] == str(lunar_dataset)
+    model = TD4BC.load(run / f"{ENV}.zip", device="cpu")
+    assert model.num_timesteps == 200 and model.alpha == 5.0
+    assert main(["enjoy", "--algo", "td4bc", "--env", ENV, "-f", str(logs), "--exp-id", "1"]
+                + ["--no-render", "-n", "50", "--load-best", "--verbose", "0"]) == 0  # fmt: skip
+
+
+def test_cli_refuses_vecnormalize_with_a_clear_message(lunar_dataset: Path, tmp_path: Path) -> None:
+    conf = write_tiny_config(tmp_path / "norm.yml", ENV, lunar_dataset, normalize=True)
+    argv = ["train", "--algo", "td4bc", "--env", ENV, "--conf-file", str(conf), "-n", "10", *FAST]
+    with pytest.raises(ValueError, match=r"VecNormalize.*dataset's mean/std"):
+        main([*argv, "-f", str(tmp_path / "logs")])
+    conf = write_tiny_config(tmp_path / "norm.yml", ENV, lunar_dataset, normalize="dict(norm_obs=True)")
+    with pytest.raises(ValueError, match="normalize"):
+        main([*argv, "-f", str(tmp_path / "logs")])
+
+
+def test_cli_requires_a_dataset(tmp_path: Path) -> None:
+    conf = tmp_path / "nodata.yml"
+    conf.write_text(yaml.safe_dump({ENV: {"n_timesteps": 10, "policy": "MlpPolicy"}}))
+    with pytest.raises(ValueError, match="no 'dataset' key"):
+        main(["train", "--algo", "td4bc", "--env", ENV, "--conf-file", str(conf), *FAST, "-f", str(tmp_path)])
+
+
+def test_cli_hvac_entry_with_conf_key(tmp_path: Path) -> None:
+    import hvac_gym  # noqa: F401
+
+    data = write_random_dataset(tmp_path / "hvac.npz", "HVACSupermarket-v0", n=300, env_kwargs={"zone": "B"})
+    logs = tmp_path / "logs"
+    argv = ["train", "--algo", "td4bc", "--env", "HVACSupermarket-v0", "--gym-packages", "hvac_gym"]
+    argv += ["--conf-file", str(HYPERPARAMS / "td4bc.yml"), "--conf-key", "HVACSupermarket-v0-B-pi-const"]
+    argv += ["-n", "20", "--eval-freq", "10", *FAST, "-f", str(logs), "-params", f"dataset:'{data}'"]
+    argv += ["batch_size:32", "policy_kwargs:dict(net_arch=[16])"]
+    assert main(argv) == 0
+    run = logs / "td4bc" / "HVACSupermarket-v0_1"
+    config = dict(
+        yaml.load((run / "HVACSupermarket-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
+    )
+    assert config["env_kwargs"] == {"zone": "B", "year": 2017} and config["alpha"] == 5.0
+    assert np.load(run / "evaluations.npz")["ep_lengths"].tolist() == [[50], [50]]  # one opening day
+
+
+def _optimize(conf: Path, logs: Path, *extra: str) -> None:
+    argv = ["train", "--algo", "td4bc", "--env", ENV, "--conf-file", str(conf), "-n", "100", *FAST]
+    assert (
+        main([*argv, "-f", str(logs), "-optimize", "--n-evaluations", "2", "--no-optim-plots", *extra]) == 0
+    )
+
+
+def test_optimize_with_journal_storage_completes_and_reports(lunar_dataset: Path, tmp_path: Path) -> None:
+    conf = write_tiny_config(tmp_path / "tiny.yml", ENV, lunar_dataset)
+    storage = tmp_path / "logs" / "study.log"
+    _optimize(conf, tmp_path / "logs", "--n-trials", "2", "--storage", str(storage), "--study-name", "s")
+    study = optuna.load_study(study_name="s", storage=make_storage(str(storage)))
+    assert [t.state.name for t in study.trials] == ["COMPLETE", "COMPLETE"]
+    assert all(set(t.params) == {"alpha", "learning_rate", "policy_delay"} for t in study.trials)
+    assert all(len(t.intermediate_values) == 2 for t in study.trials)  # evaluations reported for pruning
+    (report,) = (tmp_path / "logs" / "td4bc").glob("report_LunarLander-v3_2-trials-100-tpe-median_*.csv")
+    frame = pd.read_csv(report)
+    assert len(frame) == 2 and {"value", "params_alpha", "params_policy_delay"} <= set(frame.columns)
+    assert report.with_suffix(".pkl").is_file()
+    # the best trial's values can be trained with rl-zoo3's --trial-id loading
+    best = study.best_trial
+    argv = [
+        "train",
+        "--algo",
+        "td4bc",
+        "--env",
+        ENV,
+        "--conf-file",
+        str(conf),
+        "-n",
+        "20",
+        "--eval-freq",
+        "-1",
+    ]
+    argv += [*FAST, "-f", str(tmp_path / "logs"), "--storage", str(storage), "--study-name", "s"]
+    assert main([*argv, "--trial-id", str(best.number)]) == 0
+    config_file = tmp_path / "logs" / "td4bc" / f"{ENV}_2" / ENV / "config.yml"
+    config = dict(yaml.load(config_file.read_text(), Loader=yaml.UnsafeLoader))
+    assert (config["alpha"], config["policy_delay"]) == (best.params["alpha"], best.params["policy_delay"])
+
+
+def test_optimize_grid_with_offline_objective(lunar_dataset: Path, tmp_path: Path) -> None:
+    conf = write_tiny_config(tmp_path / "tiny.yml", ENV, lunar_dataset)
+    storage = tmp_path / "grid.log"
+    _optimize(conf, tmp_path / "logs", "--n-trials", "3", "--sampler", "grid", "--objective", "offline")
+    _optimize(conf, tmp_path / "logs", "--n-trials", "2", "--sampler", "grid", "--objective", "offline",
+              "--storage", str(storage), "--study-name", "g")  # fmt: skip
+    trials = optuna.load_study(study_name="g", storage=make_storage(str(storage))).trials
+    assert len(trials) == 2
+    for t in trials:
+        assert t.params["alpha"] in THESIS_GRID["alpha"] and t.params["policy_delay"] in (2, 3)
+        assert t.value == pytest.approx(-t.user_attrs["validation_td_error"]) and np.isfinite(t.value)
+    assert len({tuple(sorted(t.params.items())) for t in trials}) == 2
+    assert list((tmp_path / "logs" / "td4bc").glob("report_*-grid-median_*.csv"))
+
+
+def test_make_storage_kinds(tmp_path: Path) -> None:
+    assert make_storage(None) is None
+    journal = make_storage(str(tmp_path / "a" / "study.log"))
+    assert isinstance(journal, optuna.storages.JournalStorage) and (tmp_path / "a").is_dir()
+    assert isinstance(make_storage(f"journal:{tmp_path / 'b.journal'}"), optuna.storages.JournalStorage)
+    rdb = make_storage(f"sqlite:///{tmp_path / 'c.db'}", heartbeat_interval=5, grace_period=11, max_retry=2)
+    assert isinstance(rdb, optuna.storages.RDBStorage)
+    assert rdb.get_heartbeat_interval() == 5 and rdb.grace_period == 11
+    assert rdb.get_heartbeat_stale_trial_callback() is not None
+    assert (
+        make_storage(f"sqlite:///{tmp_path / 'd.db'}", heartbeat_interval=0).get_heartbeat_interval() is None
+    )
+    with pytest.raises(ValueError, match="neither a journal file"):
+        make_storage("redis://localhost")
+
+
+def test_main_usage_and_unknown_script(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--help"]) == 0 and "--objective" in capsys.readouterr().out
+    assert main(["bogus"]) == 2 and "unknown script" in capsys.readouterr().err
