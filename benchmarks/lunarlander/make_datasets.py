@@ -34,6 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="tiny training and datasets for smoke tests")
     p.add_argument("--epsilon", type=float, default=0.0, help="exploration while collecting medium/expert")
     p.add_argument("--max-timesteps", type=int, default=1_500_000, help="cap on behaviour-agent training")
+    p.add_argument("--max-train-minutes", type=float, default=None, help="wall-clock cap on agent training")
     p.add_argument("--n-envs", type=int, default=16, help="parallel envs while collecting")
     p.add_argument("--out", type=Path, default=None, help="output directory (default: the registry cache)")
     p.add_argument("--results", type=Path, default=Path(__file__).parent / "results")
@@ -60,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
             max_timesteps=args.max_timesteps,
             progress_bar=not args.no_progress,
             retrain=args.retrain,
+            max_train_seconds=None if args.max_train_minutes is None else 60.0 * args.max_train_minutes,
         )
         for quality, ds in datasets.items():
             m = ds.metadata

@@ -5,6 +5,10 @@ Quick use::
     from sb3_offline.datasets import as_dataset
     ds = as_dataset("data.npz", env.observation_space, env.action_space)
     train, val = ds.split(0.1, seed=0)
+
+Formats: ``.npz`` and D4RL-style HDF5 (:mod:`.io`), CSV/parquet/DataFrame logs (:mod:`.tabular`),
+Minari and SB3 replay buffers (:mod:`.formats`). Collection: :func:`collect_dataset`. Named datasets:
+:mod:`.registry`. Heatmaps: :mod:`.plots`. LunarLander datasets of the thesis: :mod:`.lunarlander`.
 """
 
 from sb3_offline.datasets.core import (
@@ -15,12 +19,53 @@ from sb3_offline.datasets.core import (
     space_from_json,
     space_to_json,
 )
+from sb3_offline.datasets.io import load, load_hdf5, load_npz, save, save_hdf5, save_npz
+from sb3_offline.datasets.registry import list_datasets, load_registered, register_dataset
+from sb3_offline.datasets.tabular import from_dataframe, from_table, load_table, save_table, to_dataframe
+
+
+def __getattr__(name: str):
+    # Lazy: these import stable-baselines3 / minari / matplotlib.
+    if name == "collect_dataset":
+        from sb3_offline.datasets.collect import collect_dataset
+
+        return collect_dataset
+    if name in ("load_minari", "to_minari", "load_replay_buffer"):
+        from sb3_offline.datasets import formats
+
+        return getattr(formats, name)
+    if name in ("plot_action_heatmap", "action_coverage"):
+        from sb3_offline.datasets import plots
+
+        return getattr(plots, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "DatasetError",
     "OfflineDataset",
     "as_dataset",
+    "action_coverage",
+    "collect_dataset",
     "d4rl_score",
+    "from_dataframe",
+    "from_table",
+    "list_datasets",
+    "load",
+    "load_hdf5",
+    "load_minari",
+    "load_npz",
+    "load_registered",
+    "load_replay_buffer",
+    "load_table",
+    "plot_action_heatmap",
+    "register_dataset",
+    "save",
+    "save_hdf5",
+    "save_npz",
+    "save_table",
     "space_from_json",
     "space_to_json",
+    "to_dataframe",
+    "to_minari",
 ]

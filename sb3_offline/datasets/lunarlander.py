@@ -67,8 +67,17 @@ class QualityCheckpoint(BaseCallback):
     """Saves the agent when the mean of its last ``window`` training-episode returns first reaches each
     threshold (``{"medium": 100, "expert": 200}``) and stops training after the last one."""
 
-    def __init__(self, thresholds: dict[str, float], save_dir: str | Path, prefix: str, window: int = WINDOW):
+    def __init__(
+        self,
+        thresholds: dict[str, float],
+        save_dir: str | Path,
+        prefix: str,
+        window: int = WINDOW,
+        max_seconds: float | None = None,
+    ):
         super().__init__()
+        self.max_seconds = max_seconds
+        self.timed_out = False
         self.thresholds = dict(sorted(thresholds.items(), key=lambda kv: kv[1]))
         self.save_dir = Path(save_dir)
         self.prefix = prefix
@@ -92,6 +101,9 @@ class QualityCheckpoint(BaseCallback):
                         f"({self.num_timesteps / max(el, 1e-9):.0f} steps/s, {el:.0f} s)",
                         flush=True,
                     )
+        if self.max_seconds is not None and time.time() - self.t0 > self.max_seconds:
+            self.timed_out = True
+            return False
         if len(self.returns) < self.window:
             return True
         mean = float(np.mean(self.returns[-self.window :]))
@@ -168,11 +180,13 @@ def train_behaviour_agents(
     max_timesteps: int = 1_500_000,
     quick: bool = False,
     verbose: int = 1,
+    max_train_seconds: float | None = None,
 ) -> dict[str, Any]:
     """Train until the medium and expert thresholds are reached, saving
     ``<agent_dir>/lunarlander-<variant>-{medium,expert}.zip``.
 
-    If ``max_timesteps`` runs out first, the missing qualities are saved from the final agent and
+    If ``max_timesteps`` or ``max_train_seconds`` (wall clock) runs out first, the missing qualities
+    are saved from the final agent and
     flagged ``"reached": False`` in the returned record.
     """
     agent_dir = Path(agent_dir)
@@ -180,11 +194,17 @@ def train_behaviour_agents(
     prefix = f"lunarlander-{variant}"
     env = make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs={"continuous": variant == "continuous"})
     model = make_agent(variant, env, seed, quick=quick)
-    cb = QualityCheckpoint(THRESHOLDS, agent_dir, prefix)
+    cb = QualityCheckpoint(THRESHOLDS, agent_dir, prefix, max_seconds=max_train_seconds)
     cb.verbose = verbose
     t0 = time.time()
     model.learn(total_timesteps=max_timesteps, callback=cb, progress_bar=False)
-    record: dict[str, Any] = {"train_seconds": time.time() - t0, "train_timesteps": int(model.num_timesteps)}
+    record: dict[str, Any] = {
+        "train_seconds": time.time() - t0,
+        "train_timesteps": int(model.num_timesteps),
+        "stopped_by_time_limit": cb.timed_out,
+        "max_timesteps": int(max_timesteps),
+        "max_train_seconds": max_train_seconds,
+    }
     for quality in ("medium", "expert"):
         if quality in cb.reached:
             record[quality] = {"reached": True, **cb.reached[quality], "path": str(cb.path(quality))}
@@ -213,6 +233,7 @@ def make_datasets(
     progress_bar: bool = True,
     verbose: int = 1,
     retrain: bool = False,
+    max_train_seconds: float | None = None,
 ) -> dict[str, OfflineDataset]:
     """Train (or reuse) the behaviour agents and write ``<out_dir>/lunarlander-<variant>-<quality>-v0.npz``.
 
@@ -229,14 +250,22 @@ def make_datasets(
     agent_dir = out_dir / "agents"
     t_start = time.time()
     if quick:
-        max_timesteps = min(max_timesteps, 3000)
+        max_timesteps = min(max_timesteps, 1000)
     prefix = f"lunarlander-{variant}"
     record_path = agent_dir / f"{prefix}-training.json"
     have_agents = all((agent_dir / f"{prefix}-{q}.zip").exists() for q in ("medium", "expert"))
     if have_agents and record_path.exists() and not retrain:
         record = json.loads(record_path.read_text())
     else:
-        record = train_behaviour_agents(variant, agent_dir, seed, max_timesteps, quick=quick, verbose=verbose)
+        record = train_behaviour_agents(
+            variant,
+            agent_dir,
+            seed,
+            max_timesteps,
+            quick=quick,
+            verbose=verbose,
+            max_train_seconds=max_train_seconds,
+        )
         record["seed"] = seed
         record_path.parent.mkdir(parents=True, exist_ok=True)
         record_path.write_text(json.dumps(record, indent=2))

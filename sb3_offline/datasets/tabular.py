@@ -233,7 +233,8 @@ def from_table(
     :param rewards: reward column (reward received after the row's action).
     :param episode: column identifying the episode (e.g. the date); without it a new episode starts
         where ``time`` does not increase, or the whole table is one episode.
-    :param time: column giving the order inside an episode (e.g. the step of the day).
+    :param time: column giving the order inside an episode (e.g. the step of the day); rows are
+        sorted by (episode, time) when an episode column is given, else kept in their order.
     :param terminals, timeouts: optional boolean columns flagging the row's transition as terminal /
         truncated.
     :param episode_end: how the last row of an episode is treated when no ``next_observations``
@@ -276,7 +277,7 @@ def from_table(
     for k in order_keys:
         if k not in df.columns:
             raise DatasetError(src, k, "the column to be present", f"columns {cols[:20]}")
-    if order_keys:
+    if episode is not None:  # without an episode column the row order defines the episodes
         df = df.sort_values(order_keys, kind="stable").reset_index(drop=True)
     n = len(df)
 

@@ -1,0 +1,145 @@
+"""Action-coverage heatmaps (action x time step, one panel per condition), as thesis Figs 5.2-5.5."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from sb3_offline.datasets.core import OfflineDataset
+
+
+def _time_steps(ds: OfflineDataset, time_step: Any) -> np.ndarray:
+    if time_step is None:  # position inside the episode, starting at 1
+        bounds = ds.episode_bounds()
+        return np.concatenate([np.arange(1, b - a + 1) for a, b in bounds])
+    if isinstance(time_step, int | np.integer):
+        return np.rint(ds.observations.reshape(len(ds), -1)[:, int(time_step)]).astype(np.int64)
+    arr = np.asarray(time_step)
+    if arr.shape != (len(ds),):
+        raise ValueError(f"time_step must have shape ({len(ds)},), got {arr.shape}")
+    return np.rint(arr).astype(np.int64)
+
+
+def _conditions(ds: OfflineDataset, condition: Any) -> np.ndarray:
+    if condition is None:
+        return np.zeros(len(ds), dtype=np.int64)
+    if callable(condition):
+        return np.asarray(condition(ds.observations))
+    if isinstance(condition, int | np.integer):
+        return ds.observations.reshape(len(ds), -1)[:, int(condition)]
+    arr = np.asarray(condition)
+    if arr.shape != (len(ds),):
+        raise ValueError(f"condition must have shape ({len(ds)},), got {arr.shape}")
+    return arr
+
+
+def action_coverage(
+    ds: OfflineDataset,
+    time_step: int | np.ndarray | None = None,
+    condition: int | np.ndarray | Callable[[np.ndarray], np.ndarray] | None = None,
+    action_dim: int = 0,
+    action_bins: int = 11,
+) -> tuple[dict[Any, np.ndarray], np.ndarray, np.ndarray]:
+    """Counts of actions per time step, per condition value.
+
+    :param time_step: an observation feature index holding the time step, a ``(N,)`` array, or
+        None for the step index inside each episode (1-based).
+    :param condition: what to split by (e.g. the season feature): a feature index, a ``(N,)`` array
+        of labels, or a callable ``observations -> labels``; None = one panel.
+    :param action_dim, action_bins: for Box actions, which dimension to bin and into how many bins.
+    :returns: ``({label: counts (n_action_rows, n_time_steps)}, action row labels, time steps)``.
+    """
+    t = _time_steps(ds, time_step)
+    cond = _conditions(ds, condition)
+    times = np.arange(t.min(), t.max() + 1)
+    if ds.is_discrete:
+        start = int(ds.action_space.start)
+        rows = np.arange(start, start + int(ds.action_space.n))
+        a_idx = ds.actions - start
+    else:
+        low = float(np.min(ds.actions[:, action_dim]))
+        high = float(np.max(ds.actions[:, action_dim]))
+        if np.isfinite(ds.action_space.low[action_dim]) and np.isfinite(ds.action_space.high[action_dim]):
+            low, high = float(ds.action_space.low[action_dim]), float(ds.action_space.high[action_dim])
+        edges = np.linspace(low, high, action_bins + 1)
+        rows = 0.5 * (edges[1:] + edges[:-1])
+        a_idx = np.clip(np.digitize(ds.actions[:, action_dim], edges[1:-1]), 0, action_bins - 1)
+    out: dict[Any, np.ndarray] = {}
+    for label in np.unique(cond):
+        sel = cond == label
+        counts = np.zeros((len(rows), len(times)), dtype=np.int64)
+        np.add.at(counts, (a_idx[sel], t[sel] - times[0]), 1)
+        key = label.item() if hasattr(label, "item") else label
+        out[key] = counts
+    return out, rows, times
+
+
+def plot_action_heatmap(
+    ds: OfflineDataset,
+    time_step: int | np.ndarray | None = None,
+    condition: int | np.ndarray | Callable[[np.ndarray], np.ndarray] | None = None,
+    condition_names: Mapping[Any, str] | None = None,
+    action_names: Mapping[int, str] | None = None,
+    normalize: str | None = "column",
+    action_dim: int = 0,
+    action_bins: int = 11,
+    title: str | None = None,
+    path: str | None = None,
+    cmap: str = "viridis",
+) -> Any:
+    """Heatmap(s) of action (rows) x time step (columns), one panel per condition value.
+
+    ``normalize``: ``"column"`` (share of each action at each time step, as the thesis figures),
+    ``"all"`` (share of the panel's transitions) or None (raw counts). Saved to ``path`` when given.
+    Returns the matplotlib Figure (the Agg backend is used when no display backend is set up).
+    """
+    import matplotlib
+
+    if matplotlib.get_backend().lower() not in (
+        "agg",
+        "pdf",
+        "svg",
+        "module://matplotlib_inline.backend_inline",
+    ):
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels, rows, times = action_coverage(ds, time_step, condition, action_dim, action_bins)
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), squeeze=False)
+    for ax, (label, counts) in zip(axes[0], panels.items(), strict=True):
+        data = counts.astype(np.float64)
+        if normalize == "column":
+            data = data / np.maximum(data.sum(axis=0, keepdims=True), 1)
+        elif normalize == "all":
+            data = data / max(data.sum(), 1)
+        im = ax.imshow(
+            data,
+            aspect="auto",
+            origin="lower",
+            cmap=cmap,
+            interpolation="nearest",
+            extent=(times[0] - 0.5, times[-1] + 0.5, -0.5, len(rows) - 0.5),
+        )
+        ax.set_xlabel("time step")
+        ax.set_ylabel("action" if ds.is_discrete else f"action[{action_dim}]")
+        ticks = np.arange(len(rows))
+        step = max(1, len(rows) // 15)
+        ax.set_yticks(ticks[::step])
+        if ds.is_discrete:
+            names = [action_names.get(int(r), str(int(r))) if action_names else str(int(r)) for r in rows]
+        else:
+            names = [f"{r:.2f}" for r in rows]
+        ax.set_yticklabels(names[::step])
+        name = condition_names.get(label, str(label)) if condition_names else str(label)
+        ax.set_title(name if condition is not None else (title or "action coverage"))
+        fig.colorbar(
+            im, ax=ax, label={"column": "share per time step", "all": "share"}.get(normalize, "count")
+        )
+    if title and condition is not None:
+        fig.suptitle(title)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
