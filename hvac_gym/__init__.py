@@ -1,0 +1,56 @@
+"""hvac_gym: the HVACSupermarket-v0 simulator of the thesis's section 5.2, its baselines and datasets.
+
+``import hvac_gym`` registers ``HVACSupermarket-v0``::
+
+    import gymnasium as gym
+    import hvac_gym
+
+    env = gym.make("HVACSupermarket-v0", zone="E", year=2017)
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from .env import ACTION_NAMES, N_ACTIONS, OBSERVATION_NAMES, HVACSupermarketEnv, action_mask
+from .params import AHUParams, BuildingParams, RewardParams, SimParams
+
+ENV_ID = "HVACSupermarket-v0"
+
+if ENV_ID not in registry:
+    register(id=ENV_ID, entry_point="hvac_gym.env:HVACSupermarketEnv")
+
+
+def __getattr__(name):
+    # heavy optional parts (scikit-learn, SB3) are imported lazily
+    if name in ("PIConstController", "FQIController"):
+        from . import controllers
+
+        return getattr(controllers, name)
+    if name == "generate_dataset":
+        from .datasets import generate_dataset
+
+        return generate_dataset
+    if name in ("evaluate_year", "YearResult", "plot_action_heatmaps"):
+        from . import evaluation
+
+        return getattr(evaluation, name)
+    raise AttributeError(f"module 'hvac_gym' has no attribute {name!r}")
+
+
+__all__ = [
+    "ACTION_NAMES",
+    "ENV_ID",
+    "N_ACTIONS",
+    "OBSERVATION_NAMES",
+    "AHUParams",
+    "BuildingParams",
+    "FQIController",
+    "HVACSupermarketEnv",
+    "PIConstController",
+    "RewardParams",
+    "SimParams",
+    "YearResult",
+    "action_mask",
+    "evaluate_year",
+    "generate_dataset",
+    "plot_action_heatmaps",
+]

@@ -1,0 +1,77 @@
+"""Opening calendar of the supermarket and the heating season of each climate zone.
+
+Opening hours: every day 08:00-20:00 (local standard time), except
+
+* closed on 1 January, Easter Sunday, 25 and 26 December (the few closing days of an Italian
+  supermarket; 2016 then has 362 opening days),
+* early closing at 19:00 on 24 and 31 December.
+
+An episode starts 30 minutes before opening (07:30) and ends at closing: 50 steps of 15 minutes
+(46 on early-closing days). With this calendar the 2016 year has 360 x 50 + 2 x 46 = 18,092
+transitions, exactly the thesis's dataset size (section 5.2.3).
+
+Season: "winter" is the legal heating season of DPR 412/93 (zone E 15 Oct - 15 Apr, zone B
+1 Dec - 31 Mar), "summer" the rest of the year.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import functools
+
+from dateutil.easter import easter
+
+from .weather import SITES
+
+OPEN_HOUR = 8.0  # h
+CLOSE_HOUR = 20.0  # h
+EARLY_CLOSE_HOUR = 19.0  # h, 24 and 31 December
+START_BEFORE_OPEN = 0.5  # h, episodes start 30 minutes before opening (thesis section 5.2)
+STEP_HOURS = 0.25  # h, 15-minute control step
+OFF_WINDOW_STEPS = 2  # steps: "turn off" is allowed in the 30 minutes after start / before closing
+
+
+def day_dates(year: int) -> tuple[dt.date, ...]:
+    d0 = dt.date(year, 1, 1)
+    n = (dt.date(year + 1, 1, 1) - d0).days
+    return tuple(d0 + dt.timedelta(days=i) for i in range(n))
+
+
+@functools.lru_cache(maxsize=8)
+def italian_holidays(year: int) -> frozenset:
+    """National public holidays (used for the F3 electricity band)."""
+    e = easter(year)
+    fixed = [(1, 1), (1, 6), (4, 25), (5, 1), (6, 2), (8, 15), (11, 1), (12, 8), (12, 25), (12, 26)]
+    days = {dt.date(year, m, d) for m, d in fixed}
+    days.add(e)
+    days.add(e + dt.timedelta(days=1))
+    return frozenset(days)
+
+
+def closing_days(year: int) -> frozenset:
+    e = easter(year)
+    return frozenset({dt.date(year, 1, 1), e, dt.date(year, 12, 25), dt.date(year, 12, 26)})
+
+
+def closing_hour(date: dt.date) -> float:
+    if (date.month, date.day) in ((12, 24), (12, 31)):
+        return EARLY_CLOSE_HOUR
+    return CLOSE_HOUR
+
+
+def episode_steps(date: dt.date) -> int:
+    return int(round((closing_hour(date) - OPEN_HOUR + START_BEFORE_OPEN) / STEP_HOURS))
+
+
+@functools.lru_cache(maxsize=8)
+def opening_days(year: int) -> tuple[int, ...]:
+    """Day-of-year indices (0-based) of the opening days of ``year``."""
+    closed = closing_days(year)
+    return tuple(i for i, d in enumerate(day_dates(year)) if d not in closed)
+
+
+def is_winter(zone: str, date: dt.date) -> bool:
+    (m0, d0), (m1, d1) = SITES[zone].heating_season
+    md = (date.month, date.day)
+    # seasons wrap around the new year: winter if on/after the start or on/before the end
+    return md >= (m0, d0) or md <= (m1, d1)

@@ -1,0 +1,204 @@
+"""Baseline controllers of thesis section 5.2.3: the rule-based PI-CONST and online FQI.
+
+Both are callables ``obs -> action`` (and offer ``predict(obs, deterministic=True)`` like an SB3
+model), so they plug into :func:`hvac_gym.evaluation.evaluate_year` and the dataset generator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .calendar import OFF_WINDOW_STEPS
+from .env import I_SEASON, I_STEPS_LEFT, I_TIMESTEP, N_ACTIONS, OBS_DIM, TURN_OFF, action_mask
+
+# PI-CONST constant seasonal setpoints (CALIBRATED within the action set; see hvac_gym/README.md).
+PI_CONST_WINTER_ACTION = 4  # winter setpoint 17.0 C
+PI_CONST_SUMMER_ACTION = 10  # summer setpoint 25.0 C
+
+
+class PIConstController:
+    """Rule-based control: constant seasonal setpoints tracked by the AHU's PI loop, unit turned off
+    in the allowed 30-minute windows (start of day and before closing). Uses exactly three actions.
+    """
+
+    def __init__(
+        self, winter_action: int = PI_CONST_WINTER_ACTION, summer_action: int = PI_CONST_SUMMER_ACTION
+    ):
+        if winter_action not in range(0, 7):
+            raise ValueError(f"winter_action must be a winter setpoint action 0..6, got {winter_action}")
+        if summer_action not in range(8, 13):
+            raise ValueError(f"summer_action must be a summer setpoint action 8..12, got {summer_action}")
+        self.winter_action = winter_action
+        self.summer_action = summer_action
+
+    def __call__(self, obs) -> int:
+        o = obs
+        if o[I_TIMESTEP] <= OFF_WINDOW_STEPS or o[I_STEPS_LEFT] <= OFF_WINDOW_STEPS:
+            return TURN_OFF
+        return self.winter_action if o[I_SEASON] > 0.5 else self.summer_action
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True, action_masks=None):
+        o = np.asarray(obs)
+        if o.ndim == 2:
+            return np.array([self(x) for x in o], dtype=np.int64), state
+        return np.int64(self(o)), state
+
+
+class FQIController:
+    """Fitted Q-iteration (Ernst, Geurts & Wehenkel 2005) with extremely randomised trees.
+
+    Online use as in the thesis (section 5.2.3, after ref. [23]): the agent acts epsilon-greedily on
+    the current Q estimate restricted to the feasible actions, stores every transition, and every
+    ``refit_every`` episodes rebuilds Q by ``n_iterations`` FQI sweeps over all the data
+    (``Q_k+1(s, a) <- r + gamma * max_a' feasible Q_k(s', a')``, zero bootstrap at the end of the
+    day), regressing with scikit-learn's :class:`~sklearn.ensemble.ExtraTreesRegressor` on
+    ``[s, one-hot(a)]``. Before the first fit it behaves randomly (uniform over feasible actions).
+    """
+
+    def __init__(
+        self,
+        gamma: float = 0.95,
+        n_estimators: int = 30,
+        min_samples_leaf: int = 5,
+        n_iterations: int = 10,
+        refit_every: int = 7,
+        warm_iterations: int = 3,
+        epsilon: float = 0.1,
+        epsilon_start: float = 1.0,
+        epsilon_decay_episodes: int = 60,
+        max_samples: int | None = 40_000,
+        seed: int = 0,
+        n_jobs: int = 1,
+    ):
+        self.gamma = gamma
+        self.n_estimators = n_estimators
+        self.min_samples_leaf = min_samples_leaf
+        self.n_iterations = n_iterations
+        self.warm_iterations = warm_iterations
+        self.refit_every = refit_every
+        self.epsilon = epsilon
+        self.epsilon_start = epsilon_start
+        self.epsilon_decay_episodes = epsilon_decay_episodes
+        self.max_samples = max_samples
+        self.n_jobs = n_jobs
+        self.rng = np.random.default_rng(seed)
+        self.seed = seed
+        self.model = None
+        self.episodes = 0
+        self._obs, self._act, self._rew, self._next, self._done, self._next_mask = [], [], [], [], [], []
+        self._eye = np.eye(N_ACTIONS, dtype=np.float32)
+
+    # ------------------------------------------------------------------ Q function
+    def _features(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        return np.concatenate([obs.astype(np.float32), self._eye[actions]], axis=1)
+
+    def q_values(self, obs) -> np.ndarray:
+        """Q(s, .) for one observation (shape (15,)) or a batch (shape (N, 15))."""
+        o = np.asarray(obs, dtype=np.float32)
+        single = o.ndim == 1
+        o = o.reshape(-1, OBS_DIM)
+        if self.model is None:
+            q = np.zeros((len(o), N_ACTIONS))
+        else:
+            rep = np.repeat(o, N_ACTIONS, axis=0)
+            acts = np.tile(np.arange(N_ACTIONS), len(o))
+            q = self.model.predict(self._features(rep, acts)).reshape(len(o), N_ACTIONS)
+        return q[0] if single else q
+
+    def greedy(self, obs, mask=None) -> int:
+        mask = action_mask(obs) if mask is None else np.asarray(mask, dtype=bool)
+        q = self.q_values(obs)
+        q = np.where(mask, q, -np.inf)
+        return int(np.argmax(q))
+
+    def __call__(self, obs) -> int:
+        return self.greedy(obs)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True, action_masks=None):
+        o = np.asarray(obs)
+        if o.ndim == 2:
+            masks = action_mask(o) if action_masks is None else np.asarray(action_masks, dtype=bool)
+            q = np.where(masks, self.q_values(o), -np.inf)
+            return np.argmax(q, axis=1).astype(np.int64), state
+        return np.int64(self.greedy(o, action_masks)), state
+
+    # ------------------------------------------------------------------ online learning
+    def current_epsilon(self) -> float:
+        if self.epsilon_decay_episodes <= 0:
+            return self.epsilon
+        frac = min(1.0, self.episodes / self.epsilon_decay_episodes)
+        return self.epsilon_start + frac * (self.epsilon - self.epsilon_start)
+
+    def act(self, obs, mask=None) -> int:
+        """Epsilon-greedy action among the feasible ones (the behaviour policy while training)."""
+        mask = action_mask(obs) if mask is None else np.asarray(mask, dtype=bool)
+        if self.model is None or self.rng.random() < self.current_epsilon():
+            return int(self.rng.choice(np.flatnonzero(mask)))
+        return self.greedy(obs, mask)
+
+    def observe(self, obs, action, reward, next_obs, done, next_mask=None) -> None:
+        self._obs.append(np.asarray(obs, dtype=np.float32))
+        self._act.append(int(action))
+        self._rew.append(float(reward))
+        self._next.append(np.asarray(next_obs, dtype=np.float32))
+        self._done.append(bool(done))
+        self._next_mask.append(
+            action_mask(next_obs) if next_mask is None else np.asarray(next_mask, dtype=bool)
+        )
+
+    def end_episode(self) -> None:
+        self.episodes += 1
+        if self.episodes % self.refit_every == 0:
+            self.fit(self.warm_iterations if self.model is not None else self.n_iterations)
+
+    def fit(self, n_iterations: int | None = None) -> None:
+        """Run FQI sweeps over all stored transitions (warm-started from the current Q)."""
+        from sklearn.ensemble import ExtraTreesRegressor
+
+        if not self._obs:
+            return
+        n_iterations = self.n_iterations if n_iterations is None else n_iterations
+        obs = np.stack(self._obs)
+        act = np.asarray(self._act)
+        rew = np.asarray(self._rew)
+        nxt = np.stack(self._next)
+        done = np.asarray(self._done)
+        nmask = np.stack(self._next_mask)
+        if self.max_samples is not None and len(obs) > self.max_samples:
+            keep = np.sort(self.rng.choice(len(obs), self.max_samples, replace=False))
+            obs, act, rew, nxt, done, nmask = (
+                obs[keep],
+                act[keep],
+                rew[keep],
+                nxt[keep],
+                done[keep],
+                nmask[keep],
+            )
+        x = self._features(obs, act)
+        for _ in range(n_iterations):
+            if self.model is None:
+                target = rew
+            else:
+                qn = np.where(nmask, self.q_values(nxt), -np.inf).max(axis=1)
+                target = rew + self.gamma * np.where(done, 0.0, qn)
+            model = ExtraTreesRegressor(
+                n_estimators=self.n_estimators,
+                min_samples_leaf=self.min_samples_leaf,
+                random_state=int(self.rng.integers(2**31 - 1)),
+                n_jobs=self.n_jobs,
+            )
+            model.fit(x, target)
+            self.model = model
+
+    @property
+    def n_transitions(self) -> int:
+        return len(self._obs)
+
+
+def make_controller(name: str, seed: int = 0, **kwargs):
+    name = name.lower().replace("_", "-")
+    if name == "pi-const":
+        return PIConstController(**kwargs)
+    if name == "fqi":
+        return FQIController(seed=seed, **kwargs)
+    raise ValueError(f"unknown controller {name!r}: expected 'pi-const' or 'fqi'")

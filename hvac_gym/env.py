@@ -1,0 +1,619 @@
+"""Gymnasium interface: ``HVACSupermarket-v0``.
+
+One episode is one opening day of the supermarket (thesis section 5.2): it starts at 07:30, 30 minutes
+before opening, and ends at closing (20:00, 19:00 on 24 and 31 December) with 15-minute steps:
+50 steps (46 on early-closing days). The episode end is a time limit (``truncated=True``,
+``terminated=False``). ``reset()`` moves on to the next opening day of the configured period; the
+building state (temperatures, humidity) carries over and the night in between is simulated with the
+Sales unit off. ``reset(options={"day": "2017-03-05"})`` (a date, a ``datetime.date`` or a 0-based
+day-of-year) jumps to a chosen day and ``options={"random_day": True}`` to a random opening day;
+after a jump the building is warmed up over the two previous days under the PI-CONST rule. A
+``seed`` passed to ``reset`` restarts the period from its first day and re-draws the forecast error.
+
+Observation (``float32``, 28 values; ``env.unwrapped.observation_names``). Features 0-24 are the 17
+features of thesis Table 5.6 with their lags (t-4 = one hour earlier) and the t+4 forecast; 25-27
+are added so a policy knows the Sales temperature and the time left in the day:
+
+=====  ==========================  ======  ==========================================================
+index  name                        unit    meaning
+=====  ==========================  ======  ==========================================================
+0      ``season``                  -       1 = winter (legal heating season, DPR 412/93), 0 = summer
+1      ``weekday``                 -       1 = Monday ... 7 = Sunday
+2      ``timestep``                -       time-step of the day, 1 = 07:30 ... 50 (51 = closing, last obs)
+3      ``elec_price``              EUR/kWh electricity price at t
+4      ``elec_price_lag4``         EUR/kWh electricity price at t-4
+5      ``solar``                   W/m2    global horizontal irradiance at t
+6      ``solar_lag4``              W/m2    global horizontal irradiance at t-4
+7      ``gas_price``               EUR/kWh gas price at t
+8      ``gas_price_lag4``          EUR/kWh gas price at t-4
+9      ``t_out``                   C       outdoor air temperature at t
+10     ``t_out_forecast4``         C       forecast of the outdoor temperature at t+4 (actual + error)
+11-20  ``t_in_<zone>``, ``_lag4``  C       T_in of Bakery, Deli, DryStorage, Office, Produce (t, t-4)
+21     ``rh_sales``                %       relative humidity of Sales at t
+22     ``rh_sales_lag4``           %       relative humidity of Sales at t-4
+23     ``t_send_sales``            C       supply-air temperature of the Sales AHU at t
+24     ``t_send_sales_lag4``       C       supply-air temperature at t-4
+25     ``t_in_sales``              C       T_in of Sales at t (the controlled temperature)
+26     ``t_in_sales_lag4``         C       T_in of Sales at t-4
+27     ``steps_left``              -       steps until closing including the current one (50 ... 0)
+=====  ==========================  ======  ==========================================================
+
+Actions (``Discrete(15)``, thesis Table 5.7; ``ACTION_NAMES``):
+
+=====  ===========================  =========================================================
+index  meaning                      feasible
+=====  ===========================  =========================================================
+0-6    winter setpoint 15.0...18.0  winter (heating coil, PI loop on ``T_send``)
+7      only ventilation (winter)    always (fan, minimum outdoor air, no coil)
+8-12   summer setpoint 24.0...26.0  summer (DX coil + integrated economizer, PI loop)
+13     only ventilation (summer)    always (fan, economizer to a 12.8 C mixed-air limit)
+14     turn off                     first two and last two steps of the day (30-minute windows)
+=====  ===========================  =========================================================
+
+Infeasible actions are never a crash: they are replaced, deterministically, by the only-ventilation
+action of the current season (7 in winter, 13 in summer); ``info["action_feasible"]`` is ``False``,
+``info["action_applied"]`` tells what ran, and an optional ``infeasible_penalty`` is subtracted.
+
+Reward (thesis section 5.2.1): ``r = -lambda * c - (0 if T_low <= T_in <= T_high else exp(p))`` with
+``p = max(T_low - T_in, 0) + max(T_in - T_high, 0)``, ``lambda = 2``, ``c`` the electric + gas cost in
+EUR of the step (of the whole building by default, ``cost_scope``) and ``T_in`` the Sales
+temperature at the end of the step; bands per season in :class:`hvac_gym.params.RewardParams`.
+"""
+
+from __future__ import annotations
+
+import collections
+import datetime as dt
+import math
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from . import calendar as cal
+from .params import DEFAULT_PARAMS, ZONES, SimParams, zone_params
+from .physics import (
+    COOL,
+    HEAT,
+    NIGHT,
+    OFF,
+    VENT,
+    VENT_ECO,
+    SupermarketModel,
+    humidity_ratio,
+    relative_humidity,
+)
+from .prices import PriceTables, price_arrays
+from .weather import (
+    SITES,
+    SLOTS_PER_DAY,
+    STEP_SECONDS,
+    YEARS,
+    check_zone_year,
+    load_weather,
+    synthetic_weather,
+)
+
+N_ACTIONS = 15
+WINTER_SETPOINTS = (15.0, 15.5, 16.0, 16.5, 17.0, 17.5, 18.0)
+SUMMER_SETPOINTS = (24.0, 24.5, 25.0, 25.5, 26.0)
+ACTION_NAMES = (
+    *(f"winter setpoint {t:.1f} C" for t in WINTER_SETPOINTS),
+    "only ventilation (winter)",
+    *(f"summer setpoint {t:.1f} C" for t in SUMMER_SETPOINTS),
+    "only ventilation (summer)",
+    "turn off",
+)
+VENT_WINTER, VENT_SUMMER, TURN_OFF = 7, 13, 14
+PASSIVE_ZONES = ZONES[1:]
+OBSERVATION_NAMES = (
+    "season",
+    "weekday",
+    "timestep",
+    "elec_price",
+    "elec_price_lag4",
+    "solar",
+    "solar_lag4",
+    "gas_price",
+    "gas_price_lag4",
+    "t_out",
+    "t_out_forecast4",
+    *(n for z in PASSIVE_ZONES for n in (f"t_in_{z.lower()}", f"t_in_{z.lower()}_lag4")),
+    "rh_sales",
+    "rh_sales_lag4",
+    "t_send_sales",
+    "t_send_sales_lag4",
+    "t_in_sales",
+    "t_in_sales_lag4",
+    "steps_left",
+)
+OBS_INDEX = {n: i for i, n in enumerate(OBSERVATION_NAMES)}
+OBS_DIM = len(OBSERVATION_NAMES)
+I_SEASON, I_TIMESTEP, I_STEPS_LEFT = OBS_INDEX["season"], OBS_INDEX["timestep"], OBS_INDEX["steps_left"]
+
+# Occupancy of Sales while open, fraction of the peak per opening hour 08..19 (shape of the DOE
+# reference supermarket occupancy schedule: morning rise, lunchtime and evening peaks).
+OCCUPANCY_BY_HOUR = (0.3, 0.5, 0.7, 0.8, 0.7, 0.6, 0.6, 0.7, 0.8, 0.9, 0.8, 0.5)
+FORECAST_ERROR_PHI = 0.9  # -, lag-1 autocorrelation of the forecast error per 15 minutes
+START_SLOT = int(round((cal.OPEN_HOUR - cal.START_BEFORE_OPEN) * 4))  # 07:30 -> slot 30
+LAG = 4
+_OBS_LOW = np.array(
+    [0, 1, 1, 0, 0, 0, 0, 0, 0, -60, -60, *([-60] * 10), 0, 0, -60, -60, -60, -60, 0], dtype=np.float32
+)
+_OBS_HIGH = np.array(
+    [1, 7, 51, 10, 10, 1500, 1500, 10, 10, 70, 70, *([80] * 10), 100, 100, 80, 80, 80, 80, 50],
+    dtype=np.float32,
+)
+
+
+def action_mask(obs) -> np.ndarray:
+    """Feasibility mask (bool, shape ``(15,)``) of thesis Table 5.7 computed from an observation.
+
+    Accepts one observation (shape ``(28,)``) or a batch (``(N, 28)``, returns ``(N, 15)``).
+    """
+    o = np.asarray(obs)
+    if o.ndim == 2:
+        return np.stack([action_mask(x) for x in o])
+    if o.shape != (OBS_DIM,):
+        raise ValueError(f"action_mask expects an observation of shape ({OBS_DIM},), got {o.shape}")
+    return np.array(_mask_list(o[I_SEASON] > 0.5, float(o[I_TIMESTEP]), float(o[I_STEPS_LEFT])), dtype=bool)
+
+
+def _mask_list(winter: bool, timestep: float, steps_left: float) -> list:
+    off = timestep <= cal.OFF_WINDOW_STEPS or steps_left <= cal.OFF_WINDOW_STEPS
+    w = bool(winter)
+    return [w] * 7 + [True] + [not w] * 5 + [True] + [bool(off)]
+
+
+def _schedules(close_hour: float):
+    """Per-slot (occupancy, lights, zones_open) lists for a day closing at ``close_hour``."""
+    occ, lights, zopen = [], [], []
+    for s in range(SLOTS_PER_DAY):
+        h = s / 4.0
+        is_open = cal.OPEN_HOUR <= h < close_hour
+        occ.append(
+            OCCUPANCY_BY_HOUR[min(int(h - cal.OPEN_HOUR), len(OCCUPANCY_BY_HOUR) - 1)] if is_open else 0.0
+        )
+        staffed = cal.OPEN_HOUR - cal.START_BEFORE_OPEN <= h < close_hour
+        lights.append(1.0 if staffed else None)
+        zopen.append(staffed)
+    return occ, lights, zopen
+
+
+class _YearData:
+    """Per-year exogenous inputs as Python lists (fast scalar indexing in the step)."""
+
+    def __init__(self, zone: str, year: int, weather, prices: PriceTables, params: SimParams):
+        w = synthetic_weather(zone, year) if weather is None else load_weather(weather, zone, year)
+        self.weather = w
+        self.t_out = w.t_out.tolist()
+        self.rh_out = w.rh_out.tolist()
+        self.ghi = w.ghi.tolist()
+        self.poa = w.poa_south.tolist()
+        self.w_out = [humidity_ratio(t, rh) for t, rh in zip(self.t_out, self.rh_out, strict=True)]
+        elec, gas = price_arrays(prices, year)
+        self.elec = elec.tolist()
+        self.gas = gas.tolist()
+        self.t_ground = _ground_temperature(w.t_out, params)
+        self.dates = cal.day_dates(year)
+        self.n_days = len(self.dates)
+        if w.n_days != self.n_days:
+            raise ValueError(f"weather for {year} has {w.n_days} days, expected {self.n_days}")
+        self.opening = cal.opening_days(year)
+        self.winter = [cal.is_winter(zone, d) for d in self.dates]
+
+
+_YEAR_CACHE: dict = {}
+
+
+def _ground_temperature(t_out: np.ndarray, params: SimParams) -> list:
+    """Daily ground temperature under the slab (Kusuda-Achenbach), C, one value per day."""
+    b = params.building
+    daily = t_out.reshape(-1, SLOTS_PER_DAY).mean(axis=1)
+    n = len(daily)
+    w = 2.0 * np.pi / n
+    t = np.arange(n)
+    mean = daily.mean()
+    c, s = (daily * np.cos(w * t)).mean() * 2.0, (daily * np.sin(w * t)).mean() * 2.0
+    damp_len = math.sqrt(b.soil_diffusivity * n / math.pi)  # m, damping depth
+    damp = math.exp(-b.ground_depth / damp_len)
+    lag = b.ground_depth / damp_len  # rad
+    ground = mean + b.ground_temp_offset + damp * (c * np.cos(w * t - lag) + s * np.sin(w * t - lag))
+    return ground.tolist()
+
+
+def _year_data(zone, year, weather, prices: PriceTables, params: SimParams) -> _YearData:
+    if weather is not None:
+        return _YearData(zone, year, weather, prices, params)
+    b = params.building
+    key = (zone, year, prices.key(), b.ground_depth, b.soil_diffusivity, b.ground_temp_offset)
+    yd = _YEAR_CACHE.get(key)
+    if yd is None:
+        if len(_YEAR_CACHE) > 8:
+            _YEAR_CACHE.clear()
+        yd = _YEAR_CACHE[key] = _YearData(zone, year, None, prices, params)
+    return yd
+
+
+def _parse_date(value, year: int, what: str) -> dt.date:
+    if isinstance(value, dt.datetime):
+        value = value.date()
+    if isinstance(value, dt.date):
+        d = value
+    elif isinstance(value, str):
+        try:
+            d = dt.date.fromisoformat(value)
+        except ValueError as exc:
+            raise ValueError(f"{what} must be an ISO date 'YYYY-MM-DD', got {value!r}") from exc
+    elif isinstance(value, int | np.integer) and not isinstance(value, bool):
+        d = dt.date(year, 1, 1) + dt.timedelta(days=int(value))
+    else:
+        raise TypeError(
+            f"{what} must be a date, an ISO string or a day-of-year int, got {type(value).__name__}"
+        )
+    if d.year != year:
+        raise ValueError(f"{what} {d.isoformat()} is outside the simulated year {year}")
+    return d
+
+
+class HVACSupermarketEnv(gym.Env):
+    """Supermarket HVAC retrofitting environment of thesis section 5.2 (see the module docstring).
+
+    Parameters
+    ----------
+    zone: ``"E"`` (Bergamo) or ``"B"`` (Catania).
+    year: simulated calendar year (2016 and 2017 with the built-in weather and prices).
+    weather: ``None`` (synthetic, deterministic) or an EPW / CSV path or a DataFrame
+        (see :mod:`hvac_gym.weather`).
+    prices: ``None`` or a dict / :class:`~hvac_gym.prices.PriceTables` overriding the price tables.
+    params: ``None``, a :class:`~hvac_gym.params.SimParams` or a dict of flat parameter overrides;
+        further keyword arguments are flat parameter overrides too (e.g. ``lam=1.0``,
+        ``winter_band=(18, 22)``, ``supply_flow=10.0``).
+    start_date, end_date: limit the episodes to a part of the year (inclusive).
+    forecast_error_std: K, standard deviation of the t+4 outdoor temperature forecast error.
+    """
+
+    metadata = {"render_modes": ["ansi"], "render_fps": 4}
+
+    def __init__(
+        self,
+        zone: str = "E",
+        year: int = 2017,
+        weather=None,
+        prices=None,
+        params=None,
+        start_date=None,
+        end_date=None,
+        forecast_error_std: float = 1.0,
+        render_mode: str | None = None,
+        **param_overrides,
+    ):
+        check_zone_year(zone, year)
+        year = int(year)
+        prices_t = PriceTables.from_user(prices)
+        if weather is None and year not in YEARS:
+            raise ValueError(
+                f"year {year} is outside the built-in data (synthetic weather covers {list(YEARS)}); "
+                "pass weather=<EPW/CSV/DataFrame> and prices=... for other years"
+            )
+        if year not in prices_t.pun or year not in prices_t.gas:
+            raise ValueError(
+                f"year {year} is outside the price tables (electricity {sorted(prices_t.pun)}, gas "
+                f"{sorted(prices_t.gas)}); pass prices={{'pun': {{{year}: [...]}}, 'gas': {{{year}: [...]}}}}"
+            )
+        if params is None:
+            sp = DEFAULT_PARAMS
+        elif isinstance(params, SimParams):
+            sp = params
+        elif isinstance(params, dict):
+            sp = DEFAULT_PARAMS.replace(**params)
+        else:
+            raise TypeError(f"params must be None, a dict or a SimParams, got {type(params).__name__}")
+        if param_overrides:
+            sp = sp.replace(**param_overrides)
+        sp = zone_params(zone, sp)
+        sp.validate()
+        if not (isinstance(forecast_error_std, int | float) and forecast_error_std >= 0):
+            raise ValueError(f"forecast_error_std must be a number >= 0, got {forecast_error_std!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        self.zone = zone
+        self.year = year
+        self.params = sp
+        self.prices = prices_t
+        self.render_mode = render_mode
+        self.forecast_error_std = float(forecast_error_std)
+        self.data = _year_data(zone, year, weather, prices_t, sp)
+        d0 = _parse_date(start_date, year, "start_date") if start_date is not None else dt.date(year, 1, 1)
+        d1 = _parse_date(end_date, year, "end_date") if end_date is not None else dt.date(year, 12, 31)
+        if d1 < d0:
+            raise ValueError(f"end_date {d1} is before start_date {d0}")
+        lo, hi = (d0 - dt.date(year, 1, 1)).days, (d1 - dt.date(year, 1, 1)).days
+        self.episode_days = tuple(d for d in self.data.opening if lo <= d <= hi)
+        if not self.episode_days:
+            raise ValueError(f"no opening day between {d0} and {d1}")
+        self.observation_names = OBSERVATION_NAMES
+        self.action_names = ACTION_NAMES
+        self.observation_space = spaces.Box(_OBS_LOW, _OBS_HIGH, dtype=np.float32)
+        self.action_space = spaces.Discrete(N_ACTIONS)
+        self.model = SupermarketModel(sp, self.data.t_ground[0])
+        self._sched = {h: _schedules(h) for h in (cal.CLOSE_HOUR, cal.EARLY_CLOSE_HOUR)}
+        self._lights_closed = sp.building.lights_closed
+        self._night_setback = sp.building.night_setback_heat
+        self._n_sub = sp.ahu.substeps
+        self._lam = sp.reward.lam
+        self._bands = (sp.reward.summer_band, sp.reward.winter_band)
+        self._building_cost = sp.reward.cost_scope == "building"
+        self._infeasible_penalty = sp.reward.infeasible_penalty
+        self._obs = np.zeros(OBS_DIM, dtype=np.float32)
+        self._fe = None
+        self._pos = -1  # position in episode_days of the current episode
+        self._sim_slot = None  # absolute slot the model state refers to
+        self._hist = collections.deque(maxlen=LAG + 1)
+        self._day = None
+        self._t = 0
+        self._n_steps = 0
+        self._opening_set = frozenset(self.data.opening)
+        self._date = None
+        self._setpoint_actions = [(HEAT, s) for s in WINTER_SETPOINTS] + [(VENT, 0.0)]
+        self._setpoint_actions += [(COOL, s) for s in SUMMER_SETPOINTS] + [(VENT_ECO, 0.0), (OFF, 0.0)]
+
+    # ------------------------------------------------------------------ helpers
+    def _draw_forecast_error(self) -> None:
+        n = len(self.data.t_out)
+        rng = self.np_random
+        e = rng.standard_normal(n)
+        out = np.empty(n)
+        phi = FORECAST_ERROR_PHI
+        s = math.sqrt(1.0 - phi * phi)
+        acc = 0.0
+        for i in range(n):
+            acc = phi * acc + s * e[i]
+            out[i] = acc
+        self._fe = (out * self.forecast_error_std).tolist()
+
+    def _slot_inputs(self, i: int):
+        day = i // SLOTS_PER_DAY
+        date = self.data.dates[day]
+        s = i % SLOTS_PER_DAY
+        open_day = day in self._opening_set
+        if open_day:
+            occ, lights, zopen = self._sched[cal.closing_hour(date)]
+            o, lt, zo = occ[s], lights[s], zopen[s]
+            if lt is None:
+                lt = self._lights_closed
+        else:
+            o, lt, zo = 0.0, self._lights_closed, False
+        return o, lt, zo
+
+    def _record(self) -> None:
+        m = self.model
+        self._hist.append((tuple(m.t_z), relative_humidity(m.t_a, m.w), m.t_send, m.t_a))
+
+    def _simulate_free(self, i0: int, i1: int, warm_control: bool) -> None:
+        """Simulate slots [i0, i1) outside the agent's control (night, closed days, warm-up)."""
+        d = self.data
+        m = self.model
+        tg = d.t_ground
+        for i in range(i0, i1):
+            m.t_ground = tg[i // SLOTS_PER_DAY]
+            o, lt, zo = self._slot_inputs(i)
+            # night / closed: the building's own set-back thermostat (not the agent's actions)
+            mode, sp = (NIGHT, self._night_setback) if m.t_a < self._night_setback + 0.5 else (OFF, 0.0)
+            if warm_control and o > 0.0:
+                winter = d.winter[i // SLOTS_PER_DAY]
+                mode, sp = (HEAT, 17.0) if winter else (COOL, 25.0)  # the PI-CONST rule
+            n_sub = self._n_sub if o > 0.0 else 1
+            m.advance(STEP_SECONDS, n_sub, mode, sp, d.t_out[i], d.w_out[i], d.ghi[i], d.poa[i], o, lt, zo)
+            if i >= i1 - LAG - 1:
+                self._record()
+        self._sim_slot = i1
+
+    def _start_day(self, pos: int, cold: bool) -> None:
+        day = self.episode_days[pos]
+        target = day * SLOTS_PER_DAY + START_SLOT
+        self._hist.clear()
+        if cold or self._sim_slot is None or self._sim_slot > target:
+            winter = self.data.winter[day]
+            t0 = 18.0 if winter else 24.0
+            start = max(0, target - 2 * SLOTS_PER_DAY)
+            self.model.reset_state(t0, 50.0)
+            self._simulate_free(start, target, warm_control=True)
+        else:
+            self._simulate_free(self._sim_slot, target, warm_control=False)
+        while len(self._hist) < LAG + 1:
+            self._hist.appendleft(self._hist[0])
+        self._pos = pos
+        self._day = day
+        self._date = self.data.dates[day]
+        self._weekday = self._date.weekday() + 1
+        self._winter = self.data.winter[day]
+        self._n_steps = cal.episode_steps(self._date)
+        self._t = 0
+        self._slot = target
+        self._sched_today = self._sched[cal.closing_hour(self._date)]
+        self._band = self._bands[1 if self._winter else 0]
+        self.model.t_ground = self.data.t_ground[day]
+
+    def _fill_obs(self) -> np.ndarray:
+        d = self.data
+        i = self._slot
+        h_now = self._hist[-1]
+        h_lag = self._hist[0]
+        tz, tzl = h_now[0], h_lag[0]
+        ts = self._t + 1
+        vals = [
+            1.0 if self._winter else 0.0,
+            self._weekday,
+            ts,
+            d.elec[i],
+            d.elec[i - LAG],
+            d.ghi[i],
+            d.ghi[i - LAG],
+            d.gas[i],
+            d.gas[i - LAG],
+            d.t_out[i],
+            d.t_out[min(i + LAG, len(d.t_out) - 1)] + self._fe[i],
+            tz[0],
+            tzl[0],
+            tz[1],
+            tzl[1],
+            tz[2],
+            tzl[2],
+            tz[3],
+            tzl[3],
+            tz[4],
+            tzl[4],
+            h_now[1],
+            h_lag[1],
+            h_now[2],
+            h_lag[2],
+            h_now[3],
+            h_lag[3],
+            self._n_steps - self._t,
+        ]
+        obs = self._obs
+        obs[:] = vals
+        np.clip(obs, _OBS_LOW, _OBS_HIGH, out=obs)
+        return obs.copy()
+
+    # ------------------------------------------------------------------ API
+    @property
+    def current_date(self) -> dt.date | None:
+        return None if self._day is None else self._date
+
+    def action_masks(self) -> np.ndarray:
+        """Feasible actions now (sb3-contrib ``MaskablePPO`` convention)."""
+        return np.array(self._mask_now(), dtype=bool)
+
+    def _mask_now(self) -> list:
+        return _mask_list(self._winter, self._t + 1, self._n_steps - self._t)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"day", "random_day"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: ['day', 'random_day']")
+        if self._fe is None or seed is not None:
+            self._draw_forecast_error()
+        cold = False
+        if "day" in options and options["day"] is not None:
+            d = _parse_date(options["day"], self.year, "options['day']")
+            doy = (d - dt.date(self.year, 1, 1)).days
+            if doy not in self.episode_days:
+                raise ValueError(f"options['day'] {d} is not an opening day of the configured period")
+            pos = self.episode_days.index(doy)
+            cold = pos != self._pos + 1 or self._sim_slot is None
+        elif options.get("random_day"):
+            pos = int(self.np_random.integers(len(self.episode_days)))
+            cold = True
+        elif seed is not None or self._pos < 0:
+            pos, cold = 0, True
+        else:
+            pos = self._pos + 1
+            if pos >= len(self.episode_days):
+                pos, cold = 0, True
+        if cold:
+            self._sim_slot = None
+        self._start_day(pos, cold)
+        obs = self._fill_obs()
+        return obs, {"date": self._date.isoformat(), "action_mask": self.action_masks(), "T_in": self._t_in()}
+
+    def _t_in(self) -> dict:
+        m = self.model
+        out = {"Sales": m.t_a}
+        for z, t in zip(PASSIVE_ZONES, m.t_z, strict=True):
+            out[z] = t
+        return out
+
+    def step(self, action):
+        if self._day is None:
+            raise RuntimeError("call reset() before step()")
+        if self._t >= self._n_steps:
+            raise RuntimeError("the episode is over (truncated); call reset()")
+        try:
+            a = int(action)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"action must be an int in [0, {N_ACTIONS - 1}], got {action!r}") from exc
+        if not 0 <= a < N_ACTIONS:
+            raise ValueError(f"action must be in [0, {N_ACTIONS - 1}], got {a}")
+        mask = self._mask_now()
+        feasible = mask[a]
+        applied = a if feasible else (VENT_WINTER if self._winter else VENT_SUMMER)
+        mode, sp = self._setpoint_actions[applied]
+        d = self.data
+        i = self._slot
+        s = i % SLOTS_PER_DAY
+        occ, lights, zopen = self._sched_today
+        lt = lights[s]
+        if lt is None:
+            lt = self._lights_closed
+        m = self.model
+        gas_s, el_s, gas_o, el_o = m.advance(
+            STEP_SECONDS,
+            self._n_sub,
+            mode,
+            sp,
+            d.t_out[i],
+            d.w_out[i],
+            d.ghi[i],
+            d.poa[i],
+            occ[s],
+            lt,
+            zopen[s],
+        )
+        pe, pg = d.elec[i], d.gas[i]
+        cost_sales = el_s * pe + gas_s * pg
+        cost_building = cost_sales + el_o * pe + gas_o * pg
+        cost = cost_building if self._building_cost else cost_sales
+        t_in = m.t_a
+        lo, hi = self._band
+        pen_k = (lo - t_in if t_in < lo else 0.0) + (t_in - hi if t_in > hi else 0.0)
+        comfort = math.exp(pen_k) if (t_in < lo or t_in > hi) else 0.0
+        reward = -self._lam * cost - comfort
+        if not feasible:
+            reward -= self._infeasible_penalty
+        self._record()
+        self._t += 1
+        self._slot = i + 1
+        self._sim_slot = i + 1
+        truncated = self._t >= self._n_steps
+        obs = self._fill_obs()
+        info = {
+            "action_requested": a,
+            "action_applied": applied,
+            "action_feasible": feasible,
+            "setpoint": sp if mode in (HEAT, COOL) else None,
+            "electric_kwh": el_s,
+            "gas_kwh": gas_s,
+            "building_electric_kwh": el_s + el_o,
+            "building_gas_kwh": gas_s + gas_o,
+            "cost_eur": cost,
+            "sales_cost_eur": cost_sales,
+            "building_cost_eur": cost_building,
+            "comfort_violation_kh": pen_k * 0.25,
+            "comfort_penalty": comfort,
+            "T_in": self._t_in(),
+            "T_send": m.t_send,
+            "rh_sales": obs[OBS_INDEX["rh_sales"]].item(),
+            "T_out": d.t_out[i + 1] if i + 1 < len(d.t_out) else d.t_out[i],
+            "timestep": self._t,
+            "action_mask": np.array(self._mask_now(), dtype=bool),
+        }
+        return obs, reward, False, truncated, info
+
+    def render(self):
+        if self.render_mode == "ansi":
+            m = self.model
+            return (
+                f"{self.current_date} step {self._t}/{self._n_steps} T_sales={m.t_a:.2f}C "
+                f"T_send={m.t_send:.1f}C RH={relative_humidity(m.t_a, m.w):.0f}%"
+            )
+        return None
+
+    @property
+    def site(self):
+        return SITES[self.zone]

@@ -1,0 +1,331 @@
+"""Reduced-order thermal model of the supermarket, the Sales air-handling unit and its PI loop.
+
+Sales (agent-controlled) is a two-node network in the spirit of ISO 13790 / ISO 52016-1:
+
+* air node ``T_a`` (room air + light furnishings/goods, capacity ``C_a``) exchanging heat with the
+  supply air ``m_sup c_p (T_send - T_a)``, infiltration and windows (outdoor), the mass node
+  (``H_ms``), the five other zones (``G_j``), convective internal gains, the window solar gain share
+  and the refrigerated display cases (a sensible heat sink);
+* mass node ``T_m`` (walls, slab, roof; capacity ``C_m``, time constant about one day) coupled to
+  the air node, the opaque envelope (outdoor), the ground, the radiative gains and solar.
+
+Integration: the physics is sub-stepped (``AHUParams.substeps``, default 5-minute sub-steps); the
+air node is updated implicitly (unconditionally stable), the mass node explicitly (its time constant
+is ~10^5 s, far above the sub-step). The moisture balance of Sales is updated implicitly as well.
+
+The other five zones are one-node RC models (exact exponential update per 15-minute step) with an
+ideal packaged unit holding their own fixed thermostat band (night set-back when closed).
+
+Sales AHU (DOE PSZ-AC with gas furnace): outdoor/return mixing with the minimum outdoor-air fraction
+(1.5 L/s m2), gas heating coil (efficiency 0.78), DX cooling coil with ``COP(T_out)``, constant-speed
+fan (``V dp / eta``), supply-air limits. A PI loop with clamping anti-windup sets ``T_send`` so that
+``T_a`` tracks the setpoint the agent selects. Modes:
+
+==========  ===================================================================================
+``HEAT``    winter setpoint: heating coil only (``T_mix <= T_send <= min(50 C, capacity)``)
+``COOL``    summer setpoint: DX coil only + integrated economizer (outdoor air when cooler)
+``VENT``    only ventilation (winter): fan on, minimum outdoor air, no coil
+``VENT_ECO`` only ventilation (summer): fan on, economizer to a 13 C mixed-air low limit, no coil
+``OFF``     unit stopped: no fan, no outdoor air (infiltration only); ``T_send`` reads zone air
+``NIGHT``   building set-back thermostat outside opening hours: heating with the outdoor-air
+            damper closed (not an agent action)
+==========  ===================================================================================
+"""
+
+from __future__ import annotations
+
+import math
+
+from .params import CP_AIR, H_FG, P_ATM, RHO_AIR, SimParams
+
+HEAT, COOL, VENT, VENT_ECO, OFF, NIGHT = 0, 1, 2, 3, 4, 5
+MIXED_AIR_LOW_LIMIT = 12.8  # C, DOE reference buildings economizer mixed-air low limit (55 F)
+CONVECTIVE_FRACTION = 0.5  # -, share of internal gains released to air (ISO 13790 uses 0.5)
+J_PER_KWH = 3.6e6
+
+
+def p_sat(t: float) -> float:
+    """Saturation vapour pressure over water, Pa (Magnus, Alduchov & Eskridge 1996)."""
+    return 610.94 * math.exp(17.625 * t / (t + 243.04))
+
+
+def w_sat(t: float) -> float:
+    p = p_sat(t)
+    return 0.622 * p / (P_ATM - p)
+
+
+def humidity_ratio(t: float, rh: float) -> float:
+    p = rh / 100.0 * p_sat(t)
+    return 0.622 * p / (P_ATM - p)
+
+
+def relative_humidity(t: float, w: float) -> float:
+    p = w * P_ATM / (0.622 + w)
+    rh = 100.0 * p / p_sat(t)
+    return 0.0 if rh < 0.0 else (100.0 if rh > 100.0 else rh)
+
+
+def cop(params: SimParams, t_out: float) -> float:
+    a = params.ahu
+    c = a.cop_rated * (1.0 + a.cop_slope * (a.cop_rated_tout - t_out))
+    return a.cop_min if c < a.cop_min else (a.cop_max if c > a.cop_max else c)
+
+
+class SupermarketModel:
+    """State and dynamics of the six zones and the Sales AHU. All quantities are Python floats."""
+
+    def __init__(self, params: SimParams, t_ground: float):
+        self.p = params
+        b, a = params.building, params.ahu
+        v = b.sales_area * b.ceiling_height
+        self.c_air = b.air_capacity_factor * RHO_AIR * CP_AIR * v
+        self.c_mass = b.mass_capacity_per_area * b.sales_area
+        self.h_ms = b.h_ms_per_area * b.sales_area
+        self.h_op = b.ua_opaque
+        self.h_gr = b.ua_ground
+        self.h_win = b.window_area * b.window_u
+        self.h_inf_off = b.infiltration_ach * v / 3600.0 * RHO_AIR * CP_AIR
+        self.h_inf_on = b.infiltration_ach_fan_on * v / 3600.0 * RHO_AIR * CP_AIR
+        self.m_inf_off = b.infiltration_ach * v / 3600.0 * RHO_AIR
+        self.m_inf_on = b.infiltration_ach_fan_on * v / 3600.0 * RHO_AIR
+        self.m_air = RHO_AIR * v * 2.0  # kg, moisture capacity: air + ~1x hygroscopic buffering
+        self.t_ground = t_ground  # C, set per day by the environment (Kusuda-Achenbach)
+        self.m_sup = a.supply_flow
+        self.x_oa_min = min(1.0, a.oa_per_area * b.sales_area * RHO_AIR / a.supply_flow)
+        self.fan_w = a.supply_flow / RHO_AIR * a.fan_pressure / a.fan_efficiency
+        self.ki_dt = 0.0
+        self.gains_open = (b.lights + b.plugs) * b.sales_area
+        self.people_sens = b.people_density * b.people_sensible * b.sales_area
+        self.people_lat_kg = b.people_density * b.people_latent * b.sales_area / H_FG
+        self.refr = b.refrigeration_sensible * b.sales_area
+        self.sol_win = b.window_area * b.window_shgc
+        self.sol_roof = b.roof_solar_factor * b.sales_area
+        zs = b.zones
+        self.z_ua = [z.ua_out for z in zs]
+        self.z_g = [z.g_sales for z in zs]
+        self.z_c = [z.capacity for z in zs]
+        self.z_area = [z.floor_area for z in zs]
+        self.z_gain = [(z.gain_peak * z.floor_area, z.gain_closed * z.floor_area) for z in zs]
+        self.z_sp = [(z.heat_sp, z.cool_sp, z.heat_sp_closed) for z in zs]
+        self.z_cap = [(z.heat_capacity, z.cool_capacity) for z in zs]
+        self.z_fan_w = [self.fan_w / b.sales_area * z.floor_area for z in zs]  # same W/m2 as Sales
+        self._decay = {}
+        self.reset_state(20.0, 50.0)
+
+    # ------------------------------------------------------------------ state
+    def reset_state(self, t_init: float, rh_init: float, t_zones=None) -> None:
+        self.t_a = float(t_init)
+        self.t_m = float(t_init)
+        self.w = humidity_ratio(t_init, rh_init)
+        self.t_z = [float(t_init)] * len(self.z_ua) if t_zones is None else [float(t) for t in t_zones]
+        self.integ = 0.0
+        self.mode = OFF
+        self.t_send = float(t_init)
+
+    def get_state(self):
+        return (self.t_a, self.t_m, self.w, tuple(self.t_z), self.integ, self.mode, self.t_send)
+
+    def set_state(self, s) -> None:
+        self.t_a, self.t_m, self.w, tz, self.integ, self.mode, self.t_send = s
+        self.t_z = list(tz)
+
+    # ------------------------------------------------------------------ dynamics
+    def _zone_decay(self, dt: float):
+        d = self._decay.get(dt)
+        if d is None:
+            d = [math.exp(-dt * (ua + g) / c) for ua, g, c in zip(self.z_ua, self.z_g, self.z_c, strict=True)]
+            self._decay[dt] = d
+        return d
+
+    def advance(
+        self,
+        dt: float,
+        n_sub: int,
+        mode: int,
+        setpoint: float,
+        t_out: float,
+        w_out: float,
+        ghi: float,
+        poa: float,
+        occupancy: float,
+        lights: float,
+        zones_open: bool,
+    ):
+        """Advance ``dt`` seconds. Returns (sales_gas_kwh, sales_elec_kwh, other_gas_kwh, other_elec_kwh)."""
+        p = self.p
+        a = p.ahu
+        # ---- passive zones: exact exponential update with an ideal thermostat
+        t_a0 = self.t_a
+        decay = self._zone_decay(dt)
+        q_zones_to_sales = 0.0
+        gas_o = 0.0
+        el_o = 0.0
+        cop_now = cop(p, t_out)
+        eff = a.heating_efficiency
+        tz = self.t_z
+        for j in range(len(tz)):
+            ua = self.z_ua[j]
+            g = self.z_g[j]
+            gp, gc = self.z_gain[j]
+            q = gp * (0.3 + 0.7 * occupancy) if zones_open else gc
+            q += 0.002 * self.z_area[j] * ghi  # small roof/window solar share, ~2 W per 1 kW/m2
+            hsum = ua + g
+            t_eq = (q + ua * t_out + g * t_a0) / hsum
+            k = decay[j]
+            t0 = tz[j]
+            t1 = t_eq + (t0 - t_eq) * k
+            hsp, csp, hsp_n = self.z_sp[j]
+            if not zones_open:
+                csp = 1e9
+                hsp = hsp_n
+            q_h = 0.0
+            if t1 < hsp or t1 > csp:
+                target = hsp if t1 < hsp else csp
+                t_eq_needed = (target - t0 * k) / (1.0 - k)
+                q_h = (t_eq_needed - t_eq) * hsum
+                hc, cc = self.z_cap[j]
+                q_h = hc if q_h > hc else (-cc if q_h < -cc else q_h)
+                t_eq2 = t_eq + q_h / hsum
+                t1 = t_eq2 + (t0 - t_eq2) * k
+            if q_h > 0.0:
+                gas_o += q_h / eff * dt
+            elif q_h < 0.0:
+                el_o += -q_h / cop_now * dt
+            if zones_open:
+                el_o += self.z_fan_w[j] * dt
+            # mean zone temperature over the step for the coupling with Sales
+            q_zones_to_sales += g * (0.5 * (t0 + t1))
+            tz[j] = t1
+        g_tot = sum(self.z_g)
+
+        # ---- Sales gains (constant over the step)
+        q_int = self.gains_open * lights + self.people_sens * occupancy
+        q_sol_win = self.sol_win * poa
+        refr = self.refr if zones_open else self.refr * p.building.refrigeration_night_factor
+        q_air_const = (
+            CONVECTIVE_FRACTION * q_int
+            + p.building.solar_to_air * q_sol_win
+            - refr
+            + q_zones_to_sales
+            + (self.h_win) * t_out
+        )
+        q_mass_const = (
+            (1.0 - CONVECTIVE_FRACTION) * q_int
+            + (1.0 - p.building.solar_to_air) * q_sol_win
+            + self.sol_roof * ghi
+            + self.h_op * t_out
+            + self.h_gr * self.t_ground
+        )
+        h_mass_out = self.h_op + self.h_gr
+        lat = self.people_lat_kg * occupancy - p.building.refrigeration_dehum
+
+        fan_on = mode != OFF
+        h_inf = self.h_inf_on if fan_on else self.h_inf_off
+        m_inf = self.m_inf_on if fan_on else self.m_inf_off
+        m_sup = self.m_sup if fan_on else 0.0
+        mcp = m_sup * CP_AIR
+        if mode != self.mode:
+            self.integ = 0.0  # bumpless restart of the PI loop when the mode changes
+            self.mode = mode
+        h_dt = dt / n_sub
+        ki = a.kp / a.ti * h_dt
+        kp = a.kp
+        x_min = self.x_oa_min
+        q_hmax = a.heating_capacity
+        q_cmax = a.cooling_capacity
+        tmin, tmax = a.t_send_min, a.t_send_max
+        c_a_dt = self.c_air / h_dt
+        c_m_dt = self.c_mass / h_dt
+        m_air_dt = self.m_air / h_dt
+        h_ms = self.h_ms
+        ca0 = self.h_win + h_inf + h_ms + g_tot + mcp
+        t_a = self.t_a
+        t_m = self.t_m
+        w = self.w
+        integ = self.integ
+        q_heat = 0.0
+        q_cool = 0.0
+        t_send = t_a
+        for _ in range(n_sub):
+            w_sup = w
+            if mode == OFF:
+                t_send = t_a
+            else:
+                x = x_min if mode != NIGHT else 0.0
+                t_mix = x * t_out + (1.0 - x) * t_a
+                if mode == HEAT or mode == NIGHT:
+                    e = setpoint - t_a
+                    hi = t_mix + q_hmax / mcp
+                    if hi > tmax:
+                        hi = tmax
+                    lo = t_mix
+                    if hi < lo:
+                        hi = lo
+                elif mode == COOL:
+                    e = setpoint - t_a
+                    lo = t_mix - q_cmax / mcp
+                    if lo < tmin:
+                        lo = tmin
+                    hi = t_mix
+                    if lo > hi:
+                        lo = hi
+                else:
+                    e = 0.0
+                    lo = hi = t_mix
+                if mode == HEAT or mode == COOL or mode == NIGHT:
+                    base = setpoint + kp * e
+                    # clamping anti-windup: the integral term stays inside the actuator range
+                    integ += ki * e
+                    if base + integ > hi:
+                        integ = hi - base
+                    elif base + integ < lo:
+                        integ = lo - base
+                    cmd = base + integ
+                    if mode == COOL and t_out < t_a and cmd < t_mix:
+                        # integrated economizer: raise the outdoor-air share to approach cmd freely
+                        xe = (cmd - t_a) / (t_out - t_a)
+                        xe = (
+                            x_min if xe < x_min else (a.economizer_max_oa if xe > a.economizer_max_oa else xe)
+                        )
+                        x = xe
+                        t_mix = x * t_out + (1.0 - x) * t_a
+                        hi = t_mix
+                    t_send = hi if cmd > hi else (lo if cmd < lo else cmd)
+                elif mode == VENT_ECO and t_out < t_a:
+                    xe = (MIXED_AIR_LOW_LIMIT - t_a) / (t_out - t_a)
+                    xe = x_min if xe < x_min else (a.economizer_max_oa if xe > a.economizer_max_oa else xe)
+                    x = xe
+                    t_mix = x * t_out + (1.0 - x) * t_a
+                    t_send = t_mix
+                else:
+                    t_send = t_mix
+                w_mix = x * w_out + (1.0 - x) * w
+                w_sup = w_mix
+                if t_send > t_mix:
+                    q_heat += mcp * (t_send - t_mix)
+                elif t_send < t_mix:
+                    ws = w_sat(t_send + a.coil_bypass)
+                    if ws < w_mix:
+                        w_sup = ws
+                        q_cool += m_sup * (w_mix - ws) * H_FG
+                    q_cool += mcp * (t_mix - t_send)
+            # implicit air node, explicit mass node
+            t_a_new = (c_a_dt * t_a + q_air_const + h_inf * t_out + h_ms * t_m + mcp * t_send) / (
+                c_a_dt + ca0
+            )
+            t_m = t_m + (h_ms * (t_a - t_m) + q_mass_const - h_mass_out * t_m) / c_m_dt
+            t_a = t_a_new
+            # moisture of Sales
+            dehum = lat if lat > 0.0 else (lat if w > 0.004 else 0.0)
+            w = (m_air_dt * w + m_sup * w_sup + m_inf * w_out + dehum) / (m_air_dt + m_sup + m_inf)
+            if w < 1e-5:
+                w = 1e-5
+        self.t_a = t_a
+        self.t_m = t_m
+        self.w = w
+        self.integ = integ
+        self.t_send = t_send
+        sub = h_dt / J_PER_KWH
+        gas_s = q_heat / eff * sub
+        el_s = (q_cool / cop_now + (self.fan_w if fan_on else 0.0) * n_sub) * sub
+        return gas_s, el_s, gas_o / J_PER_KWH, el_o / J_PER_KWH

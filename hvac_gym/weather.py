@@ -1,0 +1,375 @@
+"""Weather for the two Italian climate zones, at 15-minute resolution.
+
+Two sources:
+
+* :func:`synthetic_weather` generates one year deterministically from monthly climate normals
+  (SPEC section 4): a day-to-day AR(1) temperature anomaly, an AR(1) cloudiness index that drives
+  both the daily irradiation and the daily temperature range, a two-piece cosine diurnal cycle
+  (minimum at sunrise, maximum at 15:00) and a constant-vapour-pressure humidity cycle. Clear-sky
+  irradiance, solar position and the south-facade plane-of-array irradiance come from ``pvlib``.
+  The same ``(zone, year)`` always gives the same arrays.
+* :func:`load_weather` reads a user file: an EnergyPlus EPW, or a CSV / :class:`pandas.DataFrame`
+  with a time column or index and the columns
+
+  ==================== ======= ============================================
+  column               unit    meaning
+  ==================== ======= ============================================
+  ``temp_air``         C       outdoor dry-bulb temperature
+  ``relative_humidity`` %      outdoor relative humidity
+  ``ghi``              W/m2    global horizontal irradiance
+  ``poa_south``        W/m2    (optional) irradiance on a south vertical wall
+  ==================== ======= ============================================
+
+  If the file covers the requested calendar year it is used as is; a one-year typical file (TMY /
+  EPW of any year) is mapped onto the requested year by month, day and time.
+
+All times are local standard time (CET, UTC+1, no daylight saving), 96 slots per day.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+import pvlib
+
+SLOTS_PER_DAY = 96  # 15-minute resolution
+STEP_SECONDS = 900.0
+TZ = "Etc/GMT-1"  # CET without daylight saving (POSIX sign convention)
+YEARS = (2016, 2017)
+
+
+@dataclass(frozen=True)
+class Site:
+    name: str
+    latitude: float
+    longitude: float
+    altitude: float  # m
+    tx: tuple[float, ...]  # C, mean daily maximum per month (SPEC section 4)
+    tn: tuple[float, ...]  # C, mean daily minimum per month (SPEC section 4)
+    h: tuple[float, ...]  # MJ/m2, mean daily global horizontal irradiation per month (SPEC)
+    rh_winter: float  # %, mean relative humidity in mid-winter (SPEC: range of monthly means)
+    rh_summer: float  # %, mean relative humidity in mid-summer
+    heating_season: tuple[tuple[int, int], tuple[int, int]]  # ((month, day) start, end), DPR 412/93
+
+
+SITES = {
+    "E": Site(
+        "Bergamo",
+        45.7,
+        9.7,
+        249.0,
+        (6.1, 8.6, 13.2, 16.9, 21.6, 25.6, 28.6, 27.9, 23.7, 17.8, 10.9, 6.6),
+        (-2.0, -0.7, 2.7, 6.4, 10.9, 14.6, 17.3, 17.0, 13.4, 8.6, 3.4, -1.1),
+        (4.0, 6.8, 11.5, 15.5, 19.5, 21.8, 23.5, 19.3, 14.2, 8.8, 4.6, 3.4),
+        82.0,
+        70.0,
+        ((10, 15), (4, 15)),
+    ),
+    "B": Site(
+        "Catania",
+        37.5,
+        15.1,
+        10.0,
+        (15.6, 16.0, 18.1, 20.8, 25.3, 29.9, 32.9, 32.8, 29.6, 25.0, 20.2, 16.7),
+        (5.0, 5.2, 6.3, 8.3, 12.2, 16.1, 19.1, 19.7, 17.4, 13.9, 9.7, 6.6),
+        (8.0, 11.0, 15.3, 19.5, 23.3, 25.6, 26.0, 23.1, 17.8, 12.8, 8.8, 7.1),
+        76.0,
+        61.0,
+        ((12, 1), (3, 31)),
+    ),
+}
+
+# Statistical parameters of the generator (typical values for Italian stations, e.g. Brunetti et
+# al. 2006 on Italian temperature series; Aguiar & Collares-Pereira 1988 for daily clearness).
+# K, standard deviation of the daily-mean temperature anomaly in mid-winter / mid-summer (day-to-day
+# variability is larger in winter; ~2.5-3 K in January, ~1.5-2 K in July at Italian stations).
+TEMP_ANOMALY_STD = (2.8, 1.6)
+TEMP_PERSISTENCE = 0.75  # -, lag-1 autocorrelation of the daily-mean anomaly
+CLOUD_PERSISTENCE = 0.55  # -, lag-1 autocorrelation of the daily clearness index
+CLOUD_STD = 0.18  # -, standard deviation of the daily clearness ratio
+RANGE_CLOUD_SENS = 0.6  # -, relative change of the daily range per unit clearness change
+T_MAX_HOUR = 15.0  # h, time of the daily maximum temperature
+
+
+def check_zone_year(zone, year) -> None:
+    if zone not in SITES:
+        raise ValueError(
+            f"unknown climate zone {zone!r}: expected one of {sorted(SITES)} (E=Bergamo, B=Catania)"
+        )
+    if not isinstance(year, int | np.integer) or isinstance(year, bool):
+        raise TypeError(f"year must be an int, got {type(year).__name__} {year!r}")
+
+
+@dataclass(frozen=True)
+class Weather:
+    """One year of weather, arrays of length ``n_days * 96`` (float64)."""
+
+    zone: str
+    year: int
+    t_out: np.ndarray  # C
+    rh_out: np.ndarray  # %
+    ghi: np.ndarray  # W/m2
+    poa_south: np.ndarray  # W/m2, irradiance on a south vertical facade
+    source: str
+
+    @property
+    def n_days(self) -> int:
+        return len(self.t_out) // SLOTS_PER_DAY
+
+
+def _times(year: int) -> pd.DatetimeIndex:
+    n_days = 366 if pd.Timestamp(year=year, month=12, day=31).dayofyear == 366 else 365
+    return pd.date_range(f"{year}-01-01", periods=n_days * SLOTS_PER_DAY, freq="15min", tz=TZ)
+
+
+def _monthly_interp(values, doy: np.ndarray, n_days: int) -> np.ndarray:
+    """Periodic linear interpolation of 12 monthly values placed at mid-month."""
+    mids = (np.arange(12) + 0.5) * n_days / 12.0
+    x = np.concatenate([mids - n_days, mids, mids + n_days])
+    y = np.tile(np.asarray(values, dtype=float), 3)
+    return np.interp(doy, x, y)
+
+
+def _south_poa(times, solpos, ghi, site: Site) -> np.ndarray:
+    zen = solpos["apparent_zenith"].to_numpy()
+    erbs = pvlib.irradiance.erbs(ghi, zen, times)
+    poa = pvlib.irradiance.get_total_irradiance(
+        surface_tilt=90.0,
+        surface_azimuth=180.0,
+        solar_zenith=zen,
+        solar_azimuth=solpos["azimuth"].to_numpy(),
+        dni=erbs["dni"].to_numpy() if hasattr(erbs["dni"], "to_numpy") else erbs["dni"],
+        ghi=ghi,
+        dhi=erbs["dhi"].to_numpy() if hasattr(erbs["dhi"], "to_numpy") else erbs["dhi"],
+        albedo=0.2,
+    )
+    out = np.asarray(poa["poa_global"], dtype=float)
+    return np.nan_to_num(np.clip(out, 0.0, None))
+
+
+@functools.lru_cache(maxsize=4)
+def _solar(zone: str, year: int):
+    site = SITES[zone]
+    times = _times(year)
+    loc = pvlib.location.Location(site.latitude, site.longitude, tz=TZ, altitude=site.altitude)
+    # Solar position at the middle of each 15-minute interval.
+    solpos = loc.get_solarposition(times + pd.Timedelta(minutes=7.5))
+    solpos.index = times
+    cs = pvlib.clearsky.haurwitz(solpos["apparent_zenith"]).to_numpy()[:, 0]
+    return times, solpos, np.nan_to_num(cs)
+
+
+def _seed(zone: str, year: int) -> int:
+    return zlib.crc32(f"hvac_gym-weather-{zone}-{year}".encode())
+
+
+@functools.lru_cache(maxsize=8)
+def synthetic_weather(zone: str, year: int) -> Weather:
+    """Deterministic synthetic weather of ``zone`` ("E" or "B") for ``year``."""
+    check_zone_year(zone, year)
+    year = int(year)
+    site = SITES[zone]
+    times, solpos, cs = _solar(zone, year)
+    n_days = len(times) // SLOTS_PER_DAY
+    rng = np.random.default_rng(_seed(zone, year))
+    doy = np.arange(n_days) + 0.5
+    tx = _monthly_interp(site.tx, doy, n_days)
+    tn = _monthly_interp(site.tn, doy, n_days)
+    months = times.month.to_numpy()[::SLOTS_PER_DAY]
+
+    # Daily clearness ratio: monthly target so the mean daily irradiation equals the normal.
+    h_cs_day = cs.reshape(n_days, SLOTS_PER_DAY).sum(axis=1) * STEP_SECONDS / 1e6  # MJ/m2
+    ratio = np.empty(n_days)
+    z = 0.0
+    for d in range(n_days):
+        z = CLOUD_PERSISTENCE * z + np.sqrt(1 - CLOUD_PERSISTENCE**2) * rng.standard_normal()
+        ratio[d] = z
+    k = np.empty(n_days)
+    for m in range(1, 13):
+        sel = months == m
+        target = site.h[m - 1] / h_cs_day[sel].mean()
+        kk = np.clip(target + CLOUD_STD * ratio[sel], 0.08, 1.0)
+        for _ in range(5):  # rescale to keep the monthly mean after clipping
+            kk = np.clip(kk * target / kk.mean(), 0.08, 1.0)
+        k[sel] = kk
+    k_month = np.array([site.h[m - 1] for m in months]) / np.array(
+        [h_cs_day[months == m].mean() for m in months]
+    )
+    ghi = cs * np.repeat(k, SLOTS_PER_DAY)
+
+    # Daily temperatures: AR(1) anomaly of the mean; daily range scaled by clearness.
+    anom = np.empty(n_days)
+    winterness = 0.5 * (1 + np.cos(2 * np.pi * (doy - 15.0) / n_days))  # 1 mid-January, 0 mid-July
+    std = TEMP_ANOMALY_STD[1] + (TEMP_ANOMALY_STD[0] - TEMP_ANOMALY_STD[1]) * winterness
+    a = 0.0
+    for d in range(n_days):
+        a = TEMP_PERSISTENCE * a + np.sqrt(1 - TEMP_PERSISTENCE**2) * rng.standard_normal()
+        anom[d] = a * std[d]
+    for m in range(1, 13):  # monthly means of Tx/Tn equal the normals exactly, like the irradiation
+        sel = months == m
+        anom[sel] -= anom[sel].mean()
+    mean = 0.5 * (tx + tn) + anom
+    rng_day = (tx - tn) * np.clip(1.0 + RANGE_CLOUD_SENS * (k - k_month) / np.maximum(k_month, 0.1), 0.3, 1.6)
+    tmax = mean + 0.5 * rng_day
+    tmin = mean - 0.5 * rng_day
+
+    # Diurnal cycle: minimum at sunrise, maximum at 15:00, cosine pieces joining consecutive days.
+    hours = (np.arange(SLOTS_PER_DAY) + 0.5) * 0.25
+    zen = solpos["apparent_zenith"].to_numpy().reshape(n_days, SLOTS_PER_DAY)
+    t_out = np.empty((n_days, SLOTS_PER_DAY))
+    for d in range(n_days):
+        up = np.nonzero(zen[d] < 90.0)[0]
+        sunrise = hours[up[0]] if len(up) else 7.0
+        prev_max = tmax[d - 1] if d > 0 else tmax[d]
+        next_min = tmin[d + 1] if d + 1 < n_days else tmin[d]
+        h = hours
+        rise = (h >= sunrise) & (h <= T_MAX_HOUR)
+        before = h < sunrise
+        after = h > T_MAX_HOUR
+        t = np.empty(SLOTS_PER_DAY)
+        t[rise] = tmin[d] + (tmax[d] - tmin[d]) * 0.5 * (
+            1 - np.cos(np.pi * (h[rise] - sunrise) / (T_MAX_HOUR - sunrise))
+        )
+        span = 24.0 - T_MAX_HOUR + sunrise
+        # before sunrise: fall from yesterday's max (at 15:00 yesterday) to today's min
+        xb = (h[before] + 24.0 - T_MAX_HOUR) / span
+        t[before] = tmin[d] + (prev_max - tmin[d]) * 0.5 * (1 + np.cos(np.pi * xb))
+        xa = (h[after] - T_MAX_HOUR) / span
+        t[after] = next_min + (tmax[d] - next_min) * 0.5 * (1 + np.cos(np.pi * xa))
+        t_out[d] = t
+    t_out = t_out.ravel()
+
+    # Humidity: daily vapour pressure from the seasonal mean RH at the daily mean temperature.
+    rh_mean = site.rh_summer + (site.rh_winter - site.rh_summer) * winterness
+    rh_mean = np.clip(rh_mean + 6.0 * (k_month - k) / np.maximum(k_month, 0.1), 30.0, 98.0)
+    e_day = rh_mean / 100.0 * saturation_pressure_np(mean)
+    rh = np.clip(100.0 * np.repeat(e_day, SLOTS_PER_DAY) / saturation_pressure_np(t_out), 5.0, 100.0)
+
+    poa = _south_poa(times, solpos, ghi, site)
+    return Weather(zone, year, _ro(t_out), _ro(rh), _ro(ghi), _ro(poa), f"synthetic:{site.name}")
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+def saturation_pressure_np(t):
+    """Saturation vapour pressure over water, Pa (Magnus form, Alduchov & Eskridge 1996)."""
+    return 610.94 * np.exp(17.625 * np.asarray(t) / (np.asarray(t) + 243.04))
+
+
+REQUIRED_COLUMNS = ("temp_air", "relative_humidity", "ghi")
+
+
+def load_weather(source, zone: str, year: int) -> Weather:
+    """Weather for ``year`` from an EPW path, a CSV path or a DataFrame (see module docstring)."""
+    check_zone_year(zone, year)
+    site = SITES[zone]
+    name = "DataFrame"
+    if isinstance(source, pd.DataFrame):
+        df = source.copy()
+    elif isinstance(source, str | os.PathLike):
+        path = os.fspath(source)
+        name = path
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"weather file {path!r} does not exist")
+        if path.lower().endswith(".epw"):
+            try:
+                df, _meta = pvlib.iotools.read_epw(path)
+            except Exception as exc:  # noqa: BLE001 - re-raised with the file name
+                raise ValueError(f"weather file {path!r} is not a readable EPW file: {exc}") from exc
+        else:
+            try:
+                df = pd.read_csv(path)
+            except Exception as exc:  # noqa: BLE001
+                raise ValueError(f"weather file {path!r} is not a readable CSV file: {exc}") from exc
+    else:
+        raise TypeError(
+            f"weather must be None, a path (EPW/CSV) or a pandas DataFrame, got {type(source).__name__}"
+        )
+
+    missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
+    if missing:
+        raise ValueError(
+            f"weather source {name!r} lacks column(s) {missing}; required columns are "
+            f"{list(REQUIRED_COLUMNS)} (optional 'poa_south'), found {list(df.columns)}"
+        )
+    if not isinstance(df.index, pd.DatetimeIndex):
+        tcol = next((c for c in ("time", "timestamp", "datetime", "date") if c in df.columns), None)
+        if tcol is None:
+            raise ValueError(f"weather source {name!r} needs a DatetimeIndex or a 'time' column")
+        try:
+            df.index = pd.to_datetime(df[tcol])
+        except Exception as exc:  # noqa: BLE001
+            raise ValueError(
+                f"weather source {name!r}: column {tcol!r} is not parseable as dates: {exc}"
+            ) from exc
+    idx = df.index
+    if idx.tz is not None:
+        idx = idx.tz_convert(TZ).tz_localize(None)
+    cols = [c for c in (*REQUIRED_COLUMNS, "poa_south") if c in df.columns]
+    data = df[cols].copy()
+    data.index = idx
+    for c in cols:
+        vals = pd.to_numeric(data[c], errors="coerce")
+        bad = vals.isna() & data[c].notna()
+        if bad.any():
+            raise ValueError(
+                f"weather source {name!r}: column {c!r} has non-numeric values (first at {bad.idxmax()})"
+            )
+        data[c] = vals
+    data = data.sort_index()
+    data = data[~data.index.duplicated()]
+    target = _times(year).tz_localize(None)
+    in_year = data[data.index.year == year]
+    if (
+        len(in_year)
+        and in_year.index.min() <= target[0] + pd.Timedelta(hours=1)
+        and in_year.index.max() >= target[-1] - pd.Timedelta(hours=1)
+    ):
+        src = in_year
+    else:
+        # typical year: map onto the requested year by month/day/time
+        years = sorted(set(data.index.year))
+        base = max(years, key=lambda y: (data.index.year == y).sum())
+        src = data[data.index.year == base]
+        if len(src) < 24 * 360:
+            raise ValueError(
+                f"weather source {name!r} does not cover year {year} and holds no full typical year "
+                f"(largest year {base} has {len(src)} rows; need >= 8640 hourly rows)"
+            )
+        keep = ~((src.index.month == 2) & (src.index.day == 29))
+        src = src[keep]
+        new_idx = pd.to_datetime(
+            {
+                "year": year,
+                "month": src.index.month,
+                "day": src.index.day,
+                "hour": src.index.hour,
+                "minute": src.index.minute,
+            }
+        )
+        src = src.set_axis(pd.DatetimeIndex(new_idx))
+    full = (
+        src.reindex(src.index.union(target))
+        .interpolate(method="time", limit_direction="both")
+        .reindex(target)
+    )
+    if full[list(REQUIRED_COLUMNS)].isna().any().any():
+        raise ValueError(f"weather source {name!r}: could not fill year {year} from the data")
+    t_out = full["temp_air"].to_numpy(float)
+    rh = np.clip(full["relative_humidity"].to_numpy(float), 0.0, 100.0)
+    ghi = np.clip(full["ghi"].to_numpy(float), 0.0, None)
+    if "poa_south" in full:
+        poa = np.clip(full["poa_south"].to_numpy(float), 0.0, None)
+    else:
+        times, solpos, _ = _solar(zone, int(year))
+        poa = _south_poa(times, solpos, ghi, site)
+    return Weather(zone, int(year), _ro(t_out), _ro(rh), _ro(ghi), _ro(poa), f"file:{name}")
