@@ -428,6 +428,7 @@ class HVACSupermarketEnv(gym.Env):
         self._pos = pos
         self._day = day
         self._date = self.data.dates[day]
+        self._date_iso = self._date.isoformat()
         self._weekday = self._date.weekday() + 1
         self._winter = self.data.winter[day]
         self._n_steps = cal.episode_steps(self._date)
@@ -601,6 +602,8 @@ class HVACSupermarketEnv(gym.Env):
             "rh_sales": obs[OBS_INDEX["rh_sales"]].item(),
             "T_out": d.t_out[i + 1] if i + 1 < len(d.t_out) else d.t_out[i],
             "timestep": self._t,
+            "winter": self._winter,
+            "date": self._date_iso,
             "action_mask": np.array(self._mask_now(), dtype=bool),
         }
         return obs, reward, False, truncated, info

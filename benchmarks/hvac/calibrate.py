@@ -1,0 +1,93 @@
+"""Calibration report: PI-CONST (and FQI) through the 2017 test year vs the thesis (Tables 6.4, 6.6).
+
+    python benchmarks/hvac/calibrate.py                 # PI-CONST, both zones (seconds)
+    python benchmarks/hvac/calibrate.py --fqi           # + FQI (trains online through 2016, then
+                                                        #   keeps learning through 2017; minutes)
+
+Writes ``benchmarks/hvac/results/calibration.json`` and ``calibration.md`` (monthly breakdown too).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from hvac_gym.evaluation import evaluate_year  # noqa: E402
+
+THESIS = {
+    "pi-const": {"E": (-328.63, -200.05), "B": (-118.44, -133.37)},
+    "fqi": {"E": (-317.26, -201.41), "B": (-104.95, -117.98)},
+}
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def monthly(result) -> dict:
+    months = np.array([d.month for d in result.episode_dates])
+    return {str(m): float(result.returns[months == m].mean()) for m in range(1, 13) if (months == m).any()}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser()
+    p.add_argument("--fqi", action="store_true", help="also run the FQI baseline (slow)")
+    p.add_argument("--zones", nargs="+", default=["E", "B"])
+    p.add_argument("--out", default=str(RESULTS))
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "calibration.json"
+    report = json.loads(path.read_text()) if path.exists() else {}
+    controllers = ["pi-const"] + (["fqi"] if args.fqi else [])
+    for c in controllers:
+        for z in args.zones:
+            t0 = time.perf_counter()
+            res = evaluate_year(c, z, 2017, seed=0)
+            m12_t, m6_t = THESIS[c][z]
+            report[f"{c}-{z}"] = {
+                "controller": c,
+                "zone": z,
+                "mean_12m": res.mean_12m,
+                "mean_6m": res.mean_6m,
+                "thesis_12m": m12_t,
+                "thesis_6m": m6_t,
+                "rel_err_12m": res.mean_12m / m12_t - 1.0,
+                "rel_err_6m": res.mean_6m / m6_t - 1.0,
+                "first_half_mean": float(np.mean([r for r, d in zip(res.returns, res.episode_dates) if d.month < 7])),
+                "monthly_mean_return": monthly(res),
+                "kpis_2017": res.kpis,
+                "distinct_actions": int((sum(res.action_counts.values()).sum(axis=1) > 0).sum()),
+                "seconds": round(time.perf_counter() - t0, 1),
+            }
+            r = report[f"{c}-{z}"]
+            print(
+                f"{c:8s} {z}: 12m {r['mean_12m']:8.2f} (thesis {m12_t:8.2f}, {100 * r['rel_err_12m']:+5.1f} %)  "
+                f"6m {r['mean_6m']:8.2f} (thesis {m6_t:8.2f}, {100 * r['rel_err_6m']:+5.1f} %)  [{r['seconds']} s]",
+                flush=True,
+            )
+            path.write_text(json.dumps(report, indent=1))
+    lines = [
+        "| controller | zone | 12m (ours) | 12m (thesis) | err | 6m (ours) | 6m (thesis) | err |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in report.values():
+        lines.append(
+            f"| {r['controller']} | {r['zone']} | {r['mean_12m']:.2f} | {r['thesis_12m']:.2f} | "
+            f"{100 * r['rel_err_12m']:+.1f} % | {r['mean_6m']:.2f} | {r['thesis_6m']:.2f} | {100 * r['rel_err_6m']:+.1f} % |"
+        )
+    lines += ["", "Monthly mean episode return (2017):", "", "| run | " + " | ".join(str(m) for m in range(1, 13)) + " |"]
+    lines.append("|---" * 13 + "|")
+    for k, r in report.items():
+        mm = r["monthly_mean_return"]
+        lines.append(f"| {k} | " + " | ".join(f"{mm.get(str(m), float('nan')):.0f}" for m in range(1, 13)) + " |")
+    (out / "calibration.md").write_text("\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,274 @@
+"""The thesis's HVAC datasets (section 5.2.3): one year of transitions per zone and controller.
+
+* ``pi-const``: the rule-based PI-CONST controller acting through the year (three actions only).
+* ``fqi``: the FQI agent trained online through the year with epsilon-greedy exploration and
+  periodic refits, its transitions recorded while it learns.
+
+One-line use::
+
+    from hvac_gym import generate_dataset
+    ds = generate_dataset("E", "pi-const")          # 2016, 18,092 transitions, cached on disk
+
+CLI (console script ``hvac-datasets``)::
+
+    hvac-datasets --zone E B --controller pi-const fqi --year 2016 --out-dir data/
+
+Datasets are cached under ``cache_dir`` (default ``$SB3_OFFLINE_CACHE/hvac`` or
+``~/.cache/sb3_offline/hvac``) as ``.npz`` files without pickles; the trained FQI agent is cached
+next to them (a pickle of the scikit-learn model, local cache only) so the FQI baseline can carry
+on learning through the test year.
+
+Layout: D4RL keys (``observations``, ``actions`` int64, ``rewards``, ``next_observations``,
+``terminals`` all False, ``timeouts`` True at each day's closing, ``action_masks`` bool (N, 15)),
+``infos`` with per-step KPIs (``episode``, ``timestep``, ``cost_eur``, ``electric_kwh``,
+``gas_kwh``, ``comfort_violation_kh``, ``t_in_sales``, ``action_applied``) and ``metadata``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import hashlib
+import json
+import os
+import pickle
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .controllers import FQIController, PIConstController, make_controller
+from .env import ACTION_NAMES, N_ACTIONS, OBS_DIM, OBSERVATION_NAMES, HVACSupermarketEnv
+
+CONTROLLERS = ("pi-const", "fqi")
+DATASET_VERSION = 1
+
+
+def default_cache_dir() -> Path:
+    root = os.environ.get("SB3_OFFLINE_CACHE")
+    base = Path(root) if root else Path.home() / ".cache" / "sb3_offline"
+    return base / "hvac"
+
+
+def _check_controller(controller: str) -> str:
+    c = str(controller).lower().replace("_", "-")
+    if c not in CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}: expected one of {list(CONTROLLERS)}")
+    return c
+
+
+def _kwargs_tag(env_kwargs: dict) -> str:
+    if not env_kwargs:
+        return ""
+    text = json.dumps(env_kwargs, sort_keys=True, default=repr)
+    return "-" + hashlib.sha1(text.encode()).hexdigest()[:10]
+
+
+def dataset_path(zone: str, controller: str, year: int = 2016, seed: int = 0, cache_dir=None, **env_kwargs) -> Path:
+    c = _check_controller(controller)
+    d = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    return d / f"hvac-{zone}-{c}-{year}-seed{seed}{_kwargs_tag(env_kwargs)}-v{DATASET_VERSION}.npz"
+
+
+def rollout(env: HVACSupermarketEnv, controller, learn: bool = False, seed: int = 0, n_episodes: int | None = None):
+    """Run ``controller`` over the env's period (one episode per opening day); returns a dict.
+
+    With ``learn=True`` the controller must offer ``act(obs, mask)``, ``observe(...)`` and
+    ``end_episode()`` (:class:`~hvac_gym.controllers.FQIController`): it explores and trains online.
+    """
+    n_ep = len(env.episode_days) if n_episodes is None else min(n_episodes, len(env.episode_days))
+    obs_l, act_l, rew_l, nobs_l, tout_l, mask_l = [], [], [], [], [], []
+    info_keys = ("cost_eur", "electric_kwh", "gas_kwh", "comfort_violation_kh", "comfort_penalty")
+    inf = {k: [] for k in (*info_keys, "episode", "timestep", "t_in_sales", "action_applied")}
+    returns, dates = [], []
+    obs, info = env.reset(seed=seed)
+    for ep in range(n_ep):
+        if ep:
+            obs, info = env.reset()
+        mask = info["action_mask"]
+        dates.append(env.current_date)
+        ret = 0.0
+        done = False
+        while not done:
+            a = controller.act(obs, mask) if learn else int(controller(obs))
+            nobs, r, term, trunc, info = env.step(a)
+            done = term or trunc
+            obs_l.append(obs)
+            act_l.append(a)
+            rew_l.append(r)
+            nobs_l.append(nobs)
+            tout_l.append(trunc)
+            mask_l.append(mask)
+            for k in info_keys:
+                inf[k].append(info[k])
+            inf["episode"].append(ep)
+            inf["timestep"].append(info["timestep"])
+            inf["t_in_sales"].append(info["T_in"]["Sales"])
+            inf["action_applied"].append(info["action_applied"])
+            if learn:
+                controller.observe(obs, a, r, nobs, term or trunc, info["action_mask"])
+            ret += r
+            obs = nobs
+            mask = info["action_mask"]
+        returns.append(ret)
+        if learn:
+            controller.end_episode()
+    n = len(obs_l)
+    return {
+        "observations": np.asarray(obs_l, dtype=np.float32).reshape(n, OBS_DIM),
+        "actions": np.asarray(act_l, dtype=np.int64),
+        "rewards": np.asarray(rew_l, dtype=np.float32),
+        "next_observations": np.asarray(nobs_l, dtype=np.float32).reshape(n, OBS_DIM),
+        "terminals": np.zeros(n, dtype=bool),
+        "timeouts": np.asarray(tout_l, dtype=bool),
+        "action_masks": np.asarray(mask_l, dtype=bool).reshape(n, N_ACTIONS),
+        "infos": {k: np.asarray(v) for k, v in inf.items()},
+        "episode_returns": np.asarray(returns),
+        "episode_dates": dates,
+    }
+
+
+def half_year_means(returns, dates) -> tuple[float, float]:
+    """(mean over all episodes, mean over the episodes from 1 July on), the thesis's 12m / 6m."""
+    r = np.asarray(returns, dtype=float)
+    second = np.array([d.month >= 7 for d in dates], dtype=bool)
+    return float(r.mean()), float(r[second].mean()) if second.any() else float("nan")
+
+
+def _wrap(data: dict, metadata: dict, env: HVACSupermarketEnv):
+    from sb3_offline.datasets import OfflineDataset
+
+    return OfflineDataset(
+        data["observations"],
+        data["actions"],
+        data["rewards"],
+        data["next_observations"],
+        data["terminals"],
+        timeouts=data["timeouts"],
+        action_masks=data["action_masks"],
+        infos=data["infos"],
+        metadata=metadata,
+        observation_space=env.observation_space,
+        action_space=env.action_space,
+    )
+
+
+def fqi_agent_path(zone: str, year: int = 2016, seed: int = 0, cache_dir=None, **env_kwargs) -> Path:
+    return dataset_path(zone, "fqi", year, seed, cache_dir, **env_kwargs).with_suffix(".agent.pkl")
+
+
+def train_fqi(zone: str, year: int = 2016, seed: int = 0, cache_dir=None, fqi_kwargs=None, **env_kwargs):
+    """Train FQI online through ``year`` (returns ``(agent, rollout dict)``)."""
+    env = HVACSupermarketEnv(zone=zone, year=year, **env_kwargs)
+    agent = FQIController(seed=seed, **(fqi_kwargs or {}))
+    data = rollout(env, agent, learn=True, seed=seed)
+    return agent, data, env
+
+
+def load_fqi_agent(zone: str, year: int = 2016, seed: int = 0, cache_dir=None, **env_kwargs) -> FQIController:
+    """The FQI agent trained online through ``year`` (trained and cached on first use)."""
+    path = fqi_agent_path(zone, year, seed, cache_dir, **env_kwargs)
+    if not path.exists():
+        generate_dataset(zone, "fqi", year, seed, cache_dir, **env_kwargs)
+    with open(path, "rb") as f:
+        return pickle.load(f)
+
+
+def generate_dataset(
+    zone: str,
+    controller: str,
+    year: int = 2016,
+    seed: int = 0,
+    cache_dir: str | None = None,
+    **env_kwargs,
+):
+    """The ``controller`` dataset ("pi-const" or "fqi") of ``zone`` for ``year`` as an
+    :class:`sb3_offline.datasets.OfflineDataset` (generated once, then loaded from the cache)."""
+    from sb3_offline.datasets import OfflineDataset
+
+    c = _check_controller(controller)
+    path = dataset_path(zone, c, year, seed, cache_dir, **env_kwargs)
+    if path.exists():
+        return OfflineDataset.load(path)
+    t0 = time.perf_counter()
+    if c == "fqi":
+        agent, data, env = train_fqi(zone, year, seed, cache_dir, **env_kwargs)
+    else:
+        env = HVACSupermarketEnv(zone=zone, year=year, **env_kwargs)
+        agent = PIConstController()
+        data = rollout(env, agent, learn=False, seed=seed)
+    m12, m6 = half_year_means(data["episode_returns"], data["episode_dates"])
+    metadata = {
+        "env_id": "HVACSupermarket-v0",
+        "env_kwargs": {"zone": zone, "year": int(year), **{k: repr(v) for k, v in env_kwargs.items()}},
+        "zone": zone,
+        "year": int(year),
+        "controller": c,
+        "seed": int(seed),
+        "n_episodes": len(data["episode_returns"]),
+        "behavior_return_12m": m12,
+        "behavior_return_6m": m6,
+        "behavior_score": m12,
+        "episode_returns": [float(x) for x in data["episode_returns"]],
+        "episode_dates": [d.isoformat() for d in data["episode_dates"]],
+        "observation_names": list(OBSERVATION_NAMES),
+        "action_names": list(ACTION_NAMES),
+        "n_actions": N_ACTIONS,
+        "generated_utc": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "generation_seconds": round(time.perf_counter() - t0, 1),
+        "hvac_dataset_version": DATASET_VERSION,
+    }
+    ds = _wrap(data, metadata, env)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ds.save(path)
+    if c == "fqi":
+        tmp = fqi_agent_path(zone, year, seed, cache_dir, **env_kwargs).with_suffix(".tmp")
+        with open(tmp, "wb") as f:
+            pickle.dump(agent, f)
+        os.replace(tmp, fqi_agent_path(zone, year, seed, cache_dir, **env_kwargs))
+    return ds
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="hvac-datasets", description="Generate the thesis's HVAC datasets.")
+    p.add_argument("--zone", nargs="+", default=["E", "B"], choices=["E", "B"])
+    p.add_argument("--controller", nargs="+", default=list(CONTROLLERS), choices=list(CONTROLLERS))
+    p.add_argument("--year", type=int, default=2016)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cache-dir", default=None, help="cache directory (default $SB3_OFFLINE_CACHE/hvac)")
+    p.add_argument("--out-dir", default=None, help="also write hvac-<zone>-<controller>-<year>-v0.npz here")
+    args = p.parse_args(argv)
+    for z in args.zone:
+        for c in args.controller:
+            t0 = time.perf_counter()
+            ds = generate_dataset(z, c, args.year, args.seed, args.cache_dir)
+            md = ds.metadata
+            line = (
+                f"{z} {c} {args.year}: {len(ds.rewards)} transitions, behaviour return "
+                f"12m {md['behavior_return_12m']:.2f} / 6m {md['behavior_return_6m']:.2f} "
+                f"({time.perf_counter() - t0:.1f} s)"
+            )
+            if args.out_dir:
+                out = Path(args.out_dir) / f"hvac-{z}-{c}-{args.year}-v0.npz"
+                out.parent.mkdir(parents=True, exist_ok=True)
+                ds.save(out)
+                line += f" -> {out}"
+            print(line)
+    return 0
+
+
+__all__ = [
+    "CONTROLLERS",
+    "dataset_path",
+    "default_cache_dir",
+    "generate_dataset",
+    "half_year_means",
+    "load_fqi_agent",
+    "main",
+    "make_controller",
+    "rollout",
+    "train_fqi",
+]
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
