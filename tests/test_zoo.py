@@ -197,6 +197,18 @@ def test_cli_train_writes_rl_zoo_run_directory_and_enjoy_loads_it(
                 + ["--no-render", "-n", "50", "--load-best", "--verbose", "0"]) == 0  # fmt: skip
 
 
+def test_cli_train_td3bc_on_continuous_lunarlander(tmp_path: Path) -> None:
+    env_id = "LunarLanderContinuous-v3"
+    data = write_random_dataset(tmp_path / "cont.npz", env_id, n=500, seed=0)
+    conf = write_tiny_config(tmp_path / "td3.yml", env_id, data, alpha=2.5, target_policy_noise=0.2)
+    argv = ["train", "--algo", "td3bc", "--env", env_id, "--conf-file", str(conf), "-n", "40"]
+    assert main([*argv, "--eval-freq", "20", *FAST, "-f", str(tmp_path / "logs")]) == 0
+    run = tmp_path / "logs" / "td3bc" / f"{env_id}_1"
+    assert (run / "best_model.zip").is_file()
+    assert np.load(run / "evaluations.npz")["timesteps"].tolist() == [20, 40]
+    assert TD3BC.load(run / f"{env_id}.zip", device="cpu").alpha == 2.5
+
+
 def test_cli_refuses_vecnormalize_with_a_clear_message(lunar_dataset: Path, tmp_path: Path) -> None:
     conf = write_tiny_config(tmp_path / "norm.yml", ENV, lunar_dataset, normalize=True)
     argv = ["train", "--algo", "td4bc", "--env", ENV, "--conf-file", str(conf), "-n", "10", *FAST]

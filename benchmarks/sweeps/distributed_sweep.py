@@ -366,10 +366,19 @@ def check(concurrent: ConcurrencyResult, kill: KillResult | None) -> list[str]:
 
 
 @contextlib.contextmanager
-def sweep_environment(workdir: Path | None = None) -> Iterator[SweepSetup]:
-    """A running server and a :class:`SweepSetup` pointing at it; everything removed afterwards."""
-    with PostgresServer() as server, tempfile.TemporaryDirectory(prefix="sb3offline-sweep-") as tmp:
-        yield SweepSetup(Path(workdir or tmp), storage=server.url)
+def sweep_environment(workdir: Path | None = None, backend: str = "postgres") -> Iterator[SweepSetup]:
+    """A :class:`SweepSetup` on a running PostgreSQL server (``backend="postgres"``) or on a journal
+    file (``"journal"``, one machine, no server); everything is removed afterwards."""
+    with contextlib.ExitStack() as stack:
+        if workdir is None:
+            workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="sb3offline-sweep-")))
+        if backend == "journal":
+            yield SweepSetup(Path(workdir), storage=str(Path(workdir) / "study.log"))
+        elif backend == "postgres":
+            server = stack.enter_context(PostgresServer())
+            yield SweepSetup(Path(workdir), storage=server.url)
+        else:
+            raise ValueError(f"backend must be 'postgres' or 'journal', not {backend!r}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -377,18 +386,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--trials-per-worker", type=int, default=3)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--no-kill", action="store_true", help="skip the kill-and-recover experiment")
+    parser.add_argument(
+        "--backend",
+        choices=("postgres", "journal"),
+        default="postgres",
+        help="journal: the same concurrency check on one machine with a journal file (no heartbeat, no kill)",
+    )
     parser.add_argument("--json", type=Path, default=None, help="write the measurements here")
     args = parser.parse_args(argv)
     sys.path.insert(0, str(REPO))
     start = time.monotonic()
-    with sweep_environment() as setup:
+    with sweep_environment(backend=args.backend) as setup:
         concurrent = run_concurrent(setup, args.trials_per_worker, args.workers)
         print(f"[concurrency] {concurrent}", flush=True)
-        kill = None if args.no_kill else run_kill_and_recover(setup)
+        kill = None if args.no_kill or args.backend == "journal" else run_kill_and_recover(setup)
         if kill is not None:
             print(f"[kill]        {kill}", flush=True)
     problems = check(concurrent, kill)
     report = {
+        "backend": args.backend,
         "concurrency": asdict(concurrent),
         "kill": None if kill is None else asdict(kill),
         "problems": problems,

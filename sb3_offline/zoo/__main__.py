@@ -48,6 +48,7 @@ def _extra_parser() -> argparse.ArgumentParser:
 def train(argv: Sequence[str]) -> None:
     """rl-zoo3's ``train`` on ``argv``, with the offline algorithms and :class:`OfflineExperimentManager`."""
     import rl_zoo3.train
+    import torch as th
 
     from sb3_offline.zoo.exp_manager import OfflineExperimentManager, ZooOptions
 
@@ -66,11 +67,15 @@ def train(argv: Sequence[str]) -> None:
     if extra.sampler is not None and extra.sampler != "grid":
         rest += ["--sampler", extra.sampler]
     manager = functools.partial(OfflineExperimentManager, zoo_options=options)
-    with (
-        mock.patch.object(sys, "argv", ["sb3-offline-zoo train", *rest]),
-        mock.patch.object(rl_zoo3.train, "ExperimentManager", manager),
-    ):
-        rl_zoo3.train.train()
+    threads = th.get_num_threads()  # --num-threads changes a process-wide setting; restored afterwards
+    try:
+        with (
+            mock.patch.object(sys, "argv", ["sb3-offline-zoo train", *rest]),
+            mock.patch.object(rl_zoo3.train, "ExperimentManager", manager),
+        ):
+            rl_zoo3.train.train()
+    finally:
+        th.set_num_threads(threads)
 
 
 def _run_rl_zoo_script(name: str, argv: Sequence[str]) -> None:
