@@ -152,6 +152,12 @@ def _as_numeric(source: str, field: str, value: Any) -> np.ndarray:
     return arr
 
 
+def _f32(arr: np.ndarray) -> np.ndarray:
+    """Contiguous float32 copy; values beyond float32 range become inf (caught by the finite check)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.ascontiguousarray(arr, dtype=np.float32)
+
+
 def _check_finite(source: str, field: str, arr: np.ndarray) -> None:
     if arr.dtype.kind == "f":
         bad = ~np.isfinite(arr)
@@ -230,13 +236,13 @@ class OfflineDataset:
         n = obs.shape[0]
         if n == 0:
             raise DatasetError(src, "observations", "at least one transition", "0 transitions")
-        obs = np.ascontiguousarray(obs, dtype=np.float32)
+        obs = _f32(obs)
         _check_finite(src, "observations", obs)
 
         nobs = _as_numeric(src, "next_observations", next_observations)
         if nobs.shape != obs.shape:
             raise DatasetError(src, "next_observations", f"shape {obs.shape}", f"shape {nobs.shape}")
-        nobs = np.ascontiguousarray(nobs, dtype=np.float32)
+        nobs = _f32(nobs)
         _check_finite(src, "next_observations", nobs)
 
         rew = _as_numeric(src, "rewards", rewards)
@@ -244,7 +250,7 @@ class OfflineDataset:
             rew = rew[:, 0]
         if rew.shape != (n,):
             raise DatasetError(src, "rewards", f"shape ({n},)", f"shape {rew.shape}")
-        rew = np.ascontiguousarray(rew, dtype=np.float32)
+        rew = _f32(rew)
         _check_finite(src, "rewards", rew)
 
         term = _to_bool(src, "terminals", terminals, n)
@@ -291,7 +297,7 @@ class OfflineDataset:
                 act = act[:, None]
             if act.ndim != 2 or act.shape[0] != n:
                 raise DatasetError(src, "actions", f"shape ({n}, act_dim)", f"shape {act.shape}")
-            act = np.ascontiguousarray(act, dtype=np.float32)
+            act = _f32(act)
             _check_finite(src, "actions", act)
 
         info_arrays: dict[str, np.ndarray] | None = None

@@ -242,10 +242,46 @@ def make_datasets(
     metadata ``behavior_score``, ``ref_min_score`` (random), ``ref_max_score`` (expert), ``d4rl_score``,
     and the agent's training record. A ``<variant>-summary.json`` with timings is written too.
     """
-    from sb3_offline.datasets.registry import write_checksum
-
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+    threads = th.get_num_threads()
+    if quick:  # tiny networks: extra threads only add overhead
+        th.set_num_threads(1)
+    try:
+        return _make_datasets(
+            variant,
+            out_dir,
+            n_transitions,
+            seed,
+            quick,
+            epsilon,
+            n_envs,
+            max_timesteps,
+            progress_bar,
+            verbose,
+            retrain,
+            max_train_seconds,
+        )
+    finally:
+        th.set_num_threads(threads)
+
+
+def _make_datasets(
+    variant: str,
+    out_dir: str | Path,
+    n_transitions: int,
+    seed: int,
+    quick: bool,
+    epsilon: float,
+    n_envs: int,
+    max_timesteps: int,
+    progress_bar: bool,
+    verbose: int,
+    retrain: bool,
+    max_train_seconds: float | None,
+) -> dict[str, OfflineDataset]:
+    from sb3_offline.datasets.registry import write_checksum
+
     out_dir = Path(out_dir)
     agent_dir = out_dir / "agents"
     t_start = time.time()
