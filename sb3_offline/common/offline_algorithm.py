@@ -48,6 +48,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
     :param evict_offline: once ``buffer_size`` is reached, let online transitions overwrite offline ones
         (by default only the oldest online transitions are overwritten)
     :param buffer_size: cap on the number of stored transitions (``None``: grow without limit)
+    :param compile_train: run the networks through ``torch.compile`` in training (opt-in; on CUDA the
+        default mode is ``"reduce-overhead"``, i.e. CUDA graphs, which removes the per-step launch overhead)
+    :param compile_kwargs: arguments for ``torch.compile`` (e.g. ``{"backend": "aot_eager"}``)
     """
 
     replay_buffer: TensorReplayBuffer  # type: ignore[assignment]
@@ -72,6 +75,8 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         normalize_observations: bool = True,
         normalization_eps: float = 1e-3,
         evict_offline: bool = False,
+        compile_train: bool = False,
+        compile_kwargs: dict[str, Any] | None = None,
         observation_space: spaces.Space | None = None,
         action_space: spaces.Space | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -111,6 +116,8 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         self.normalize_observations = normalize_observations
         self.normalization_eps = normalization_eps
         self.evict_offline = evict_offline
+        self.compile_train = compile_train
+        self.compile_kwargs = compile_kwargs
         self.dataset_source = dataset if isinstance(dataset, str) else None
         self._dataset = None
         self._finetune_start = 0
@@ -188,13 +195,56 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             self._load_into_buffer(self._dataset)
 
     def _create_aliases(self) -> None:
-        self.actor = self.policy.actor
-        self.actor_target = self.policy.actor_target
-        self.critic = self.policy.critic
-        self.critic_target = self.policy.critic_target
+        """``self.actor`` etc. point at the policy's networks, or at ``torch.compile`` wrappers of them
+        with ``compile_train`` (same parameters; the policy itself, which is what is saved, stays plain)."""
+        for name in ("actor", "actor_target", "critic", "critic_target"):
+            module = getattr(self.policy, name)
+            if self.compile_train:
+                kwargs = dict(self.compile_kwargs or {})
+                if not kwargs:  # CUDA graphs remove the per-kernel launch cost that dominates small nets
+                    kwargs["mode"] = "reduce-overhead" if self.device.type == "cuda" else "default"
+                module = th.compile(module, **kwargs)
+            setattr(self, name, module)
 
-    def _load_into_buffer(self, dataset: Any) -> None:
-        """Copies the dataset to the device, sets the normalisation statistics from it."""
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfOffline],
+        path: Any,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        dataset: Any = None,
+        **kwargs: Any,
+    ) -> SelfOffline:
+        """SB3's ``load``; with ``dataset`` the frozen buffer is refilled (the saved normalisation is kept),
+        so that offline training can continue."""
+        model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        if dataset is not None:
+            model.attach_dataset(dataset)
+        return model
+
+    def attach_dataset(self, dataset: Any, update_normalization: bool = False) -> None:
+        """Puts ``dataset`` in the (empty) buffer as offline data, e.g. after ``load``. The normalisation
+        statistics are recomputed from it only with ``update_normalization``."""
+        from sb3_offline.datasets import as_dataset
+
+        if len(self.replay_buffer) > 0:
+            raise ValueError("attach_dataset needs an empty buffer; this model's buffer already holds data.")
+        self._dataset = as_dataset(
+            dataset, observation_space=self.observation_space, action_space=self.action_space
+        )
+        self.dataset_source = dataset if isinstance(dataset, str) else self.dataset_source
+        self._load_into_buffer(self._dataset, update_normalization=update_normalization)
+
+    def _load_into_buffer(self, dataset: Any, update_normalization: bool = True) -> None:
+        """Copies the dataset to the device and (by default) sets the normalisation statistics from it."""
+        if update_normalization:
+            self._set_normalization_from(dataset)
+        self.replay_buffer.extend(**self._buffer_rows(dataset), offline=True)
+
+    def _set_normalization_from(self, dataset: Any) -> None:
         obs = np.asarray(dataset.observations, dtype=np.float32).reshape(len(dataset), -1)
         if self.normalize_observations:
             mean = obs.mean(axis=0, dtype=np.float64)
@@ -202,7 +252,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         else:
             mean, std = np.zeros(obs.shape[1]), np.ones(obs.shape[1])
         set_normalization(self.policy, mean, std)
-        self.replay_buffer.extend(**self._buffer_rows(dataset), offline=True)
 
     def _buffer_rows(self, dataset: Any) -> dict[str, Any]:
         """The dataset as ``TensorReplayBuffer.extend`` arguments: Box actions scaled to [-1, 1], masks of
@@ -241,6 +290,12 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         same_episode = ~ends[:-1]
         next_masks[:-1][same_episode] = masks[1:][same_episode]
         return masks, next_masks
+
+    def _set_training_mode(self) -> None:
+        """``policy.set_training_mode(True)`` only when it is not already on: walking the module tree costs
+        more than a small network's whole update, and ``predict`` switches it off again when needed."""
+        if not self.policy.training:
+            self.policy.set_training_mode(True)
 
     # ------------------------------------------------------------------ masks (overridden by TD4BC)
     def _masks_from_fn(self, observations: np.ndarray) -> np.ndarray | None:
@@ -445,7 +500,8 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         return start + frac * (end - start)
 
     def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + ["_dataset", "_stat_sums", "_stat_counts"]
+        aliases = ["actor", "actor_target", "critic", "critic_target"]  # re-created from the policy
+        return super()._excluded_save_params() + aliases + ["_dataset", "_stat_sums", "_stat_counts"]
 
     # ------------------------------------------------------------------ offline diagnostics
     def _target_q(

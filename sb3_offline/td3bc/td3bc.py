@@ -70,6 +70,8 @@ class TD3BC(OfflineAlgorithm):
         normalize_observations: bool = True,
         normalization_eps: float = 1e-3,
         evict_offline: bool = False,
+        compile_train: bool = False,
+        compile_kwargs: dict[str, Any] | None = None,
         observation_space: spaces.Space | None = None,
         action_space: spaces.Space | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -103,6 +105,8 @@ class TD3BC(OfflineAlgorithm):
             normalize_observations=normalize_observations,
             normalization_eps=normalization_eps,
             evict_offline=evict_offline,
+            compile_train=compile_train,
+            compile_kwargs=compile_kwargs,
             observation_space=observation_space,
             action_space=action_space,
             policy_kwargs=policy_kwargs,
@@ -126,7 +130,7 @@ class TD3BC(OfflineAlgorithm):
 
     # ------------------------------------------------------------------ the update (Algorithm 6)
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
-        self.policy.set_training_mode(True)
+        self._set_training_mode()
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         for _ in range(gradient_steps):
             self._n_updates += 1

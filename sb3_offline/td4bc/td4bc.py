@@ -76,6 +76,8 @@ class TD4BC(OfflineAlgorithm):
         normalize_observations: bool = True,
         normalization_eps: float = 1e-3,
         evict_offline: bool = False,
+        compile_train: bool = False,
+        compile_kwargs: dict[str, Any] | None = None,
         observation_space: spaces.Space | None = None,
         action_space: spaces.Space | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -114,6 +116,8 @@ class TD4BC(OfflineAlgorithm):
             normalize_observations=normalize_observations,
             normalization_eps=normalization_eps,
             evict_offline=evict_offline,
+            compile_train=compile_train,
+            compile_kwargs=compile_kwargs,
             observation_space=observation_space,
             action_space=action_space,
             policy_kwargs=policy_kwargs,
@@ -134,7 +138,7 @@ class TD4BC(OfflineAlgorithm):
 
     # ------------------------------------------------------------------ the update (Algorithm 7)
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
-        self.policy.set_training_mode(True)
+        self._set_training_mode()
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         for _ in range(gradient_steps):
             self._n_updates += 1
@@ -186,17 +190,20 @@ class TD4BC(OfflineAlgorithm):
         """``y = r + gamma (1 - done) V'(s')`` with ``V'`` the min over target critics at the target
         actor's action (sampled, or its expectation), shape (B,)."""
         with th.no_grad():
-            next_probs = th.softmax(apply_mask(self.actor_target(next_obs), next_masks), dim=1)
+            next_logits = apply_mask(self.actor_target(next_obs), next_masks)
             next_q = (
                 th.minimum(*self.critic_target(next_obs)[:2])
                 if self.policy.n_critics > 1
                 else self.critic_target(next_obs)[0]
             )
             if self.target_policy == "sample":
-                next_action = th.multinomial(next_probs, 1)
+                # a~ ~ softmax(logits) by the Gumbel-max trick: argmax(logits + Gumbel noise) is an exact
+                # categorical sample, cheaper than th.multinomial for a batch
+                gumbel = -th.log(-th.log(th.rand_like(next_logits).clamp_min(1e-20)))
+                next_action = (next_logits + gumbel).argmax(dim=1, keepdim=True)
                 next_v = next_q.gather(1, next_action).squeeze(1)
             else:
-                next_v = (next_probs * next_q).sum(dim=1)
+                next_v = (th.softmax(next_logits, dim=1) * next_q).sum(dim=1)
             return rewards + (1.0 - dones) * self.gamma * next_v
 
     def _q1(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:

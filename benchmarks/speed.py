@@ -1,0 +1,229 @@
+"""Gradient steps per second: TD3BC / TD4BC ``learn_offline`` vs SB3 TD3.train() vs a bare PyTorch loop.
+
+All four run the same problem size: obs dim 8, 256-256 ReLU MLPs, batch 256, policy_delay 2, a buffer
+of 100k transitions already filled. The bare loop is the TD4-BC math written directly against torch
+(no SB3, no callbacks, no logger): the floor that the framework overhead is measured against.
+
+    python benchmarks/speed.py                      # CPU, threads as torch chooses
+    python benchmarks/speed.py --threads 1 --steps 1000
+    python benchmarks/speed.py --device cuda --compile   # adds the compiled TD4BC path
+
+Writes benchmarks/results/speed_<device>.json and prints a table with ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from gymnasium import spaces
+from stable_baselines3 import TD3
+from stable_baselines3.common.logger import configure
+
+from sb3_offline import TD3BC, TD4BC
+
+OBS_DIM, N_ACTIONS, ACT_DIM, N_ROWS, HIDDEN, BATCH, DELAY = 8, 4, 2, 100_000, 256, 256, 2
+
+
+def _data(discrete: bool, seed: int = 0) -> dict:
+    rng = np.random.default_rng(seed)
+    actions = (
+        rng.integers(0, N_ACTIONS, N_ROWS)
+        if discrete
+        else rng.uniform(-1, 1, (N_ROWS, ACT_DIM)).astype(np.float32)
+    )
+    return dict(
+        observations=rng.normal(size=(N_ROWS, OBS_DIM)).astype(np.float32),
+        actions=actions,
+        rewards=rng.normal(size=N_ROWS).astype(np.float32),
+        next_observations=rng.normal(size=(N_ROWS, OBS_DIM)).astype(np.float32),
+        terminals=rng.random(N_ROWS) < 0.01,
+    )
+
+
+def _rate(run_steps, steps: int, repeats: int) -> float:
+    """Median steps/s over ``repeats`` timed runs of ``run_steps(steps)`` (after one warm-up run)."""
+    run_steps(max(steps // 10, 20))
+    rates = []
+    for _ in range(repeats):
+        if th.cuda.is_available():
+            th.cuda.synchronize()
+        start = time.perf_counter()
+        run_steps(steps)
+        if th.cuda.is_available():
+            th.cuda.synchronize()
+        rates.append(steps / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
+def bench_ours(algo, device: str, steps: int, repeats: int, **kwargs) -> float:
+    model = algo.load_dataset(
+        _data(algo is TD4BC),
+        policy_kwargs=dict(net_arch=[HIDDEN, HIDDEN]),
+        batch_size=BATCH,
+        policy_delay=DELAY,
+        device=device,
+        seed=0,
+        **kwargs,
+    )
+    model.set_logger(configure(None, []))
+    return _rate(lambda n: model.learn_offline(n, log_interval=0, reset_num_timesteps=False), steps, repeats)
+
+
+def bench_sb3_td3(device: str, steps: int, repeats: int) -> float:
+    class Dummy(gym.Env):
+        observation_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        action_space = spaces.Box(-1, 1, (ACT_DIM,), np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(OBS_DIM, np.float32), {}
+
+        def step(self, action):
+            return np.zeros(OBS_DIM, np.float32), 0.0, False, False, {}
+
+    model = TD3(
+        "MlpPolicy",
+        Dummy(),
+        policy_kwargs=dict(net_arch=[HIDDEN, HIDDEN]),
+        batch_size=BATCH,
+        policy_delay=DELAY,
+        buffer_size=N_ROWS,
+        device=device,
+        seed=0,
+    )
+    data = _data(False)
+    rb = model.replay_buffer
+    rb.observations[:, 0] = data["observations"]
+    rb.next_observations[:, 0] = data["next_observations"]
+    rb.actions[:, 0] = data["actions"]
+    rb.rewards[:, 0] = data["rewards"]
+    rb.dones[:, 0] = data["terminals"]
+    rb.full, rb.pos = True, 0
+    model.set_logger(configure(None, []))
+    return _rate(lambda n: model.train(gradient_steps=n, batch_size=BATCH), steps, repeats)
+
+
+def bench_bare_td4bc(device: str, steps: int, repeats: int) -> float:
+    """TD4-BC (Algorithm 7) in plain PyTorch: tensors on the device, no framework."""
+    th.manual_seed(0)
+    dev = th.device(device)
+    data = {k: th.as_tensor(v, device=dev) for k, v in _data(True).items()}
+    obs_all = data["observations"]
+    mean, std = obs_all.mean(0), obs_all.std(0) + 1e-3
+    obs_all, next_all = (obs_all - mean) / std, (data["next_observations"] - mean) / std
+    act_all, rew_all, done_all = data["actions"].long(), data["rewards"], data["terminals"].float()
+
+    def mlp() -> th.nn.Module:
+        return th.nn.Sequential(
+            th.nn.Linear(OBS_DIM, HIDDEN),
+            th.nn.ReLU(),
+            th.nn.Linear(HIDDEN, HIDDEN),
+            th.nn.ReLU(),
+            th.nn.Linear(HIDDEN, N_ACTIONS),
+        ).to(dev)
+
+    actor, q1, q2 = mlp(), mlp(), mlp()
+    actor_t, q1_t, q2_t = mlp(), mlp(), mlp()
+    for net, target in ((actor, actor_t), (q1, q1_t), (q2, q2_t)):
+        target.load_state_dict(net.state_dict())
+    actor_opt = th.optim.Adam(actor.parameters(), lr=3e-4)
+    critic_opt = th.optim.Adam(list(q1.parameters()) + list(q2.parameters()), lr=3e-4)
+    online = [*actor.parameters(), *q1.parameters(), *q2.parameters()]
+    targets = [*actor_t.parameters(), *q1_t.parameters(), *q2_t.parameters()]
+    counter = [0]
+
+    def run(n: int) -> None:
+        for _ in range(n):
+            counter[0] += 1
+            idx = th.randint(0, N_ROWS, (BATCH,), device=dev)
+            s, a, r, s2, d = obs_all[idx], act_all[idx], rew_all[idx], next_all[idx], done_all[idx]
+            with th.no_grad():
+                logits2 = actor_t(s2)
+                a2 = (logits2 - th.log(-th.log(th.rand_like(logits2).clamp_min(1e-20)))).argmax(
+                    1, keepdim=True
+                )
+                v2 = th.minimum(q1_t(s2), q2_t(s2)).gather(1, a2).squeeze(1)
+                y = r + 0.99 * (1 - d) * v2
+            loss = F.mse_loss(q1(s).gather(1, a[:, None]).squeeze(1), y) + F.mse_loss(
+                q2(s).gather(1, a[:, None]).squeeze(1), y
+            )
+            critic_opt.zero_grad(set_to_none=True)
+            loss.backward()
+            critic_opt.step()
+            if counter[0] % DELAY == 0:
+                logits = actor(s)
+                with th.no_grad():
+                    qa = q1(s)
+                q_pi = (th.softmax(logits, 1) * qa).sum(1)
+                lmbda = 2.5 / q_pi.abs().mean().detach()
+                actor_loss = -lmbda * q_pi.mean() + F.cross_entropy(logits, a)
+                actor_opt.zero_grad(set_to_none=True)
+                actor_loss.backward()
+                actor_opt.step()
+                with th.no_grad():
+                    th._foreach_lerp_(targets, online, 0.005)
+
+    return _rate(run, steps, repeats)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
+    parser.add_argument("--steps", type=int, default=2000, help="gradient steps per timed run")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--compile", action="store_true", help="also time TD4BC with compile_train=True")
+    parser.add_argument("--out", default=None, help="result JSON path")
+    args = parser.parse_args(argv)
+    if args.threads:
+        th.set_num_threads(args.threads)
+    runs = {
+        "bare PyTorch TD4-BC loop": lambda: bench_bare_td4bc(args.device, args.steps, args.repeats),
+        "SB3 TD3.train()": lambda: bench_sb3_td3(args.device, args.steps, args.repeats),
+        "TD4BC.learn_offline": lambda: bench_ours(TD4BC, args.device, args.steps, args.repeats),
+        "TD3BC.learn_offline": lambda: bench_ours(TD3BC, args.device, args.steps, args.repeats),
+    }
+    if args.compile:
+        runs["TD4BC.learn_offline (compiled)"] = lambda: bench_ours(
+            TD4BC, args.device, args.steps, args.repeats, compile_train=True
+        )
+    results = {}
+    for name, fn in runs.items():
+        results[name] = fn()
+        print(f"  {name:34s} {results[name]:8.1f} steps/s", flush=True)
+    bare, td3 = results["bare PyTorch TD4-BC loop"], results["SB3 TD3.train()"]
+    print(
+        f"\ndevice={args.device} torch={th.__version__} threads={th.get_num_threads()} cpu={platform.processor()}"
+    )
+    print(f"obs_dim={OBS_DIM} net={HIDDEN}-{HIDDEN} batch={BATCH} policy_delay={DELAY} steps={args.steps}")
+    print(f"| {'implementation':34s} | steps/s | vs bare loop | vs SB3 TD3 |")
+    print(f"|{'-' * 36}|---------|--------------|------------|")
+    for name, rate in results.items():
+        print(f"| {name:34s} | {rate:7.1f} | {rate / bare:11.2f}x | {rate / td3:9.2f}x |")
+    out = Path(args.out or Path(__file__).parent / "results" / f"speed_{args.device}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    record = dict(
+        device=args.device,
+        threads=th.get_num_threads(),
+        torch=th.__version__,
+        steps=args.steps,
+        repeats=args.repeats,
+        steps_per_s=results,
+        command="python benchmarks/speed.py " + " ".join(argv or []),
+    )
+    out.write_text(json.dumps(record, indent=2) + "\n")
+    return record
+
+
+if __name__ == "__main__":
+    main()

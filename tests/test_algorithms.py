@@ -1,0 +1,431 @@
+"""TD3BC / TD4BC: SB3 integration, save/load, determinism, learning on small problems, masks, fine-tuning."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+from sb3_offline import TD3BC, TD4BC, DatasetError
+from tests._toy import (
+    MaskedEnv,
+    bandit_data,
+    chain_data,
+    masked_env_data,
+    parity_mask,
+    random_continuous_data,
+    random_discrete_data,
+)
+
+TINY = dict(policy_kwargs=dict(net_arch=[32, 32]), batch_size=64)
+DATA = {TD4BC: random_discrete_data, TD3BC: random_continuous_data}
+ALGOS = [TD3BC, TD4BC]
+
+
+def _model(algo, seed=0, **kwargs):
+    return algo.load_dataset(DATA[algo](), **{**TINY, "seed": seed, **kwargs})
+
+
+def _params(model) -> list[np.ndarray]:
+    return [p.detach().cpu().numpy().copy() for p in model.policy.parameters()]
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_is_sb3_off_policy_algorithm(algo):
+    model = _model(algo)
+    assert isinstance(model, OffPolicyAlgorithm)
+    assert "MlpPolicy" in algo.policy_aliases
+    assert model.get_env() is None
+    assert len(model.replay_buffer) == 512 and model.replay_buffer.n_offline == 512
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_same_seed_same_parameters(algo):
+    a = _model(algo, seed=3).learn_offline(60)
+    b = _model(algo, seed=3).learn_offline(60)
+    c = _model(algo, seed=4).learn_offline(60)
+    assert all(np.array_equal(x, y) for x, y in zip(_params(a), _params(b)))
+    assert not all(np.array_equal(x, y) for x, y in zip(_params(a), _params(c)))
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_save_load_predicts_identically_without_dataset(algo, tmp_path):
+    model = _model(algo).learn_offline(50)
+    obs = DATA[algo]()["observations"][:20]
+    before, _ = model.predict(obs, deterministic=True)
+    model.save(tmp_path / "model")
+    loaded = algo.load(tmp_path / "model")  # no dataset needed: normalisation is part of the model
+    after, _ = loaded.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(before, after)
+    for x, y in zip(model.observation_normalization, loaded.observation_normalization):
+        np.testing.assert_array_equal(x, y)
+    assert not loaded.has_offline_data
+    # set_parameters from the saved file is accepted too
+    fresh = _model(algo, seed=9)
+    fresh.set_parameters(str(tmp_path / "model.zip"))
+    np.testing.assert_array_equal(fresh.predict(obs, deterministic=True)[0], before)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_save_load_with_dataset_continues_offline(algo, tmp_path):
+    model = _model(algo).learn_offline(30)
+    model.save(tmp_path / "model")
+    loaded = algo.load(tmp_path / "model", dataset=DATA[algo]())
+    obs = DATA[algo]()["observations"][:10]
+    np.testing.assert_array_equal(
+        model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
+    )
+    assert loaded.has_offline_data
+    loaded.learn(20, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 50
+
+
+def test_normalisation_statistics_come_from_dataset():
+    data = random_discrete_data()
+    data["observations"] = data["observations"] * 3.0 + 7.0
+    model = TD4BC.load_dataset(data, **TINY)
+    mean, std = model.observation_normalization
+    np.testing.assert_allclose(mean, data["observations"].mean(0), rtol=1e-5)
+    np.testing.assert_allclose(std, data["observations"].std(0) + 1e-3, rtol=1e-5)
+    off = TD4BC.load_dataset(data, normalize_observations=False, **TINY)
+    np.testing.assert_array_equal(off.observation_normalization[0], 0.0)
+
+
+class _CountSteps(BaseCallback):
+    def __init__(self):
+        super().__init__()
+        self.calls = 0
+
+    def _on_step(self) -> bool:
+        self.calls += 1
+        return True
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_learn_offline_drives_sb3_callbacks_once_per_gradient_step(algo, tmp_path):
+    model = _model(algo)
+    counter = _CountSteps()
+    env_id = "CartPole-v1" if algo is TD4BC else "Pendulum-v1"
+    # spaces must match the env for evaluation: build the dataset in the env's spaces
+    env = gym.make(env_id)
+    n = 256
+    rng = np.random.default_rng(0)
+    obs = np.stack([env.observation_space.sample() for _ in range(n)]).astype(np.float32)
+    data = dict(
+        observations=obs,
+        actions=np.stack([env.action_space.sample() for _ in range(n)]),
+        rewards=rng.normal(size=n).astype(np.float32),
+        next_observations=obs,
+        terminals=np.zeros(n, bool),
+    )
+    model = algo.load_dataset(data, env=env_id, **TINY)
+    evaluation = EvalCallback(gym.make(env_id), eval_freq=40, n_eval_episodes=1, log_path=str(tmp_path))
+    checkpoint = CheckpointCallback(save_freq=50, save_path=str(tmp_path / "ckpt"))
+    model.learn(100, callback=[counter, evaluation, checkpoint])
+    assert counter.calls == 100 and model.num_timesteps == 100
+    assert np.load(tmp_path / "evaluations.npz")["timesteps"].tolist() == [40, 80]
+    assert len(list((tmp_path / "ckpt").glob("*.zip"))) == 2
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_logger_records_thesis_quantities(algo, tmp_path):
+    model = _model(algo)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn_offline(40, log_interval=20)
+    log = pd.read_csv(tmp_path / "progress.csv")
+    for key in ("critic_loss", "actor_loss", "bc_loss", "lambda", "q_pi_mean", "q_mean", "bc_coef"):
+        assert f"train/{key}" in log.columns, key
+        assert np.isfinite(log[f"train/{key}"]).all()
+    assert len(log) == 2
+
+
+def test_td4bc_large_alpha_finds_optimal_action_small_alpha_clones_behaviour():
+    data = bandit_data()
+    obs = np.eye(3, dtype=np.float32)
+    kw = dict(
+        policy_kwargs=dict(net_arch=[32, 32]), batch_size=256, learning_rate=3e-3, seed=0, policy_delay=2
+    )
+    rl = TD4BC.load_dataset(data, alpha=20.0, **kw).learn_offline(1500)
+    bc = TD4BC.load_dataset(data, alpha=1e-4, **kw).learn_offline(1500)
+    np.testing.assert_array_equal(rl.predict(obs, deterministic=True)[0], [2, 2, 2])
+    np.testing.assert_array_equal(bc.predict(obs, deterministic=True)[0], [0, 0, 0])
+    # the BC policy's probabilities approach the behaviour frequencies
+    with th.no_grad():
+        probs = th.softmax(bc.actor(th.as_tensor(obs)), dim=1).mean(0).numpy()
+    np.testing.assert_allclose(probs, [0.6, 0.25, 0.15], atol=0.08)
+
+
+@pytest.mark.parametrize("target_policy", ["sample", "expectation"])
+def test_td4bc_critic_matches_analytic_q_on_chain(target_policy):
+    gamma, length = 0.9, 5
+    data = chain_data(length)
+    del data["action_masks"]
+    model = TD4BC.load_dataset(
+        data,
+        action_space=spaces.Discrete(2),
+        gamma=gamma,
+        tau=0.05,
+        alpha=0.1,
+        learning_rate=1e-3,
+        target_policy=target_policy,
+        policy_kwargs=dict(net_arch=[64, 64]),
+        batch_size=128,
+        seed=0,
+    ).learn_offline(3000)
+    with th.no_grad():
+        q = model.critic.q1_forward(th.eye(length))[:, 0].numpy()
+    np.testing.assert_allclose(q, gamma ** np.arange(length - 1, -1, -1), atol=0.06)
+
+
+def test_td3bc_recovers_better_action_from_mixed_data():
+    rng = np.random.default_rng(0)
+    n = 4000
+    good = rng.random(n) < 0.3  # 30 % good actions near +0.6, 70 % bad near -0.6: BC alone would go negative
+    actions = np.where(good, 0.6, -0.6) + rng.normal(0, 0.05, n)
+    obs = rng.normal(size=(n, 1)).astype(np.float32)
+    data = dict(
+        observations=obs,
+        actions=np.clip(actions, -1, 1).astype(np.float32)[:, None],
+        rewards=(-((actions - 0.6) ** 2)).astype(np.float32),
+        next_observations=obs,
+        terminals=np.ones(n, bool),
+    )
+    kw = dict(policy_kwargs=dict(net_arch=[32, 32]), learning_rate=1e-3, seed=0)
+    model = TD3BC.load_dataset(data, action_space=spaces.Box(-1, 1, (1,)), **kw).learn_offline(2000)
+    pred, _ = model.predict(obs[:200], deterministic=True)
+    assert pred.mean() > 0.4, pred.mean()
+    bc = TD3BC.load_dataset(data, action_space=spaces.Box(-1, 1, (1,)), alpha=1e-4, **kw).learn_offline(2000)
+    assert bc.predict(obs[:200], deterministic=True)[0].mean() < 0.0
+
+
+def test_td3bc_maps_dataset_actions_to_scaled_space():
+    data = random_continuous_data()
+    data["actions"] = data["actions"] * 2.0  # env bounds [-2, 2]
+    model = TD3BC.load_dataset(data, action_space=spaces.Box(-2, 2, (2,)), **TINY)
+    stored = model.replay_buffer.fields()["actions"].numpy()
+    np.testing.assert_allclose(stored, data["actions"] / 2.0, atol=1e-6)
+    pred, _ = model.predict(data["observations"][:50], deterministic=True)
+    assert np.abs(pred).max() <= 2.0
+
+
+# ---------------------------------------------------------------------------- action masks
+def _forbid_data(data: dict, forbidden: int) -> dict:
+    data = dict(data)
+    data["actions"] = np.where(data["actions"] == forbidden, (forbidden + 1) % 3, data["actions"])
+    masks = np.ones((len(data["actions"]), 3), dtype=bool)
+    masks[:, forbidden] = False
+    data["action_masks"] = masks
+    return data
+
+
+def test_masked_actions_never_predicted_with_explicit_masks():
+    model = TD4BC.load_dataset(bandit_data(), **TINY).learn_offline(200)  # learns to prefer action 2
+    obs = np.eye(3, dtype=np.float32)
+    mask = np.array([True, True, False])
+    for deterministic in (True, False):
+        for _ in range(20):
+            actions, _ = model.predict(obs, deterministic=deterministic, action_masks=np.tile(mask, (3, 1)))
+            assert (actions != 2).all()
+    with pytest.raises(ValueError, match="forbid every action"):
+        model.predict(obs[0], action_masks=np.zeros(3, bool))
+
+
+def test_action_mask_fn_masks_predict_without_caller_masks():
+    data = masked_env_data()
+    model = TD4BC.load_dataset(data, action_mask_fn=parity_mask, **TINY).learn_offline(100)
+    obs = np.random.default_rng(1).uniform(-2, 2, (200, 2)).astype(np.float32)
+    for deterministic in (True, False):
+        actions, _ = model.predict(obs, deterministic=deterministic)
+        assert parity_mask(obs)[np.arange(200), actions].all()
+    single, _ = model.predict(obs[0], deterministic=True)
+    assert parity_mask(obs[0])[int(single)]
+
+
+def test_dataset_masks_reach_buffer_and_next_state_masks():
+    data = masked_env_data()
+    model = TD4BC.load_dataset(data, **TINY)
+    stored = model.replay_buffer.fields()
+    np.testing.assert_array_equal(stored["action_masks"].numpy(), data["action_masks"])
+    ends = data["terminals"] | data["timeouts"]
+    same = np.flatnonzero(~ends[:-1])
+    np.testing.assert_array_equal(stored["next_action_masks"].numpy()[same], data["action_masks"][same + 1])
+    assert stored["next_action_masks"].numpy()[np.flatnonzero(ends)].all()
+
+
+def test_target_action_distribution_respects_masks():
+    model = TD4BC.load_dataset(_forbid_data(bandit_data(), 0), gamma=0.5, **TINY)
+    with th.no_grad():
+        # target actor strongly prefers action 0; target critics value action 0 at 1000, the rest at 0
+        for net in (model.actor_target.logits_net, *model.critic_target.q_networks):
+            net[-1].weight.zero_()
+        model.actor_target.logits_net[-1].bias.copy_(th.tensor([50.0, 0.0, 0.0]))
+        for q in model.critic_target.q_networks:
+            q[-1].bias.copy_(th.tensor([1000.0, 0.0, 0.0]))
+    obs = th.eye(3)
+    rewards, dones = th.zeros(3), th.zeros(3)
+    allowed = th.tensor([[False, True, True]] * 3)
+    for mode in ("sample", "expectation"):
+        model.target_policy = mode
+        masked = model._target_q(obs, rewards, dones, allowed)
+        unmasked = model._target_q(obs, rewards, dones, None)
+        np.testing.assert_allclose(masked.numpy(), 0.0, atol=1e-3)
+        assert (unmasked > 400).all()
+
+
+def test_masked_action_gets_zero_probability_in_policy_update():
+    model = TD4BC.load_dataset(_forbid_data(bandit_data(), 2), alpha=20.0, **TINY).learn_offline(300)
+    # action 2 pays but is infeasible everywhere: E_pi Q and acting must ignore it
+    obs = np.eye(3, dtype=np.float32)
+    actions, _ = model.predict(obs, deterministic=True, action_masks=np.tile([True, True, False], (3, 1)))
+    assert (actions != 2).all()
+
+
+def test_finetune_never_takes_infeasible_env_actions():
+    data = masked_env_data()
+    env = MaskedEnv()
+    model = TD4BC.load_dataset(data, env=env, **TINY).learn_offline(50)
+    model.finetune(env, total_timesteps=200, eps_start=1.0, eps_end=0.5)  # masks from env.action_masks()
+    assert env.steps_taken == 200 and env.infeasible_taken == 0
+    online = model.replay_buffer.fields()
+    n_off = model.replay_buffer.n_offline
+    masks = online["action_masks"][n_off:].numpy()
+    acts = online["actions"][n_off:].numpy()
+    assert masks[np.arange(len(acts)), acts].all()
+
+
+# ---------------------------------------------------------------------------- fine-tuning
+@pytest.mark.parametrize("algo", ALGOS)
+def test_finetune_appends_online_data_and_keeps_offline(algo):
+    env_id = "CartPole-v1" if algo is TD4BC else "Pendulum-v1"
+    env = gym.make(env_id)
+    n = 300
+    rng = np.random.default_rng(0)
+    obs = np.stack([env.observation_space.sample() for _ in range(n)]).astype(np.float32)
+    data = dict(
+        observations=obs,
+        actions=np.stack([env.action_space.sample() for _ in range(n)]),
+        rewards=rng.normal(size=n).astype(np.float32),
+        next_observations=obs,
+        terminals=np.zeros(n, bool),
+    )
+    model = algo.load_dataset(data, env=env, **TINY).learn_offline(20)
+    offline_before = model.replay_buffer.fields()["observations"].clone()
+    model.finetune(env, total_timesteps=150, eps_start=0.2, eps_end=0.02)
+    buf = model.replay_buffer
+    assert buf.n_offline == n and len(buf) == n + 150
+    assert th.equal(buf.fields()["observations"][:n], offline_before)
+    assert model._n_updates == 20 + 150  # one update per new transition
+
+
+def test_finetune_epsilon_decays_linearly_then_holds():
+    env = MaskedEnv()
+    model = TD4BC.load_dataset(masked_env_data(), env=env, **TINY)
+    seen = []
+
+    class Record(BaseCallback):
+        def _on_step(self) -> bool:
+            seen.append(self.model.exploration_rate)
+            return True
+
+    model.finetune(
+        env, total_timesteps=100, eps_start=0.2, eps_end=0.02, eps_decay_steps=50, callback=Record()
+    )
+    expected = [0.2 + min(1.0, t / 50) * (0.02 - 0.2) for t in range(1, 101)]
+    np.testing.assert_allclose(seen, expected, atol=1e-9)
+    assert model.exploration_rate == 0.0  # exploration is only active during finetune
+
+
+@pytest.mark.parametrize("conservative", [True, False])
+def test_naive_finetune_drops_bc_term(conservative, tmp_path):
+    env = MaskedEnv()
+    model = TD4BC.load_dataset(masked_env_data(), env=env, **TINY, policy_delay=1)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.finetune(env, total_timesteps=80, conservative=conservative, log_interval=1)
+    log = pd.read_csv(tmp_path / "progress.csv").dropna(subset=["train/bc_coef"])
+    assert (log["train/bc_coef"] == (1.0 if conservative else 0.0)).all()
+    if not conservative:  # lambda = 1 / mean |E_pi Q| and the actor loss is -lambda E_pi Q = -sign-ish
+        np.testing.assert_allclose(
+            (log["train/actor_loss"] / log["train/lambda"]).abs(), log["train/q_pi_mean"].abs(), rtol=0.3
+        )
+    assert model.use_bc  # restored after fine-tuning
+
+
+def test_td4_online_without_dataset_learns_through_sb3_learn():
+    model = TD4BC("MlpPolicy", "CartPole-v1", use_bc=False, learning_starts=50, seed=0, **TINY)
+    model.learn(300)
+    assert model.num_timesteps == 300 and len(model.replay_buffer) == 300
+    assert model._n_updates == 300 - 50
+
+
+def test_no_env_no_dataset_is_a_clear_error():
+    with pytest.raises(ValueError, match="needs an env, a dataset"):
+        TD4BC("MlpPolicy")
+
+
+def test_bad_datasets_raise_dataset_error():
+    data = random_discrete_data()
+    data["observations"][5, 1] = np.nan
+    with pytest.raises(DatasetError, match="observations"):
+        TD4BC.load_dataset(data)
+    data = random_discrete_data()
+    with pytest.raises(DatasetError, match="actions"):
+        TD4BC.load_dataset(data, env="CartPole-v1")  # obs dim 4 ok, actions up to 2 outside Discrete(2)
+    data = random_discrete_data()
+    del data["rewards"]
+    with pytest.raises(DatasetError, match="rewards"):
+        TD4BC.load_dataset(data)
+    with pytest.raises(ValueError, match="target_policy"):
+        TD4BC.load_dataset(random_discrete_data(), target_policy="argmax")
+
+
+def test_td4bc_rejects_continuous_and_td3bc_rejects_discrete_spaces():
+    with pytest.raises((ValueError, AssertionError)):
+        TD4BC.load_dataset(random_continuous_data())
+    with pytest.raises((ValueError, AssertionError)):
+        TD3BC.load_dataset(random_discrete_data())
+
+
+def test_validation_td_error_is_finite_and_drops_with_training():
+    data = chain_data()
+    del data["action_masks"]
+    model = TD4BC.load_dataset(data, action_space=spaces.Discrete(2), learning_rate=1e-3, **TINY, seed=0)
+    before = model.validation_td_error(data)
+    model.learn_offline(500)
+    after = model.validation_td_error(data)
+    assert np.isfinite(before) and after < before
+
+
+def test_buffer_cap_evicts_online_rows_only_unless_asked():
+    env = MaskedEnv()
+    data = masked_env_data(200)
+    model = TD4BC.load_dataset(data, env=env, buffer_size=250, **TINY)
+    offline = model.replay_buffer.fields()["observations"][:200].clone()
+    model.finetune(env, total_timesteps=120)
+    assert len(model.replay_buffer) == 250
+    assert th.equal(model.replay_buffer.fields()["observations"][:200], offline)
+    evicting = TD4BC.load_dataset(data, env=env, buffer_size=250, evict_offline=True, **TINY)
+    evicting.finetune(env, total_timesteps=120)
+    assert not th.equal(evicting.replay_buffer.fields()["observations"][:200], offline)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_compiled_training_path_matches_eager(algo, tmp_path):
+    eager = _model(algo, seed=1).learn_offline(40)
+    compiled = _model(
+        algo, seed=1, compile_train=True, compile_kwargs={"backend": "aot_eager"}
+    ).learn_offline(40)
+    assert compiled.actor is not compiled.policy.actor  # the training path really is compiled
+    for x, y in zip(_params(eager), _params(compiled)):
+        np.testing.assert_allclose(x, y, atol=1e-5)
+    compiled.save(tmp_path / "compiled")
+    loaded = algo.load(tmp_path / "compiled")
+    obs = DATA[algo]()["observations"][:8]
+    np.testing.assert_array_equal(
+        loaded.predict(obs, deterministic=True)[0], eager.predict(obs, deterministic=True)[0]
+    )
