@@ -25,9 +25,7 @@ def _env_masks(venv: VecEnv) -> np.ndarray | None:
     return np.stack([np.asarray(m, dtype=bool) for m in masks])
 
 
-def _random_actions(
-    space: spaces.Space, n: int, rng: np.random.Generator, masks: np.ndarray | None
-) -> np.ndarray:
+def _random_actions(space: spaces.Space, n: int, rng: np.random.Generator, masks: np.ndarray | None) -> np.ndarray:
     if isinstance(space, spaces.Discrete):
         if masks is None:
             return rng.integers(0, int(space.n), size=n) + int(space.start)

@@ -52,9 +52,7 @@ class DatasetError(ValueError):
         self.expected = str(expected)
         self.got = str(got)
         idx = "-" if index is None else str(index)
-        super().__init__(
-            f"{self.source}: field '{self.field}', index {idx}: expected {self.expected}, got {self.got}"
-        )
+        super().__init__(f"{self.source}: field '{self.field}', index {idx}: expected {self.expected}, got {self.got}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -99,9 +97,7 @@ def space_to_json(space: spaces.Space | None) -> dict | None:
     raise TypeError(f"unsupported space for serialisation: {space!r} (Discrete and Box are supported)")
 
 
-def space_from_json(
-    desc: Mapping | None, source: str = "<memory>", field: str = "space"
-) -> spaces.Space | None:
+def space_from_json(desc: Mapping | None, source: str = "<memory>", field: str = "space") -> spaces.Space | None:
     """Inverse of :func:`space_to_json`; raises :class:`DatasetError` for a malformed description."""
     if desc is None:
         return None
@@ -126,9 +122,7 @@ def space_from_json(
     except DatasetError:
         raise
     except Exception as exc:  # noqa: BLE001 - any malformed description is a data error
-        raise DatasetError(
-            source, field, "a Discrete/Box space description", f"{desc!r:.200} ({exc})"
-        ) from exc
+        raise DatasetError(source, field, "a Discrete/Box space description", f"{desc!r:.200} ({exc})") from exc
 
 
 # --------------------------------------------------------------------------------------------
@@ -284,9 +278,7 @@ class OfflineDataset:
                 bad = act != np.round(act)
                 if bad.any():
                     i = _first_bad(bad)
-                    raise DatasetError(
-                        src, "actions", "integer-valued discrete actions", f"{act[i]!r}", index=i
-                    )
+                    raise DatasetError(src, "actions", "integer-valued discrete actions", f"{act[i]!r}", index=i)
                 big = np.abs(act) > 2**53
                 if big.any():
                     i = _first_bad(big)
@@ -323,9 +315,7 @@ class OfflineDataset:
         self.observation_space: spaces.Space = (
             observation_space if observation_space is not None else self._infer_observation_space()
         )
-        self.action_space: spaces.Space = (
-            action_space if action_space is not None else self._infer_action_space()
-        )
+        self.action_space: spaces.Space = action_space if action_space is not None else self._infer_action_space()
         self.validate()
 
     # ---------------------------------------------------------------- inference
@@ -425,9 +415,7 @@ class OfflineDataset:
             bad = (self.actions < lo) | (self.actions >= hi)
             if bad.any():
                 i = _first_bad(bad)
-                raise DatasetError(
-                    src, "actions", f"actions in [{lo}, {hi})", str(int(self.actions[i])), index=i
-                )
+                raise DatasetError(src, "actions", f"actions in [{lo}, {hi})", str(int(self.actions[i])), index=i)
             if self.action_masks is not None:
                 if self.action_masks.shape[1] != int(act_space.n):
                     raise DatasetError(
@@ -643,14 +631,10 @@ class OfflineDataset:
             out["action_coverage"] = {
                 "counts": [int(c) for c in counts],
                 "fraction": [float(c) / len(self) for c in counts],
-                "unseen_actions": [
-                    int(a) + int(self.action_space.start) for a in np.flatnonzero(counts == 0)
-                ],
+                "unseen_actions": [int(a) + int(self.action_space.start) for a in np.flatnonzero(counts == 0)],
             }
             if self.action_masks is not None:
-                out["action_coverage"]["allowed_fraction"] = [
-                    float(x) for x in self.action_masks.mean(axis=0)
-                ]
+                out["action_coverage"]["allowed_fraction"] = [float(x) for x in self.action_masks.mean(axis=0)]
         else:
             out["action_coverage"] = {
                 "min": [float(x) for x in self.actions.min(axis=0)],
@@ -673,9 +657,7 @@ class OfflineDataset:
             lo = float(self.metadata["ref_min_score"])
             hi = float(self.metadata["ref_max_score"])
         except KeyError as exc:
-            raise DatasetError(
-                self.source, f"metadata/{exc.args[0]}", "a reference score", "missing"
-            ) from exc
+            raise DatasetError(self.source, f"metadata/{exc.args[0]}", "a reference score", "missing") from exc
         return d4rl_score(score, lo, hi)
 
     # ---------------------------------------------------------------- combination
@@ -691,9 +673,7 @@ class OfflineDataset:
             if (d.action_masks is not None) != has_masks:
                 raise DatasetError(d.source, "action_masks", "masks in all or none of the datasets", "a mix")
             if (set(d.infos) if d.infos is not None else None) != keys:
-                raise DatasetError(
-                    d.source, "infos", f"the same info keys {keys}", f"{d.infos and set(d.infos)}"
-                )
+                raise DatasetError(d.source, "infos", f"the same info keys {keys}", f"{d.infos and set(d.infos)}")
         cat = lambda name: np.concatenate([getattr(d, name) for d in datasets])  # noqa: E731
         return cls(
             cat("observations"),

@@ -49,11 +49,7 @@ def load_minari(
         obs_l, nobs_l, act_l, rew_l, term_l, trunc_l = [], [], [], [], [], []
         for ep in mds.iterate_episodes():
             obs = np.asarray(ep.observations)
-            if (
-                not isinstance(obs, np.ndarray)
-                or obs.dtype.kind not in "biuf"
-                or len(obs) != len(ep.rewards) + 1
-            ):
+            if not isinstance(obs, np.ndarray) or obs.dtype.kind not in "biuf" or len(obs) != len(ep.rewards) + 1:
                 raise DatasetError(
                     source,
                     f"episode {ep.id}/observations",
@@ -191,20 +187,14 @@ def load_replay_buffer(
 
             buf = load_from_pkl(path)
     except Exception as exc:  # noqa: BLE001
-        raise DatasetError(
-            source, "<file>", "a pickled SB3 ReplayBuffer", f"{type(exc).__name__}: {exc}"
-        ) from exc
+        raise DatasetError(source, "<file>", "a pickled SB3 ReplayBuffer", f"{type(exc).__name__}: {exc}") from exc
     if not isinstance(buf, ReplayBuffer):
         raise DatasetError(source, "<file>", "an SB3 ReplayBuffer", type(buf).__name__)
     try:
         size = buf.buffer_size if buf.full else buf.pos
         if size == 0:
             raise DatasetError(source, "observations", "a non-empty replay buffer", "0 transitions")
-        order = (
-            np.arange(buf.pos, buf.pos + buf.buffer_size) % buf.buffer_size
-            if buf.full
-            else np.arange(buf.pos)
-        )
+        order = np.arange(buf.pos, buf.pos + buf.buffer_size) % buf.buffer_size if buf.full else np.arange(buf.pos)
         optimize = bool(getattr(buf, "optimize_memory_usage", False))
         if optimize:
             next_idx = (order + 1) % buf.buffer_size
@@ -214,11 +204,7 @@ def load_replay_buffer(
             obs = buf.observations[order, e]
             nobs = buf.observations[next_idx, e] if optimize else buf.next_observations[order, e]
             dones = buf.dones[order, e].astype(bool)
-            tout = (
-                buf.timeouts[order, e].astype(bool) & dones
-                if hasattr(buf, "timeouts")
-                else np.zeros_like(dones)
-            )
+            tout = buf.timeouts[order, e].astype(bool) & dones if hasattr(buf, "timeouts") else np.zeros_like(dones)
             parts["o"].append(obs.reshape(len(order), *buf.obs_shape))
             parts["no"].append(nobs.reshape(len(order), *buf.obs_shape))
             parts["a"].append(buf.actions[order, e])
@@ -229,9 +215,7 @@ def load_replay_buffer(
     except DatasetError:
         raise
     except Exception as exc:  # noqa: BLE001 - inconsistent buffer internals
-        raise DatasetError(
-            source, "<buffer>", "a consistent SB3 ReplayBuffer", f"{type(exc).__name__}: {exc}"
-        ) from exc
+        raise DatasetError(source, "<buffer>", "a consistent SB3 ReplayBuffer", f"{type(exc).__name__}: {exc}") from exc
     obs_space = observation_space or buf.observation_space
     act_space = action_space or buf.action_space
     if isinstance(obs_space, spaces.Box) and obs_space.dtype != np.float32:

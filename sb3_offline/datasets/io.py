@@ -85,9 +85,7 @@ def _from_parts(
     meta = dict(meta)
     if metadata:
         meta.update(metadata)
-    obs_space = observation_space or space_from_json(
-        header.get("observation_space"), source, "observation_space"
-    )
+    obs_space = observation_space or space_from_json(header.get("observation_space"), source, "observation_space")
     act_space = action_space or space_from_json(header.get("action_space"), source, "action_space")
     data = dict(arrays)
     if infos:
@@ -236,9 +234,7 @@ def save(ds: OfflineDataset, path: str | os.PathLike) -> None:
     elif ext == "":
         save_npz(ds, path)
     else:
-        raise ValueError(
-            f"unknown dataset extension {ext!r} for {path}; use .npz, .h5, .hdf5, .csv or .parquet"
-        )
+        raise ValueError(f"unknown dataset extension {ext!r} for {path}; use .npz, .h5, .hdf5, .csv or .parquet")
 
 
 def load(path: str | os.PathLike, allow_pickle: bool = False, **kw: Any) -> OfflineDataset:
@@ -265,9 +261,7 @@ def load(path: str | os.PathLike, allow_pickle: bool = False, **kw: Any) -> Offl
         from sb3_offline.datasets.formats import load_replay_buffer
 
         return load_replay_buffer(path, **kw)
-    raise DatasetError(
-        str(path), "<file>", "a .npz, .h5, .hdf5, .csv, .parquet or .pkl file", f"extension {ext!r}"
-    )
+    raise DatasetError(str(path), "<file>", "a .npz, .h5, .hdf5, .csv, .parquet or .pkl file", f"extension {ext!r}")
 
 
 def load_any(

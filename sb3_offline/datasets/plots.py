@@ -134,9 +134,7 @@ def plot_action_heatmap(
         ax.set_yticklabels(names[::step])
         name = condition_names.get(label, str(label)) if condition_names else str(label)
         ax.set_title(name if condition is not None else (title or "action coverage"))
-        fig.colorbar(
-            im, ax=ax, label={"column": "share per time step", "all": "share"}.get(normalize, "count")
-        )
+        fig.colorbar(im, ax=ax, label={"column": "share per time step", "all": "share"}.get(normalize, "count"))
     if title and condition is not None:
         fig.suptitle(title)
     fig.tight_layout()

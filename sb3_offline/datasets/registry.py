@@ -76,9 +76,7 @@ class DatasetSpec:
 _REGISTRY: dict[str, DatasetSpec] = {}
 
 
-def register_dataset(
-    dataset_id: str, generator: Generator, description: str = "", overwrite: bool = False
-) -> None:
+def register_dataset(dataset_id: str, generator: Generator, description: str = "", overwrite: bool = False) -> None:
     """Register ``dataset_id``; ``generator(cache_dir, quick)`` must write ``<cache_dir>/<id>.npz``."""
     if dataset_id in _REGISTRY and not overwrite:
         raise ValueError(f"dataset id {dataset_id!r} is already registered")
@@ -98,18 +96,14 @@ def dataset_path(dataset_id: str, quick: bool | None = None) -> Path:
     return cache_dir(quick) / f"{dataset_id}.npz"
 
 
-def load_registered(
-    dataset_id: str, quick: bool | None = None, regenerate: bool = False, **kw: Any
-) -> OfflineDataset:
+def load_registered(dataset_id: str, quick: bool | None = None, regenerate: bool = False, **kw: Any) -> OfflineDataset:
     """Load a registered dataset, generating it (or regenerating a corrupt copy) when needed.
 
     ``quick`` defaults to the ``SB3_OFFLINE_QUICK`` environment variable; extra keywords
     (``observation_space``, ``action_space``) go to the loader.
     """
     if dataset_id not in _REGISTRY:
-        raise DatasetError(
-            dataset_id, "<id>", f"a registered dataset id ({', '.join(list_datasets())})", "unknown"
-        )
+        raise DatasetError(dataset_id, "<id>", f"a registered dataset id ({', '.join(list_datasets())})", "unknown")
     from sb3_offline.datasets.io import load_npz
     from sb3_offline.datasets.lunarlander import quick_mode
 
@@ -126,9 +120,7 @@ def load_registered(
     path.parent.mkdir(parents=True, exist_ok=True)
     _REGISTRY[dataset_id].generator(path.parent, quick)
     if not path.exists():
-        raise DatasetError(
-            str(path), "<file>", f"the generator of {dataset_id} to write this file", "no file"
-        )
+        raise DatasetError(str(path), "<file>", f"the generator of {dataset_id} to write this file", "no file")
     if not Path(str(path) + ".sha256").exists():
         write_checksum(path)
     return load_npz(path, **kw)
@@ -143,9 +135,7 @@ def _lunarlander_generator(variant: str) -> Generator:
     def gen(directory: Path, quick: bool) -> None:
         from sb3_offline.datasets import lunarlander
 
-        n = int(os.environ.get("SB3_OFFLINE_LUNAR_N", 0)) or (
-            2_000 if quick else lunarlander.DEFAULT_N_TRANSITIONS
-        )
+        n = int(os.environ.get("SB3_OFFLINE_LUNAR_N", 0)) or (2_000 if quick else lunarlander.DEFAULT_N_TRANSITIONS)
         lunarlander.make_datasets(
             variant,
             directory,
@@ -169,7 +159,9 @@ def _hvac_generator(zone: str, controller: str, year: int) -> Generator:
                 "hvac_gym.datasets.generate_dataset to be importable",
                 str(exc),
             ) from exc
-        ds = generate_dataset(zone=zone, controller=controller, year=year, seed=0, cache_dir=str(directory))
+        ds = generate_dataset(
+            zone=zone, controller=controller, year=year, seed=0, cache_dir=str(directory / "hvac_gym")
+        )
         ds = ds if isinstance(ds, OfflineDataset) else OfflineDataset.from_dict(ds)
         path = directory / f"hvac-{zone}-{controller}-{year}-v0.npz"
         ds.save(path)

@@ -118,9 +118,7 @@ def _read_table(path: str | os.PathLike) -> tuple[Any, dict | None]:
     except DatasetError:
         raise
     except Exception as exc:  # noqa: BLE001 - unreadable/corrupt table
-        raise DatasetError(
-            source, "<file>", "a readable CSV/parquet table", f"{type(exc).__name__}: {exc}"
-        ) from exc
+        raise DatasetError(source, "<file>", "a readable CSV/parquet table", f"{type(exc).__name__}: {exc}") from exc
     return df, header
 
 
@@ -142,9 +140,7 @@ def load_table(
 
 def _col(df: Any, name: str, source: str) -> np.ndarray:
     if name not in df.columns:
-        raise DatasetError(
-            source, name, "the column to be present", f"columns {list(map(str, df.columns))[:20]}"
-        )
+        raise DatasetError(source, name, "the column to be present", f"columns {list(map(str, df.columns))[:20]}")
     values = df[name].to_numpy()
     if values.dtype.kind not in "biuf":
         try:
@@ -174,9 +170,7 @@ def from_dataframe(
     else:
         act_cols = _sorted_prefix(cols, "action_")
         if not act_cols:
-            raise DatasetError(
-                source, "action", "an 'action' or 'action_<i>' columns", f"columns {cols[:20]}"
-            )
+            raise DatasetError(source, "action", "an 'action' or 'action_<i>' columns", f"columns {cols[:20]}")
         actions = np.stack([_col(df, c, source) for c in act_cols], axis=1)
     obs = np.stack([_col(df, c, source) for c in obs_cols], axis=1)
     nobs = np.stack([_col(df, c, source) for c in nobs_cols], axis=1)
@@ -187,9 +181,7 @@ def from_dataframe(
             obs = obs.reshape((len(obs), *[int(s) for s in shape]))
             nobs = nobs.reshape((len(nobs), *[int(s) for s in shape]))
         except (TypeError, ValueError) as exc:
-            raise DatasetError(
-                source, "obs_shape", f"a shape matching {obs.shape[1]} columns", f"{shape!r}"
-            ) from exc
+            raise DatasetError(source, "obs_shape", f"a shape matching {obs.shape[1]} columns", f"{shape!r}") from exc
     mask_cols = _sorted_prefix(cols, "mask_")
     arrays = {
         "observations": obs,
@@ -252,9 +244,7 @@ def from_table(
         src = source or "<DataFrame>"
         df = table
     else:
-        raise DatasetError(
-            source or "<table>", "<root>", "a DataFrame or a CSV/parquet path", type(table).__name__
-        )
+        raise DatasetError(source or "<table>", "<root>", "a DataFrame or a CSV/parquet path", type(table).__name__)
     if episode_end not in ("timeout", "terminal"):
         raise ValueError("episode_end must be 'timeout' or 'terminal'")
     cols = [str(c) for c in df.columns]
@@ -265,9 +255,7 @@ def from_table(
             if not found:
                 found = [c for c in cols if c.startswith(spec)]
             if not found:
-                raise DatasetError(
-                    src, field, f"column(s) named or prefixed {spec!r}", f"columns {cols[:20]}"
-                )
+                raise DatasetError(src, field, f"column(s) named or prefixed {spec!r}", f"columns {cols[:20]}")
             return found
         return [str(s) for s in spec]
 
@@ -300,11 +288,7 @@ def from_table(
 
     obs = np.stack([_col(df, c, src) for c in names(observations, "observations")], axis=1)
     act_names = names(actions, "actions")
-    act = (
-        _col(df, act_names[0], src)
-        if len(act_names) == 1
-        else np.stack([_col(df, c, src) for c in act_names], 1)
-    )
+    act = _col(df, act_names[0], src) if len(act_names) == 1 else np.stack([_col(df, c, src) for c in act_names], 1)
     rew = _col(df, rewards, src)
     masks = None
     if action_masks is not None:
