@@ -181,9 +181,7 @@ def test_action_heatmap(tmp_path):
     from sb3_offline.datasets.plots import action_coverage, plot_action_heatmap
 
     ds = collect_dataset(_toy_vec(), "random", 60, seed=0, progress_bar=False)
-    panels, rows, times = action_coverage(
-        ds, time_step=1, condition=lambda o: np.where(o[:, 0] >= 0, "E", "W")
-    )
+    panels, rows, times = action_coverage(ds, time_step=1, condition=lambda o: np.where(o[:, 0] >= 0, "E", "W"))
     assert set(panels) <= {"E", "W"} and sum(int(c.sum()) for c in panels.values()) == 60
     assert list(rows) == [0, 1, 2]
     fig = plot_action_heatmap(

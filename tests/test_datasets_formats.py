@@ -129,9 +129,7 @@ def _log() -> pd.DataFrame:
 
 def test_table_mapping_rebuilds_next_obs_and_terminals(tmp_path):
     df = _log()
-    kw = dict(
-        observations=["t_in", "t_out"], actions="setpoint", rewards="reward", episode="date", time="step"
-    )
+    kw = dict(observations=["t_in", "t_out"], actions="setpoint", rewards="reward", episode="date", time="step")
     ds = from_table(df, **kw)  # default: last row of a day has no next state -> dropped, timeout before it
     np.testing.assert_array_equal(ds.observations, [[10, 1], [11, 2], [20, 5], [21, 6]])
     np.testing.assert_array_equal(ds.next_observations, [[11, 2], [12, 3], [21, 6], [22, 7]])
@@ -171,3 +169,21 @@ def test_table_without_episode_column_uses_time_resets():
     df = _log().sort_values(["date", "step"])
     ds = from_table(df, observations=["t_in"], actions="setpoint", rewards="reward", time="step")
     assert ds.n_episodes == 2 and len(ds) == 4
+
+
+def test_foreign_d4rl_hdf5(tmp_path):
+    """An HDF5 file in D4RL's own layout (no sb3_offline header): metadata/ and infos/ groups."""
+    import h5py
+
+    ds = _dataset(False)
+    path = tmp_path / "hopper-medium-v2.hdf5"
+    with h5py.File(path, "w") as f:
+        for key in ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts"):
+            f.create_dataset(key, data=getattr(ds, key))
+        f.create_dataset("infos/qpos", data=np.arange(len(ds) * 2.0).reshape(len(ds), 2))
+        f.create_dataset("metadata/algorithm", data=b"SAC")
+        f.create_dataset("metadata/policy/fc0/weight", data=np.zeros((2, 2)))  # nested groups are skipped
+    back = as_dataset(str(path))
+    assert back.metadata == {"algorithm": "SAC"} and back.infos["qpos"].shape == (len(ds), 2)
+    assert back.actions.tobytes() == ds.actions.tobytes()
+    assert back.action_space == spaces.Box(-2.0, 2.0, (2,), np.float32) or np.all(back.action_space.high <= 2)

@@ -31,9 +31,7 @@ def _valid(n: int = 6) -> dict:
 
 
 _dtypes = st.sampled_from([np.float32, np.float64, np.int64, np.int8, np.uint8, np.bool_, np.complex64, "U3"])
-_arrays = _dtypes.flatmap(
-    lambda dt: hnp.arrays(dt, hnp.array_shapes(min_dims=0, max_dims=3, min_side=0, max_side=7))
-)
+_arrays = _dtypes.flatmap(lambda dt: hnp.arrays(dt, hnp.array_shapes(min_dims=0, max_dims=3, min_side=0, max_side=7)))
 _specials = st.sampled_from([np.nan, np.inf, -np.inf, 2.0, -1.0, 1e40, 3.5])
 _mutation = st.one_of(
     st.tuples(st.just("drop"), st.sampled_from(FIELDS)),
@@ -91,9 +89,7 @@ def test_file_loaders_only_raise_dataset_error(muts, ext):
     d = _mutate(_valid(), muts)
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, f"bad.{ext}")
-        arrays = {
-            k: np.asarray(v, dtype=object) if isinstance(v, list) else np.asarray(v) for k, v in d.items()
-        }
+        arrays = {k: np.asarray(v, dtype=object) if isinstance(v, list) else np.asarray(v) for k, v in d.items()}
         if ext == "npz":
             np.savez(path, **arrays)  # object arrays get pickled: the loader must refuse them
         else:
@@ -183,9 +179,7 @@ def test_table_mapping_only_raises_dataset_error(ops, column):
             df[column] = [np.nan] * 5
         elif op == "shuffle":
             df = df.sample(frac=1.0, random_state=0)
-    _only_dataset_error(
-        from_table, df, observations=["t_in"], actions="a", rewards="r", episode="day", time="step"
-    )
+    _only_dataset_error(from_table, df, observations=["t_in"], actions="a", rewards="r", episode="day", time="step")
 
 
 def test_space_json_has_no_pickles():
