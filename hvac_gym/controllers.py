@@ -21,9 +21,7 @@ class PIConstController:
     in the allowed 30-minute windows (start of day and before closing). Uses exactly three actions.
     """
 
-    def __init__(
-        self, winter_action: int = PI_CONST_WINTER_ACTION, summer_action: int = PI_CONST_SUMMER_ACTION
-    ):
+    def __init__(self, winter_action: int = PI_CONST_WINTER_ACTION, summer_action: int = PI_CONST_SUMMER_ACTION):
         if winter_action not in range(0, 7):
             raise ValueError(f"winter_action must be a winter setpoint action 0..6, got {winter_action}")
         if summer_action not in range(8, 13):
@@ -142,9 +140,7 @@ class FQIController:
         self._rew.append(float(reward))
         self._next.append(np.asarray(next_obs, dtype=np.float32))
         self._done.append(bool(done))
-        self._next_mask.append(
-            action_mask(next_obs) if next_mask is None else np.asarray(next_mask, dtype=bool)
-        )
+        self._next_mask.append(action_mask(next_obs) if next_mask is None else np.asarray(next_mask, dtype=bool))
 
     def end_episode(self) -> None:
         self.episodes += 1

@@ -135,6 +135,20 @@ def half_year_means(returns, dates) -> tuple[float, float]:
     return float(r.mean()), float(r[second].mean()) if second.any() else float("nan")
 
 
+def _jsonable(v):
+    if isinstance(v, str | int | float | bool) or v is None:
+        return v
+    if isinstance(v, list | tuple) and all(isinstance(x, str | int | float | bool) for x in v):
+        return list(v)
+    if isinstance(v, dict):
+        try:
+            json.dumps(v)
+            return v
+        except TypeError:
+            pass
+    return repr(v)
+
+
 def _wrap(data: dict, metadata: dict, env: HVACSupermarketEnv):
     from sb3_offline.datasets import OfflineDataset
 
@@ -200,14 +214,14 @@ def generate_dataset(
     m12, m6 = half_year_means(data["episode_returns"], data["episode_dates"])
     metadata = {
         "env_id": "HVACSupermarket-v0",
-        "env_kwargs": {"zone": zone, "year": int(year), **{k: repr(v) for k, v in env_kwargs.items()}},
+        "env_kwargs": {"zone": zone, "year": int(year), **{k: _jsonable(v) for k, v in env_kwargs.items()}},
         "zone": zone,
         "year": int(year),
         "controller": c,
         "seed": int(seed),
         "n_episodes": len(data["episode_returns"]),
         "behavior_return_12m": m12,
-        "behavior_return_6m": m6,
+        "behavior_return_6m": None if np.isnan(m6) else m6,
         "behavior_score": m12,
         "episode_returns": [float(x) for x in data["episode_returns"]],
         "episode_dates": [d.isoformat() for d in data["episode_dates"]],
@@ -245,7 +259,7 @@ def main(argv=None) -> int:
             md = ds.metadata
             line = (
                 f"{z} {c} {args.year}: {len(ds.rewards)} transitions, behaviour return "
-                f"12m {md['behavior_return_12m']:.2f} / 6m {md['behavior_return_6m']:.2f} "
+                f"12m {md['behavior_return_12m']:.2f} / 6m {md['behavior_return_6m'] or float('nan'):.2f} "
                 f"({time.perf_counter() - t0:.1f} s)"
             )
             if args.out_dir:

@@ -137,9 +137,7 @@ OCCUPANCY_BY_HOUR = (0.3, 0.5, 0.7, 0.8, 0.7, 0.6, 0.6, 0.7, 0.8, 0.9, 0.8, 0.5)
 FORECAST_ERROR_PHI = 0.9  # -, lag-1 autocorrelation of the forecast error per 15 minutes
 START_SLOT = int(round((cal.OPEN_HOUR - cal.START_BEFORE_OPEN) * 4))  # 07:30 -> slot 30
 LAG = 4
-_OBS_LOW = np.array(
-    [0, 1, 1, 0, 0, 0, 0, 0, 0, -60, -60, *([-60] * 10), 0, 0, -60, -60, -60, -60, 0], dtype=np.float32
-)
+_OBS_LOW = np.array([0, 1, 1, 0, 0, 0, 0, 0, 0, -60, -60, *([-60] * 10), 0, 0, -60, -60, -60, -60, 0], dtype=np.float32)
 _OBS_HIGH = np.array(
     [1, 7, 51, 10, 10, 1500, 1500, 10, 10, 70, 70, *([80] * 10), 100, 100, 80, 80, 80, 80, 50],
     dtype=np.float32,
@@ -159,10 +157,18 @@ def action_mask(obs) -> np.ndarray:
     return np.array(_mask_list(o[I_SEASON] > 0.5, float(o[I_TIMESTEP]), float(o[I_STEPS_LEFT])), dtype=bool)
 
 
-def _mask_list(winter: bool, timestep: float, steps_left: float) -> list:
-    off = timestep <= cal.OFF_WINDOW_STEPS or steps_left <= cal.OFF_WINDOW_STEPS
-    w = bool(winter)
-    return [w] * 7 + [True] + [not w] * 5 + [True] + [bool(off)]
+_MASKS = {
+    (w, off): tuple([w] * 7 + [True] + [not w] * 5 + [True] + [off]) for w in (False, True) for off in (False, True)
+}
+_MASK_ARRAYS = {k: np.array(v, dtype=bool) for k, v in _MASKS.items()}
+
+
+def _mask_key(winter: bool, timestep: float, steps_left: float) -> tuple:
+    return bool(winter), timestep <= cal.OFF_WINDOW_STEPS or steps_left <= cal.OFF_WINDOW_STEPS
+
+
+def _mask_list(winter: bool, timestep: float, steps_left: float) -> tuple:
+    return _MASKS[_mask_key(winter, timestep, steps_left)]
 
 
 def _schedules(close_hour: float):
@@ -171,9 +177,7 @@ def _schedules(close_hour: float):
     for s in range(SLOTS_PER_DAY):
         h = s / 4.0
         is_open = cal.OPEN_HOUR <= h < close_hour
-        occ.append(
-            OCCUPANCY_BY_HOUR[min(int(h - cal.OPEN_HOUR), len(OCCUPANCY_BY_HOUR) - 1)] if is_open else 0.0
-        )
+        occ.append(OCCUPANCY_BY_HOUR[min(int(h - cal.OPEN_HOUR), len(OCCUPANCY_BY_HOUR) - 1)] if is_open else 0.0)
         staffed = cal.OPEN_HOUR - cal.START_BEFORE_OPEN <= h < close_hour
         lights.append(1.0 if staffed else None)
         zopen.append(staffed)
@@ -248,9 +252,7 @@ def _parse_date(value, year: int, what: str) -> dt.date:
     elif isinstance(value, int | np.integer) and not isinstance(value, bool):
         d = dt.date(year, 1, 1) + dt.timedelta(days=int(value))
     else:
-        raise TypeError(
-            f"{what} must be a date, an ISO string or a day-of-year int, got {type(value).__name__}"
-        )
+        raise TypeError(f"{what} must be a date, an ISO string or a day-of-year int, got {type(value).__name__}")
     if d.year != year:
         raise ValueError(f"{what} {d.isoformat()} is outside the simulated year {year}")
     return d
@@ -316,9 +318,7 @@ class HVACSupermarketEnv(gym.Env):
         if not (isinstance(forecast_error_std, int | float) and forecast_error_std >= 0):
             raise ValueError(f"forecast_error_std must be a number >= 0, got {forecast_error_std!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
-            )
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.zone = zone
         self.year = year
         self.params = sp
@@ -397,7 +397,9 @@ class HVACSupermarketEnv(gym.Env):
         d = self.data
         m = self.model
         tg = d.t_ground
-        for i in range(i0, i1):
+        fine_from = i1 - LAG - 1  # the last slots run at 15 minutes to record the lagged features
+        i = i0
+        while i < i1:
             m.t_ground = tg[i // SLOTS_PER_DAY]
             o, lt, zo = self._slot_inputs(i)
             # night / closed: the building's own set-back thermostat (not the agent's actions)
@@ -407,7 +409,8 @@ class HVACSupermarketEnv(gym.Env):
                 mode, sp = (HEAT, 17.0) if winter else (COOL, 25.0)  # the PI-CONST rule
             n_sub = self._n_sub if o > 0.0 else 1
             m.advance(STEP_SECONDS, n_sub, mode, sp, d.t_out[i], d.w_out[i], d.ghi[i], d.poa[i], o, lt, zo)
-            if i >= i1 - LAG - 1:
+            i += 1
+            if i > fine_from:
                 self._record()
         self._sim_slot = i1
 
@@ -477,7 +480,7 @@ class HVACSupermarketEnv(gym.Env):
         ]
         obs = self._obs
         obs[:] = vals
-        np.clip(obs, _OBS_LOW, _OBS_HIGH, out=obs)
+        obs.clip(_OBS_LOW, _OBS_HIGH, out=obs)
         return obs.copy()
 
     # ------------------------------------------------------------------ API
@@ -487,10 +490,15 @@ class HVACSupermarketEnv(gym.Env):
 
     def action_masks(self) -> np.ndarray:
         """Feasible actions now (sb3-contrib ``MaskablePPO`` convention)."""
-        return np.array(self._mask_now(), dtype=bool)
+        return _MASK_ARRAYS[_mask_key(self._winter, self._t + 1, self._n_steps - self._t)].copy()
 
-    def _mask_now(self) -> list:
-        return _mask_list(self._winter, self._t + 1, self._n_steps - self._t)
+    def _mask_now(self) -> tuple:
+        return _MASKS[_mask_key(self._winter, self._t + 1, self._n_steps - self._t)]
+
+    def rewind(self) -> None:
+        """Make the next plain ``reset()`` start again from the first day of the period (cold)."""
+        self._pos = -1
+        self._sim_slot = None
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -525,10 +533,7 @@ class HVACSupermarketEnv(gym.Env):
 
     def _t_in(self) -> dict:
         m = self.model
-        out = {"Sales": m.t_a}
-        for z, t in zip(PASSIVE_ZONES, m.t_z, strict=True):
-            out[z] = t
-        return out
+        return dict(zip(ZONES, (m.t_a, *m.t_z), strict=True))
 
     def step(self, action):
         if self._day is None:
@@ -604,7 +609,7 @@ class HVACSupermarketEnv(gym.Env):
             "timestep": self._t,
             "winter": self._winter,
             "date": self._date_iso,
-            "action_mask": np.array(self._mask_now(), dtype=bool),
+            "action_mask": self.action_masks(),
         }
         return obs, reward, False, truncated, info
 

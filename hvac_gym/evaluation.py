@@ -44,7 +44,8 @@ class YearResult:
     kpis: dict = field(default_factory=dict)  # yearly totals (kWh, EUR, K h)
 
     def summary(self) -> str:
-        return f"zone {self.zone} {self.year}: 12m {self.mean_12m:.2f}  6m {self.mean_6m:.2f}  ({len(self.returns)} episodes)"
+        n = len(self.returns)
+        return f"zone {self.zone} {self.year}: 12m {self.mean_12m:.2f}  6m {self.mean_6m:.2f}  ({n} episodes)"
 
 
 def _predictor(policy):
@@ -173,7 +174,8 @@ def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int
                     dates.append(dt.date.fromisoformat(info["date"]))
             return True
 
-    env.reset(seed=seed)
+    env.reset(seed=seed)  # seeds the forecast error ...
+    env.rewind()  # ... and the fine-tuning loop's own first reset() starts on the first day
     mon = Monitor(env)
     kwargs = dict(finetune)
     kwargs.pop("total_timesteps", None)

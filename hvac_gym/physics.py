@@ -109,6 +109,23 @@ class SupermarketModel:
         self.z_sp = [(z.heat_sp, z.cool_sp, z.heat_sp_closed) for z in zs]
         self.z_cap = [(z.heat_capacity, z.cool_capacity) for z in zs]
         self.z_fan_w = [self.fan_w / b.sales_area * z.floor_area for z in zs]  # same W/m2 as Sales
+        self.g_tot = sum(self.z_g)
+        self.eff = a.heating_efficiency
+        self.cop_consts = (a.cop_rated, a.cop_slope, a.cop_rated_tout, a.cop_min, a.cop_max)
+        self.refr_night = self.refr * b.refrigeration_night_factor
+        self.sol_air = b.solar_to_air
+        self.h_mass_out = self.h_op + self.h_gr
+        self.dehum_refr = b.refrigeration_dehum
+        self.kp = a.kp
+        self.ki_per_s = a.kp / a.ti
+        self.ahu_consts = (
+            a.heating_capacity,
+            a.cooling_capacity,
+            a.t_send_min,
+            a.t_send_max,
+            a.economizer_max_oa,
+            a.coil_bypass,
+        )
         self._decay = {}
         self.reset_state(20.0, 50.0)
 
@@ -130,12 +147,39 @@ class SupermarketModel:
         self.t_z = list(tz)
 
     # ------------------------------------------------------------------ dynamics
-    def _zone_decay(self, dt: float):
-        d = self._decay.get(dt)
-        if d is None:
-            d = [math.exp(-dt * (ua + g) / c) for ua, g, c in zip(self.z_ua, self.z_g, self.z_c, strict=True)]
-            self._decay[dt] = d
-        return d
+    def _zone_table(self, dt: float):
+        """Per-zone constants for a step of ``dt`` seconds (cached): tuples of floats."""
+        tab = self._decay.get(dt)
+        if tab is None:
+            tab = []
+            for j in range(len(self.z_ua)):
+                ua, g, c = self.z_ua[j], self.z_g[j], self.z_c[j]
+                hsum = ua + g
+                k = math.exp(-dt * hsum / c)
+                gp, gc = self.z_gain[j]
+                hsp, csp, hsp_n = self.z_sp[j]
+                hc, cc = self.z_cap[j]
+                tab.append(
+                    (
+                        ua,
+                        g,
+                        hsum,
+                        k,
+                        1.0 / (1.0 - k),
+                        gp,
+                        gc,
+                        0.002 * self.z_area[j],
+                        hsp,
+                        csp,
+                        hsp_n,
+                        hc,
+                        cc,
+                        self.z_fan_w[j] * dt,
+                    )
+                )
+            tab = tuple(tab)
+            self._decay[dt] = tab
+        return tab
 
     def advance(
         self,
@@ -152,72 +196,67 @@ class SupermarketModel:
         zones_open: bool,
     ):
         """Advance ``dt`` seconds. Returns (sales_gas_kwh, sales_elec_kwh, other_gas_kwh, other_elec_kwh)."""
-        p = self.p
-        a = p.ahu
         # ---- passive zones: exact exponential update with an ideal thermostat
         t_a0 = self.t_a
-        decay = self._zone_decay(dt)
         q_zones_to_sales = 0.0
-        gas_o = 0.0
-        el_o = 0.0
-        cop_now = cop(p, t_out)
-        eff = a.heating_efficiency
+        q_heat_o = 0.0
+        q_cool_o = 0.0
+        fan_o = 0.0
+        c_r, c_s, c_t, c_lo, c_hi = self.cop_consts
+        cop_now = c_r * (1.0 + c_s * (c_t - t_out))
+        cop_now = c_lo if cop_now < c_lo else (c_hi if cop_now > c_hi else cop_now)
+        eff = self.eff
         tz = self.t_z
-        for j in range(len(tz)):
-            ua = self.z_ua[j]
-            g = self.z_g[j]
-            gp, gc = self.z_gain[j]
-            q = gp * (0.3 + 0.7 * occupancy) if zones_open else gc
-            q += 0.002 * self.z_area[j] * ghi  # small roof/window solar share, ~2 W per 1 kW/m2
-            hsum = ua + g
-            t_eq = (q + ua * t_out + g * t_a0) / hsum
-            k = decay[j]
-            t0 = tz[j]
-            t1 = t_eq + (t0 - t_eq) * k
-            hsp, csp, hsp_n = self.z_sp[j]
-            if not zones_open:
+        occ_f = 0.3 + 0.7 * occupancy  # process/plug gains of the small zones: 30 % base load
+        j = 0
+        for ua, g, hsum, k, inv1k, gp, gc, sol, hsp, csp, hsp_n, hc, cc, fan_dt in self._zone_table(dt):
+            if zones_open:
+                q = gp * occ_f + sol * ghi  # sol: small roof/window solar share, ~2 W per kW/m2
+                fan_o += fan_dt
+            else:
+                q = gc + sol * ghi
                 csp = 1e9
                 hsp = hsp_n
-            q_h = 0.0
-            if t1 < hsp or t1 > csp:
-                target = hsp if t1 < hsp else csp
-                t_eq_needed = (target - t0 * k) / (1.0 - k)
-                q_h = (t_eq_needed - t_eq) * hsum
-                hc, cc = self.z_cap[j]
-                q_h = hc if q_h > hc else (-cc if q_h < -cc else q_h)
-                t_eq2 = t_eq + q_h / hsum
-                t1 = t_eq2 + (t0 - t_eq2) * k
-            if q_h > 0.0:
-                gas_o += q_h / eff * dt
-            elif q_h < 0.0:
-                el_o += -q_h / cop_now * dt
-            if zones_open:
-                el_o += self.z_fan_w[j] * dt
+            t_eq = (q + ua * t_out + g * t_a0) / hsum
+            t0 = tz[j]
+            t1 = t_eq + (t0 - t_eq) * k
+            if t1 < hsp:
+                q_h = ((hsp - t0 * k) * inv1k - t_eq) * hsum
+                if q_h > hc:
+                    q_h = hc
+                t_eq += q_h / hsum
+                t1 = t_eq + (t0 - t_eq) * k
+                q_heat_o += q_h
+            elif t1 > csp:
+                q_c = (t_eq - (csp - t0 * k) * inv1k) * hsum
+                if q_c > cc:
+                    q_c = cc
+                t_eq -= q_c / hsum
+                t1 = t_eq + (t0 - t_eq) * k
+                q_cool_o += q_c
             # mean zone temperature over the step for the coupling with Sales
             q_zones_to_sales += g * (0.5 * (t0 + t1))
             tz[j] = t1
-        g_tot = sum(self.z_g)
+            j += 1
+        gas_o = q_heat_o / eff * dt
+        el_o = q_cool_o / cop_now * dt + fan_o
+        g_tot = self.g_tot
 
         # ---- Sales gains (constant over the step)
         q_int = self.gains_open * lights + self.people_sens * occupancy
         q_sol_win = self.sol_win * poa
-        refr = self.refr if zones_open else self.refr * p.building.refrigeration_night_factor
-        q_air_const = (
-            CONVECTIVE_FRACTION * q_int
-            + p.building.solar_to_air * q_sol_win
-            - refr
-            + q_zones_to_sales
-            + (self.h_win) * t_out
-        )
+        refr = self.refr if zones_open else self.refr_night
+        sol_air = self.sol_air
+        q_air_const = CONVECTIVE_FRACTION * q_int + sol_air * q_sol_win - refr + q_zones_to_sales + self.h_win * t_out
         q_mass_const = (
             (1.0 - CONVECTIVE_FRACTION) * q_int
-            + (1.0 - p.building.solar_to_air) * q_sol_win
+            + (1.0 - sol_air) * q_sol_win
             + self.sol_roof * ghi
             + self.h_op * t_out
             + self.h_gr * self.t_ground
         )
-        h_mass_out = self.h_op + self.h_gr
-        lat = self.people_lat_kg * occupancy - p.building.refrigeration_dehum
+        h_mass_out = self.h_mass_out
+        lat = self.people_lat_kg * occupancy - self.dehum_refr
 
         fan_on = mode != OFF
         h_inf = self.h_inf_on if fan_on else self.h_inf_off
@@ -228,12 +267,9 @@ class SupermarketModel:
             self.integ = 0.0  # bumpless restart of the PI loop when the mode changes
             self.mode = mode
         h_dt = dt / n_sub
-        ki = a.kp / a.ti * h_dt
-        kp = a.kp
+        kp, ki = self.kp, self.ki_per_s * h_dt
         x_min = self.x_oa_min
-        q_hmax = a.heating_capacity
-        q_cmax = a.cooling_capacity
-        tmin, tmax = a.t_send_min, a.t_send_max
+        q_hmax, q_cmax, tmin, tmax, econ_max, bypass = self.ahu_consts
         c_a_dt = self.c_air / h_dt
         c_m_dt = self.c_mass / h_dt
         m_air_dt = self.m_air / h_dt
@@ -284,16 +320,14 @@ class SupermarketModel:
                     if mode == COOL and t_out < t_a and cmd < t_mix:
                         # integrated economizer: raise the outdoor-air share to approach cmd freely
                         xe = (cmd - t_a) / (t_out - t_a)
-                        xe = (
-                            x_min if xe < x_min else (a.economizer_max_oa if xe > a.economizer_max_oa else xe)
-                        )
+                        xe = x_min if xe < x_min else (econ_max if xe > econ_max else xe)
                         x = xe
                         t_mix = x * t_out + (1.0 - x) * t_a
                         hi = t_mix
                     t_send = hi if cmd > hi else (lo if cmd < lo else cmd)
                 elif mode == VENT_ECO and t_out < t_a:
                     xe = (MIXED_AIR_LOW_LIMIT - t_a) / (t_out - t_a)
-                    xe = x_min if xe < x_min else (a.economizer_max_oa if xe > a.economizer_max_oa else xe)
+                    xe = x_min if xe < x_min else (econ_max if xe > econ_max else xe)
                     x = xe
                     t_mix = x * t_out + (1.0 - x) * t_a
                     t_send = t_mix
@@ -304,15 +338,13 @@ class SupermarketModel:
                 if t_send > t_mix:
                     q_heat += mcp * (t_send - t_mix)
                 elif t_send < t_mix:
-                    ws = w_sat(t_send + a.coil_bypass)
+                    ws = w_sat(t_send + bypass)
                     if ws < w_mix:
                         w_sup = ws
                         q_cool += m_sup * (w_mix - ws) * H_FG
                     q_cool += mcp * (t_mix - t_send)
             # implicit air node, explicit mass node
-            t_a_new = (c_a_dt * t_a + q_air_const + h_inf * t_out + h_ms * t_m + mcp * t_send) / (
-                c_a_dt + ca0
-            )
+            t_a_new = (c_a_dt * t_a + q_air_const + h_inf * t_out + h_ms * t_m + mcp * t_send) / (c_a_dt + ca0)
             t_m = t_m + (h_ms * (t_a - t_m) + q_mass_const - h_mass_out * t_m) / c_m_dt
             t_a = t_a_new
             # moisture of Sales

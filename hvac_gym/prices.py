@@ -63,9 +63,7 @@ class PriceTables:
         known = {"pun", "gas", "band_factors", "electricity_adder"}
         unknown = set(spec) - known
         if unknown:
-            raise ValueError(
-                f"unknown key(s) {sorted(unknown)} in prices; expected a subset of {sorted(known)}"
-            )
+            raise ValueError(f"unknown key(s) {sorted(unknown)} in prices; expected a subset of {sorted(known)}")
         base = cls()
         kw = {}
         for key in ("pun", "gas"):

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import functools
 import os
+import warnings
 import zlib
 from dataclasses import dataclass
 
@@ -98,9 +99,7 @@ T_MAX_HOUR = 15.0  # h, time of the daily maximum temperature
 
 def check_zone_year(zone, year) -> None:
     if zone not in SITES:
-        raise ValueError(
-            f"unknown climate zone {zone!r}: expected one of {sorted(SITES)} (E=Bergamo, B=Catania)"
-        )
+        raise ValueError(f"unknown climate zone {zone!r}: expected one of {sorted(SITES)} (E=Bergamo, B=Catania)")
     if not isinstance(year, int | np.integer) or isinstance(year, bool):
         raise TypeError(f"year must be an int, got {type(year).__name__} {year!r}")
 
@@ -123,7 +122,7 @@ class Weather:
 
 
 def _times(year: int) -> pd.DatetimeIndex:
-    n_days = 366 if pd.Timestamp(year=year, month=12, day=31).dayofyear == 366 else 365
+    n_days = 366 if (year % 4 == 0 and year % 100 != 0) or year % 400 == 0 else 365
     return pd.date_range(f"{year}-01-01", periods=n_days * SLOTS_PER_DAY, freq="15min", tz=TZ)
 
 
@@ -137,7 +136,9 @@ def _monthly_interp(values, doy: np.ndarray, n_days: int) -> np.ndarray:
 
 def _south_poa(times, solpos, ghi, site: Site) -> np.ndarray:
     zen = solpos["apparent_zenith"].to_numpy()
-    erbs = pvlib.irradiance.erbs(ghi, zen, times)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*dayofyear.*")
+        erbs = pvlib.irradiance.erbs(ghi, zen, times)
     poa = pvlib.irradiance.get_total_irradiance(
         surface_tilt=90.0,
         surface_azimuth=180.0,
@@ -154,6 +155,12 @@ def _south_poa(times, solpos, ghi, site: Site) -> np.ndarray:
 
 @functools.lru_cache(maxsize=4)
 def _solar(zone: str, year: int):
+    with warnings.catch_warnings():  # pvlib uses pandas' deprecated ``dayofyear`` internally
+        warnings.filterwarnings("ignore", message=".*dayofyear.*")
+        return _solar_uncached(zone, year)
+
+
+def _solar_uncached(zone: str, year: int):
     site = SITES[zone]
     times = _times(year)
     loc = pvlib.location.Location(site.latitude, site.longitude, tz=TZ, altitude=site.altitude)
@@ -197,9 +204,7 @@ def synthetic_weather(zone: str, year: int) -> Weather:
         for _ in range(5):  # rescale to keep the monthly mean after clipping
             kk = np.clip(kk * target / kk.mean(), 0.08, 1.0)
         k[sel] = kk
-    k_month = np.array([site.h[m - 1] for m in months]) / np.array(
-        [h_cs_day[months == m].mean() for m in months]
-    )
+    k_month = np.array([site.h[m - 1] for m in months]) / np.array([h_cs_day[months == m].mean() for m in months])
     ghi = cs * np.repeat(k, SLOTS_PER_DAY)
 
     # Daily temperatures: AR(1) anomaly of the mean; daily range scaled by clearness.
@@ -291,9 +296,7 @@ def load_weather(source, zone: str, year: int) -> Weather:
             except Exception as exc:  # noqa: BLE001
                 raise ValueError(f"weather file {path!r} is not a readable CSV file: {exc}") from exc
     else:
-        raise TypeError(
-            f"weather must be None, a path (EPW/CSV) or a pandas DataFrame, got {type(source).__name__}"
-        )
+        raise TypeError(f"weather must be None, a path (EPW/CSV) or a pandas DataFrame, got {type(source).__name__}")
 
     missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
     if missing:
@@ -308,9 +311,7 @@ def load_weather(source, zone: str, year: int) -> Weather:
         try:
             df.index = pd.to_datetime(df[tcol])
         except Exception as exc:  # noqa: BLE001
-            raise ValueError(
-                f"weather source {name!r}: column {tcol!r} is not parseable as dates: {exc}"
-            ) from exc
+            raise ValueError(f"weather source {name!r}: column {tcol!r} is not parseable as dates: {exc}") from exc
     idx = df.index
     if idx.tz is not None:
         idx = idx.tz_convert(TZ).tz_localize(None)
@@ -321,9 +322,7 @@ def load_weather(source, zone: str, year: int) -> Weather:
         vals = pd.to_numeric(data[c], errors="coerce")
         bad = vals.isna() & data[c].notna()
         if bad.any():
-            raise ValueError(
-                f"weather source {name!r}: column {c!r} has non-numeric values (first at {bad.idxmax()})"
-            )
+            raise ValueError(f"weather source {name!r}: column {c!r} has non-numeric values (first at {bad.idxmax()})")
         data[c] = vals
     data = data.sort_index()
     data = data[~data.index.duplicated()]
@@ -357,11 +356,7 @@ def load_weather(source, zone: str, year: int) -> Weather:
             }
         )
         src = src.set_axis(pd.DatetimeIndex(new_idx))
-    full = (
-        src.reindex(src.index.union(target))
-        .interpolate(method="time", limit_direction="both")
-        .reindex(target)
-    )
+    full = src.reindex(src.index.union(target)).interpolate(method="time", limit_direction="both").reindex(target)
     if full[list(REQUIRED_COLUMNS)].isna().any().any():
         raise ValueError(f"weather source {name!r}: could not fill year {year} from the data")
     t_out = full["temp_air"].to_numpy(float)

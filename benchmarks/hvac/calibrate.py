@@ -78,9 +78,15 @@ def main(argv=None) -> int:
     for r in report.values():
         lines.append(
             f"| {r['controller']} | {r['zone']} | {r['mean_12m']:.2f} | {r['thesis_12m']:.2f} | "
-            f"{100 * r['rel_err_12m']:+.1f} % | {r['mean_6m']:.2f} | {r['thesis_6m']:.2f} | {100 * r['rel_err_6m']:+.1f} % |"
+            f"{100 * r['rel_err_12m']:+.1f} % | {r['mean_6m']:.2f} | {r['thesis_6m']:.2f} | "
+            f"{100 * r['rel_err_6m']:+.1f} % |"
         )
-    lines += ["", "Monthly mean episode return (2017):", "", "| run | " + " | ".join(str(m) for m in range(1, 13)) + " |"]
+    lines += [
+        "",
+        "Monthly mean episode return (2017):",
+        "",
+        "| run | " + " | ".join(str(m) for m in range(1, 13)) + " |",
+    ]
     lines.append("|---" * 13 + "|")
     for k, r in report.items():
         mm = r["monthly_mean_return"]

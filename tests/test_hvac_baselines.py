@@ -1,0 +1,152 @@
+"""hvac_gym baselines (PI-CONST, FQI), dataset generation and the evaluation helper."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import hvac_gym
+from hvac_gym.controllers import FQIController, PIConstController
+from hvac_gym.datasets import dataset_path, generate_dataset, main, rollout
+from hvac_gym.env import N_ACTIONS, HVACSupermarketEnv, action_mask
+from hvac_gym.evaluation import YearResult, evaluate_year, plot_action_heatmaps
+
+SHORT = {"start_date": "2016-04-10", "end_date": "2016-04-20"}  # spans E's end of heating season
+
+
+def test_exports():
+    for name in ("action_mask", "HVACSupermarketEnv", "PIConstController", "FQIController"):
+        assert hasattr(hvac_gym, name)
+    assert hvac_gym.generate_dataset is generate_dataset and hvac_gym.evaluate_year is evaluate_year
+
+
+def test_pi_const_uses_three_actions_and_is_feasible():
+    env = HVACSupermarketEnv(zone="E", year=2016, **SHORT)
+    data = rollout(env, PIConstController())
+    assert set(np.unique(data["actions"])) == {4, 10, 14}
+    assert data["action_masks"][np.arange(len(data["actions"])), data["actions"]].all()
+    ts = data["infos"]["timestep"]
+    assert (data["actions"][(ts <= 2) | (ts >= 49)] == 14).all()
+    with pytest.raises(ValueError, match="winter_action"):
+        PIConstController(winter_action=9)
+
+
+def test_generate_dataset_format_and_cache(tmp_path):
+    from sb3_offline.datasets import OfflineDataset
+
+    ds = generate_dataset("E", "pi-const", 2016, seed=0, cache_dir=str(tmp_path), **SHORT)
+    assert isinstance(ds, OfflineDataset)
+    n = len(ds.rewards)
+    assert n == 11 * 50  # 11 opening days (Easter Sunday, 27 March, is outside the window)
+    assert ds.observations.shape == (n, 28) and ds.actions.dtype == np.int64
+    assert ds.action_masks.shape == (n, N_ACTIONS) and ds.action_masks.dtype == bool
+    assert not ds.terminals.any() and ds.timeouts.sum() == 11
+    np.testing.assert_array_equal(ds.action_masks, action_mask(ds.observations))
+    np.testing.assert_array_equal(ds.observations[1:50], ds.next_observations[:49])  # contiguous days
+    md = ds.metadata
+    assert md["zone"] == "E" and md["controller"] == "pi-const" and md["year"] == 2016 and md["seed"] == 0
+    assert md["behavior_return_12m"] == pytest.approx(float(ds.rewards.sum()) / 11, rel=1e-4)
+    path = dataset_path("E", "pi-const", 2016, 0, str(tmp_path), **SHORT)
+    assert path.exists()
+    again = generate_dataset("E", "pi-const", 2016, seed=0, cache_dir=str(tmp_path), **SHORT)
+    np.testing.assert_array_equal(again.observations, ds.observations)
+    with pytest.raises(ValueError, match="unknown controller"):
+        generate_dataset("E", "mpc", cache_dir=str(tmp_path))
+
+
+def test_cli(tmp_path, capsys):
+    # the CLI on a small cached dataset: generate it once through the API, the CLI loads it
+    generate_dataset("B", "pi-const", 2016, seed=0, cache_dir=str(tmp_path))
+    assert (
+        main(
+            ["--zone", "B", "--controller", "pi-const", "--cache-dir", str(tmp_path), "--out-dir", str(tmp_path / "o")]
+        )
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert "18092 transitions" in out
+    assert (tmp_path / "o" / "hvac-B-pi-const-2016-v0.npz").exists()
+
+
+def test_fqi_tiny_online_training():
+    env = HVACSupermarketEnv(zone="B", year=2016, start_date="2016-03-29", end_date="2016-04-03")
+    agent = FQIController(n_estimators=4, n_iterations=2, warm_iterations=1, refit_every=2, seed=0)
+    data = rollout(env, agent, learn=True)
+    assert agent.model is not None and agent.n_transitions == len(data["rewards"]) == 6 * 50
+    assert data["action_masks"][np.arange(len(data["actions"])), data["actions"]].all()
+    assert len(np.unique(data["actions"])) > 3  # explores
+    q = agent.q_values(data["observations"][:5])
+    assert q.shape == (5, N_ACTIONS) and np.isfinite(q).all()
+    acts, _ = agent.predict(data["observations"][:5])
+    masks = action_mask(data["observations"][:5])
+    assert masks[np.arange(5), acts].all()
+
+
+def test_evaluate_year_with_callable_and_sb3_like_model(tmp_path):
+    res = evaluate_year(PIConstController(), "B", 2017, n_episodes=6)
+    assert isinstance(res, YearResult) and len(res.returns) == 6
+    assert res.mean_12m == pytest.approx(res.returns.mean()) and np.isnan(res.mean_6m)
+    assert res.action_counts["winter"].shape == (N_ACTIONS, 50)
+    assert res.action_counts["winter"].sum() == 300 and res.action_counts["summer"].sum() == 0
+    assert res.action_counts["winter"][14, :2].sum() == 12
+
+    class MaskedModel:
+        def __init__(self):
+            self.seen = 0
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=False, action_masks=None):
+            assert deterministic and action_masks is not None
+            self.seen += 1
+            return np.array(int(np.flatnonzero(action_masks)[-1])), None
+
+    m = MaskedModel()
+    res2 = evaluate_year(m, "E", 2017, n_episodes=2, start_date="2017-06-30")
+    assert m.seen == 100 and len(res2.returns) == 2
+    assert res2.episode_dates[0].isoformat() == "2017-06-30" and np.isfinite(res2.mean_6m)
+    fig = plot_action_heatmaps(res, tmp_path / "h.png")
+    assert (tmp_path / "h.png").exists() and fig is not None
+
+
+def test_evaluate_year_finetune_protocol():
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class FakeFinetuner:
+        logger = None
+        num_timesteps = 0
+
+        def get_env(self):
+            return None
+
+        def predict(self, obs, deterministic=True):
+            return np.array(7), None
+
+        def finetune(self, env, total_timesteps, conservative=True, eps_start=0.2, callback=None, **kw):
+            assert isinstance(callback, BaseCallback)
+            self.total = total_timesteps
+            callback.init_callback(self)
+            obs, _ = env.reset()
+            for _ in range(total_timesteps):
+                obs, r, term, trunc, info = env.step(7)
+                callback.update_locals({"infos": [info]})
+                callback.on_step()
+                if term or trunc:
+                    obs, _ = env.reset()
+            return self
+
+    fake = FakeFinetuner()
+    res = evaluate_year(fake, "E", 2017, finetune={"conservative": True, "eps_start": 0.02}, n_episodes=3)
+    assert fake.total == 150 and len(res.returns) == 3 and len(res.episode_dates) == 3
+    assert res.action_counts["winter"][7].sum() == 150
+    plain = evaluate_year(lambda o: 7, "E", 2017, n_episodes=3)
+    np.testing.assert_allclose(res.returns, plain.returns, rtol=1e-6)
+
+
+def test_evaluate_fqi_keeps_learning():
+    env = HVACSupermarketEnv(zone="B", year=2016, start_date="2016-06-01", end_date="2016-06-06")
+    agent = FQIController(n_estimators=4, n_iterations=2, warm_iterations=1, refit_every=2, seed=1)
+    rollout(env, agent, learn=True)
+    n0 = agent.n_transitions
+    res = evaluate_year(agent, "B", 2017, n_episodes=2, start_date="2017-06-01")
+    assert len(res.returns) == 2 and agent.n_transitions == n0  # the caller's agent is not mutated
+    res_frozen = evaluate_year(agent, "B", 2017, n_episodes=2, start_date="2017-06-01", fqi_online=False)
+    assert len(res_frozen.returns) == 2

@@ -1,0 +1,409 @@
+"""HVACSupermarket-v0: API conformance, physics sanity, feasibility masks, determinism, bad input."""
+
+from __future__ import annotations
+
+import datetime as dt
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import hvac_gym
+from hvac_gym import calendar as cal
+from hvac_gym.env import (
+    ACTION_NAMES,
+    OBS_DIM,
+    OBS_INDEX,
+    OBSERVATION_NAMES,
+    TURN_OFF,
+    VENT_SUMMER,
+    VENT_WINTER,
+    HVACSupermarketEnv,
+    action_mask,
+)
+from hvac_gym.params import DEFAULT_PARAMS
+from hvac_gym.physics import OFF, SupermarketModel
+from hvac_gym.prices import PUN_MONTHLY, PriceTables, price_arrays
+from hvac_gym.weather import SLOTS_PER_DAY, synthetic_weather
+
+
+def run_day(env, policy, **reset_kw):
+    obs, info = env.reset(**reset_kw)
+    infos, obs_l = [], [obs]
+    done = False
+    while not done:
+        obs, r, term, trunc, info = env.step(policy(obs))
+        assert not term
+        done = trunc
+        info["reward"] = r
+        infos.append(info)
+        obs_l.append(obs)
+    return obs_l, infos
+
+
+def test_registered_and_made_with_kwargs():
+    env = gym.make("HVACSupermarket-v0", zone="E", year=2017)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (OBS_DIM,) == env.observation_space.shape and obs.dtype == np.float32
+    assert env.action_space.n == 15 == len(ACTION_NAMES)
+    assert env.unwrapped.observation_names == OBSERVATION_NAMES and len(OBSERVATION_NAMES) == 28
+    assert info["date"] == "2017-01-02"  # 1 January is a closing day
+    env.close()
+    assert gym.spec("HVACSupermarket-v0").entry_point == "hvac_gym.env:HVACSupermarketEnv"
+
+
+def test_gymnasium_check_env():
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(HVACSupermarketEnv(zone="B", year=2016), skip_render_check=True)
+
+
+def test_sb3_check_env():
+    from stable_baselines3.common.env_checker import check_env
+
+    check_env(HVACSupermarketEnv(zone="E", year=2017), warn=True)
+
+
+def test_episode_shape_and_calendar():
+    env = HVACSupermarketEnv(zone="E", year=2016)
+    obs_l, infos = run_day(env, lambda o: 7, seed=0)
+    assert len(infos) == 50 and infos[-1]["timestep"] == 50
+    assert [o[OBS_INDEX["timestep"]] for o in obs_l[:3]] == [1, 2, 3]
+    assert obs_l[0][OBS_INDEX["steps_left"]] == 50 and obs_l[-1][OBS_INDEX["steps_left"]] == 0
+    # thesis dataset size: 362 opening days, 18,092 steps in 2016
+    days = cal.opening_days(2016)
+    assert len(days) == 362
+    assert sum(cal.episode_steps(cal.day_dates(2016)[d]) for d in days) == 18092
+    # early closing on 24 December: 46 steps
+    _, infos = run_day(env, lambda o: 7, options={"day": "2016-12-24"})
+    assert len(infos) == 46
+    with pytest.raises(ValueError, match="not an opening day"):
+        env.reset(options={"day": "2016-12-25"})
+
+
+def test_reset_walks_through_the_year_day_by_day():
+    env = HVACSupermarketEnv(zone="B", year=2017, start_date="2017-04-14", end_date="2017-04-20")
+    dates = []
+    for i in range(7):
+        obs, info = env.reset(seed=0 if i == 0 else None)
+        dates.append(info["date"])
+        done = False
+        while not done:
+            *_, done, _ = env.step(env.action_space.sample(mask=env.action_masks().astype(np.int8)))
+    # Easter Sunday 2017 (16 April) is closed; after the last day the period wraps around
+    assert dates == ["2017-04-14", "2017-04-15", "2017-04-17", "2017-04-18", "2017-04-19", "2017-04-20", "2017-04-14"]
+
+
+def _pi_like(setpoint_action):
+    def policy(obs):
+        m = action_mask(obs)
+        return setpoint_action if m[setpoint_action] else (VENT_WINTER if obs[0] > 0.5 else VENT_SUMMER)
+
+    return policy
+
+
+def test_higher_winter_setpoint_costs_more_gas_and_warms_sales():
+    env = HVACSupermarketEnv(zone="E", year=2017)
+    res = []
+    for a in (0, 3, 6):
+        _, infos = run_day(env, lambda o, a=a: a, options={"day": "2017-01-16"})
+        res.append((sum(i["gas_kwh"] for i in infos), np.mean([i["T_in"]["Sales"] for i in infos])))
+    assert res[0][0] < res[1][0] < res[2][0]
+    assert res[0][1] < res[1][1] < res[2][1]
+    assert abs(res[2][1] - 18.0) < 0.6  # the PI loop tracks the setpoint
+
+
+def test_lower_summer_setpoint_costs_more_electricity():
+    env = HVACSupermarketEnv(zone="B", year=2017)
+    el, temp = [], []
+    for a in (8, 10, 12):
+        _, infos = run_day(env, lambda o, a=a: a, options={"day": "2017-07-17"})
+        el.append(sum(i["electric_kwh"] for i in infos))
+        temp.append(max(i["T_in"]["Sales"] for i in infos[8:]))
+    assert el[0] > el[1] > el[2]
+    assert temp[0] < temp[2]
+    assert all(sum(i["gas_kwh"] for i in infos) == 0.0 for _ in [0])  # no heating in summer
+
+
+def test_turning_off_drifts_toward_outdoor():
+    params = DEFAULT_PARAMS.replace(
+        refrigeration_sensible=0.0, lights=0.0, plugs=0.0, people_density=0.0, refrigeration_dehum=0.0, zones=()
+    )
+    for t_out in (0.0, 35.0):
+        m = SupermarketModel(params, t_ground=t_out)
+        m.reset_state(20.0, 50.0)
+        gaps = []
+        for _ in range(96 * 3):
+            gas_s, el_s, _, _ = m.advance(900.0, 1, OFF, 0.0, t_out, 0.005, 0.0, 0.0, 0.0, 0.0, False)
+            assert gas_s == 0.0 and el_s == 0.0  # the unit is stopped: no energy
+            gaps.append(abs(m.t_a - t_out))
+        assert all(b <= a + 1e-9 for a, b in zip(gaps, gaps[1:], strict=False))
+        assert gaps[-1] < 0.6 * gaps[0]
+
+
+def test_energy_cost_never_negative_and_humidity_bounded():
+    env = HVACSupermarketEnv(zone="B", year=2017)
+    rng = np.random.default_rng(1)
+    for day in ("2017-01-10", "2017-04-03", "2017-08-01", "2017-11-20"):
+        _, infos = run_day(env, lambda o: int(rng.choice(np.flatnonzero(action_mask(o)))), options={"day": day})
+        for i in infos:
+            for k in ("electric_kwh", "gas_kwh", "building_electric_kwh", "building_gas_kwh", "cost_eur"):
+                assert i[k] >= 0.0, k
+            assert 0.0 <= i["rh_sales"] <= 100.0
+            assert i["comfort_violation_kh"] >= 0.0
+            assert set(i["T_in"]) == set(hvac_gym.params.ZONES)
+            assert i["reward"] <= 0.0
+
+
+def test_reward_formula():
+    env = HVACSupermarketEnv(zone="E", year=2017)
+    _, infos = run_day(env, lambda o: 7, options={"day": "2017-02-01"})
+    lo, hi = env.params.reward.winter_band
+    for i in infos:
+        t = i["T_in"]["Sales"]
+        p = max(lo - t, 0) + max(t - hi, 0)
+        pen = 0.0 if lo <= t <= hi else np.exp(p)
+        assert i["reward"] == pytest.approx(-2.0 * i["cost_eur"] - pen)
+        assert i["comfort_violation_kh"] == pytest.approx(0.25 * p)
+
+
+def test_masks_follow_table_5_7():
+    env = HVACSupermarketEnv(zone="E", year=2017)
+    winter_set, summer_set = set(range(7)), set(range(8, 13))
+    for day, winter in (("2017-01-10", True), ("2017-04-15", True), ("2017-04-18", False), ("2017-10-16", True)):
+        obs, info = env.reset(options={"day": day})
+        for t in range(1, 51):
+            m = env.action_masks()
+            assert (obs[0] > 0.5) == winter
+            allowed = set(np.flatnonzero(m))
+            expect = (winter_set if winter else summer_set) | {7, 13}
+            if t <= 2 or t >= 49:
+                expect |= {TURN_OFF}
+            assert allowed == expect, (day, t)
+            np.testing.assert_array_equal(action_mask(obs), m)
+            obs, *_ = env.step(7)
+    b = HVACSupermarketEnv(zone="B", year=2017)
+    obs, _ = b.reset(options={"day": "2017-03-31"})
+    assert obs[0] == 1.0
+    obs, _ = b.reset(options={"day": "2017-04-01"})
+    assert obs[0] == 0.0
+
+
+def test_action_mask_of_obs_equals_env_mask_along_a_year():
+    env = HVACSupermarketEnv(zone="B", year=2016)
+    obs, info = env.reset(seed=3)
+    n = 0
+    for ep in range(len(env.episode_days)):
+        if ep:
+            obs, info = env.reset()
+        np.testing.assert_array_equal(info["action_mask"], action_mask(obs))
+        done = False
+        while not done:
+            m = env.action_masks()
+            np.testing.assert_array_equal(m, action_mask(obs))
+            a = 14 if m[14] else (4 if m[4] else 10)
+            obs, _, _, done, info = env.step(a)
+            n += 1
+    assert n == 18092
+    batch = np.stack([obs, obs])
+    assert action_mask(batch).shape == (2, 15)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.integers(0, 14), min_size=1, max_size=60), st.sampled_from(["E", "B"]), st.integers(0, 360))
+def test_random_actions_never_crash_and_report_feasibility(actions, zone, day_index):
+    env = _ENVS[zone]
+    day = env.episode_days[day_index % len(env.episode_days)]
+    obs, info = env.reset(options={"day": day})
+    for a in actions:
+        mask = env.action_masks()
+        obs, r, term, trunc, info = env.step(a)
+        assert info["action_feasible"] == bool(mask[a])
+        if mask[a]:
+            assert info["action_applied"] == a
+        else:
+            assert info["action_applied"] in (VENT_WINTER, VENT_SUMMER) and mask[info["action_applied"]]
+        assert np.isfinite(r) and env.observation_space.contains(obs)
+        if trunc:
+            obs, info = env.reset()
+
+
+_ENVS = {"E": HVACSupermarketEnv(zone="E", year=2017), "B": HVACSupermarketEnv(zone="B", year=2016)}
+
+
+def test_bad_actions_raise_clearly():
+    env = HVACSupermarketEnv()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(0)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action must be in"):
+        env.step(15)
+    with pytest.raises(ValueError, match="action must be an int"):
+        env.step("heat")
+
+
+def test_deterministic_for_a_seed():
+    def trace(seed):
+        env = HVACSupermarketEnv(zone="E", year=2017, start_date="2017-03-01")
+        out = []
+        obs, _ = env.reset(seed=seed)
+        for _ in range(120):
+            a = int(np.flatnonzero(env.action_masks())[len(out) % 3])
+            obs, r, _, trunc, _ = env.step(a)
+            out.append(np.append(obs, r))
+            if trunc:
+                env.reset()
+        return np.array(out)
+
+    np.testing.assert_array_equal(trace(5), trace(5))
+    a, b = trace(5), trace(6)
+    f = OBS_INDEX["t_out_forecast4"]
+    assert not np.array_equal(a[:, f], b[:, f])  # only the forecast error depends on the seed
+    np.testing.assert_array_equal(np.delete(a, [f, OBS_DIM], axis=1), np.delete(b, [f, OBS_DIM], axis=1))
+
+
+def test_weather_is_deterministic_and_plausible():
+    w1 = synthetic_weather("E", 2017)
+    synthetic_weather.cache_clear()
+    w2 = synthetic_weather("E", 2017)
+    np.testing.assert_array_equal(w1.t_out, w2.t_out)
+    np.testing.assert_array_equal(w1.ghi, w2.ghi)
+    assert len(w1.t_out) == 365 * SLOTS_PER_DAY and len(synthetic_weather("B", 2016).t_out) == 366 * SLOTS_PER_DAY
+    t = w1.t_out.reshape(365, SLOTS_PER_DAY)
+    jan, jul = t[:31], t[181:212]
+    assert jan.max(axis=1).mean() == pytest.approx(6.1, abs=1.0) and jul.min(axis=1).mean() == pytest.approx(
+        17.3, abs=1.0
+    )
+    h = w1.ghi.reshape(365, SLOTS_PER_DAY).sum(axis=1) * 900 / 1e6
+    assert h[:31].mean() == pytest.approx(4.0, rel=0.05) and h[181:212].mean() == pytest.approx(23.5, rel=0.05)
+    assert (w1.ghi[::SLOTS_PER_DAY] == 0).all()  # midnight is dark
+    assert ((w1.rh_out >= 0) & (w1.rh_out <= 100)).all()
+    assert not np.array_equal(synthetic_weather("B", 2017).t_out, w1.t_out)
+
+
+def test_prices_match_the_spec():
+    tables = PriceTables()
+    assert np.mean(PUN_MONTHLY[2016]) == pytest.approx(42.78, abs=0.05)
+    assert np.mean(PUN_MONTHLY[2017]) == pytest.approx(53.95, abs=0.05)
+    elec, gas = price_arrays(tables, 2017)
+    assert 0.15 <= elec.mean() <= 0.18 and 0.030 <= gas.mean() <= 0.040
+    monday = dt.date(2017, 1, 9).timetuple().tm_yday - 1
+    assert elec[monday * 96 + 12 * 4] > elec[monday * 96 + 3 * 4]  # F1 noon > F3 night
+    cheap = PriceTables.from_user({"electricity_adder": 0.0, "gas": {2017: [0.01] * 12}})
+    e2, g2 = price_arrays(cheap, 2017)
+    assert (e2 < elec).all() and (g2 == 0.01).all()
+    env = HVACSupermarketEnv(zone="E", prices={"gas": {2017: [0.0] * 12}, "electricity_adder": 0.0})
+    env.reset(options={"day": "2017-01-16"})
+    _, _, _, _, info = env.step(6)
+    assert info["cost_eur"] == pytest.approx(info["electric_kwh"] * env.data.elec[15 * 96 + 30])
+
+
+def _weather_frame(zone="E", year=2017):
+    w = synthetic_weather(zone, year)
+    idx = pd.date_range(f"{year}-01-01", periods=len(w.t_out), freq="15min")
+    return pd.DataFrame({"temp_air": w.t_out, "relative_humidity": w.rh_out, "ghi": w.ghi}, index=idx)
+
+
+def test_user_weather_dataframe_csv_and_epw(tmp_path):
+    df = _weather_frame()
+    env_df = HVACSupermarketEnv(zone="E", year=2017, weather=df)
+    env_syn = HVACSupermarketEnv(zone="E", year=2017)
+    o1, _ = env_df.reset(seed=0)
+    o2, _ = env_syn.reset(seed=0)
+    np.testing.assert_allclose(o1, o2, atol=0.5)
+    hourly = df.iloc[::4].copy()
+    path = tmp_path / "w.csv"
+    hourly.rename_axis("time").reset_index().to_csv(path, index=False)
+    env_csv = HVACSupermarketEnv(zone="E", year=2017, weather=str(path))
+    assert abs(np.mean(env_csv.data.t_out) - np.mean(env_syn.data.t_out)) < 0.1
+    # a typical-year EPW (any year) is mapped onto the requested year
+    epw = tmp_path / "w.epw"
+    head = ["LOCATION,Bergamo,-,ITA,synthetic,160760,45.7,9.7,1.0,249.0"] + ["X"] * 7
+    rows = []
+    for i, (ts, r) in enumerate(hourly.iterrows()):
+        ts = ts + pd.Timedelta(hours=1)
+        f = [1999, ts.month, ts.day, ts.hour if ts.hour else 24, 0, "?", r.temp_air, 0, r.relative_humidity]
+        f += [101325, 0, 0, 0, r.ghi, 0, 0] + [0] * 19
+        if ts.hour == 0:
+            prev = ts - pd.Timedelta(days=1)
+            f[1], f[2] = prev.month, prev.day
+        rows.append(",".join(str(x) for x in f))
+        if i >= 8759:
+            break
+    epw.write_text("\n".join(head + rows) + "\n")
+    env_epw = HVACSupermarketEnv(zone="E", year=2016, weather=str(epw))
+    assert len(env_epw.data.t_out) == 366 * SLOTS_PER_DAY
+    assert abs(np.mean(env_epw.data.t_out) - np.mean(env_syn.data.t_out)) < 0.5
+
+
+def test_bad_kwargs_give_clear_errors(tmp_path):
+    with pytest.raises(ValueError, match="unknown climate zone 'Z'"):
+        gym.make("HVACSupermarket-v0", zone="Z")
+    with pytest.raises(ValueError, match="year 2018 is outside"):
+        HVACSupermarketEnv(year=2018)
+    with pytest.raises(TypeError, match="year must be an int"):
+        HVACSupermarketEnv(year="2017")
+    with pytest.raises(ValueError, match="unknown simulator parameter 'supply_flw'"):
+        HVACSupermarketEnv(supply_flw=3.0)
+    with pytest.raises(ValueError, match="'supply_flow' must be > 0"):
+        HVACSupermarketEnv(params={"supply_flow": -1.0})
+    with pytest.raises(ValueError, match="winter_band"):
+        HVACSupermarketEnv(winter_band=(22.0, 16.0))
+    with pytest.raises(ValueError, match="cost_scope"):
+        HVACSupermarketEnv(cost_scope="everything")
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,temp_air,ghi\n2017-01-01 00:00,1.0,0\n")
+    with pytest.raises(ValueError, match=r"bad\.csv.*relative_humidity"):
+        HVACSupermarketEnv(weather=str(bad))
+    nonnum = tmp_path / "nonnum.csv"
+    df = _weather_frame().iloc[::4].rename_axis("time").reset_index()
+    df["ghi"] = df["ghi"].astype(object)
+    df.loc[5, "ghi"] = "cloudy"
+    df.to_csv(nonnum, index=False)
+    with pytest.raises(ValueError, match=r"nonnum\.csv.*'ghi'.*non-numeric"):
+        HVACSupermarketEnv(weather=str(nonnum))
+    short = tmp_path / "short.csv"
+    _weather_frame().iloc[:400].rename_axis("time").reset_index().to_csv(short, index=False)
+    with pytest.raises(ValueError, match="does not cover year 2017"):
+        HVACSupermarketEnv(weather=str(short))
+    with pytest.raises(FileNotFoundError, match="missing.epw"):
+        HVACSupermarketEnv(weather=str(tmp_path / "missing.epw"))
+    with pytest.raises(ValueError, match="not a readable EPW"):
+        (tmp_path / "junk.epw").write_text("hello\n")
+        HVACSupermarketEnv(weather=str(tmp_path / "junk.epw"))
+    with pytest.raises(ValueError, match="unknown key"):
+        HVACSupermarketEnv(prices={"petrol": 1})
+    with pytest.raises(ValueError, match="start_date"):
+        HVACSupermarketEnv(start_date="2016-05-01")
+    env = HVACSupermarketEnv()
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(options={"dya": 3})
+
+
+def test_param_overrides_reach_the_physics():
+    env = HVACSupermarketEnv(zone="E", supply_flow=8.0, lam=1.0, winter_band=(15.0, 23.0))
+    assert env.params.ahu.supply_flow == 8.0 and env.params.reward.lam == 1.0
+    assert env.model.fan_w == pytest.approx(8.0 / 1.2 * 1018.0 / 0.6)
+    assert HVACSupermarketEnv(zone="E").params.reward.summer_band == (19.7, 27.0)
+    assert HVACSupermarketEnv(zone="B").params.reward.summer_band == (18.0, 27.0)
+    assert HVACSupermarketEnv(zone="B", summer_band=(20.0, 26.0)).params.reward.summer_band == (20.0, 26.0)
+
+
+def test_maskable_ppo_sees_the_masks():
+    from sb3_contrib.common.maskable.utils import get_action_masks
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    venv = DummyVecEnv([lambda: HVACSupermarketEnv(zone="B")])
+    venv.reset()
+    m = get_action_masks(venv)
+    assert m.shape == (1, 15) and m[0, 14]  # 2 January: first step of the day, turning off allowed
+    np.testing.assert_array_equal(m[0], venv.envs[0].unwrapped.action_masks())
+
+
+def test_render_ansi():
+    env = HVACSupermarketEnv(render_mode="ansi")
+    env.reset(seed=0)
+    assert "T_sales" in env.render()
