@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import optuna
 import pandas as pd
@@ -138,9 +139,7 @@ def test_grid_sampler_enumerates_the_thesis_grid_once() -> None:
     assert len(seen) == 18 and set(seen) == grid
 
 
-@pytest.mark.parametrize(
-    "sampler", [optuna.samplers.RandomSampler(seed=1), optuna.samplers.TPESampler(seed=2)]
-)
+@pytest.mark.parametrize("sampler", [optuna.samplers.RandomSampler(seed=1), optuna.samplers.TPESampler(seed=2)])
 def test_continuous_sampler_proposes_only_valid_values(sampler: optuna.samplers.BaseSampler) -> None:
     study = optuna.create_study(sampler=sampler, direction="maximize")
     proposals: list[dict[str, Any]] = []
@@ -174,9 +173,7 @@ def _lunar_act_space():  # noqa: ANN202
     return gym.make(ENV).action_space
 
 
-def test_cli_train_writes_rl_zoo_run_directory_and_enjoy_loads_it(
-    lunar_dataset: Path, tmp_path: Path
-) -> None:
+def test_cli_train_writes_rl_zoo_run_directory_and_enjoy_loads_it(lunar_dataset: Path, tmp_path: Path) -> None:
     # the YAML's dataset does not exist: the command line's -params override must win
     conf = write_tiny_config(tmp_path / "tiny.yml", ENV, tmp_path / "missing.npz", alpha=5.0, policy_delay=3)
     logs = tmp_path / "logs"
@@ -237,18 +234,14 @@ def test_cli_hvac_entry_with_conf_key(tmp_path: Path) -> None:
     argv += ["batch_size:32", "policy_kwargs:dict(net_arch=[16])"]
     assert main(argv) == 0
     run = logs / "td4bc" / "HVACSupermarket-v0_1"
-    config = dict(
-        yaml.load((run / "HVACSupermarket-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
-    )
+    config = dict(yaml.load((run / "HVACSupermarket-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader))
     assert config["env_kwargs"] == {"zone": "B", "year": 2017} and config["alpha"] == 5.0
     assert np.load(run / "evaluations.npz")["ep_lengths"].tolist() == [[50], [50]]  # one opening day
 
 
 def _optimize(conf: Path, logs: Path, *extra: str) -> None:
     argv = ["train", "--algo", "td4bc", "--env", ENV, "--conf-file", str(conf), "-n", "100", *FAST]
-    assert (
-        main([*argv, "-f", str(logs), "-optimize", "--n-evaluations", "2", "--no-optim-plots", *extra]) == 0
-    )
+    assert main([*argv, "-f", str(logs), "-optimize", "--n-evaluations", "2", "--no-optim-plots", *extra]) == 0
 
 
 def test_optimize_with_journal_storage_completes_and_reports(lunar_dataset: Path, tmp_path: Path) -> None:
@@ -263,26 +256,14 @@ def test_optimize_with_journal_storage_completes_and_reports(lunar_dataset: Path
     frame = pd.read_csv(report)
     assert len(frame) == 2 and {"value", "params_alpha", "params_policy_delay"} <= set(frame.columns)
     assert report.with_suffix(".pkl").is_file()
-    # the best trial's values can be trained with rl-zoo3's --trial-id loading
-    best = study.best_trial
-    argv = [
-        "train",
-        "--algo",
-        "td4bc",
-        "--env",
-        ENV,
-        "--conf-file",
-        str(conf),
-        "-n",
-        "20",
-        "--eval-freq",
-        "-1",
-    ]
-    argv += [*FAST, "-f", str(tmp_path / "logs"), "--storage", str(storage), "--study-name", "s"]
-    assert main([*argv, "--trial-id", str(best.number)]) == 0
-    config_file = tmp_path / "logs" / "td4bc" / f"{ENV}_2" / ENV / "config.yml"
-    config = dict(yaml.load(config_file.read_text(), Loader=yaml.UnsafeLoader))
-    assert (config["alpha"], config["policy_delay"]) == (best.params["alpha"], best.params["policy_delay"])
+    # a trial's values can be trained with rl-zoo3's --trial-id loading
+    argv = ["train", "--algo", "td4bc", "--env", ENV, "--conf-file", str(conf), "-n", "20"]
+    argv += ["--eval-freq", "-1", *FAST, "-f", str(tmp_path / "logs"), "--storage", str(storage), "--study-name", "s"]
+    for run, trial in enumerate(study.trials, start=2):  # trial 0 too (rl-zoo3 alone ignores --trial-id 0)
+        assert main([*argv, "--trial-id", str(trial.number)]) == 0
+        config_file = tmp_path / "logs" / "td4bc" / f"{ENV}_{run}" / ENV / "config.yml"
+        config = dict(yaml.load(config_file.read_text(), Loader=yaml.UnsafeLoader))
+        assert (config["alpha"], config["policy_delay"]) == (trial.params["alpha"], trial.params["policy_delay"])
 
 
 def test_optimize_grid_with_offline_objective(lunar_dataset: Path, tmp_path: Path) -> None:
@@ -300,6 +281,35 @@ def test_optimize_grid_with_offline_objective(lunar_dataset: Path, tmp_path: Pat
     assert list((tmp_path / "logs" / "td4bc").glob("report_*-grid-median_*.csv"))
 
 
+class _UntouchablePlant(gym.Wrapper):
+    """LunarLander whose reset/step raise: stands for a real plant a sweep must not act on."""
+
+    def __init__(self) -> None:
+        super().__init__(gym.make(ENV))
+
+    def reset(self, **kwargs: Any) -> Any:
+        raise RuntimeError("the offline objective touched the plant (reset)")
+
+    def step(self, action: Any) -> Any:
+        raise RuntimeError("the offline objective touched the plant (step)")
+
+
+def test_offline_objective_never_steps_the_environment(lunar_dataset: Path, tmp_path: Path) -> None:
+    env_id = "UntouchableLunarLander-v0"
+    if env_id not in gym.registry:
+        gym.register(env_id, entry_point=_UntouchablePlant)
+    conf = write_tiny_config(tmp_path / "plant.yml", env_id, lunar_dataset)
+    base = ["train", "--algo", "td4bc", "--env", env_id, "--conf-file", str(conf), "-n", "60", *FAST]
+    base += ["-f", str(tmp_path / "logs"), "-optimize", "--n-trials", "2", "--n-evaluations", "2", "--no-optim-plots"]
+    storage = tmp_path / "plant.log"
+    assert main([*base, "--objective", "offline", "--storage", str(storage), "--study-name", "p"]) == 0
+    trials = optuna.load_study(study_name="p", storage=make_storage(str(storage))).trials
+    assert [t.state.name for t in trials] == ["COMPLETE", "COMPLETE"]
+    assert all(len(t.intermediate_values) == 2 for t in trials)  # reported for pruning
+    with pytest.raises(RuntimeError, match="touched the plant"):  # whereas the online objective does
+        main([*base, "--objective", "online"])
+
+
 def test_make_storage_kinds(tmp_path: Path) -> None:
     assert make_storage(None) is None
     journal = make_storage(str(tmp_path / "a" / "study.log"))
@@ -309,9 +319,7 @@ def test_make_storage_kinds(tmp_path: Path) -> None:
     assert isinstance(rdb, optuna.storages.RDBStorage)
     assert rdb.get_heartbeat_interval() == 5 and rdb.grace_period == 11
     assert rdb.get_heartbeat_stale_trial_callback() is not None
-    assert (
-        make_storage(f"sqlite:///{tmp_path / 'd.db'}", heartbeat_interval=0).get_heartbeat_interval() is None
-    )
+    assert make_storage(f"sqlite:///{tmp_path / 'd.db'}", heartbeat_interval=0).get_heartbeat_interval() is None
     with pytest.raises(ValueError, match="neither a journal file"):
         make_storage("redis://localhost")
 

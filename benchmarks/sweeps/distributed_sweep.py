@@ -76,9 +76,7 @@ def ensure_postgres(install: bool = True) -> Path:
     ):
         result = subprocess.run(cmd, env=env, capture_output=True, text=True)
         if result.returncode != 0:
-            raise PostgresUnavailable(
-                f"`{' '.join(cmd)}` failed ({result.returncode}): {result.stderr[-2000:]}"
-            )
+            raise PostgresUnavailable(f"`{' '.join(cmd)}` failed ({result.returncode}): {result.stderr[-2000:]}")
     found = _find_pg_bin()
     if found is None:
         raise PostgresUnavailable("postgresql was installed but initdb/pg_ctl are still not found")
@@ -124,9 +122,7 @@ class PostgresServer:
             full = ["runuser", "-u", self.user, "--", *full]
         result = subprocess.run(full, capture_output=True, text=True, timeout=120)
         if result.returncode != 0:
-            raise RuntimeError(
-                f"{' '.join(full)} failed ({result.returncode}):\n{result.stdout}\n{result.stderr}"
-            )
+            raise RuntimeError(f"{' '.join(full)} failed ({result.returncode}):\n{result.stdout}\n{result.stderr}")
         return result
 
     def start(self) -> PostgresServer:
@@ -139,9 +135,7 @@ class PostgresServer:
         data, log = self.root / "data", self.root / "server.log"
         self._run("initdb", "-D", str(data), "-U", "postgres", "--auth=trust", "-E", "UTF8", "--no-sync")
         self.port = self.port or _free_port()
-        options = (
-            f"-p {self.port} -k {self.root} -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=100"
-        )
+        options = f"-p {self.port} -k {self.root} -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=100"
         self._run("pg_ctl", "-D", str(data), "-l", str(log), "-o", options, "-w", "-t", "60", "start")
         self._run("createdb", "-h", "127.0.0.1", "-p", str(self.port), "-U", "postgres", self.database)
         return self
@@ -193,9 +187,7 @@ class SweepSetup:
             "--seed", str(seed), "--num-threads", "1", "--verbose", "0", "-f", str(self.workdir / "logs"),
         ]  # fmt: skip
 
-    def launch(
-        self, n_trials: int, seed: int, n_timesteps: int | None = None, tag: str = ""
-    ) -> subprocess.Popen:
+    def launch(self, n_trials: int, seed: int, n_timesteps: int | None = None, tag: str = "") -> subprocess.Popen:
         env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
         env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
         log = open(self.workdir / f"worker-{tag or seed}.log", "w")  # noqa: SIM115 - closed with the process
@@ -254,14 +246,19 @@ class ConcurrencyResult:
     seconds: float
 
 
-def run_concurrent(setup: SweepSetup, trials_per_worker: int = 3, n_workers: int = 2) -> ConcurrencyResult:
-    """Step 3: ``n_workers`` simultaneous workers on a fresh study; returns what the study holds."""
+def run_concurrent(
+    setup: SweepSetup, trials_per_worker: int = 3, n_workers: int = 2, precreate: bool = True
+) -> ConcurrencyResult:
+    """Step 3: ``n_workers`` simultaneous workers on a fresh study; returns what the study holds.
+
+    ``precreate=False`` lets the workers create the tables and the study themselves, all at once
+    (they retry the loser of the ``CREATE TABLE`` race), instead of an operator doing it first.
+    """
     import optuna
     from optuna.trial import TrialState
 
-    # create the schema and the study once, as an operator would (`optuna create-study`), so the
-    # workers do not race on CREATE TABLE
-    optuna.create_study(storage=setup.storage_object(), study_name=setup.study_name, direction="maximize")
+    if precreate:  # as an operator (or postgres_sweep.sh) would: `optuna create-study`
+        optuna.create_study(storage=setup.storage_object(), study_name=setup.study_name, direction="maximize")
     start = time.monotonic()
     procs = [setup.launch(trials_per_worker, seed=i, tag=f"c{i}") for i in range(n_workers)]
     _wait(procs, setup, timeout=300)
@@ -295,9 +292,7 @@ class KillResult:
     seconds_to_recover: float
 
 
-def run_kill_and_recover(
-    setup: SweepSetup, long_timesteps: int = 200_000, timeout: float = 120
-) -> KillResult:
+def run_kill_and_recover(setup: SweepSetup, long_timesteps: int = 200_000, timeout: float = 120) -> KillResult:
     """Step 4: SIGKILL a worker inside a trial, then let another worker detect, fail and retry it."""
     from optuna.trial import TrialState
 
@@ -387,6 +382,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--no-kill", action="store_true", help="skip the kill-and-recover experiment")
     parser.add_argument(
+        "--no-precreate", action="store_true", help="let the workers create the tables and the study, racing"
+    )
+    parser.add_argument(
         "--backend",
         choices=("postgres", "journal"),
         default="postgres",
@@ -397,7 +395,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     sys.path.insert(0, str(REPO))
     start = time.monotonic()
     with sweep_environment(backend=args.backend) as setup:
-        concurrent = run_concurrent(setup, args.trials_per_worker, args.workers)
+        concurrent = run_concurrent(setup, args.trials_per_worker, args.workers, not args.no_precreate)
         print(f"[concurrency] {concurrent}", flush=True)
         kill = None if args.no_kill or args.backend == "journal" else run_kill_and_recover(setup)
         if kill is not None:

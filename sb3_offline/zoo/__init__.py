@@ -29,9 +29,7 @@ def register() -> dict[str, type]:
         from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
         from rl_zoo3.utils import ALGOS
     except ImportError as error:  # pragma: no cover - depends on the installation
-        raise ImportError(
-            "sb3_offline.zoo needs rl-zoo3 and optuna: pip install 'sb3-offline[zoo]'"
-        ) from error
+        raise ImportError("sb3_offline.zoo needs rl-zoo3 and optuna: pip install 'sb3-offline[zoo]'") from error
     from sb3_offline import TD3BC, TD4BC
 
     algos: dict[str, type] = {"td3bc": TD3BC, "td4bc": TD4BC}

@@ -122,6 +122,14 @@ class ValidationTDErrorCallback(BaseCallback):
         return True
 
 
+class _TrialId(int):
+    """A trial id that is true even when 0: rl-zoo3 tests ``if ... and self.trial_id`` and so would
+    silently ignore ``--trial-id 0``."""
+
+    def __bool__(self) -> bool:
+        return True
+
+
 class GradientStepProgressBar(ProgressBarCallback):
     """rl-zoo3's ``-P`` progress bar counted in gradient steps (offline ``learn`` has no env steps)."""
 
@@ -147,10 +155,10 @@ class OfflineExperimentManager(ExperimentManager):
             raise ValueError(f"--objective must be one of {OBJECTIVES}, not {self.zoo_options.objective!r}")
         if self.zoo_options.sampler is not None:
             self.sampler = self.zoo_options.sampler
+        if self.trial_id is not None:
+            self.trial_id = _TrialId(self.trial_id)
         if self.zoo_options.objective == "offline" and self.algo not in OFFLINE_ALGOS:
-            raise ValueError(
-                f"--objective offline needs an offline algorithm ({OFFLINE_ALGOS}), not {self.algo!r}"
-            )
+            raise ValueError(f"--objective offline needs an offline algorithm ({OFFLINE_ALGOS}), not {self.algo!r}")
 
     @property
     def is_offline(self) -> bool:
@@ -217,9 +225,7 @@ class OfflineExperimentManager(ExperimentManager):
         kwargs.update(HYPERPARAMS_SAMPLER[self.algo](trial, self.n_actions, 1, {}))
         dataset = load_dataset(kwargs.pop("dataset"))
         if not hasattr(dataset, "split"):
-            raise TypeError(
-                f"--objective offline needs a dataset with .split(), got {type(dataset).__name__}"
-            )
+            raise TypeError(f"--objective offline needs a dataset with .split(), got {type(dataset).__name__}")
         train_set, val_set = dataset.split(self.zoo_options.val_fraction, seed=self.seed)
         env = self.create_envs(1, no_log=True)
         observation_space, action_space = env.observation_space, env.action_space
@@ -298,9 +304,7 @@ class OfflineExperimentManager(ExperimentManager):
                         gc_after_trial=True,
                     )
             else:
-                study.optimize(
-                    self.objective, n_jobs=self.n_jobs, n_trials=self.n_trials, gc_after_trial=True
-                )
+                study.optimize(self.objective, n_jobs=self.n_jobs, n_trials=self.n_trials, gc_after_trial=True)
         except KeyboardInterrupt:
             pass
         self.write_report(study)

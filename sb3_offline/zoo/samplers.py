@@ -33,9 +33,7 @@ def _uses_grid(trial: optuna.Trial) -> bool:
     return isinstance(getattr(trial.study, "sampler", None), optuna.samplers.GridSampler)
 
 
-def sample_offline_params(
-    trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict
-) -> dict[str, Any]:
+def sample_offline_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """Propose ``alpha``, ``learning_rate`` and ``policy_delay`` for one trial.
 
     The signature is the one rl-zoo3 expects of an entry of ``HYPERPARAMS_SAMPLER``; the extra

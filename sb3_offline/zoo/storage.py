@@ -13,8 +13,11 @@
 
 from __future__ import annotations
 
+import random
+import time
 import warnings
 from pathlib import Path
+from typing import Any
 
 import optuna
 from optuna.storages import BaseStorage, JournalStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
@@ -31,6 +34,23 @@ def is_rdb_url(storage: str) -> bool:
     """True for an SQLAlchemy URL such as ``postgresql://user@host:5432/db``."""
     scheme = storage.split("://", 1)[0] if "://" in storage else ""
     return scheme.split("+", 1)[0] in RDB_PREFIXES
+
+
+def _connect_rdb(url: str, kwargs: dict[str, Any], attempts: int = 5) -> RDBStorage:
+    """``RDBStorage(url, **kwargs)``, retried: workers started together on an empty database race on
+    ``CREATE TABLE`` (PostgreSQL reports the loser as a unique violation), the retry then finds the tables."""
+    from sqlalchemy.exc import SQLAlchemyError
+
+    for attempt in range(attempts):
+        try:
+            with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna since 2.9
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                return RDBStorage(url, **kwargs)
+        except SQLAlchemyError:
+            if attempt == attempts - 1:
+                raise
+            time.sleep(0.5 * (attempt + 1) + random.random())
+    raise AssertionError("unreachable")
 
 
 def make_storage(
@@ -56,16 +76,14 @@ def make_storage(
         path.parent.mkdir(parents=True, exist_ok=True)
         return JournalStorage(optuna.storages.journal.JournalFileBackend(str(path)))
     if is_rdb_url(storage):
-        if not heartbeat_interval:
-            return RDBStorage(storage)
-        with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna since 2.9; stable in use
-            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            return RDBStorage(
-                storage,
-                heartbeat_interval=int(heartbeat_interval),
-                grace_period=None if grace_period is None else int(grace_period),
-                heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=max_retry),
-            )
+        kwargs: dict[str, Any] = {}
+        if heartbeat_interval:
+            kwargs = {
+                "heartbeat_interval": int(heartbeat_interval),
+                "grace_period": None if grace_period is None else int(grace_period),
+                "heartbeat_stale_trial_callback": RetryHeartbeatStaleTrialCallback(max_retry=max_retry),
+            }
+        return _connect_rdb(storage, kwargs)
     raise ValueError(
         f"--storage {storage!r} is neither a journal file (a path ending in '.log', or 'journal:PATH') "
         f"nor a database URL ({', '.join(p + '://...' for p in RDB_PREFIXES)})"
