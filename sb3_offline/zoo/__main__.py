@@ -52,6 +52,8 @@ def train(argv: Sequence[str]) -> None:
 
     from sb3_offline.zoo.exp_manager import OfflineExperimentManager, ZooOptions
 
+    if "-h" in argv or "--help" in argv:
+        print(USAGE.split("  enjoy")[0] + "\nrl-zoo3's train options:\n")
     extra, rest = _extra_parser().parse_known_args(list(argv))
     if not 0.0 < extra.val_fraction < 1.0:
         raise SystemExit(f"--val-fraction must lie in (0, 1), got {extra.val_fraction}")
