@@ -17,7 +17,7 @@ if [ ! -f "$STAMP" ] || [ "$ROOT/setup.cfg" -nt "$STAMP" ]; then
     echo "[setup] installing torch==2.13.0 (CPU build) and sb3-offline[${1:-}]"
     python -m pip install -q --upgrade pip
     python -m pip install -q "torch==2.13.0"
-    python -m pip install -q -e "$ROOT[${1:-}]"
+    if [ -n "${1:-}" ]; then python -m pip install -q -e "$ROOT[$1]"; else python -m pip install -q -e "$ROOT"; fi
     touch "$STAMP"
 fi
 cd "$ROOT"

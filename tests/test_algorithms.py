@@ -78,9 +78,7 @@ def test_save_load_with_dataset_continues_offline(algo, tmp_path):
     model.save(tmp_path / "model")
     loaded = algo.load(tmp_path / "model", dataset=DATA[algo]())
     obs = DATA[algo]()["observations"][:10]
-    np.testing.assert_array_equal(
-        model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
-    )
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
     assert loaded.has_offline_data
     loaded.learn(20, reset_num_timesteps=False)
     assert loaded.num_timesteps == 50
@@ -148,9 +146,7 @@ def test_logger_records_thesis_quantities(algo, tmp_path):
 def test_td4bc_large_alpha_finds_optimal_action_small_alpha_clones_behaviour():
     data = bandit_data()
     obs = np.eye(3, dtype=np.float32)
-    kw = dict(
-        policy_kwargs=dict(net_arch=[32, 32]), batch_size=256, learning_rate=3e-3, seed=0, policy_delay=2
-    )
+    kw = dict(policy_kwargs=dict(net_arch=[32, 32]), batch_size=256, learning_rate=3e-3, seed=0, policy_delay=2)
     rl = TD4BC.load_dataset(data, alpha=20.0, **kw).learn_offline(1500)
     bc = TD4BC.load_dataset(data, alpha=1e-4, **kw).learn_offline(1500)
     np.testing.assert_array_equal(rl.predict(obs, deterministic=True)[0], [2, 2, 2])
@@ -333,9 +329,7 @@ def test_finetune_epsilon_decays_linearly_then_holds():
             seen.append(self.model.exploration_rate)
             return True
 
-    model.finetune(
-        env, total_timesteps=100, eps_start=0.2, eps_end=0.02, eps_decay_steps=50, callback=Record()
-    )
+    model.finetune(env, total_timesteps=100, eps_start=0.2, eps_end=0.02, eps_decay_steps=50, callback=Record())
     expected = [0.2 + min(1.0, t / 50) * (0.02 - 0.2) for t in range(1, 101)]
     np.testing.assert_allclose(seen, expected, atol=1e-9)
     assert model.exploration_rate == 0.0  # exploration is only active during finetune
@@ -417,15 +411,18 @@ def test_buffer_cap_evicts_online_rows_only_unless_asked():
 @pytest.mark.parametrize("algo", ALGOS)
 def test_compiled_training_path_matches_eager(algo, tmp_path):
     eager = _model(algo, seed=1).learn_offline(40)
-    compiled = _model(
-        algo, seed=1, compile_train=True, compile_kwargs={"backend": "aot_eager"}
-    ).learn_offline(40)
+    compiled = _model(algo, seed=1, compile_train=True, compile_kwargs={"backend": "aot_eager"}).learn_offline(40)
     assert compiled.actor is not compiled.policy.actor  # the training path really is compiled
     for x, y in zip(_params(eager), _params(compiled)):
         np.testing.assert_allclose(x, y, atol=1e-5)
     compiled.save(tmp_path / "compiled")
     loaded = algo.load(tmp_path / "compiled")
     obs = DATA[algo]()["observations"][:8]
-    np.testing.assert_array_equal(
-        loaded.predict(obs, deterministic=True)[0], eager.predict(obs, deterministic=True)[0]
-    )
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], eager.predict(obs, deterministic=True)[0])
+
+
+def test_action_mask_fn_accepts_an_import_path():
+    model = TD4BC.load_dataset(masked_env_data(), action_mask_fn="tests._toy:parity_mask", **TINY)
+    assert model.action_mask_fn is parity_mask
+    with pytest.raises(ValueError, match="cannot import"):
+        TD4BC.load_dataset(masked_env_data(), action_mask_fn="tests._toy.no_such_function", **TINY)

@@ -29,6 +29,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import safe_mean
 
 from sb3_offline.common.buffers import TensorReplayBuffer
+from sb3_offline.common.callbacks import GradientStepProgressBar
 from sb3_offline.common.policies import get_normalization, set_normalization
 
 SelfOffline = TypeVar("SelfOffline", bound="OfflineAlgorithm")
@@ -147,8 +148,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
                 action_space = action_space or self._dataset.action_space
             if supported_action_spaces is not None and not isinstance(action_space, supported_action_spaces):
                 raise ValueError(
-                    f"{type(self).__name__} supports action spaces {supported_action_spaces}, "
-                    f"got {action_space}"
+                    f"{type(self).__name__} supports action spaces {supported_action_spaces}, got {action_space}"
                 )
             self.observation_space = observation_space
             self.action_space = action_space
@@ -184,9 +184,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             self.observation_space,
             self.action_space,
             device=self.device,
-            capacity=max(n_rows, 1024)
-            if self.buffer_size is None
-            else min(max(n_rows, 1024), self.buffer_size),
+            capacity=max(n_rows, 1024) if self.buffer_size is None else min(max(n_rows, 1024), self.buffer_size),
             max_size=self.buffer_size,
             evict_offline=self.evict_offline,
             with_masks=discrete,
@@ -232,9 +230,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
 
         if len(self.replay_buffer) > 0:
             raise ValueError("attach_dataset needs an empty buffer; this model's buffer already holds data.")
-        self._dataset = as_dataset(
-            dataset, observation_space=self.observation_space, action_space=self.action_space
-        )
+        self._dataset = as_dataset(dataset, observation_space=self.observation_space, action_space=self.action_space)
         self.dataset_source = dataset if isinstance(dataset, str) else self.dataset_source
         self._load_into_buffer(self._dataset, update_normalization=update_normalization)
 
@@ -382,10 +378,12 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         self._total_timesteps = total_steps
         self._num_timesteps_at_start = self.num_timesteps
         if not self._custom_logger:
-            self._logger = utils.configure_logger(
-                self.verbose, self.tensorboard_log, tb_log_name, reset_num_timesteps
-            )
-        return total_steps, self._init_callback(callback, progress_bar)
+            self._logger = utils.configure_logger(self.verbose, self.tensorboard_log, tb_log_name, reset_num_timesteps)
+        callback = self._init_callback(callback, progress_bar=False)
+        if progress_bar:
+            callback = CallbackList([callback, GradientStepProgressBar()])
+            callback.init_callback(self)
+        return total_steps, callback
 
     def learn_offline(
         self: SelfOffline,
@@ -417,8 +415,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         total_steps, callback = self._setup_offline_learn(
             total_steps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
         )
+        total_timesteps = total_steps  # the name SB3 callbacks read from locals()
         callback.on_training_start(locals(), globals())
-        while self.num_timesteps < total_steps:
+        while self.num_timesteps < total_timesteps:
             self.train(gradient_steps=1, batch_size=self.batch_size)
             self.num_timesteps += 1
             self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
@@ -504,9 +503,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         return super()._excluded_save_params() + aliases + ["_dataset", "_stat_sums", "_stat_counts"]
 
     # ------------------------------------------------------------------ offline diagnostics
-    def _target_q(
-        self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: Any
-    ) -> th.Tensor:
+    def _target_q(self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: Any) -> th.Tensor:
         raise NotImplementedError
 
     def _q1(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:

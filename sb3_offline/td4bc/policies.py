@@ -47,9 +47,7 @@ class CategoricalActor(BasePolicy):
         self.net_arch = net_arch
         self.features_dim = features_dim
         self.activation_fn = activation_fn
-        self.logits_net = nn.Sequential(
-            *create_mlp(features_dim, int(action_space.n), net_arch, activation_fn)
-        )
+        self.logits_net = nn.Sequential(*create_mlp(features_dim, int(action_space.n), net_arch, activation_fn))
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -156,9 +154,7 @@ class TD4BCPolicy(BasePolicy):
         self.actor = self.make_actor()
         self.actor_target = self.make_actor()
         self.actor_target.load_state_dict(self.actor.state_dict())
-        self.actor.optimizer = self.optimizer_class(
-            self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
-        )
+        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
         self.critic = self.make_critic()
         self.critic_target = self.make_critic()
         self.critic_target.load_state_dict(self.critic.state_dict())
@@ -184,9 +180,7 @@ class TD4BCPolicy(BasePolicy):
         return CategoricalActor(**self._net_kwargs(self.actor_arch)).to(self.device)
 
     def make_critic(self) -> DiscreteTwinCritic:
-        return DiscreteTwinCritic(**self._net_kwargs(self.critic_arch), n_critics=self.n_critics).to(
-            self.device
-        )
+        return DiscreteTwinCritic(**self._net_kwargs(self.critic_arch), n_critics=self.n_critics).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -226,9 +220,7 @@ class TD4BCPolicy(BasePolicy):
         """SB3 ``predict`` plus ``action_masks`` (bool, shape (n,) or (n_envs, n)): masked actions are never
         returned, greedy (``deterministic``) or sampled."""
         self._action_masks = (
-            None
-            if action_masks is None
-            else th.as_tensor(np.asarray(action_masks, dtype=bool), device=self.device)
+            None if action_masks is None else th.as_tensor(np.asarray(action_masks, dtype=bool), device=self.device)
         )
         try:
             return super().predict(observation, state, episode_start, deterministic)

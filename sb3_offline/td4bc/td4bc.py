@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
 
@@ -17,6 +18,23 @@ from sb3_offline.common.offline_algorithm import OfflineAlgorithm
 from sb3_offline.td4bc.policies import MlpPolicy, TD4BCPolicy, apply_mask
 
 SelfTD4BC = TypeVar("SelfTD4BC", bound="TD4BC")
+
+
+def resolve_callable(fn: Callable | str | None) -> Callable | None:
+    """A callable, or the object an import path names (``"package.module.name"`` or ``"package.module:name"``)."""
+    if fn is None or callable(fn):
+        return fn
+    if not isinstance(fn, str):
+        raise TypeError(f"expected a callable or an import path string, got {type(fn).__name__}")
+    module_name, _, attr = fn.partition(":") if ":" in fn else fn.rpartition(".")
+    try:
+        obj = getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError, ValueError) as err:
+        raise ValueError(f"cannot import {fn!r}: {err}") from err
+    if not callable(obj):
+        raise TypeError(f"{fn!r} is not callable")
+    return obj
+
 
 TARGET_POLICIES = ("sample", "expectation")
 
@@ -42,7 +60,8 @@ class TD4BC(OfflineAlgorithm):
     :param policy_delay: critic updates per actor/target update (thesis "p-freq", tuned 3)
     :param target_policy: ``"sample"`` or ``"expectation"``, see above
     :param use_bc: keep the BC term (TD4-BC); False gives the unregularised discrete TD3 ("TD4")
-    :param action_mask_fn: optional ``raw_obs (obs_dim,) or (B, obs_dim) -> bool mask (n,) or (B, n)``
+    :param action_mask_fn: optional ``raw_obs (obs_dim,) or (B, obs_dim) -> bool mask (n,) or (B, n)``, or
+        its import path as a string (``"hvac_gym.action_mask"``, ``"pkg.mod:fn"``), as a YAML file gives it
     :param exploration_initial_eps: epsilon at the start of online ``learn`` without a dataset
     :param exploration_final_eps: final epsilon of online ``learn``
     :param exploration_fraction: fraction of online ``learn`` over which epsilon decays linearly
@@ -69,7 +88,7 @@ class TD4BC(OfflineAlgorithm):
         policy_delay: int = 3,
         target_policy: str = "sample",
         use_bc: bool = True,
-        action_mask_fn: Callable[[np.ndarray], np.ndarray] | None = None,
+        action_mask_fn: Callable[[np.ndarray], np.ndarray] | str | None = None,
         exploration_initial_eps: float = 1.0,
         exploration_final_eps: float = 0.02,
         exploration_fraction: float = 0.1,
@@ -93,7 +112,7 @@ class TD4BC(OfflineAlgorithm):
         if policy_delay < 1:
             raise ValueError(f"policy_delay must be >= 1, got {policy_delay}")
         self.target_policy = target_policy
-        self.action_mask_fn = action_mask_fn
+        self.action_mask_fn = resolve_callable(action_mask_fn)
         self.exploration_initial_eps = exploration_initial_eps
         self.exploration_final_eps = exploration_final_eps
         self.exploration_fraction = exploration_fraction
@@ -146,14 +165,10 @@ class TD4BC(OfflineAlgorithm):
             batch = self.replay_buffer.sample(batch_size)
 
             # y = r + gamma (1 - done) min_i Q'_i(s', a~),  a~ ~ softmax(pi'(s'))  (masked)
-            target_q = self._target_q(
-                batch.next_observations, batch.rewards, batch.dones, batch.next_action_masks
-            )
+            target_q = self._target_q(batch.next_observations, batch.rewards, batch.dones, batch.next_action_masks)
 
             # Critic update: sum_i mean (Q_i(s, a) - y)^2
-            current_q = [
-                q.gather(1, batch.actions[:, None]).squeeze(1) for q in self.critic(batch.observations)
-            ]
+            current_q = [q.gather(1, batch.actions[:, None]).squeeze(1) for q in self.critic(batch.observations)]
             critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
             self.critic.optimizer.zero_grad(set_to_none=True)
             critic_loss.backward()
@@ -179,9 +194,7 @@ class TD4BC(OfflineAlgorithm):
                 # theta'_i <- tau theta_i + (1 - tau) theta'_i ; phi' <- tau phi + (1 - tau) phi'
                 with th.no_grad():
                     th._foreach_lerp_(self._target_params, self._online_params, self.tau)
-                self._accumulate(
-                    actor_loss=actor_loss, bc_loss=bc_loss, q_pi_mean=q_pi.mean(), **{"lambda": lmbda}
-                )
+                self._accumulate(actor_loss=actor_loss, bc_loss=bc_loss, q_pi_mean=q_pi.mean(), **{"lambda": lmbda})
                 self._accumulate(bc_coef=th.tensor(float(self.use_bc)))
 
     def _target_q(
@@ -226,9 +239,7 @@ class TD4BC(OfflineAlgorithm):
 
     def _current_masks(self, observation: np.ndarray, env: VecEnv | None = None) -> np.ndarray | None:
         """Masks for raw observations: ``action_mask_fn`` first, else the env's ``action_masks()``."""
-        masks = self._masks_from_fn(
-            np.asarray(observation).reshape(-1, spaces.flatdim(self.observation_space))
-        )
+        masks = self._masks_from_fn(np.asarray(observation).reshape(-1, spaces.flatdim(self.observation_space)))
         if masks is None and env is not None and env.has_attr("action_masks"):
             masks = np.stack(env.env_method("action_masks")).astype(bool)
         return masks
@@ -251,9 +262,7 @@ class TD4BC(OfflineAlgorithm):
             action_masks = np.asarray(action_masks, dtype=bool)
             if not action_masks.reshape(-1, int(self.action_space.n)).any(axis=1).all():
                 raise ValueError("action_masks forbid every action for at least one observation")
-        return self.policy.predict(
-            observation, state, episode_start, deterministic, action_masks=action_masks
-        )
+        return self.policy.predict(observation, state, episode_start, deterministic, action_masks=action_masks)
 
     # ------------------------------------------------------------------ online acting
     def _on_step(self) -> None:
