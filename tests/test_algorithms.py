@@ -426,3 +426,13 @@ def test_action_mask_fn_accepts_an_import_path():
     assert model.action_mask_fn is parity_mask
     with pytest.raises(ValueError, match="cannot import"):
         TD4BC.load_dataset(masked_env_data(), action_mask_fn="tests._toy.no_such_function", **TINY)
+
+
+def test_finetune_adopts_env_spaces_when_built_from_data_alone():
+    data = masked_env_data()
+    model = TD4BC.load_dataset(data, **TINY)  # observation bounds inferred from the data
+    env = MaskedEnv()
+    model.finetune(env, total_timesteps=30)
+    assert model.observation_space == env.observation_space and len(model.replay_buffer) == len(data["actions"]) + 30
+    with pytest.raises(ValueError, match="do not match"):
+        TD4BC.load_dataset(random_discrete_data(obs_dim=3), **TINY).finetune(MaskedEnv(), total_timesteps=5)

@@ -465,6 +465,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             drops the BC term and alpha (``lambda = 1 / mean |Q|``)
         """
         if self.env is None or self.env is not env:
+            self._adopt_env_spaces(env)
             self.set_env(env)
         decay = max(1, int(0.1 * total_timesteps) if eps_decay_steps is None else int(eps_decay_steps))
         self._exploration_eps = (float(eps_start), float(eps_end), decay)
@@ -488,6 +489,29 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             self.use_bc, self.learning_starts, self.train_freq, self.gradient_steps = previous
             self._exploration_eps = None
         return self
+
+    def _adopt_env_spaces(self, env: GymEnv) -> None:
+        """A model built from data alone has spaces inferred from the data (e.g. observation bounds from
+        its min/max); an env whose spaces differ only in bounds replaces them, anything else is an error."""
+        env_obs, env_act = env.observation_space, env.action_space
+        if self.env is not None or (env_obs == self.observation_space and env_act == self.action_space):
+            return
+        same_obs = env_obs.shape == self.observation_space.shape and type(env_obs) is type(self.observation_space)
+        same_act = env_act == self.action_space or (
+            isinstance(env_act, spaces.Box)
+            and isinstance(self.action_space, spaces.Box)
+            and env_act.shape == self.action_space.shape
+            and np.array_equal(env_act.low, self.action_space.low)
+            and np.array_equal(env_act.high, self.action_space.high)
+        )
+        if not (same_obs and same_act):
+            raise ValueError(
+                f"env spaces {env_obs} / {env_act} do not match the model's {self.observation_space} / "
+                f"{self.action_space}"
+            )
+        self.observation_space, self.action_space = env_obs, env_act
+        for module in (self.policy, self.actor, self.critic, self.actor_target, self.critic_target):
+            module.observation_space = env_obs
 
     @property
     def exploration_rate(self) -> float:
