@@ -8,7 +8,15 @@ import pandas as pd
 import pytest
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+from stable_baselines3.common.callbacks import (
+    BaseCallback,
+    CheckpointCallback,
+    EvalCallback,
+    StopTrainingOnNoModelImprovement,
+)
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
@@ -436,3 +444,50 @@ def test_finetune_adopts_env_spaces_when_built_from_data_alone():
     assert model.observation_space == env.observation_space and len(model.replay_buffer) == len(data["actions"]) + 30
     with pytest.raises(ValueError, match="do not match"):
         TD4BC.load_dataset(random_discrete_data(obs_dim=3), **TINY).finetune(MaskedEnv(), total_timesteps=5)
+
+
+_MASK_MODEL = {}
+
+
+def _mask_model() -> TD4BC:
+    if not _MASK_MODEL:
+        _MASK_MODEL["m"] = TD4BC.load_dataset(random_discrete_data(n_actions=5, obs_dim=3), **TINY).learn_offline(30)
+    return _MASK_MODEL["m"]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    masks=hnp.arrays(bool, st.tuples(st.integers(1, 6), st.just(5))).filter(lambda m: m.any(axis=1).all()),
+    deterministic=st.booleans(),
+    seed=st.integers(0, 2**16),
+)
+def test_predict_never_returns_a_masked_action(masks, deterministic, seed):
+    model = _mask_model()
+    obs = np.random.default_rng(seed).normal(size=(len(masks), 3)).astype(np.float32) * 10
+    actions, _ = model.predict(obs, deterministic=deterministic, action_masks=masks)
+    assert masks[np.arange(len(masks)), actions].all()
+
+
+def test_learn_offline_eval_env_and_early_stopping(tmp_path):
+    env_id = "CartPole-v1"
+    env = gym.make(env_id)
+    n = 200
+    obs = np.stack([env.observation_space.sample() for _ in range(n)]).astype(np.float32)
+    data = dict(
+        observations=obs,
+        actions=np.zeros(n, np.int64),
+        rewards=np.zeros(n, np.float32),
+        next_observations=obs,
+        terminals=np.zeros(n, bool),
+    )
+    model = TD4BC.load_dataset(data, env=env_id, **TINY)
+    model.learn_offline(60, eval_env=gym.make(env_id), eval_freq=20, n_eval_episodes=1)
+    assert model.num_timesteps == 60
+    evaluation = EvalCallback(
+        gym.make(env_id),
+        eval_freq=10,
+        n_eval_episodes=1,
+        callback_after_eval=StopTrainingOnNoModelImprovement(max_no_improvement_evals=1, min_evals=1),
+    )
+    model.learn_offline(1000, callback=evaluation)
+    assert model.num_timesteps < 1000  # the deterministic policy on this data never improves: stopped early
