@@ -362,16 +362,13 @@ class HVACSupermarketEnv(gym.Env):
 
     # ------------------------------------------------------------------ helpers
     def _draw_forecast_error(self) -> None:
+        from scipy.signal import lfilter
+
         n = len(self.data.t_out)
-        rng = self.np_random
-        e = rng.standard_normal(n)
-        out = np.empty(n)
+        e = self.np_random.standard_normal(n)
         phi = FORECAST_ERROR_PHI
-        s = math.sqrt(1.0 - phi * phi)
-        acc = 0.0
-        for i in range(n):
-            acc = phi * acc + s * e[i]
-            out[i] = acc
+        # stationary AR(1): x_i = phi x_(i-1) + sqrt(1 - phi^2) e_i, unit variance
+        out = lfilter([math.sqrt(1.0 - phi * phi)], [1.0, -phi], e)
         self._fe = (out * self.forecast_error_std).tolist()
 
     def _slot_inputs(self, i: int):
