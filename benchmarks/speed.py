@@ -1,8 +1,8 @@
 """Gradient steps per second: TD3BC / TD4BC ``learn_offline`` vs SB3 TD3.train() vs a bare PyTorch loop.
 
 All four run the same problem size: obs dim 8, 256-256 ReLU MLPs, batch 256, policy_delay 2, a buffer
-of 100k transitions already filled. The bare loop is the TD4-BC math written directly against torch
-(no SB3, no callbacks, no logger): the floor that the framework overhead is measured against.
+of 100k transitions already filled. The bare loops are the TD4-BC and TD3-BC math written directly against
+torch (no SB3, no callbacks, no logger): the floors that the framework overhead is measured against.
 
     python benchmarks/speed.py                      # CPU, threads as torch chooses
     python benchmarks/speed.py --threads 1 --steps 1000
@@ -36,9 +36,7 @@ OBS_DIM, N_ACTIONS, ACT_DIM, N_ROWS, HIDDEN, BATCH, DELAY = 8, 4, 2, 100_000, 25
 def _data(discrete: bool, seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)
     actions = (
-        rng.integers(0, N_ACTIONS, N_ROWS)
-        if discrete
-        else rng.uniform(-1, 1, (N_ROWS, ACT_DIM)).astype(np.float32)
+        rng.integers(0, N_ACTIONS, N_ROWS) if discrete else rng.uniform(-1, 1, (N_ROWS, ACT_DIM)).astype(np.float32)
     )
     return dict(
         observations=rng.normal(size=(N_ROWS, OBS_DIM)).astype(np.float32),
@@ -147,9 +145,7 @@ def bench_bare_td4bc(device: str, steps: int, repeats: int) -> float:
             s, a, r, s2, d = obs_all[idx], act_all[idx], rew_all[idx], next_all[idx], done_all[idx]
             with th.no_grad():
                 logits2 = actor_t(s2)
-                a2 = (logits2 - th.log(-th.log(th.rand_like(logits2).clamp_min(1e-20)))).argmax(
-                    1, keepdim=True
-                )
+                a2 = (logits2 - th.log(-th.log(th.rand_like(logits2).clamp_min(1e-20)))).argmax(1, keepdim=True)
                 v2 = th.minimum(q1_t(s2), q2_t(s2)).gather(1, a2).squeeze(1)
                 y = r + 0.99 * (1 - d) * v2
             loss = F.mse_loss(q1(s).gather(1, a[:, None]).squeeze(1), y) + F.mse_loss(
@@ -174,10 +170,60 @@ def bench_bare_td4bc(device: str, steps: int, repeats: int) -> float:
     return _rate(run, steps, repeats)
 
 
+def bench_bare_td3bc(device: str, steps: int, repeats: int) -> float:
+    """TD3+BC (Algorithm 6) in plain PyTorch: the floor for TD3BC, whose actor update differentiates
+    through Q_1(s, pi(s)) and so costs more than TD4-BC's."""
+    th.manual_seed(0)
+    dev = th.device(device)
+    data = {k: th.as_tensor(v, device=dev) for k, v in _data(False).items()}
+    obs_all = data["observations"]
+    mean, std = obs_all.mean(0), obs_all.std(0) + 1e-3
+    obs_all, next_all = (obs_all - mean) / std, (data["next_observations"] - mean) / std
+    act_all, rew_all, done_all = data["actions"].float(), data["rewards"], data["terminals"].float()
+
+    def mlp(n_in: int, n_out: int, tanh: bool = False) -> th.nn.Module:
+        layers = [th.nn.Linear(n_in, HIDDEN), th.nn.ReLU(), th.nn.Linear(HIDDEN, HIDDEN), th.nn.ReLU()]
+        return th.nn.Sequential(*layers, th.nn.Linear(HIDDEN, n_out), *([th.nn.Tanh()] if tanh else [])).to(dev)
+
+    actor, q1, q2 = mlp(OBS_DIM, ACT_DIM, True), mlp(OBS_DIM + ACT_DIM, 1), mlp(OBS_DIM + ACT_DIM, 1)
+    actor_t, q1_t, q2_t = mlp(OBS_DIM, ACT_DIM, True), mlp(OBS_DIM + ACT_DIM, 1), mlp(OBS_DIM + ACT_DIM, 1)
+    for net, target in ((actor, actor_t), (q1, q1_t), (q2, q2_t)):
+        target.load_state_dict(net.state_dict())
+    actor_opt = th.optim.Adam(actor.parameters(), lr=3e-4)
+    critic_opt = th.optim.Adam(list(q1.parameters()) + list(q2.parameters()), lr=3e-4)
+    online = [*actor.parameters(), *q1.parameters(), *q2.parameters()]
+    targets = [*actor_t.parameters(), *q1_t.parameters(), *q2_t.parameters()]
+    counter = [0]
+
+    def run(n: int) -> None:
+        for _ in range(n):
+            counter[0] += 1
+            idx = th.randint(0, N_ROWS, (BATCH,), device=dev)
+            s, a, r, s2, d = obs_all[idx], act_all[idx], rew_all[idx], next_all[idx], done_all[idx]
+            with th.no_grad():
+                a2 = (actor_t(s2) + (th.randn_like(a) * 0.2).clamp(-0.5, 0.5)).clamp(-1, 1)
+                sa2 = th.cat([s2, a2], 1)
+                y = r + 0.99 * (1 - d) * th.minimum(q1_t(sa2), q2_t(sa2)).squeeze(1)
+            sa = th.cat([s, a], 1)
+            loss = F.mse_loss(q1(sa).squeeze(1), y) + F.mse_loss(q2(sa).squeeze(1), y)
+            critic_opt.zero_grad(set_to_none=True)
+            loss.backward()
+            critic_opt.step()
+            if counter[0] % DELAY == 0:
+                pi = actor(s)
+                q = q1(th.cat([s, pi], 1))
+                actor_loss = -2.5 / q.abs().mean().detach() * q.mean() + F.mse_loss(pi, a)
+                actor_opt.zero_grad(set_to_none=True)
+                actor_loss.backward()
+                actor_opt.step()
+                with th.no_grad():
+                    th._foreach_lerp_(targets, online, 0.005)
+
+    return _rate(run, steps, repeats)
+
+
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
     parser.add_argument("--steps", type=int, default=2000, help="gradient steps per timed run")
@@ -189,6 +235,7 @@ def main(argv: list[str] | None = None) -> dict:
         th.set_num_threads(args.threads)
     runs = {
         "bare PyTorch TD4-BC loop": lambda: bench_bare_td4bc(args.device, args.steps, args.repeats),
+        "bare PyTorch TD3-BC loop": lambda: bench_bare_td3bc(args.device, args.steps, args.repeats),
         "SB3 TD3.train()": lambda: bench_sb3_td3(args.device, args.steps, args.repeats),
         "TD4BC.learn_offline": lambda: bench_ours(TD4BC, args.device, args.steps, args.repeats),
         "TD3BC.learn_offline": lambda: bench_ours(TD3BC, args.device, args.steps, args.repeats),
@@ -201,15 +248,15 @@ def main(argv: list[str] | None = None) -> dict:
     for name, fn in runs.items():
         results[name] = fn()
         print(f"  {name:34s} {results[name]:8.1f} steps/s", flush=True)
-    bare, td3 = results["bare PyTorch TD4-BC loop"], results["SB3 TD3.train()"]
-    print(
-        f"\ndevice={args.device} torch={th.__version__} threads={th.get_num_threads()} cpu={platform.processor()}"
-    )
+    td3 = results["SB3 TD3.train()"]
+    print(f"\ndevice={args.device} torch={th.__version__} threads={th.get_num_threads()} cpu={platform.processor()}")
     print(f"obs_dim={OBS_DIM} net={HIDDEN}-{HIDDEN} batch={BATCH} policy_delay={DELAY} steps={args.steps}")
-    print(f"| {'implementation':34s} | steps/s | vs bare loop | vs SB3 TD3 |")
-    print(f"|{'-' * 36}|---------|--------------|------------|")
+    print(f"| {'implementation':34s} | steps/s | vs its bare loop | vs SB3 TD3 |")
+    print(f"|{'-' * 36}|---------|------------------|------------|")
     for name, rate in results.items():
-        print(f"| {name:34s} | {rate:7.1f} | {rate / bare:11.2f}x | {rate / td3:9.2f}x |")
+        # TD4BC is measured against the bare TD4-BC loop, TD3BC and SB3's TD3 against the bare TD3-BC loop
+        bare = results["bare PyTorch TD4-BC loop" if "TD4" in name else "bare PyTorch TD3-BC loop"]
+        print(f"| {name:34s} | {rate:7.1f} | {rate / bare:15.2f}x | {rate / td3:9.2f}x |")
     out = Path(args.out or Path(__file__).parent / "results" / f"speed_{args.device}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     record = dict(

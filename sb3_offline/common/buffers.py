@@ -67,6 +67,7 @@ class TensorReplayBuffer:
         self.n_offline = 0  # rows [0, n_offline) are the offline dataset
         self._next_online = 0  # ring position among online rows once max_size is reached
         self._staged_masks: tuple[Any, Any] = (None, None)
+        self.masks_used = False  # True once a stored mask forbids some action; until then batches carry None
         self._allocate(max(int(capacity), 1))
 
     # ------------------------------------------------------------------ storage
@@ -174,6 +175,9 @@ class TensorReplayBuffer:
         d["rewards"][rows] = put(rewards, th.float32, (n,))
         d["dones"][rows] = put(dones, th.float32, (n,))
         if self.with_masks:
+            self.masks_used = self.masks_used or not all(
+                m is None or bool(np.all(np.asarray(m))) for m in (action_masks, next_action_masks)
+            )
             ones = th.ones((n, self.n_actions), dtype=th.bool, device=self.device)
             d["action_masks"][rows] = ones if action_masks is None else put(action_masks, th.bool, ones.shape)
             d["next_action_masks"][rows] = (
@@ -227,8 +231,8 @@ class TensorReplayBuffer:
             next_observations=d["next_observations"][idx],
             dones=d["dones"][idx],
             rewards=d["rewards"][idx],
-            action_masks=d["action_masks"][idx] if self.with_masks else None,
-            next_action_masks=d["next_action_masks"][idx] if self.with_masks else None,
+            action_masks=d["action_masks"][idx] if self.masks_used else None,
+            next_action_masks=d["next_action_masks"][idx] if self.masks_used else None,
         )
 
     def fields(self) -> dict[str, th.Tensor]:

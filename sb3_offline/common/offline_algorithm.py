@@ -319,6 +319,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         for key, total in self._stat_sums.items():
             self.logger.record(f"train/{key}", (total / self._stat_counts[key]).item())
         self._stat_sums, self._stat_counts = {}, {}
+        self.logger.record("train/bc_coef", float(self.use_bc))  # 0 in naive fine-tuning / "TD4 online"
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
 
     def dump_logs(self) -> None:

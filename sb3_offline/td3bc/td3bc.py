@@ -165,7 +165,6 @@ class TD3BC(OfflineAlgorithm):
                 with th.no_grad():
                     th._foreach_lerp_(self._target_params, self._online_params, self.tau)
                 self._accumulate(actor_loss=actor_loss, bc_loss=bc_loss, q_pi_mean=q_pi.mean(), **{"lambda": lmbda})
-                self._accumulate(bc_coef=th.tensor(float(self.use_bc)))
 
     def _target_q(self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: Any) -> th.Tensor:
         """``y = r + gamma (1 - done) min_i Q'_i(s', a~)`` with the smoothed target action, shape (B,)."""

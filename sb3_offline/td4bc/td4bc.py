@@ -195,7 +195,6 @@ class TD4BC(OfflineAlgorithm):
                 with th.no_grad():
                     th._foreach_lerp_(self._target_params, self._online_params, self.tau)
                 self._accumulate(actor_loss=actor_loss, bc_loss=bc_loss, q_pi_mean=q_pi.mean(), **{"lambda": lmbda})
-                self._accumulate(bc_coef=th.tensor(float(self.use_bc)))
 
     def _target_q(
         self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: th.Tensor | None
@@ -204,11 +203,7 @@ class TD4BC(OfflineAlgorithm):
         actor's action (sampled, or its expectation), shape (B,)."""
         with th.no_grad():
             next_logits = apply_mask(self.actor_target(next_obs), next_masks)
-            next_q = (
-                th.minimum(*self.critic_target(next_obs)[:2])
-                if self.policy.n_critics > 1
-                else self.critic_target(next_obs)[0]
-            )
+            next_q = th.stack(self.critic_target(next_obs)).min(dim=0).values  # min_i Q'_i(s', .)
             if self.target_policy == "sample":
                 # a~ ~ softmax(logits) by the Gumbel-max trick: argmax(logits + Gumbel noise) is an exact
                 # categorical sample, cheaper than th.multinomial for a batch
