@@ -327,3 +327,12 @@ def test_make_storage_kinds(tmp_path: Path) -> None:
 def test_main_usage_and_unknown_script(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["--help"]) == 0 and "--objective" in capsys.readouterr().out
     assert main(["bogus"]) == 2 and "unknown script" in capsys.readouterr().err
+
+
+def test_worker_launcher_script_is_valid_bash_and_prints_usage() -> None:
+    import subprocess
+
+    script = REPO / "benchmarks" / "sweeps" / "postgres_sweep.sh"
+    assert subprocess.run(["bash", "-n", str(script)], check=False).returncode == 0
+    usage = subprocess.run(["bash", str(script)], capture_output=True, text=True, check=False)
+    assert usage.returncode == 2 and "STORAGE" in usage.stdout and "--sampler grid" in usage.stdout
