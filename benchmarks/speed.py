@@ -109,15 +109,21 @@ def bench_sb3_td3(device: str, steps: int, repeats: int) -> float:
     return _rate(lambda n: model.train(gradient_steps=n, batch_size=BATCH), steps, repeats)
 
 
+def _bare_tensors(discrete: bool, dev: th.device) -> tuple[th.Tensor, ...]:
+    """The benchmark data on ``dev``, states normalised once up front: (s, a, r, s', done)."""
+    data = {k: th.as_tensor(v, device=dev) for k, v in _data(discrete).items()}
+    obs = data["observations"]
+    mean, std = obs.mean(0), obs.std(0) + 1e-3
+    actions = data["actions"].long() if discrete else data["actions"].float()
+    normalise = lambda x: (x - mean) / std  # noqa: E731
+    return normalise(obs), actions, data["rewards"], normalise(data["next_observations"]), data["terminals"].float()
+
+
 def bench_bare_td4bc(device: str, steps: int, repeats: int) -> float:
     """TD4-BC (Algorithm 7) in plain PyTorch: tensors on the device, no framework."""
     th.manual_seed(0)
     dev = th.device(device)
-    data = {k: th.as_tensor(v, device=dev) for k, v in _data(True).items()}
-    obs_all = data["observations"]
-    mean, std = obs_all.mean(0), obs_all.std(0) + 1e-3
-    obs_all, next_all = (obs_all - mean) / std, (data["next_observations"] - mean) / std
-    act_all, rew_all, done_all = data["actions"].long(), data["rewards"], data["terminals"].float()
+    obs_all, act_all, rew_all, next_all, done_all = _bare_tensors(True, dev)
 
     def mlp() -> th.nn.Module:
         return th.nn.Sequential(
@@ -175,11 +181,7 @@ def bench_bare_td3bc(device: str, steps: int, repeats: int) -> float:
     through Q_1(s, pi(s)) and so costs more than TD4-BC's."""
     th.manual_seed(0)
     dev = th.device(device)
-    data = {k: th.as_tensor(v, device=dev) for k, v in _data(False).items()}
-    obs_all = data["observations"]
-    mean, std = obs_all.mean(0), obs_all.std(0) + 1e-3
-    obs_all, next_all = (obs_all - mean) / std, (data["next_observations"] - mean) / std
-    act_all, rew_all, done_all = data["actions"].float(), data["rewards"], data["terminals"].float()
+    obs_all, act_all, rew_all, next_all, done_all = _bare_tensors(False, dev)
 
     def mlp(n_in: int, n_out: int, tanh: bool = False) -> th.nn.Module:
         layers = [th.nn.Linear(n_in, HIDDEN), th.nn.ReLU(), th.nn.Linear(HIDDEN, HIDDEN), th.nn.ReLU()]

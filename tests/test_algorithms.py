@@ -40,6 +40,20 @@ def _model(algo, seed=0, **kwargs):
     return algo.load_dataset(DATA[algo](), **{**TINY, "seed": seed, **kwargs})
 
 
+def _env_space_data(env: gym.Env, n: int, seed: int = 0) -> dict:
+    """``n`` transitions drawn from ``env``'s spaces (the dataset then matches the env for evaluation)."""
+    env.observation_space.seed(seed)
+    env.action_space.seed(seed)
+    obs = np.stack([env.observation_space.sample() for _ in range(n)]).astype(np.float32)
+    return dict(
+        observations=obs,
+        actions=np.stack([env.action_space.sample() for _ in range(n)]),
+        rewards=np.random.default_rng(seed).normal(size=n).astype(np.float32),
+        next_observations=obs,
+        terminals=np.zeros(n, bool),
+    )
+
+
 def _params(model) -> list[np.ndarray]:
     return [p.detach().cpu().numpy().copy() for p in model.policy.parameters()]
 
@@ -115,22 +129,9 @@ class _CountSteps(BaseCallback):
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_learn_offline_drives_sb3_callbacks_once_per_gradient_step(algo, tmp_path):
-    model = _model(algo)
     counter = _CountSteps()
     env_id = "CartPole-v1" if algo is TD4BC else "Pendulum-v1"
-    # spaces must match the env for evaluation: build the dataset in the env's spaces
-    env = gym.make(env_id)
-    n = 256
-    rng = np.random.default_rng(0)
-    obs = np.stack([env.observation_space.sample() for _ in range(n)]).astype(np.float32)
-    data = dict(
-        observations=obs,
-        actions=np.stack([env.action_space.sample() for _ in range(n)]),
-        rewards=rng.normal(size=n).astype(np.float32),
-        next_observations=obs,
-        terminals=np.zeros(n, bool),
-    )
-    model = algo.load_dataset(data, env=env_id, **TINY)
+    model = algo.load_dataset(_env_space_data(gym.make(env_id), 256), env=env_id, **TINY)
     evaluation = EvalCallback(gym.make(env_id), eval_freq=40, n_eval_episodes=1, log_path=str(tmp_path))
     checkpoint = CheckpointCallback(save_freq=50, save_path=str(tmp_path / "ckpt"))
     model.learn(100, callback=[counter, evaluation, checkpoint])
@@ -309,16 +310,7 @@ def test_finetune_appends_online_data_and_keeps_offline(algo):
     env_id = "CartPole-v1" if algo is TD4BC else "Pendulum-v1"
     env = gym.make(env_id)
     n = 300
-    rng = np.random.default_rng(0)
-    obs = np.stack([env.observation_space.sample() for _ in range(n)]).astype(np.float32)
-    data = dict(
-        observations=obs,
-        actions=np.stack([env.action_space.sample() for _ in range(n)]),
-        rewards=rng.normal(size=n).astype(np.float32),
-        next_observations=obs,
-        terminals=np.zeros(n, bool),
-    )
-    model = algo.load_dataset(data, env=env, **TINY).learn_offline(20)
+    model = algo.load_dataset(_env_space_data(env, n), env=env, **TINY).learn_offline(20)
     offline_before = model.replay_buffer.fields()["observations"].clone()
     model.finetune(env, total_timesteps=150, eps_start=0.2, eps_end=0.02)
     buf = model.replay_buffer
@@ -470,16 +462,9 @@ def test_predict_never_returns_a_masked_action(masks, deterministic, seed):
 
 def test_learn_offline_eval_env_and_early_stopping(tmp_path):
     env_id = "CartPole-v1"
-    env = gym.make(env_id)
-    n = 200
-    obs = np.stack([env.observation_space.sample() for _ in range(n)]).astype(np.float32)
-    data = dict(
-        observations=obs,
-        actions=np.zeros(n, np.int64),
-        rewards=np.zeros(n, np.float32),
-        next_observations=obs,
-        terminals=np.zeros(n, bool),
-    )
+    data = _env_space_data(gym.make(env_id), 200)
+    data["actions"][:] = 0
+    data["rewards"][:] = 0.0
     model = TD4BC.load_dataset(data, env=env_id, **TINY)
     model.learn_offline(60, eval_env=gym.make(env_id), eval_freq=20, n_eval_episodes=1)
     assert model.num_timesteps == 60

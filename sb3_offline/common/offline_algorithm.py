@@ -191,6 +191,20 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         )
         if self._dataset is not None:
             self._load_into_buffer(self._dataset)
+        self._online_params = [*self.actor.parameters(), *self.critic.parameters()]
+        self._target_params = [*self.actor_target.parameters(), *self.critic_target.parameters()]
+        self._np_random = np.random.default_rng(self.seed)  # exploration draws (epsilon-greedy / noise)
+
+    @staticmethod
+    def _gradient_step(optimizer: th.optim.Optimizer, loss: th.Tensor) -> None:
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+
+    def _soft_update_targets(self) -> None:
+        """Polyak update of every target network: ``target <- tau * online + (1 - tau) * target``."""
+        with th.no_grad():
+            th._foreach_lerp_(self._target_params, self._online_params, self.tau)
 
     def _create_aliases(self) -> None:
         """``self.actor`` etc. point at the policy's networks, or at ``torch.compile`` wrappers of them
@@ -525,7 +539,8 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
 
     def _excluded_save_params(self) -> list[str]:
         aliases = ["actor", "actor_target", "critic", "critic_target"]  # re-created from the policy
-        return super()._excluded_save_params() + aliases + ["_dataset", "_stat_sums", "_stat_counts"]
+        internal = ["_dataset", "_stat_sums", "_stat_counts", "_online_params", "_target_params", "_np_random"]
+        return super()._excluded_save_params() + aliases + internal + ["_last_action_masks"]
 
     # ------------------------------------------------------------------ offline diagnostics
     def _target_q(self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: Any) -> th.Tensor:

@@ -121,9 +121,6 @@ class TD3BC(OfflineAlgorithm):
 
     def _setup_model(self) -> None:
         super()._setup_model()
-        self._online_params = list(self.actor.parameters()) + list(self.critic.parameters())
-        self._target_params = list(self.actor_target.parameters()) + list(self.critic_target.parameters())
-        self._np_random = np.random.default_rng(self.seed)  # exploration noise draws
         if self.action_noise is None and self.env is not None and not self.has_offline_data:
             dim = int(np.prod(self.action_space.shape))
             self.action_noise = NormalActionNoise(np.zeros(dim), 0.1 * np.ones(dim))  # TD3's default std 0.1
@@ -144,9 +141,7 @@ class TD3BC(OfflineAlgorithm):
             # Critic update: sum_i mean (Q_i(s, a) - y)^2
             current_q = self.critic(batch.observations, batch.actions)
             critic_loss = sum(F.mse_loss(q.squeeze(1), target_q) for q in current_q)
-            self.critic.optimizer.zero_grad(set_to_none=True)
-            critic_loss.backward()
-            self.critic.optimizer.step()
+            self._gradient_step(self.critic.optimizer, critic_loss)
             self._accumulate(critic_loss=critic_loss, q_mean=current_q[0].mean())
 
             if self._n_updates % self.policy_delay == 0:
@@ -158,12 +153,9 @@ class TD3BC(OfflineAlgorithm):
                 # BC = mean (pi(s) - a)^2
                 bc_loss = F.mse_loss(pi, batch.actions)
                 actor_loss = -lmbda * q_pi.mean() + (bc_loss if self.use_bc else 0.0)
-                self.actor.optimizer.zero_grad(set_to_none=True)
-                actor_loss.backward()
-                self.actor.optimizer.step()
+                self._gradient_step(self.actor.optimizer, actor_loss)
                 # theta'_i <- tau theta_i + (1 - tau) theta'_i ; phi' <- tau phi + (1 - tau) phi'
-                with th.no_grad():
-                    th._foreach_lerp_(self._target_params, self._online_params, self.tau)
+                self._soft_update_targets()
                 self._accumulate(actor_loss=actor_loss, bc_loss=bc_loss, q_pi_mean=q_pi.mean(), **{"lambda": lmbda})
 
     def _target_q(self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: Any) -> th.Tensor:
@@ -189,6 +181,3 @@ class TD3BC(OfflineAlgorithm):
             return super().finetune(env, total_timesteps, *args, **kwargs)
         finally:
             self.action_noise = previous
-
-    def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + ["_online_params", "_target_params", "_np_random"]

@@ -149,12 +149,6 @@ class TD4BC(OfflineAlgorithm):
             _init_setup_model=_init_setup_model,
         )
 
-    def _setup_model(self) -> None:
-        super()._setup_model()
-        self._online_params = list(self.actor.parameters()) + list(self.critic.parameters())
-        self._target_params = list(self.actor_target.parameters()) + list(self.critic_target.parameters())
-        self._np_random = np.random.default_rng(self.seed)  # epsilon-greedy draws
-
     # ------------------------------------------------------------------ the update (Algorithm 7)
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self._set_training_mode()
@@ -170,9 +164,7 @@ class TD4BC(OfflineAlgorithm):
             # Critic update: sum_i mean (Q_i(s, a) - y)^2
             current_q = [q.gather(1, batch.actions[:, None]).squeeze(1) for q in self.critic(batch.observations)]
             critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
-            self.critic.optimizer.zero_grad(set_to_none=True)
-            critic_loss.backward()
-            self.critic.optimizer.step()
+            self._gradient_step(self.critic.optimizer, critic_loss)
             self._accumulate(critic_loss=critic_loss, q_mean=current_q[0].mean())
 
             if self._n_updates % self.policy_delay == 0:
@@ -188,12 +180,9 @@ class TD4BC(OfflineAlgorithm):
                 # BC = CrossEntropy(logits, a) on the logged actions
                 bc_loss = F.cross_entropy(logits, batch.actions)
                 actor_loss = -lmbda * q_pi.mean() + (bc_loss if self.use_bc else 0.0)
-                self.actor.optimizer.zero_grad(set_to_none=True)
-                actor_loss.backward()
-                self.actor.optimizer.step()
+                self._gradient_step(self.actor.optimizer, actor_loss)
                 # theta'_i <- tau theta_i + (1 - tau) theta'_i ; phi' <- tau phi + (1 - tau) phi'
-                with th.no_grad():
-                    th._foreach_lerp_(self._target_params, self._online_params, self.tau)
+                self._soft_update_targets()
                 self._accumulate(actor_loss=actor_loss, bc_loss=bc_loss, q_pi_mean=q_pi.mean(), **{"lambda": lmbda})
 
     def _target_q(
@@ -311,11 +300,3 @@ class TD4BC(OfflineAlgorithm):
                 next_masks[np.asarray(dones, dtype=bool)] = True
         replay_buffer.stage_masks(self._last_action_masks, next_masks)
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
-
-    def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + [
-            "_online_params",
-            "_target_params",
-            "_np_random",
-            "_last_action_masks",
-        ]
