@@ -100,8 +100,18 @@ class FQIController:
         else:
             rep = np.repeat(o, N_ACTIONS, axis=0)
             acts = np.tile(np.arange(N_ACTIONS), len(o))
-            q = self.model.predict(self._features(rep, acts)).reshape(len(o), N_ACTIONS)
+            q = self._predict(self._features(rep, acts)).reshape(len(o), N_ACTIONS)
         return q[0] if single else q
+
+    def _predict(self, x: np.ndarray) -> np.ndarray:
+        """ExtraTrees prediction; small batches skip scikit-learn's joblib dispatch (same result)."""
+        if len(x) > 512:
+            return self.model.predict(x)
+        x = np.ascontiguousarray(x, dtype=np.float32)
+        acc = np.zeros(len(x))
+        for est in self.model.estimators_:
+            acc += est.tree_.predict(x).reshape(len(x), -1)[:, 0]
+        return acc / len(self.model.estimators_)
 
     def greedy(self, obs, mask=None) -> int:
         mask = action_mask(obs) if mask is None else np.asarray(mask, dtype=bool)
