@@ -35,6 +35,8 @@ HVACSupermarket-v0: &hvac                  # zone E (Bergamo), FQI dataset of 20
   learning_rate: !!float 3e-4              # [T61] / [T62]
   policy_delay: 3                          # [T62]
   target_policy: sample                    # [T] §4.3
+  action_mask_fn: hvac_gym.action_mask     # [T] Table 5.7 feasibility from the observation (also right for
+                                           #   rl-zoo3's separate evaluation env, whose state the model never sees)
   batch_size: 256                          # [P]
   tau: 0.005                               # [P]
   gamma: 0.99                              # [P]
