@@ -5,7 +5,7 @@ of 100k transitions already filled. The bare loops are the TD4-BC and TD3-BC mat
 torch (no SB3, no callbacks, no logger): the floors that the framework overhead is measured against.
 
     python benchmarks/speed.py                      # CPU, threads as torch chooses
-    python benchmarks/speed.py --threads 1 --steps 1000
+    python benchmarks/speed.py --threads 1 --clock cpu   # CPU time: robust when the machine is busy
     python benchmarks/speed.py --device cuda --compile   # adds the compiled TD4BC path
 
 Writes benchmarks/results/speed_<device>.json and prints a table with ratios.
@@ -47,6 +47,10 @@ def _data(discrete: bool, seed: int = 0) -> dict:
     )
 
 
+CLOCK = {"wall": time.perf_counter, "cpu": time.process_time}
+_clock = time.perf_counter
+
+
 def _rate(run_steps, steps: int, repeats: int) -> float:
     """Median steps/s over ``repeats`` timed runs of ``run_steps(steps)`` (after one warm-up run)."""
     run_steps(max(steps // 10, 20))
@@ -54,11 +58,11 @@ def _rate(run_steps, steps: int, repeats: int) -> float:
     for _ in range(repeats):
         if th.cuda.is_available():
             th.cuda.synchronize()
-        start = time.perf_counter()
+        start = _clock()
         run_steps(steps)
         if th.cuda.is_available():
             th.cuda.synchronize()
-        rates.append(steps / (time.perf_counter() - start))
+        rates.append(steps / (_clock() - start))
     return statistics.median(rates)
 
 
@@ -232,7 +236,15 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--compile", action="store_true", help="also time TD4BC with compile_train=True")
     parser.add_argument("--out", default=None, help="result JSON path")
+    parser.add_argument(
+        "--clock",
+        choices=sorted(CLOCK),
+        default="wall",
+        help="wall: elapsed time; cpu: this process's CPU time (with --threads 1, robust to other load)",
+    )
     args = parser.parse_args(argv)
+    global _clock
+    _clock = CLOCK[args.clock]
     if args.threads:
         th.set_num_threads(args.threads)
     runs = {
@@ -253,6 +265,7 @@ def main(argv: list[str] | None = None) -> dict:
     td3 = results["SB3 TD3.train()"]
     print(f"\ndevice={args.device} torch={th.__version__} threads={th.get_num_threads()} cpu={platform.processor()}")
     print(f"obs_dim={OBS_DIM} net={HIDDEN}-{HIDDEN} batch={BATCH} policy_delay={DELAY} steps={args.steps}")
+    print(f"clock={args.clock}")
     print(f"| {'implementation':34s} | steps/s | vs its bare loop | vs SB3 TD3 |")
     print(f"|{'-' * 36}|---------|------------------|------------|")
     for name, rate in results.items():
@@ -264,6 +277,7 @@ def main(argv: list[str] | None = None) -> dict:
     record = dict(
         device=args.device,
         threads=th.get_num_threads(),
+        clock=args.clock,
         torch=th.__version__,
         steps=args.steps,
         repeats=args.repeats,
