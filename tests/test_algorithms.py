@@ -476,3 +476,10 @@ def test_learn_offline_eval_env_and_early_stopping(tmp_path):
     )
     model.learn_offline(1000, callback=evaluation)
     assert model.num_timesteps < 1000  # the deterministic policy on this data never improves: stopped early
+
+
+def test_td3bc_online_without_dataset_uses_gaussian_exploration():
+    model = TD3BC("MlpPolicy", "Pendulum-v1", learning_starts=30, seed=0, **TINY)
+    assert model.action_noise is not None  # TD3's N(0, 0.1) exploration when acting online from scratch
+    model.learn(120)
+    assert model.num_timesteps == 120 and len(model.replay_buffer) == 120 and model._n_updates == 120 - 30
