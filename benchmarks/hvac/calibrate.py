@@ -4,7 +4,8 @@
     python benchmarks/hvac/calibrate.py --fqi           # + FQI (trains online through 2016, then
                                                         #   keeps learning through 2017; minutes)
 
-Writes ``benchmarks/hvac/results/calibration.json`` and ``calibration.md`` (monthly breakdown too).
+Writes ``benchmarks/hvac/results/calibration.json`` and ``calibration.md`` (monthly breakdown too)
+and the action heatmaps ``heatmap-<controller>-<zone>-2017.png``.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from hvac_gym.evaluation import evaluate_year  # noqa: E402
+from hvac_gym.evaluation import evaluate_year, plot_action_heatmaps  # noqa: E402
 
 THESIS = {
     "pi-const": {"E": (-328.63, -200.05), "B": (-118.44, -133.37)},
@@ -48,6 +49,7 @@ def main(argv=None) -> int:
         for z in args.zones:
             t0 = time.perf_counter()
             res = evaluate_year(c, z, 2017, seed=0)
+            plot_action_heatmaps(res, out / f"heatmap-{c}-{z}-2017.png", title=f"{c} zone {z}, 2017")
             m12_t, m6_t = THESIS[c][z]
             report[f"{c}-{z}"] = {
                 "controller": c,
