@@ -70,7 +70,14 @@ def dataset_path(zone: str, controller: str, year: int = 2016, seed: int = 0, ca
     return d / f"hvac-{zone}-{c}-{year}-seed{seed}{_kwargs_tag(env_kwargs)}-v{DATASET_VERSION}.npz"
 
 
-def rollout(env: HVACSupermarketEnv, controller, learn: bool = False, seed: int = 0, n_episodes: int | None = None):
+def rollout(
+    env: HVACSupermarketEnv,
+    controller,
+    learn: bool = False,
+    seed: int = 0,
+    n_episodes: int | None = None,
+    verbose: int = 0,
+):
     """Run ``controller`` over the env's period (one episode per opening day); returns a dict.
 
     With ``learn=True`` the controller must offer ``act(obs, mask)``, ``observe(...)`` and
@@ -113,6 +120,10 @@ def rollout(env: HVACSupermarketEnv, controller, learn: bool = False, seed: int 
         returns.append(ret)
         if learn:
             controller.end_episode()
+        if verbose and (ep + 1) % 30 == 0:
+            print(
+                f"  {env.current_date}: {ep + 1}/{n_ep} episodes, mean return {np.mean(returns[-30:]):.1f}", flush=True
+            )
     n = len(obs_l)
     return {
         "observations": np.asarray(obs_l, dtype=np.float32).reshape(n, OBS_DIM),
@@ -171,11 +182,13 @@ def fqi_agent_path(zone: str, year: int = 2016, seed: int = 0, cache_dir=None, *
     return dataset_path(zone, "fqi", year, seed, cache_dir, **env_kwargs).with_suffix(".agent.pkl")
 
 
-def train_fqi(zone: str, year: int = 2016, seed: int = 0, cache_dir=None, fqi_kwargs=None, **env_kwargs):
-    """Train FQI online through ``year`` (returns ``(agent, rollout dict)``)."""
+def train_fqi(
+    zone: str, year: int = 2016, seed: int = 0, cache_dir=None, fqi_kwargs=None, verbose: int = 0, **env_kwargs
+):
+    """Train FQI online through ``year`` (returns ``(agent, rollout dict, env)``)."""
     env = HVACSupermarketEnv(zone=zone, year=year, **env_kwargs)
     agent = FQIController(seed=seed, **(fqi_kwargs or {}))
-    data = rollout(env, agent, learn=True, seed=seed)
+    data = rollout(env, agent, learn=True, seed=seed, verbose=verbose)
     return agent, data, env
 
 
@@ -194,6 +207,7 @@ def generate_dataset(
     year: int = 2016,
     seed: int = 0,
     cache_dir: str | None = None,
+    verbose: int = 0,
     **env_kwargs,
 ):
     """The ``controller`` dataset ("pi-const" or "fqi") of ``zone`` for ``year`` as an
@@ -206,7 +220,7 @@ def generate_dataset(
         return OfflineDataset.load(path)
     t0 = time.perf_counter()
     if c == "fqi":
-        agent, data, env = train_fqi(zone, year, seed, cache_dir, **env_kwargs)
+        agent, data, env = train_fqi(zone, year, seed, cache_dir, verbose=verbose, **env_kwargs)
     else:
         env = HVACSupermarketEnv(zone=zone, year=year, **env_kwargs)
         agent = PIConstController()
@@ -255,7 +269,7 @@ def main(argv=None) -> int:
     for z in args.zone:
         for c in args.controller:
             t0 = time.perf_counter()
-            ds = generate_dataset(z, c, args.year, args.seed, args.cache_dir)
+            ds = generate_dataset(z, c, args.year, args.seed, args.cache_dir, verbose=1)
             md = ds.metadata
             line = (
                 f"{z} {c} {args.year}: {len(ds.rewards)} transitions, behaviour return "
