@@ -223,8 +223,19 @@ def test_cli_requires_a_dataset(tmp_path: Path) -> None:
         main(["train", "--algo", "td4bc", "--env", ENV, "--conf-file", str(conf), *FAST, "-f", str(tmp_path)])
 
 
-def test_cli_hvac_entry_with_conf_key(tmp_path: Path) -> None:
+def test_cli_hvac_entry_with_conf_key(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import hvac_gym  # noqa: F401
+    from sb3_offline.zoo.exp_manager import OfflineExperimentManager
+
+    made: list[tuple[bool, str]] = []
+    create_envs = OfflineExperimentManager.create_envs
+
+    def spy(self: OfflineExperimentManager, n_envs: int, eval_env: bool = False, no_log: bool = False) -> Any:
+        env = create_envs(self, n_envs, eval_env=eval_env, no_log=no_log)
+        made.append((eval_env, env.get_attr("zone")[0]))
+        return env
+
+    monkeypatch.setattr(OfflineExperimentManager, "create_envs", spy)
 
     data = write_random_dataset(tmp_path / "hvac.npz", "HVACSupermarket-v0", n=300, env_kwargs={"zone": "B"})
     logs = tmp_path / "logs"
@@ -237,6 +248,7 @@ def test_cli_hvac_entry_with_conf_key(tmp_path: Path) -> None:
     config = dict(yaml.load((run / "HVACSupermarket-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader))
     assert config["env_kwargs"] == {"zone": "B", "year": 2017} and config["alpha"] == 5.0
     assert np.load(run / "evaluations.npz")["ep_lengths"].tolist() == [[50], [50]]  # one opening day
+    assert sorted(made) == [(False, "B"), (True, "B")]  # the YAML's zone reaches the evaluation env too
 
 
 def _optimize(conf: Path, logs: Path, *extra: str) -> None:

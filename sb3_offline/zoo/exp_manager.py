@@ -193,7 +193,13 @@ class OfflineExperimentManager(ExperimentManager):
                 f"{self.config} have no 'dataset' key. Add one to the YAML entry or pass it on the command "
                 "line: -params dataset:\"'path/to/data.npz'\" (a path or a registered dataset id)."
             )
-        return super()._preprocess_hyperparams(hyperparams)
+        processed = super()._preprocess_hyperparams(hyperparams)
+        if self._eval_env_kwargs_args is None:
+            # rl-zoo3 binds eval_env_kwargs to the *command-line* env_kwargs before the YAML's are read, so a
+            # YAML `env_kwargs` (HVAC zone B) would reach the training env only and the evaluation env would
+            # run the defaults (zone E). Without --eval-env-kwargs, evaluate on the training env's kwargs.
+            self.eval_env_kwargs = self.env_kwargs
+        return processed
 
     def create_callbacks(self) -> None:
         super().create_callbacks()
