@@ -115,9 +115,7 @@ def masked_env_data(n: int = 400, seed: int = 0) -> dict:
     env = MaskedEnv()
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
-    rows = {
-        k: [] for k in ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts")
-    }
+    rows = {k: [] for k in ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts")}
     masks = []
     for _ in range(n):
         mask = env.action_masks()
