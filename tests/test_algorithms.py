@@ -483,3 +483,11 @@ def test_td3bc_online_without_dataset_uses_gaussian_exploration():
     assert model.action_noise is not None  # TD3's N(0, 0.1) exploration when acting online from scratch
     model.learn(120)
     assert model.num_timesteps == 120 and len(model.replay_buffer) == 120 and model._n_updates == 120 - 30
+
+
+def test_sb3_progress_bar_callback_counts_gradient_steps_offline():
+    from stable_baselines3.common.callbacks import ProgressBarCallback
+
+    model = _model(TD4BC)
+    model.learn(25, callback=[ProgressBarCallback()])  # SB3's own bar would read the (absent) env's num_envs
+    assert model.num_timesteps == 25

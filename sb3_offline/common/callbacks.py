@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from stable_baselines3.common.callbacks import ProgressBarCallback
+from typing import Any
+
+from stable_baselines3.common.callbacks import CallbackList, ProgressBarCallback
 from tqdm.rich import tqdm
 
 
@@ -17,3 +19,18 @@ class GradientStepProgressBar(ProgressBarCallback):
     def _on_step(self) -> bool:
         self.pbar.update(1)
         return True
+
+
+def offline_progress_bars(callback: Any) -> Any:
+    """Turns every plain SB3 ``ProgressBarCallback`` in ``callback`` (lists and ``CallbackList``s too) into a
+    :class:`GradientStepProgressBar` in place, e.g. the one rl-zoo3's ``-P`` adds. In place, because the
+    caller may keep the object (rl-zoo3 calls ``on_training_end`` on its own list after ``learn``); the
+    subclass adds no state, so changing the instance's class is safe."""
+    if type(callback) is ProgressBarCallback:
+        callback.__class__ = GradientStepProgressBar
+    elif isinstance(callback, list | tuple):
+        for cb in callback:
+            offline_progress_bars(cb)
+    elif isinstance(callback, CallbackList):
+        offline_progress_bars(callback.callbacks)
+    return callback

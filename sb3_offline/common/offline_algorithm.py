@@ -29,7 +29,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import safe_mean
 
 from sb3_offline.common.buffers import TensorReplayBuffer
-from sb3_offline.common.callbacks import GradientStepProgressBar
+from sb3_offline.common.callbacks import GradientStepProgressBar, offline_progress_bars
 from sb3_offline.common.policies import get_normalization, set_normalization
 
 SelfOffline = TypeVar("SelfOffline", bound="OfflineAlgorithm")
@@ -394,7 +394,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         self._num_timesteps_at_start = self.num_timesteps
         if not self._custom_logger:
             self._logger = utils.configure_logger(self.verbose, self.tensorboard_log, tb_log_name, reset_num_timesteps)
-        callback = self._init_callback(callback, progress_bar=False)
+        callback = self._init_callback(offline_progress_bars(callback), progress_bar=False)
         if progress_bar:
             callback = CallbackList([callback, GradientStepProgressBar()])
             callback.init_callback(self)

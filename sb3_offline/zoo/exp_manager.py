@@ -31,7 +31,7 @@ from optuna.trial import TrialState
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
 from rl_zoo3.utils import ALGOS
-from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback, tqdm
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_offline.zoo.samplers import grid_sampler
 from sb3_offline.zoo.storage import make_storage
@@ -130,18 +130,6 @@ class _TrialId(int):
         return True
 
 
-class GradientStepProgressBar(ProgressBarCallback):
-    """rl-zoo3's ``-P`` progress bar counted in gradient steps (offline ``learn`` has no env steps)."""
-
-    def _on_training_start(self) -> None:
-        total = self.locals.get("total_timesteps", getattr(self.model, "_total_timesteps", 0))
-        self.pbar = tqdm(total=max(int(total) - self.model.num_timesteps, 0))
-
-    def _on_step(self) -> bool:
-        self.pbar.update(1)
-        return True
-
-
 class OfflineExperimentManager(ExperimentManager):
     """:class:`rl_zoo3.exp_manager.ExperimentManager` for ``td3bc`` / ``td4bc`` (and every other algo).
 
@@ -200,13 +188,6 @@ class OfflineExperimentManager(ExperimentManager):
             # run the defaults (zone E). Without --eval-env-kwargs, evaluate on the training env's kwargs.
             self.eval_env_kwargs = self.env_kwargs
         return processed
-
-    def create_callbacks(self) -> None:
-        super().create_callbacks()
-        if self.is_offline:
-            self.callbacks = [
-                GradientStepProgressBar() if type(cb) is ProgressBarCallback else cb for cb in self.callbacks
-            ]
 
     # --- sweeps ------------------------------------------------------------------------------------------
 
