@@ -196,3 +196,14 @@ def test_action_heatmap(tmp_path):
     )
     panels, rows, _ = action_coverage(box, action_bins=4)
     assert len(rows) == 4
+
+
+def test_collect_box_actions_with_noise_stay_in_bounds():
+    env = gym.make("Pendulum-v1", max_episode_steps=20)
+    ds = collect_dataset(
+        env, lambda obs: np.array([1.9], dtype=np.float32), 40, action_noise=0.5, seed=0, progress_bar=False
+    )
+    assert ds.actions.dtype == np.float32 and ds.actions.shape == (40, 1)
+    assert np.all(np.abs(ds.actions) <= 2.0) and len(np.unique(ds.actions)) > 5
+    assert ds.timeouts.sum() == 2 and ds.metadata["action_noise"] == 0.5
+    assert ds.action_space == env.action_space

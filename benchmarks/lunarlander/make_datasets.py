@@ -32,7 +32,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-transitions", type=int, default=None, help="per dataset (default 10^6, quick 2000)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help="tiny training and datasets for smoke tests")
-    p.add_argument("--epsilon", type=float, default=0.0, help="exploration while collecting medium/expert")
+    p.add_argument(
+        "--epsilon",
+        type=float,
+        default=None,
+        help="exploration while collecting medium/expert: epsilon (discrete) or Gaussian action-noise "
+        "std (continuous); default: the agent's training-time exploration (0.1); 0 = greedy",
+    )
     p.add_argument("--max-timesteps", type=int, default=1_500_000, help="cap on behaviour-agent training")
     p.add_argument("--max-train-minutes", type=float, default=None, help="wall-clock cap on agent training")
     p.add_argument("--n-envs", type=int, default=16, help="parallel envs while collecting")

@@ -55,6 +55,7 @@ def collect_dataset(
     deterministic: bool = True,
     progress_bar: bool = True,
     metadata: dict | None = None,
+    action_noise: float = 0.0,
 ) -> OfflineDataset:
     """Run ``policy`` in ``env`` and record exactly ``n_transitions`` transitions.
 
@@ -64,6 +65,8 @@ def collect_dataset(
         masks), a callable mapping one observation to one action, or ``"random"`` (uniform over the
         action space, or over the allowed actions when the env provides masks).
     :param epsilon: probability of replacing the policy's action by a uniformly random (allowed) one.
+    :param action_noise: for Box actions, std of Gaussian noise added to the policy's action, as a
+        fraction of the half-range of each dimension (TD3-style exploration), then clipped to the bounds.
     :param seed: seeds the env's first reset, its action space and the exploration RNG.
     :returns: a dataset whose ``timeouts`` mark truncations (time limits) and ``terminals`` true
         terminations, with ``action_masks`` when the env has an ``action_masks()`` method, and
@@ -121,6 +124,10 @@ def collect_dataset(
             actions = actions.reshape(n_envs).astype(np.int64)
         else:
             actions = actions.reshape(n_envs, *act_space.shape).astype(np.float32)
+        if action_noise > 0.0 and isinstance(act_space, spaces.Box):
+            half = np.where(np.isfinite(act_space.high - act_space.low), (act_space.high - act_space.low) / 2, 1.0)
+            noisy = actions + rng.normal(size=actions.shape) * action_noise * half
+            actions = np.clip(noisy, act_space.low, act_space.high).astype(np.float32)
         if epsilon > 0.0:
             explore = rng.random(n_envs) < epsilon
             if explore.any():
@@ -161,6 +168,7 @@ def collect_dataset(
     meta = dict(metadata or {})
     meta.setdefault("n_envs", int(n_envs))
     meta.setdefault("epsilon", float(epsilon))
+    meta.setdefault("action_noise", float(action_noise))
     meta.setdefault("seed", seed)
     partial = not completed
     if partial:  # no episode finished: fall back to the returns of the unfinished ones

@@ -3,7 +3,10 @@
 Behaviour agents: a double DQN (:class:`DDQN`, discrete) or SB3's TD3 (continuous) trained until the
 mean return of its last 10 training episodes reaches >= 100 ("medium": saved, training continues) and
 then >= 200 ("expert": saved, training stops). Each dataset is then collected with the agent frozen
-(greedy actions, no exploration unless ``epsilon`` is given); "random" uses uniform random actions.
+and acting as it did when it reached the threshold, i.e. with its training-time exploration
+(epsilon-greedy with epsilon 0.1 for DDQN, Gaussian action noise 0.1 for TD3), because the thresholds
+are measured on those exploring training episodes; ``epsilon=0`` collects greedily instead.
+"random" uses uniform random actions.
 Reference scores for the D4RL normalisation: random = mean return of the random dataset's episodes,
 expert = mean return of the expert dataset's episodes.
 """
@@ -35,6 +38,8 @@ QUALITIES = ("random", "medium", "expert")
 THRESHOLDS = {"medium": 100.0, "expert": 200.0}
 WINDOW = 10
 DEFAULT_N_TRANSITIONS = 1_000_000
+TRAIN_EPSILON = 0.1  # DDQN's exploration_final_eps
+TRAIN_ACTION_NOISE = 0.1  # TD3's Gaussian action-noise std
 
 
 class DDQN(DQN):
@@ -139,7 +144,7 @@ def make_agent(variant: str, env: Any, seed: int, quick: bool = False) -> BaseAl
             train_freq=4,
             gradient_steps=-1,
             exploration_fraction=0.12,
-            exploration_final_eps=0.1,
+            exploration_final_eps=TRAIN_EPSILON,
             policy_kwargs={"net_arch": [64, 64] if quick else [256, 256]},
             seed=seed,
             verbose=0,
@@ -155,13 +160,19 @@ def make_agent(variant: str, env: Any, seed: int, quick: bool = False) -> BaseAl
             gamma=0.98,
             train_freq=1,
             gradient_steps=1,
-            action_noise=NormalActionNoise(np.zeros(n_act), 0.1 * np.ones(n_act)),
+            action_noise=NormalActionNoise(np.zeros(n_act), TRAIN_ACTION_NOISE * np.ones(n_act)),
             batch_size=128,
             policy_kwargs={"net_arch": [64, 64] if quick else [256, 256]},
             seed=seed,
             verbose=0,
         )
     raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+
+
+def _env_kwargs(variant: str) -> dict[str, Any]:
+    # SB3's make_vec_env defaults to render_mode="rgb_array"; LunarLander then spawns exhaust particles
+    # that only render() ages and removes, so long episodes get slower and slower. No rendering here.
+    return {"continuous": variant == "continuous", "render_mode": None}
 
 
 def _algo(variant: str) -> type[BaseAlgorithm]:
@@ -192,7 +203,7 @@ def train_behaviour_agents(
     agent_dir = Path(agent_dir)
     agent_dir.mkdir(parents=True, exist_ok=True)
     prefix = f"lunarlander-{variant}"
-    env = make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs={"continuous": variant == "continuous"})
+    env = make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs=_env_kwargs(variant))
     model = make_agent(variant, env, seed, quick=quick)
     cb = QualityCheckpoint(THRESHOLDS, agent_dir, prefix, max_seconds=max_train_seconds)
     cb.verbose = verbose
@@ -227,7 +238,7 @@ def make_datasets(
     n_transitions: int = DEFAULT_N_TRANSITIONS,
     seed: int = 0,
     quick: bool = False,
-    epsilon: float = 0.0,
+    epsilon: float | None = None,
     n_envs: int = 16,
     max_timesteps: int = 1_500_000,
     progress_bar: bool = True,
@@ -272,7 +283,7 @@ def _make_datasets(
     n_transitions: int,
     seed: int,
     quick: bool,
-    epsilon: float,
+    epsilon: float | None,
     n_envs: int,
     max_timesteps: int,
     progress_bar: bool,
@@ -307,7 +318,7 @@ def _make_datasets(
         record_path.write_text(json.dumps(record, indent=2))
     t_trained = time.time()
 
-    env_kwargs = {"continuous": variant == "continuous"}
+    env_kwargs = _env_kwargs(variant)
     datasets: dict[str, OfflineDataset] = {}
     timings: dict[str, float] = {}
     for i, quality in enumerate(QUALITIES):
@@ -330,11 +341,18 @@ def _make_datasets(
         }
         if quality != "random":
             meta["training"] = record[quality]
+        if quality == "random":
+            eps, noise = 0.0, 0.0
+        elif epsilon is None:  # the agent's own training-time exploration
+            eps, noise = (TRAIN_EPSILON, 0.0) if variant == "discrete" else (0.0, TRAIN_ACTION_NOISE)
+        else:
+            eps, noise = (epsilon, 0.0) if variant == "discrete" else (0.0, epsilon)
         ds = collect_dataset(
             venv,
             policy,
             n_transitions,
-            epsilon=0.0 if quality == "random" else epsilon,
+            epsilon=eps,
+            action_noise=noise,
             seed=seed + 1000 * (i + 1),
             deterministic=True,
             progress_bar=progress_bar,
@@ -372,6 +390,8 @@ def _make_datasets(
             "completed_episodes": ds.metadata["behavior_episodes"],
             "d4rl_score": ds.metadata["d4rl_score"],
             "collect_seconds": timings[quality],
+            "collect_epsilon": ds.metadata["epsilon"],
+            "collect_action_noise": ds.metadata["action_noise"],
         }
     summary["seconds"] = {
         "training": t_trained - t_start,
