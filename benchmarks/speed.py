@@ -8,7 +8,8 @@ torch (no SB3, no callbacks, no logger): the floors that the framework overhead 
     python benchmarks/speed.py --threads 1 --clock cpu   # CPU time: robust when the machine is busy
     python benchmarks/speed.py --device cuda --compile   # adds the compiled TD4BC path
 
-Writes benchmarks/results/speed_<device>.json and prints a table with ratios.
+Runs are interleaved (every implementation once per repeat) and the median is reported. Writes
+benchmarks/results/speed_<device>.json and prints a table with ratios.
 """
 
 from __future__ import annotations
@@ -51,22 +52,18 @@ CLOCK = {"wall": time.perf_counter, "cpu": time.process_time}
 _clock = time.perf_counter
 
 
-def _rate(run_steps, steps: int, repeats: int) -> float:
-    """Median steps/s over ``repeats`` timed runs of ``run_steps(steps)`` (after one warm-up run)."""
-    run_steps(max(steps // 10, 20))
-    rates = []
-    for _ in range(repeats):
-        if th.cuda.is_available():
-            th.cuda.synchronize()
-        start = _clock()
-        run_steps(steps)
-        if th.cuda.is_available():
-            th.cuda.synchronize()
-        rates.append(steps / (_clock() - start))
-    return statistics.median(rates)
+def _time(run_steps, steps: int) -> float:
+    """Steps/s of one timed run of ``run_steps(steps)``."""
+    if th.cuda.is_available():
+        th.cuda.synchronize()
+    start = _clock()
+    run_steps(steps)
+    if th.cuda.is_available():
+        th.cuda.synchronize()
+    return steps / (_clock() - start)
 
 
-def bench_ours(algo, device: str, steps: int, repeats: int, **kwargs) -> float:
+def bench_ours(algo, device: str, **kwargs):
     model = algo.load_dataset(
         _data(algo is TD4BC),
         policy_kwargs=dict(net_arch=[HIDDEN, HIDDEN]),
@@ -77,10 +74,10 @@ def bench_ours(algo, device: str, steps: int, repeats: int, **kwargs) -> float:
         **kwargs,
     )
     model.set_logger(configure(None, []))
-    return _rate(lambda n: model.learn_offline(n, log_interval=0, reset_num_timesteps=False), steps, repeats)
+    return lambda n: model.learn_offline(n, log_interval=0, reset_num_timesteps=False)
 
 
-def bench_sb3_td3(device: str, steps: int, repeats: int) -> float:
+def bench_sb3_td3(device: str):
     class Dummy(gym.Env):
         observation_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
         action_space = spaces.Box(-1, 1, (ACT_DIM,), np.float32)
@@ -110,7 +107,7 @@ def bench_sb3_td3(device: str, steps: int, repeats: int) -> float:
     rb.dones[:, 0] = data["terminals"]
     rb.full, rb.pos = True, 0
     model.set_logger(configure(None, []))
-    return _rate(lambda n: model.train(gradient_steps=n, batch_size=BATCH), steps, repeats)
+    return lambda n: model.train(gradient_steps=n, batch_size=BATCH)
 
 
 def _bare_tensors(discrete: bool, dev: th.device) -> tuple[th.Tensor, ...]:
@@ -123,7 +120,7 @@ def _bare_tensors(discrete: bool, dev: th.device) -> tuple[th.Tensor, ...]:
     return normalise(obs), actions, data["rewards"], normalise(data["next_observations"]), data["terminals"].float()
 
 
-def bench_bare_td4bc(device: str, steps: int, repeats: int) -> float:
+def bench_bare_td4bc(device: str):
     """TD4-BC (Algorithm 7) in plain PyTorch: tensors on the device, no framework."""
     th.manual_seed(0)
     dev = th.device(device)
@@ -177,10 +174,10 @@ def bench_bare_td4bc(device: str, steps: int, repeats: int) -> float:
                 with th.no_grad():
                     th._foreach_lerp_(targets, online, 0.005)
 
-    return _rate(run, steps, repeats)
+    return run
 
 
-def bench_bare_td3bc(device: str, steps: int, repeats: int) -> float:
+def bench_bare_td3bc(device: str):
     """TD3+BC (Algorithm 6) in plain PyTorch: the floor for TD3BC, whose actor update differentiates
     through Q_1(s, pi(s)) and so costs more than TD4-BC's."""
     th.manual_seed(0)
@@ -225,7 +222,7 @@ def bench_bare_td3bc(device: str, steps: int, repeats: int) -> float:
                 with th.no_grad():
                     th._foreach_lerp_(targets, online, 0.005)
 
-    return _rate(run, steps, repeats)
+    return run
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -247,21 +244,26 @@ def main(argv: list[str] | None = None) -> dict:
     _clock = CLOCK[args.clock]
     if args.threads:
         th.set_num_threads(args.threads)
-    runs = {
-        "bare PyTorch TD4-BC loop": lambda: bench_bare_td4bc(args.device, args.steps, args.repeats),
-        "bare PyTorch TD3-BC loop": lambda: bench_bare_td3bc(args.device, args.steps, args.repeats),
-        "SB3 TD3.train()": lambda: bench_sb3_td3(args.device, args.steps, args.repeats),
-        "TD4BC.learn_offline": lambda: bench_ours(TD4BC, args.device, args.steps, args.repeats),
-        "TD3BC.learn_offline": lambda: bench_ours(TD3BC, args.device, args.steps, args.repeats),
+    runners = {
+        "bare PyTorch TD4-BC loop": bench_bare_td4bc(args.device),
+        "bare PyTorch TD3-BC loop": bench_bare_td3bc(args.device),
+        "SB3 TD3.train()": bench_sb3_td3(args.device),
+        "TD4BC.learn_offline": bench_ours(TD4BC, args.device),
+        "TD3BC.learn_offline": bench_ours(TD3BC, args.device),
     }
     if args.compile:
-        runs["TD4BC.learn_offline (compiled)"] = lambda: bench_ours(
-            TD4BC, args.device, args.steps, args.repeats, compile_train=True
+        runners["TD4BC.learn_offline (compiled)"] = bench_ours(TD4BC, args.device, compile_train=True)
+    for run in runners.values():  # warm-up (and compilation)
+        run(max(args.steps // 10, 20))
+    # interleaved: each repeat times every implementation once, so a slow spell of the machine hits all alike
+    rates: dict[str, list[float]] = {name: [] for name in runners}
+    for i in range(args.repeats):
+        for name, run in runners.items():
+            rates[name].append(_time(run, args.steps))
+        print(
+            f"  repeat {i + 1}/{args.repeats}: " + ", ".join(f"{n} {r[-1]:.0f}" for n, r in rates.items()), flush=True
         )
-    results = {}
-    for name, fn in runs.items():
-        results[name] = fn()
-        print(f"  {name:34s} {results[name]:8.1f} steps/s", flush=True)
+    results = {name: statistics.median(r) for name, r in rates.items()}
     td3 = results["SB3 TD3.train()"]
     print(f"\ndevice={args.device} torch={th.__version__} threads={th.get_num_threads()} cpu={platform.processor()}")
     print(f"obs_dim={OBS_DIM} net={HIDDEN}-{HIDDEN} batch={BATCH} policy_delay={DELAY} steps={args.steps}")
@@ -282,6 +284,7 @@ def main(argv: list[str] | None = None) -> dict:
         steps=args.steps,
         repeats=args.repeats,
         steps_per_s=results,
+        steps_per_s_all_repeats=rates,
         command="python benchmarks/speed.py " + " ".join(argv or []),
     )
     out.write_text(json.dumps(record, indent=2) + "\n")

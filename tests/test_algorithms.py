@@ -412,7 +412,8 @@ def test_buffer_cap_evicts_online_rows_only_unless_asked():
 def test_compiled_training_path_matches_eager(algo, tmp_path):
     eager = _model(algo, seed=1).learn_offline(40)
     compiled = _model(algo, seed=1, compile_train=True, compile_kwargs={"backend": "aot_eager"}).learn_offline(40)
-    assert compiled.actor is not compiled.policy.actor  # the training path really is compiled
+    head = compiled.actor.logits_net if algo is TD4BC else compiled.actor.mu
+    assert compiled.pi_net is not head  # the training path really is compiled
     for x, y in zip(_params(eager), _params(compiled)):
         np.testing.assert_allclose(x, y, atol=1e-5)
     compiled.save(tmp_path / "compiled")

@@ -207,16 +207,30 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             th._foreach_lerp_(self._target_params, self._online_params, self.tau)
 
     def _create_aliases(self) -> None:
-        """``self.actor`` etc. point at the policy's networks, or at ``torch.compile`` wrappers of them
-        with ``compile_train`` (same parameters; the policy itself, which is what is saved, stays plain)."""
-        for name in ("actor", "actor_target", "critic", "critic_target"):
-            module = getattr(self.policy, name)
-            if self.compile_train:
-                kwargs = dict(self.compile_kwargs or {})
-                if not kwargs:  # CUDA graphs remove the per-kernel launch cost that dominates small nets
-                    kwargs["mode"] = "reduce-overhead" if self.device.type == "cuda" else "default"
-                module = th.compile(module, **kwargs)
-            setattr(self, name, module)
+        """``self.actor`` etc. are the policy's networks. Training runs their MLP heads directly on states
+        normalised once per batch (``_normalize``), instead of normalising again inside every network's
+        features extractor; ``_create_heads`` names them, wrapped by ``torch.compile`` with
+        ``compile_train`` (same parameters: the policy, which is what is saved, stays plain)."""
+        self.actor, self.actor_target = self.policy.actor, self.policy.actor_target
+        self.critic, self.critic_target = self.policy.critic, self.policy.critic_target
+        extractor = self.policy.actor.features_extractor  # its buffers are updated in place on load
+        self._obs_mean, self._obs_std = extractor.mean, extractor.std
+        self._create_heads()
+
+    def _create_heads(self) -> None:
+        raise NotImplementedError
+
+    def _maybe_compile(self, module: th.nn.Module) -> th.nn.Module:
+        if not self.compile_train:
+            return module
+        kwargs = dict(self.compile_kwargs or {})
+        if not kwargs:  # CUDA graphs remove the per-kernel launch cost that dominates small nets
+            kwargs["mode"] = "reduce-overhead" if self.device.type == "cuda" else "default"
+        return th.compile(module, **kwargs)
+
+    def _normalize(self, obs: th.Tensor) -> th.Tensor:
+        """``(s - mu) / (sigma + eps)`` with the model's statistics, (B, obs_dim) -> (B, obs_dim)."""
+        return (obs.reshape(len(obs), -1) - self._obs_mean) / self._obs_std
 
     @classmethod
     def load(  # type: ignore[override]
@@ -538,15 +552,18 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         return start + frac * (end - start)
 
     def _excluded_save_params(self) -> list[str]:
-        aliases = ["actor", "actor_target", "critic", "critic_target"]  # re-created from the policy
+        aliases = ["actor", "actor_target", "critic", "critic_target", "_obs_mean", "_obs_std"]
+        aliases += ["pi_net", "pi_target_net", "q_nets", "q_target_nets"]  # re-created from the policy
         internal = ["_dataset", "_stat_sums", "_stat_counts", "_online_params", "_target_params", "_np_random"]
         return super()._excluded_save_params() + aliases + internal + ["_last_action_masks"]
 
     # ------------------------------------------------------------------ offline diagnostics
     def _target_q(self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: Any) -> th.Tensor:
+        """Critic target ``y`` (B,) from *normalised* next states."""
         raise NotImplementedError
 
     def _q1(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """``Q_1(s, a)`` (B,) from *normalised* states."""
         raise NotImplementedError
 
     def validation_td_error(self, dataset: Any, batch_size: int = 4096) -> float:
@@ -569,6 +586,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
                 rows = slice(start, start + batch_size)
                 f = {name: values[rows] for name, values in held_out.fields().items()}
                 next_masks = f.get("next_action_masks")
-                y = self._target_q(f["next_observations"], f["rewards"], f["dones"], next_masks)
-                total += float(((self._q1(f["observations"], f["actions"]) - y) ** 2).sum())
+                obs, next_obs = self._normalize(f["observations"]), self._normalize(f["next_observations"])
+                y = self._target_q(next_obs, f["rewards"], f["dones"], next_masks)
+                total += float(((self._q1(obs, f["actions"]) - y) ** 2).sum())
         return total / max(len(held_out), 1)

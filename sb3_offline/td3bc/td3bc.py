@@ -125,28 +125,38 @@ class TD3BC(OfflineAlgorithm):
             dim = int(np.prod(self.action_space.shape))
             self.action_noise = NormalActionNoise(np.zeros(dim), 0.1 * np.ones(dim))  # TD3's default std 0.1
 
+    def _create_heads(self) -> None:
+        """The networks on normalised states: ``pi_net`` s -> tanh action (B, act_dim), ``q_nets[i]``
+        [s, a] -> Q_i(s, a) (B, 1)."""
+        self.pi_net = self._maybe_compile(self.actor.mu)
+        self.pi_target_net = self._maybe_compile(self.actor_target.mu)
+        self.q_nets = [self._maybe_compile(q) for q in self.critic.q_networks]
+        self.q_target_nets = [self._maybe_compile(q) for q in self.critic_target.q_networks]
+
     # ------------------------------------------------------------------ the update (Algorithm 6)
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self._set_training_mode()
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         for _ in range(gradient_steps):
             self._n_updates += 1
-            # Sample a mini-batch of N transitions (s, a, r, s') from the buffer
+            # Sample a mini-batch of N transitions (s, a, r, s') from the buffer; s = (s - mu) / (sigma + eps)
             batch = self.replay_buffer.sample(batch_size)
+            obs, next_obs = self._normalize(batch.observations), self._normalize(batch.next_observations)
 
             # a~ = clip(pi'(s') + clip(N(0, sigma~), -c, c), -1, 1)
             # y = r + gamma (1 - done) min_i Q'_i(s', a~)
-            target_q = self._target_q(batch.next_observations, batch.rewards, batch.dones, None)
+            target_q = self._target_q(next_obs, batch.rewards, batch.dones, None)
 
             # Critic update: sum_i mean (Q_i(s, a) - y)^2
-            current_q = self.critic(batch.observations, batch.actions)
-            critic_loss = sum(F.mse_loss(q.squeeze(1), target_q) for q in current_q)
+            obs_action = th.cat([obs, batch.actions], dim=1)
+            current_q = [q(obs_action).squeeze(1) for q in self.q_nets]
+            critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
             self._gradient_step(self.critic.optimizer, critic_loss)
             self._accumulate(critic_loss=critic_loss, q_mean=current_q[0].mean())
 
             if self._n_updates % self.policy_delay == 0:
-                pi = self.actor(batch.observations)
-                q_pi = self.critic.q1_forward(batch.observations, pi).squeeze(1)
+                pi = self.pi_net(obs)
+                q_pi = self._q1(obs, pi)
                 # lambda = alpha / mean |Q_1(s, pi(s))| (detached); without BC: 1 / mean |Q|
                 scale = self.alpha if self.use_bc else 1.0
                 lmbda = scale / q_pi.abs().mean().detach().clamp_min(1e-8)
@@ -161,16 +171,17 @@ class TD3BC(OfflineAlgorithm):
     def _target_q(self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: Any) -> th.Tensor:
         """``y = r + gamma (1 - done) min_i Q'_i(s', a~)`` with the smoothed target action, shape (B,)."""
         with th.no_grad():
-            next_pi = self.actor_target(next_obs)
+            next_pi = self.pi_target_net(next_obs)
             noise = (th.randn_like(next_pi) * self.target_policy_noise).clamp(
                 -self.target_noise_clip, self.target_noise_clip
             )
             next_action = (next_pi + noise).clamp(-1.0, 1.0)
-            next_q = th.cat(self.critic_target(next_obs, next_action), dim=1).min(dim=1).values
+            next_obs_action = th.cat([next_obs, next_action], dim=1)
+            next_q = th.stack([q(next_obs_action).squeeze(1) for q in self.q_target_nets]).min(dim=0).values
             return rewards + (1.0 - dones) * self.gamma * next_q
 
     def _q1(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        return self.critic.q1_forward(obs, actions).squeeze(1)
+        return self.q_nets[0](th.cat([obs, actions], dim=1)).squeeze(1)
 
     def finetune(self, env: GymEnv, total_timesteps: int, *args: Any, **kwargs: Any) -> SelfTD3BC:
         """As :meth:`OfflineAlgorithm.finetune`; exploration is Gaussian noise whose std (in scaled action

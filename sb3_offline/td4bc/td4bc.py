@@ -149,30 +149,38 @@ class TD4BC(OfflineAlgorithm):
             _init_setup_model=_init_setup_model,
         )
 
+    def _create_heads(self) -> None:
+        """The networks on normalised states: ``pi_net`` s -> logits (B, n), ``q_nets[i]`` s -> Q_i(s, .) (B, n)."""
+        self.pi_net = self._maybe_compile(self.actor.logits_net)
+        self.pi_target_net = self._maybe_compile(self.actor_target.logits_net)
+        self.q_nets = [self._maybe_compile(q) for q in self.critic.q_networks]
+        self.q_target_nets = [self._maybe_compile(q) for q in self.critic_target.q_networks]
+
     # ------------------------------------------------------------------ the update (Algorithm 7)
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self._set_training_mode()
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         for _ in range(gradient_steps):
             self._n_updates += 1
-            # Sample a mini-batch of N transitions (s, a, r, s') from the buffer
+            # Sample a mini-batch of N transitions (s, a, r, s') from the buffer; s = (s - mu) / (sigma + eps)
             batch = self.replay_buffer.sample(batch_size)
+            obs, next_obs = self._normalize(batch.observations), self._normalize(batch.next_observations)
 
             # y = r + gamma (1 - done) min_i Q'_i(s', a~),  a~ ~ softmax(pi'(s'))  (masked)
-            target_q = self._target_q(batch.next_observations, batch.rewards, batch.dones, batch.next_action_masks)
+            target_q = self._target_q(next_obs, batch.rewards, batch.dones, batch.next_action_masks)
 
             # Critic update: sum_i mean (Q_i(s, a) - y)^2
-            current_q = [q.gather(1, batch.actions[:, None]).squeeze(1) for q in self.critic(batch.observations)]
+            current_q = [q(obs).gather(1, batch.actions[:, None]).squeeze(1) for q in self.q_nets]
             critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
             self._gradient_step(self.critic.optimizer, critic_loss)
             self._accumulate(critic_loss=critic_loss, q_mean=current_q[0].mean())
 
             if self._n_updates % self.policy_delay == 0:
                 # E_pi Q = sum_a softmax(pi(s))_a Q_1(s, a); Q_1 does not depend on the actor's weights
-                logits = apply_mask(self.actor(batch.observations), batch.action_masks)
+                logits = apply_mask(self.pi_net(obs), batch.action_masks)
                 probs = th.softmax(logits, dim=1)
                 with th.no_grad():
-                    q1_all = self.critic.q1_forward(batch.observations)
+                    q1_all = self.q_nets[0](obs)
                 q_pi = (probs * q1_all).sum(dim=1)
                 # lambda = alpha / mean |E_pi Q| (detached); without BC: 1 / mean |E_pi Q|
                 scale = self.alpha if self.use_bc else 1.0
@@ -189,10 +197,10 @@ class TD4BC(OfflineAlgorithm):
         self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: th.Tensor | None
     ) -> th.Tensor:
         """``y = r + gamma (1 - done) V'(s')`` with ``V'`` the min over target critics at the target
-        actor's action (sampled, or its expectation), shape (B,)."""
+        actor's action (sampled, or its expectation), shape (B,); ``next_obs`` normalised."""
         with th.no_grad():
-            next_logits = apply_mask(self.actor_target(next_obs), next_masks)
-            next_q = th.stack(self.critic_target(next_obs)).min(dim=0).values  # min_i Q'_i(s', .)
+            next_logits = apply_mask(self.pi_target_net(next_obs), next_masks)
+            next_q = th.stack([q(next_obs) for q in self.q_target_nets]).min(dim=0).values  # min_i Q'_i(s', .)
             if self.target_policy == "sample":
                 # a~ ~ softmax(logits) by the Gumbel-max trick: argmax(logits + Gumbel noise) is an exact
                 # categorical sample, cheaper than th.multinomial for a batch
@@ -204,7 +212,7 @@ class TD4BC(OfflineAlgorithm):
             return rewards + (1.0 - dones) * self.gamma * next_v
 
     def _q1(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        return self.critic.q1_forward(obs).gather(1, actions.long()[:, None]).squeeze(1)
+        return self.q_nets[0](obs).gather(1, actions.long()[:, None]).squeeze(1)
 
     # ------------------------------------------------------------------ masks
     def _masks_from_fn(self, observations: np.ndarray) -> np.ndarray | None:
