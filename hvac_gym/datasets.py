@@ -257,6 +257,24 @@ def generate_dataset(
     return ds
 
 
+def dataset_action_counts(ds) -> dict:
+    """Action counts per time-step of the day, split by season, of a dataset (thesis Figs 5.2-5.5):
+    ``{"winter": (15, 50) array, "summer": (15, 50) array}``."""
+    from .env import I_SEASON, I_TIMESTEP
+
+    obs = np.asarray(ds.observations if hasattr(ds, "observations") else ds["observations"])
+    act = np.asarray(ds.actions if hasattr(ds, "actions") else ds["actions"])
+    ts = np.rint(obs[:, I_TIMESTEP]).astype(int)
+    winter = obs[:, I_SEASON] > 0.5
+    out = {}
+    for name, sel in (("winter", winter), ("summer", ~winter)):
+        c = np.zeros((N_ACTIONS, 50), dtype=np.int64)
+        ok = sel & (ts >= 1) & (ts <= 50)
+        np.add.at(c, (act[ok], ts[ok] - 1), 1)
+        out[name] = c
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="hvac-datasets", description="Generate the thesis's HVAC datasets.")
     p.add_argument("--zone", nargs="+", default=["E", "B"], choices=["E", "B"])
@@ -287,6 +305,7 @@ def main(argv=None) -> int:
 
 __all__ = [
     "CONTROLLERS",
+    "dataset_action_counts",
     "dataset_path",
     "default_cache_dir",
     "generate_dataset",
