@@ -7,7 +7,7 @@ import pytest
 
 import hvac_gym
 from hvac_gym.controllers import FQIController, PIConstController
-from hvac_gym.datasets import dataset_path, generate_dataset, main, rollout
+from hvac_gym.datasets import dataset_action_counts, dataset_path, generate_dataset, main, rollout
 from hvac_gym.env import N_ACTIONS, HVACSupermarketEnv, action_mask
 from hvac_gym.evaluation import YearResult, evaluate_year, plot_action_heatmaps
 
@@ -46,6 +46,9 @@ def test_generate_dataset_format_and_cache(tmp_path):
     md = ds.metadata
     assert md["zone"] == "E" and md["controller"] == "pi-const" and md["year"] == 2016 and md["seed"] == 0
     assert md["behavior_return_12m"] == pytest.approx(float(ds.rewards.sum()) / 11, rel=1e-4)
+    counts = dataset_action_counts(ds)
+    assert counts["winter"].sum() == 6 * 50 and counts["summer"].sum() == 5 * 50  # heating ends 15 April
+    assert set(np.flatnonzero(counts["winter"].sum(axis=1))) == {4, 14}
     path = dataset_path("E", "pi-const", 2016, 0, str(tmp_path), **SHORT)
     assert path.exists()
     again = generate_dataset("E", "pi-const", 2016, seed=0, cache_dir=str(tmp_path), **SHORT)
