@@ -80,6 +80,8 @@ def test_episode_shape_and_calendar():
     # early closing on 24 December: 46 steps
     _, infos = run_day(env, lambda o: 7, options={"day": "2016-12-24"})
     assert len(infos) == 46
+    # info["action_mask"] is the mask of the next step: turning off allowed at steps 45 and 46
+    assert [bool(i["action_mask"][TURN_OFF]) for i in infos[42:45]] == [False, True, True]
     with pytest.raises(ValueError, match="not an opening day"):
         env.reset(options={"day": "2016-12-25"})
 
