@@ -252,6 +252,9 @@ def make_datasets(
     usually not reached and the metadata says so). Returns the three datasets by quality, each with
     metadata ``behavior_score``, ``ref_min_score`` (random), ``ref_max_score`` (expert), ``d4rl_score``,
     and the agent's training record. A ``<variant>-summary.json`` with timings is written too.
+    ``epsilon``: exploration while collecting medium/expert (epsilon-greedy for discrete, Gaussian
+    action-noise std for continuous); None = the agent's training-time exploration (0.1), 0 = greedy.
+    ``n_envs`` parallel envs collect (each env's transitions are stored contiguously).
     """
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
