@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -177,7 +178,7 @@ class TD3BC(OfflineAlgorithm):
             )
             next_action = (next_pi + noise).clamp(-1.0, 1.0)
             next_obs_action = th.cat([next_obs, next_action], dim=1)
-            next_q = th.stack([q(next_obs_action).squeeze(1) for q in self.q_target_nets]).min(dim=0).values
+            next_q = functools.reduce(th.minimum, [q(next_obs_action).squeeze(1) for q in self.q_target_nets])
             return rewards + (1.0 - dones) * self.gamma * next_q
 
     def _q1(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import importlib
 from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
@@ -200,7 +201,7 @@ class TD4BC(OfflineAlgorithm):
         actor's action (sampled, or its expectation), shape (B,); ``next_obs`` normalised."""
         with th.no_grad():
             next_logits = apply_mask(self.pi_target_net(next_obs), next_masks)
-            next_q = th.stack([q(next_obs) for q in self.q_target_nets]).min(dim=0).values  # min_i Q'_i(s', .)
+            next_q = functools.reduce(th.minimum, [q(next_obs) for q in self.q_target_nets])  # min_i Q'_i(s', .)
             if self.target_policy == "sample":
                 # a~ ~ softmax(logits) by the Gumbel-max trick: argmax(logits + Gumbel noise) is an exact
                 # categorical sample, cheaper than th.multinomial for a batch
