@@ -32,6 +32,7 @@ import hashlib
 import json
 import os
 import pickle
+import shutil
 import time
 from pathlib import Path
 
@@ -218,6 +219,15 @@ def generate_dataset(
     path = dataset_path(zone, c, year, seed, cache_dir, **env_kwargs)
     if path.exists():
         return OfflineDataset.load(path)
+    default = dataset_path(zone, c, year, seed, None, **env_kwargs)
+    if cache_dir is not None and default.exists():  # already generated in the default cache: reuse it
+        ds = OfflineDataset.load(default)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        ds.save(path)
+        agent = default.with_suffix(".agent.pkl")
+        if c == "fqi" and agent.exists():
+            shutil.copyfile(agent, path.with_suffix(".agent.pkl"))
+        return ds
     t0 = time.perf_counter()
     if c == "fqi":
         agent, data, env = train_fqi(zone, year, seed, cache_dir, verbose=verbose, **env_kwargs)

@@ -153,3 +153,12 @@ def test_evaluate_fqi_keeps_learning():
     assert len(res.returns) == 2 and agent.n_transitions == n0  # the caller's agent is not mutated
     res_frozen = evaluate_year(agent, "B", 2017, n_episodes=2, start_date="2017-06-01", fqi_online=False)
     assert len(res_frozen.returns) == 2
+
+
+def test_default_cache_is_reused_for_other_cache_dirs(tmp_path, monkeypatch):
+    monkeypatch.setenv("SB3_OFFLINE_CACHE", str(tmp_path / "root"))
+    ds = generate_dataset("B", "pi-const", 2016, **SHORT)
+    assert dataset_path("B", "pi-const", 2016, 0, None, **SHORT).parent == tmp_path / "root" / "hvac"
+    other = generate_dataset("B", "pi-const", 2016, cache_dir=str(tmp_path / "other"), **SHORT)
+    np.testing.assert_array_equal(other.rewards, ds.rewards)
+    assert dataset_path("B", "pi-const", 2016, 0, str(tmp_path / "other"), **SHORT).exists()
