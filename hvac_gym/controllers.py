@@ -49,8 +49,11 @@ class FQIController:
     the current Q estimate restricted to the feasible actions, stores every transition, and every
     ``refit_every`` episodes rebuilds Q by ``n_iterations`` FQI sweeps over all the data
     (``Q_k+1(s, a) <- r + gamma * max_a' feasible Q_k(s', a')``, zero bootstrap at the end of the
-    day), regressing with scikit-learn's :class:`~sklearn.ensemble.ExtraTreesRegressor` on
-    ``[s, one-hot(a)]``. Before the first fit it behaves randomly (uniform over feasible actions).
+    day), regressing with scikit-learn's :class:`~sklearn.ensemble.ExtraTreesRegressor`, one ensemble
+    per action (Ernst et al. 2005 section 4; with a single ensemble on ``[s, one-hot(a)]`` the trees
+    hardly ever split on the action indicators here and Q comes out flat in ``a``). Actions tried
+    fewer than ``2 * min_samples_leaf`` times get the mean target. Before the first fit the agent
+    behaves randomly (uniform over feasible actions).
     """
 
     def __init__(
@@ -84,34 +87,28 @@ class FQIController:
         self.model = None
         self.episodes = 0
         self._obs, self._act, self._rew, self._next, self._done, self._next_mask = [], [], [], [], [], []
-        self._eye = np.eye(N_ACTIONS, dtype=np.float32)
+        self._default_q = 0.0
 
     # ------------------------------------------------------------------ Q function
-    def _features(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        return np.concatenate([obs.astype(np.float32), self._eye[actions]], axis=1)
-
     def q_values(self, obs) -> np.ndarray:
         """Q(s, .) for one observation (shape (15,)) or a batch (shape (N, 15))."""
-        o = np.asarray(obs, dtype=np.float32)
-        single = o.ndim == 1
-        o = o.reshape(-1, OBS_DIM)
-        if self.model is None:
-            q = np.zeros((len(o), N_ACTIONS))
-        else:
-            rep = np.repeat(o, N_ACTIONS, axis=0)
-            acts = np.tile(np.arange(N_ACTIONS), len(o))
-            q = self._predict(self._features(rep, acts)).reshape(len(o), N_ACTIONS)
+        o = np.ascontiguousarray(np.asarray(obs, dtype=np.float32).reshape(-1, OBS_DIM))
+        single = np.asarray(obs).ndim == 1
+        q = np.zeros((len(o), N_ACTIONS))
+        if self.model is not None:
+            for a, m in enumerate(self.model):
+                q[:, a] = self._default_q if m is None else self._predict(m, o)
         return q[0] if single else q
 
-    def _predict(self, x: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def _predict(model, x: np.ndarray) -> np.ndarray:
         """ExtraTrees prediction; small batches skip scikit-learn's joblib dispatch (same result)."""
         if len(x) > 512:
-            return self.model.predict(x)
-        x = np.ascontiguousarray(x, dtype=np.float32)
+            return model.predict(x)
         acc = np.zeros(len(x))
-        for est in self.model.estimators_:
+        for est in model.estimators_:
             acc += est.tree_.predict(x).reshape(len(x), -1)[:, 0]
-        return acc / len(self.model.estimators_)
+        return acc / len(model.estimators_)
 
     def greedy(self, obs, mask=None) -> int:
         mask = action_mask(obs) if mask is None else np.asarray(mask, dtype=bool)
@@ -180,21 +177,28 @@ class FQIController:
                 done[keep],
                 nmask[keep],
             )
-        x = self._features(obs, act)
         for _ in range(n_iterations):
             if self.model is None:
                 target = rew
             else:
                 qn = np.where(nmask, self.q_values(nxt), -np.inf).max(axis=1)
                 target = rew + self.gamma * np.where(done, 0.0, qn)
-            model = ExtraTreesRegressor(
-                n_estimators=self.n_estimators,
-                min_samples_leaf=self.min_samples_leaf,
-                random_state=int(self.rng.integers(2**31 - 1)),
-                n_jobs=self.n_jobs,
-            )
-            model.fit(x, target)
-            self.model = model
+            models = []
+            for a in range(N_ACTIONS):
+                sel = act == a
+                if sel.sum() < 2 * self.min_samples_leaf:
+                    models.append(None)  # (almost) never tried: neutral value below
+                    continue
+                m = ExtraTreesRegressor(
+                    n_estimators=self.n_estimators,
+                    min_samples_leaf=self.min_samples_leaf,
+                    random_state=int(self.rng.integers(2**31 - 1)),
+                    n_jobs=self.n_jobs,
+                )
+                m.fit(obs[sel], target[sel])
+                models.append(m)
+            self._default_q = float(np.mean(target))
+            self.model = models
 
     @property
     def n_transitions(self) -> int:

@@ -42,7 +42,7 @@ from .controllers import FQIController, PIConstController, make_controller
 from .env import ACTION_NAMES, N_ACTIONS, OBS_DIM, OBSERVATION_NAMES, HVACSupermarketEnv
 
 CONTROLLERS = ("pi-const", "fqi")
-DATASET_VERSION = 1
+DATASET_VERSION = 2
 
 
 def default_cache_dir() -> Path:
