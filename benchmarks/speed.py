@@ -18,6 +18,7 @@ import argparse
 import json
 import platform
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -285,7 +286,7 @@ def main(argv: list[str] | None = None) -> dict:
         repeats=args.repeats,
         steps_per_s=results,
         steps_per_s_all_repeats=rates,
-        command="python benchmarks/speed.py " + " ".join(argv or []),
+        command=" ".join(["python benchmarks/speed.py", *(sys.argv[1:] if argv is None else argv)]),
     )
     out.write_text(json.dumps(record, indent=2) + "\n")
     return record
