@@ -14,7 +14,7 @@ fi
 source "$VENV/bin/activate"
 STAMP="$VENV/.sb3_offline_installed_${1:-base}"
 if [ ! -f "$STAMP" ] || [ "$ROOT/setup.cfg" -nt "$STAMP" ]; then
-    echo "[setup] installing torch==2.13.0 (CPU build) and sb3-offline[${1:-}]"
+    echo "[setup] installing torch==2.13.0 (CPU build), then sb3-offline${1:+[$1]}"
     python -m pip install -q --upgrade pip
     python -m pip install -q "torch==2.13.0"
     if [ -n "${1:-}" ]; then python -m pip install -q -e "$ROOT[$1]"; else python -m pip install -q -e "$ROOT"; fi
