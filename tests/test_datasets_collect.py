@@ -8,6 +8,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_offline.datasets import DatasetError, OfflineDataset, as_dataset, registry
 from sb3_offline.datasets.collect import collect_dataset
+from sb3_offline.datasets.core import ARRAY_KEYS
 
 
 class MaskedToy(gym.Env):
@@ -43,15 +44,7 @@ def _toy_vec(n_envs: int = 1):
 def test_collect_is_reproducible_and_respects_masks():
     a = collect_dataset(_toy_vec(2), "random", 50, seed=3, progress_bar=False)
     b = collect_dataset(_toy_vec(2), "random", 50, seed=3, progress_bar=False)
-    for key in (
-        "observations",
-        "actions",
-        "rewards",
-        "next_observations",
-        "terminals",
-        "timeouts",
-        "action_masks",
-    ):
+    for key in ARRAY_KEYS:
         assert getattr(a, key).tobytes() == getattr(b, key).tobytes(), key
     assert len(a) == 50 and a.action_masks is not None and a.action_masks.shape == (50, 3)
     assert a.timeouts.any() and a.terminals.any() and not (a.timeouts & a.terminals).any()

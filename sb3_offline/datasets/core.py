@@ -28,6 +28,8 @@ from gymnasium import spaces
 
 REQUIRED_KEYS = ("observations", "actions", "rewards", "next_observations", "terminals")
 OPTIONAL_KEYS = ("timeouts", "action_masks", "infos")
+#: the per-transition arrays of a dataset, in their canonical order (``infos`` is a dict of arrays)
+ARRAY_KEYS = REQUIRED_KEYS + ("timeouts", "action_masks")
 
 
 class DatasetError(ValueError):

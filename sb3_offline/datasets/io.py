@@ -19,19 +19,10 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from sb3_offline.datasets.core import DatasetError, OfflineDataset, space_from_json
+from sb3_offline.datasets.core import ARRAY_KEYS, DatasetError, OfflineDataset, space_from_json
 
 HEADER_KEY = "__sb3_offline__"
 INFO_PREFIX = "infos/"
-_ARRAY_KEYS = (
-    "observations",
-    "actions",
-    "rewards",
-    "next_observations",
-    "terminals",
-    "timeouts",
-    "action_masks",
-)
 
 
 @contextlib.contextmanager
@@ -116,7 +107,7 @@ def load_npz(path: str | os.PathLike, **kw: Any) -> OfflineDataset:
     try:
         with np.load(path, allow_pickle=False) as z:
             files = list(z.files)
-            arrays = {k: np.array(z[k]) for k in files if k in _ARRAY_KEYS}
+            arrays = {k: np.array(z[k]) for k in files if k in ARRAY_KEYS}
             infos = {k[len(INFO_PREFIX) :]: np.array(z[k]) for k in files if k.startswith(INFO_PREFIX)}
             header = _header_decode(z[HEADER_KEY], source) if HEADER_KEY in files else None
     except DatasetError:
@@ -168,7 +159,7 @@ def load_hdf5(path: str | os.PathLike, **kw: Any) -> OfflineDataset:
     try:
         with h5py.File(path, "r") as f:
             arrays = {}
-            for k in _ARRAY_KEYS:
+            for k in ARRAY_KEYS:
                 if k in f:
                     if not isinstance(f[k], h5py.Dataset):
                         raise DatasetError(source, k, "an HDF5 dataset", "a group")

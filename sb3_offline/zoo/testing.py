@@ -13,14 +13,9 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-COLUMNS: tuple[str, ...] = (
-    "observations",
-    "actions",
-    "rewards",
-    "next_observations",
-    "terminals",
-    "timeouts",
-)
+from sb3_offline.datasets.core import ARRAY_KEYS
+
+COLUMNS: tuple[str, ...] = ARRAY_KEYS[:6]  # every array but action_masks
 
 
 def write_random_dataset(
