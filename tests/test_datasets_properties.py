@@ -55,7 +55,7 @@ def _mutate(d: dict, muts: list) -> dict:
             if arr.size:
                 arr.reshape(-1)[m[2] % arr.size] = m[3]
             d[field] = arr
-        elif kind == "truncate" and isinstance(d.get(field), np.ndarray):
+        elif kind == "truncate" and isinstance(d.get(field), np.ndarray) and d[field].ndim > 0:
             d[field] = np.asarray(d[field])[: m[2]]
         elif kind == "object":
             d[field] = [[1, 2], [3]]  # ragged
