@@ -303,8 +303,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         """
         if not isinstance(self.action_space, spaces.Discrete):
             return None, None
-        if getattr(self, "action_mask_fn", None) is not None:
-            return self._masks_from_fn(dataset.observations), self._masks_from_fn(dataset.next_observations)
+        from_fn = self._masks_from_fn(dataset.observations)
+        if from_fn is not None:
+            return from_fn, self._masks_from_fn(dataset.next_observations)
         masks = getattr(dataset, "action_masks", None)
         if masks is None:
             return None, None
@@ -323,6 +324,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
 
     # ------------------------------------------------------------------ masks (overridden by TD4BC)
     def _masks_from_fn(self, observations: np.ndarray) -> np.ndarray | None:
+        """Masks (N, n) from the model's ``action_mask_fn`` for raw observations (N, obs_dim); None without one."""
         return None
 
     # ------------------------------------------------------------------ statistics
