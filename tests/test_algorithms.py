@@ -146,7 +146,7 @@ def test_logger_records_thesis_quantities(algo, tmp_path):
     model.set_logger(configure(str(tmp_path), ["csv"]))
     model.learn_offline(40, log_interval=20)
     log = pd.read_csv(tmp_path / "progress.csv")
-    for key in ("critic_loss", "actor_loss", "bc_loss", "lambda", "q_pi_mean", "q_mean", "bc_coef"):
+    for key in ("critic_loss", "actor_loss", "rl_loss", "bc_loss", "lambda", "q_pi_mean", "q_mean", "bc_coef"):
         assert f"train/{key}" in log.columns, key
         assert np.isfinite(log[f"train/{key}"]).all()
     assert len(log) == 2
@@ -338,15 +338,18 @@ def test_finetune_epsilon_decays_linearly_then_holds():
 @pytest.mark.parametrize("conservative", [True, False])
 def test_naive_finetune_drops_bc_term(conservative, tmp_path):
     env = MaskedEnv()
-    model = TD4BC.load_dataset(masked_env_data(), env=env, **TINY, policy_delay=1)
+    model = TD4BC.load_dataset(masked_env_data(), env=env, **TINY, policy_delay=1, seed=0)
     model.set_logger(configure(str(tmp_path), ["csv"]))
     model.finetune(env, total_timesteps=80, conservative=conservative, log_interval=1)
     log = pd.read_csv(tmp_path / "progress.csv").dropna(subset=["train/bc_coef"])
-    assert (log["train/bc_coef"] == (1.0 if conservative else 0.0)).all()
-    if not conservative:  # lambda = 1 / mean |E_pi Q| and the actor loss is -lambda E_pi Q = -sign-ish
-        np.testing.assert_allclose(
-            (log["train/actor_loss"] / log["train/lambda"]).abs(), log["train/q_pi_mean"].abs(), rtol=0.3
-        )
+    assert len(log) >= 3 and (log["train/bc_coef"] == (1.0 if conservative else 0.0)).all()
+    # the actor loss is the RL term plus the cross-entropy (conservative) or the RL term alone (naive);
+    # window means are linear, so the identity holds exactly for the logged values
+    expected = log["train/rl_loss"] + (log["train/bc_loss"] if conservative else 0.0)
+    np.testing.assert_allclose(log["train/actor_loss"], expected, rtol=1e-5, atol=1e-6)
+    assert (log["train/bc_loss"] > 0.1).all()  # the cross-entropy is there to be dropped
+    if not conservative:  # lambda = 1 / mean |E_pi Q|: the RL term alone is bounded by 1 in size
+        assert (log["train/rl_loss"].abs() <= 1.0 + 1e-5).all()
     assert model.use_bc  # restored after fine-tuning
 
 

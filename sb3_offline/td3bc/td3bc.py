@@ -163,11 +163,13 @@ class TD3BC(OfflineAlgorithm):
                 lmbda = scale / q_pi.abs().mean().detach().clamp_min(1e-8)
                 # BC = mean (pi(s) - a)^2
                 bc_loss = F.mse_loss(pi, batch.actions)
-                actor_loss = -lmbda * q_pi.mean() + (bc_loss if self.use_bc else 0.0)
+                rl_loss = -lmbda * q_pi.mean()
+                actor_loss = rl_loss + bc_loss if self.use_bc else rl_loss
                 self._gradient_step(self.actor.optimizer, actor_loss)
                 # theta'_i <- tau theta_i + (1 - tau) theta'_i ; phi' <- tau phi + (1 - tau) phi'
                 self._soft_update_targets()
-                self._accumulate(actor_loss=actor_loss, bc_loss=bc_loss, q_pi_mean=q_pi.mean(), **{"lambda": lmbda})
+                self._accumulate(actor_loss=actor_loss, rl_loss=rl_loss, bc_loss=bc_loss, q_pi_mean=q_pi.mean())
+                self._accumulate(**{"lambda": lmbda})
 
     def _target_q(self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: Any) -> th.Tensor:
         """``y = r + gamma (1 - done) min_i Q'_i(s', a~)`` with the smoothed target action, shape (B,)."""
