@@ -339,15 +339,17 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         return get_normalization(self.policy)
 
     def _accumulate(self, **values: th.Tensor) -> None:
-        """Adds per-step training statistics (detached tensors: no device sync per step)."""
-        for key, value in values.items():
-            value = value.detach()
-            self._stat_sums[key] = self._stat_sums[key] + value if key in self._stat_sums else value
-            self._stat_counts[key] = self._stat_counts.get(key, 0) + 1
+        """Adds one step's training statistics (0-d tensors) to running sums that stay on the device until a
+        log dump (no sync per step); the values of one call are summed as one stacked vector."""
+        names = tuple(values)
+        step = th.stack([value.detach().float() for value in values.values()])
+        self._stat_sums[names] = self._stat_sums[names] + step if names in self._stat_sums else step
+        self._stat_counts[names] = self._stat_counts.get(names, 0) + 1
 
     def _record_train_stats(self) -> None:
-        for key, total in self._stat_sums.items():
-            self.logger.record(f"train/{key}", (total / self._stat_counts[key]).item())
+        for names, total in self._stat_sums.items():
+            for name, mean in zip(names, (total / self._stat_counts[names]).tolist()):
+                self.logger.record(f"train/{name}", mean)
         self._stat_sums, self._stat_counts = {}, {}
         self.logger.record("train/bc_coef", float(self.use_bc))  # 0 in naive fine-tuning / "TD4 online"
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")

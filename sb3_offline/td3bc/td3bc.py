@@ -168,8 +168,9 @@ class TD3BC(OfflineAlgorithm):
                 self._gradient_step(self.actor.optimizer, actor_loss)
                 # theta'_i <- tau theta_i + (1 - tau) theta'_i ; phi' <- tau phi + (1 - tau) phi'
                 self._soft_update_targets()
-                self._accumulate(actor_loss=actor_loss, rl_loss=rl_loss, bc_loss=bc_loss, q_pi_mean=q_pi.mean())
-                self._accumulate(**{"lambda": lmbda})
+                self._accumulate(
+                    actor_loss=actor_loss, rl_loss=rl_loss, bc_loss=bc_loss, q_pi_mean=q_pi.mean(), **{"lambda": lmbda}
+                )
 
     def _target_q(self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: Any) -> th.Tensor:
         """``y = r + gamma (1 - done) min_i Q'_i(s', a~)`` with the smoothed target action, shape (B,)."""
