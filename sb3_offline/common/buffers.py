@@ -8,11 +8,22 @@ are appended after the offline block; the offline data is never evicted unless a
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
+
+from sb3_offline.datasets.core import DatasetError
+
+#: rows per chunk in whole-dataset passes (action scaling, statistics): 65,536 rows of 17 float64 values are
+#: ~9 MB, small next to a dataset of millions of rows and large enough that the Python loop costs nothing
+CHUNK_ROWS = 65_536
+
+MaskFn = Callable[[np.ndarray], "np.ndarray | None"]
+_NUMPY_DTYPES = {th.float32: np.float32, th.long: np.int64, th.bool: np.bool_}
 
 
 class OfflineBufferSamples(NamedTuple):
@@ -68,6 +79,7 @@ class TensorReplayBuffer:
         self._next_online = 0  # ring position among online rows once max_size is reached
         self._staged_masks: tuple[Any, Any] = (None, None)
         self.masks_used = False  # True once a stored mask forbids some action; until then batches carry None
+        self._borrowed_rows = 0  # rows [0, _borrowed_rows) share memory with a dataset's arrays (see from_dataset)
         self._allocate(max(int(capacity), 1))
 
     # ------------------------------------------------------------------ storage
@@ -84,10 +96,16 @@ class TensorReplayBuffer:
             "rewards": th.zeros((rows,), dtype=th.float32, **kw),
             "dones": th.zeros((rows,), dtype=th.float32, **kw),
         }
-        if self.with_masks:
+        if self.masks_used:  # mask fields exist only once a mask forbids something (they cost n bytes a row each)
             fields["action_masks"] = th.ones((rows, self.n_actions), dtype=th.bool, **kw)
             fields["next_action_masks"] = th.ones((rows, self.n_actions), dtype=th.bool, **kw)
         return fields
+
+    def _add_mask_fields(self) -> None:
+        """Creates the (all-True) mask fields for every allocated row, the first time a mask forbids an action."""
+        self.masks_used = True
+        for name in ("action_masks", "next_action_masks"):
+            self._data[name] = th.ones((self.capacity, self.n_actions), dtype=th.bool, device=self.device)
 
     def _allocate(self, rows: int) -> None:
         self.capacity = rows
@@ -104,6 +122,7 @@ class TensorReplayBuffer:
         extra = self._empty(new_cap - self.capacity)
         self._data = {k: th.cat([v, extra[k]]) for k, v in self._data.items()}
         self.capacity = new_cap
+        self._borrowed_rows = 0  # th.cat made new storage: nothing is shared with a dataset any more
 
     def __len__(self) -> int:
         return self.size
@@ -164,7 +183,17 @@ class TensorReplayBuffer:
                 .reshape(shape)
             )
 
+        if (
+            self.with_masks
+            and not self.masks_used
+            and not all(m is None or bool(np.all(np.asarray(m))) for m in (action_masks, next_action_masks))
+        ):
+            self._add_mask_fields()
         rows = self._rows_for(n)
+        if self._borrowed_rows and int(rows.min()) < self._borrowed_rows:
+            # about to overwrite rows whose memory is a dataset's arrays (eviction): copy them first
+            self._data = {k: v.clone() for k, v in self._data.items()}
+            self._borrowed_rows = 0
         d = self._data
         d["observations"][rows] = put(observations, th.float32, (n, self.obs_dim))
         d["next_observations"][rows] = put(next_observations, th.float32, (n, self.obs_dim))
@@ -174,10 +203,7 @@ class TensorReplayBuffer:
             d["actions"][rows] = put(actions, th.float32, (n, self.action_dim))
         d["rewards"][rows] = put(rewards, th.float32, (n,))
         d["dones"][rows] = put(dones, th.float32, (n,))
-        if self.with_masks:
-            self.masks_used = self.masks_used or not all(
-                m is None or bool(np.all(np.asarray(m))) for m in (action_masks, next_action_masks)
-            )
+        if self.masks_used:
             ones = th.ones((n, self.n_actions), dtype=th.bool, device=self.device)
             d["action_masks"][rows] = ones if action_masks is None else put(action_masks, th.bool, ones.shape)
             d["next_action_masks"][rows] = (
@@ -235,6 +261,96 @@ class TensorReplayBuffer:
             next_action_masks=d["next_action_masks"][idx] if self.masks_used else None,
         )
 
+    # ------------------------------------------------------------------ offline data
+    @classmethod
+    def from_dataset(
+        cls,
+        dataset: Any,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "cpu",
+        action_mask_fn: MaskFn | None = None,
+        max_size: int | None = None,
+        evict_offline: bool = False,
+    ) -> TensorReplayBuffer:
+        """A buffer holding ``dataset`` as its offline rows (see :meth:`add_dataset`).
+
+        :param dataset: an ``OfflineDataset`` (validated, canonical dtypes)
+        :param observation_space: the model's observation space
+        :param action_space: the model's action space (``Discrete`` with ``start == 0``, or ``Box``)
+        :param device: where the tensors live
+        :param action_mask_fn: optional ``raw observations (N, obs_dim) -> bool masks (N, n)`` (or None)
+        :param max_size: cap on the number of rows (``None``: no cap); must hold the whole dataset
+        :param evict_offline: see the class
+        """
+        buffer = cls(
+            observation_space,
+            action_space,
+            device=device,
+            capacity=1,
+            max_size=max_size,
+            evict_offline=evict_offline,
+            with_masks=isinstance(action_space, spaces.Discrete),
+        )
+        buffer.add_dataset(dataset, action_mask_fn=action_mask_fn)
+        return buffer
+
+    def add_dataset(self, dataset: Any, action_mask_fn: MaskFn | None = None) -> None:
+        """Puts every transition of ``dataset`` into this (empty) buffer as offline rows.
+
+        * Box actions are mapped to SB3's scaled [-1, 1] space (in float32, chunk by chunk);
+        * ``dones`` = ``terminals`` only: a time-out bootstraps;
+        * masks of ``s`` and ``s'`` come from :func:`dataset_masks` (discrete actions);
+        * on the CPU, observations, next observations, rewards and discrete actions *share memory* with the
+          dataset's arrays (no second copy of the data); rows shared this way are copied before anything
+          overwrites them (``evict_offline``), so the dataset is never modified.
+
+        :raises ValueError: when ``max_size`` is smaller than the dataset (rows would be dropped)
+        :raises DatasetError: masks that forbid a logged action, or of the wrong shape
+        """
+        n = len(dataset)
+        if self.size != 0:
+            raise ValueError(f"add_dataset needs an empty buffer; this one holds {self.size} rows.")
+        if self.max_size is not None and n > self.max_size:
+            raise ValueError(
+                f"buffer_size={self.max_size} is smaller than the dataset ({n} transitions): "
+                f"{n - self.max_size} rows would be dropped. Use buffer_size=None (no cap) or >= {n}."
+            )
+        masks, next_masks = (None, None)
+        if self.discrete:
+            masks, next_masks = dataset_masks(dataset, self.n_actions, action_mask_fn)
+        observations = np.asarray(dataset.observations).reshape(n, self.obs_dim)
+        next_observations = np.asarray(dataset.next_observations).reshape(n, self.obs_dim)
+        if self.discrete:
+            actions = np.asarray(dataset.actions).reshape(n)
+        else:
+            actions = scale_box_actions(np.asarray(dataset.actions).reshape(n, self.action_dim), self.action_space)
+        fields = {
+            "observations": self._adopt(observations, th.float32),
+            "next_observations": self._adopt(next_observations, th.float32),
+            "actions": self._adopt(actions, th.long if self.discrete else th.float32),
+            "rewards": self._adopt(np.asarray(dataset.rewards).reshape(n), th.float32),
+            "dones": self._adopt(np.asarray(dataset.terminals, dtype=np.float32).reshape(n), th.float32),
+        }
+        self.masks_used = self.with_masks and not all(m is None or bool(m.all()) for m in (masks, next_masks))
+        if self.masks_used:
+            ones = np.ones((n, self.n_actions), dtype=bool)
+            fields["action_masks"] = self._adopt(ones if masks is None else masks, th.bool)
+            fields["next_action_masks"] = self._adopt(ones if next_masks is None else next_masks, th.bool)
+        self._data = fields
+        self.capacity = self.size = self.n_offline = n
+        self._next_online = 0
+        self._borrowed_rows = n if self.device.type == "cpu" else 0
+
+    def _adopt(self, array: np.ndarray, dtype: th.dtype) -> th.Tensor:
+        """``array`` as a tensor of ``dtype`` on the buffer's device. On the CPU a contiguous, writable array of
+        that dtype is shared, not copied; anything else is converted once."""
+        np_dtype = _NUMPY_DTYPES[dtype]
+        if not (array.dtype == np_dtype and array.flags.c_contiguous and array.flags.writeable):
+            array = np.array(array, dtype=np_dtype, order="C")
+        tensor = th.from_numpy(array)
+        return tensor if self.device.type == "cpu" else tensor.to(self.device)
+
     def fields(self) -> dict[str, th.Tensor]:
         """The stored rows of every field, e.g. ``fields()["observations"]`` of shape (size, obs_dim)."""
         return {name: values[: self.size] for name, values in self._data.items()}
@@ -242,4 +358,99 @@ class TensorReplayBuffer:
     def to(self, device: th.device | str) -> TensorReplayBuffer:
         self.device = th.device(device)
         self._data = {k: v.to(self.device) for k, v in self._data.items()}
+        if self.device.type != "cpu":
+            self._borrowed_rows = 0  # copied to the device
         return self
+
+
+def scale_box_actions(actions: np.ndarray, action_space: spaces.Box) -> np.ndarray:
+    """Actions (N, act_dim) within the Box bounds -> SB3's scaled space ``2 (a - low) / (high - low) - 1``, float32.
+
+    The same float32 operations as SB3's ``BasePolicy.scale_action`` (so offline rows equal what online
+    rows would store), done in place on one output array, chunk by chunk: no float64 or full-size
+    temporaries. Actions already in a ``[-1, 1]`` Box are returned as they are (no copy).
+    """
+    low = np.asarray(action_space.low, dtype=np.float32).reshape(-1)
+    high = np.asarray(action_space.high, dtype=np.float32).reshape(-1)
+    if np.all(low == -1.0) and np.all(high == 1.0) and actions.dtype == np.float32:
+        return actions
+    out = np.empty(actions.shape, dtype=np.float32)
+    span = high - low
+    for start in range(0, len(actions), CHUNK_ROWS):
+        rows = slice(start, start + CHUNK_ROWS)
+        chunk = out[rows]
+        np.subtract(actions[rows], low, out=chunk, dtype=np.float32)
+        np.divide(chunk, span, out=chunk)
+        np.multiply(chunk, np.float32(2.0), out=chunk)
+        np.subtract(chunk, np.float32(1.0), out=chunk)
+    return out
+
+
+def _mask_array(source: str, field: str, masks: Any, n: int, n_actions: int) -> np.ndarray:
+    """``masks`` as a bool (n, n_actions) array (no copy when it already is one), or a DatasetError."""
+    masks = np.asarray(masks)
+    if masks.shape != (n, n_actions):
+        raise DatasetError(source, field, f"bool masks of shape ({n}, {n_actions})", f"shape {masks.shape}")
+    return masks if masks.dtype == bool else masks.astype(bool)
+
+
+def dataset_masks(
+    dataset: Any, n_actions: int, action_mask_fn: MaskFn | None = None
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Masks of ``s`` and of ``s'`` (bool (N, n) each, or None) for the transitions of ``dataset``.
+
+    Mask of ``s``: the dataset's ``action_masks``, else ``action_mask_fn(observations)``.
+    Mask of ``s'``, in this order: the dataset's stored ``next_action_masks``; else
+    ``action_mask_fn(next_observations)``; else the mask of the next row *of the same episode* (episode
+    bounds from ``dataset.episode_bounds()``, which also splits runs stitched together), and all-True
+    where the episode ends without a terminal (a time-out, a seam between stitched runs, the last row):
+    that mask is unknown, so a ``UserWarning`` says how many rows are concerned. After a terminal the
+    next mask is never used (``done = 1``).
+
+    Masks from ``action_mask_fn`` must allow every logged action: the first row where they do not raises
+    a :class:`DatasetError` naming its index, the action and how many rows are concerned.
+    """
+    source = str(getattr(dataset, "source", "<dataset>"))
+    n = len(dataset)
+    actions = np.asarray(dataset.actions).reshape(n)
+    masks = getattr(dataset, "action_masks", None)
+    if masks is not None:
+        masks = _mask_array(source, "action_masks", masks, n, n_actions)
+    fn_masks = None if action_mask_fn is None else action_mask_fn(np.asarray(dataset.observations))
+    if fn_masks is not None:
+        fn_masks = _mask_array(source, "action_mask_fn", fn_masks, n, n_actions)
+        allowed = fn_masks[np.arange(n), actions]
+        if not allowed.all():
+            bad = np.flatnonzero(~allowed)
+            i = int(bad[0])
+            raise DatasetError(
+                source,
+                "action_mask_fn",
+                "masks that allow every logged action",
+                f"action {int(actions[i])} forbidden; {bad.size} of {n} rows ({100.0 * bad.size / n:.1f} %) "
+                "have a logged action the function forbids",
+                index=i,
+            )
+        if masks is None:
+            masks = fn_masks
+    next_masks = getattr(dataset, "next_action_masks", None)
+    if next_masks is not None:
+        next_masks = _mask_array(source, "next_action_masks", next_masks, n, n_actions)
+    elif action_mask_fn is not None:
+        next_masks = action_mask_fn(np.asarray(dataset.next_observations))
+        if next_masks is not None:
+            next_masks = _mask_array(source, "action_mask_fn(next_observations)", next_masks, n, n_actions)
+    elif masks is not None:
+        next_masks = np.ones_like(masks)
+        next_masks[:-1] = masks[1:]
+        last = np.asarray(dataset.episode_bounds())[:, 1] - 1  # last row of each episode
+        next_masks[last] = True
+        unknown = int((~np.asarray(dataset.terminals, dtype=bool)[last]).sum())
+        if unknown:
+            warnings.warn(
+                f"{source}: {unknown} episode(s) end without a terminal (time-out, seam between stitched runs or "
+                "the last row) and their next-state mask is unknown: every action counts as feasible in those "
+                "targets. Store next_action_masks in the dataset or pass action_mask_fn.",
+                stacklevel=3,
+            )
+    return masks, next_masks

@@ -30,7 +30,13 @@ from stable_baselines3.common.utils import safe_mean
 
 from sb3_offline.common.buffers import TensorReplayBuffer
 from sb3_offline.common.callbacks import GradientStepProgressBar, offline_progress_bars
-from sb3_offline.common.policies import get_normalization, set_normalization
+from sb3_offline.common.policies import (
+    NormalizedFlattenExtractor,
+    chunked_mean_std,
+    describe_space,
+    get_normalization,
+    set_normalization,
+)
 
 SelfOffline = TypeVar("SelfOffline", bound="OfflineAlgorithm")
 
@@ -127,6 +133,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         self._stat_sums: dict[str, th.Tensor] = {}
         self._stat_counts: dict[str, int] = {}
 
+        self._check_action_space(self.action_space if env is not None else action_space)
         if dataset is not None:
             from sb3_offline.datasets import as_dataset
 
@@ -150,6 +157,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
                 raise ValueError(
                     f"{type(self).__name__} supports action spaces {supported_action_spaces}, got {action_space}"
                 )
+            self._check_action_space(action_space)
             self.observation_space = observation_space
             self.action_space = action_space
             self.n_envs = 1
@@ -170,21 +178,47 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         policy = kwargs.pop("policy", "MlpPolicy")
         return cls(policy, env, dataset=dataset, **kwargs)
 
+    def _check_action_space(self, action_space: spaces.Space | None) -> None:
+        """Discrete actions are network output indices ``0 .. n-1``: a ``Discrete`` space with ``start != 0``
+        would train on shifted actions, so it is refused."""
+        if isinstance(action_space, spaces.Discrete) and int(action_space.start) != 0:
+            raise ValueError(
+                f"{type(self).__name__} needs a Discrete action space that starts at 0, got {action_space} "
+                f"(start={int(action_space.start)}): shift the actions to 0..n-1 (e.g. with a gymnasium "
+                "ActionWrapper and `a - start` in the dataset)."
+            )
+
+    def _check_features_extractor(self) -> None:
+        """Training runs the networks' MLP heads on states normalised once per batch (see ``_create_aliases``),
+        so the features extractor is bypassed there: anything but :class:`NormalizedFlattenExtractor` would act
+        in ``predict`` but not in training, and is refused."""
+        for name in ("actor", "actor_target", "critic", "critic_target"):
+            extractor = getattr(self.policy, name).features_extractor
+            if type(extractor) is not NormalizedFlattenExtractor:
+                raise ValueError(
+                    f"{type(self).__name__}: features extractor {type(extractor).__name__} (policy.{name}) is not "
+                    "supported: training bypasses the features extractor (it runs the MLP heads on states "
+                    "normalised with the dataset statistics), so a custom one would only act in predict. Leave "
+                    "features_extractor_class at its default (NormalizedFlattenExtractor) and preprocess "
+                    "observations in the env/dataset instead."
+                )
+
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         self.policy = self.policy_class(
             self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
         ).to(self.device)
+        self._check_features_extractor()
         self._convert_train_freq()
         self._create_aliases()
         discrete = isinstance(self.action_space, spaces.Discrete)
-        n_rows = 0 if self._dataset is None else len(self._dataset)
+        capacity = 1024 if self._dataset is None else 1  # a dataset's rows are adopted as they are (add_dataset)
         self.replay_buffer = TensorReplayBuffer(
             self.observation_space,
             self.action_space,
             device=self.device,
-            capacity=max(n_rows, 1024) if self.buffer_size is None else min(max(n_rows, 1024), self.buffer_size),
+            capacity=capacity if self.buffer_size is None else min(capacity, self.buffer_size),
             max_size=self.buffer_size,
             evict_offline=self.evict_offline,
             with_masks=discrete,
@@ -263,58 +297,31 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         self._load_into_buffer(self._dataset, update_normalization=update_normalization)
 
     def _load_into_buffer(self, dataset: Any, update_normalization: bool = True) -> None:
-        """Copies the dataset to the device and (by default) sets the normalisation statistics from it."""
+        """Puts the dataset in the buffer as offline rows (``TensorReplayBuffer.add_dataset``: shared with the
+        dataset's arrays on the CPU, not copied) and (by default) sets the normalisation statistics from it."""
+        if self.buffer_size is not None and len(dataset) > self.buffer_size:
+            raise ValueError(
+                f"{type(self).__name__}: buffer_size={self.buffer_size} is smaller than the dataset "
+                f"({len(dataset)} transitions from {getattr(dataset, 'source', 'the dataset')}): "
+                f"{len(dataset) - self.buffer_size} rows would be dropped. Use buffer_size=None (no cap) or >= "
+                f"{len(dataset)}."
+            )
         if update_normalization:
             self._set_normalization_from(dataset)
-        self.replay_buffer.extend(**self._buffer_rows(dataset), offline=True)
+        self.replay_buffer.add_dataset(dataset, action_mask_fn=self._dataset_mask_fn())
+
+    def _dataset_mask_fn(self) -> Any:
+        """The masks function used on dataset observations (TD4BC's ``action_mask_fn``), or None."""
+        return self._masks_from_fn if getattr(self, "action_mask_fn", None) is not None else None
 
     def _set_normalization_from(self, dataset: Any) -> None:
-        obs = np.asarray(dataset.observations, dtype=np.float32).reshape(len(dataset), -1)
+        obs = np.asarray(dataset.observations).reshape(len(dataset), -1)
         if self.normalize_observations:
-            mean = obs.mean(axis=0, dtype=np.float64)
-            std = obs.std(axis=0, dtype=np.float64) + self.normalization_eps
+            mean, std = chunked_mean_std(obs)
+            std = std + self.normalization_eps
         else:
             mean, std = np.zeros(obs.shape[1]), np.ones(obs.shape[1])
         set_normalization(self.policy, mean, std)
-
-    def _buffer_rows(self, dataset: Any) -> dict[str, Any]:
-        """The dataset as ``TensorReplayBuffer.extend`` arguments: Box actions scaled to [-1, 1], masks of
-        ``s`` and ``s'``, and ``dones`` = terminals (time-outs are not terminals: they bootstrap)."""
-        actions = np.asarray(dataset.actions)
-        if isinstance(self.action_space, spaces.Box):
-            actions = self.policy.scale_action(actions.reshape(len(dataset), -1).astype(np.float32))
-        masks, next_masks = self._dataset_masks(dataset)
-        return dict(
-            observations=dataset.observations,
-            actions=actions,
-            rewards=dataset.rewards,
-            next_observations=dataset.next_observations,
-            dones=np.asarray(dataset.terminals, dtype=bool),
-            action_masks=masks,
-            next_action_masks=next_masks,
-        )
-
-    def _dataset_masks(self, dataset: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """Masks of ``s`` and ``s'`` for every transition (discrete actions only).
-
-        From ``action_mask_fn`` when given (applied to ``observations`` and ``next_observations``); else
-        from the dataset's ``action_masks``, where the mask of ``s'`` is that of the next row of the same
-        episode (all-True after an episode end, where it is not needed or not known).
-        """
-        if not isinstance(self.action_space, spaces.Discrete):
-            return None, None
-        from_fn = self._masks_from_fn(dataset.observations)
-        if from_fn is not None:
-            return from_fn, self._masks_from_fn(dataset.next_observations)
-        masks = getattr(dataset, "action_masks", None)
-        if masks is None:
-            return None, None
-        masks = np.asarray(masks, dtype=bool)
-        ends = np.asarray(dataset.terminals, dtype=bool) | np.asarray(dataset.timeouts, dtype=bool)
-        next_masks = np.ones_like(masks)
-        same_episode = ~ends[:-1]
-        next_masks[:-1][same_episode] = masks[1:][same_episode]
-        return masks, next_masks
 
     def _set_training_mode(self) -> None:
         """``policy.set_training_mode(True)`` only when it is not already on: walking the module tree costs
@@ -326,6 +333,30 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
     def _masks_from_fn(self, observations: np.ndarray) -> np.ndarray | None:
         """Masks (N, n) from the model's ``action_mask_fn`` for raw observations (N, obs_dim); None without one."""
         return None
+
+    # ------------------------------------------------------------------ acting
+    def _check_observation(self, observation: Any) -> None:
+        """A clear error for an observation that is neither one observation (``obs_shape``) nor a batch
+        (``(n, *obs_shape)``) of the model's Box observation space (instead of a raw numpy reshape error)."""
+        if not isinstance(self.observation_space, spaces.Box) or isinstance(observation, dict):
+            return
+        shape, expected = tuple(np.shape(observation)), tuple(self.observation_space.shape)
+        if shape != expected and shape[1:] != expected:
+            raise ValueError(
+                f"{type(self).__name__}.predict: observation of shape {shape} does not fit the observation space "
+                f"{describe_space(self.observation_space)}: expected {expected} or (n_envs, {', '.join(map(str, expected))})"
+            )
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3's ``predict``, with a clear error for a wrong-shaped observation."""
+        self._check_observation(observation)
+        return super().predict(observation, state, episode_start, deterministic)
 
     # ------------------------------------------------------------------ statistics
     @property
@@ -538,10 +569,13 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             and np.array_equal(env_act.high, self.action_space.high)
         )
         if not (same_obs and same_act):
-            raise ValueError(
-                f"env spaces {env_obs} / {env_act} do not match the model's {self.observation_space} / "
-                f"{self.action_space}"
-            )
+            diffs = []
+            if not same_obs:
+                diffs.append(f"observations {describe_space(env_obs)} vs {describe_space(self.observation_space)}")
+            if not same_act:
+                bounds = " (same shape, different bounds)" if env_act.shape == self.action_space.shape else ""
+                diffs.append(f"actions {describe_space(env_act)} vs {describe_space(self.action_space)}{bounds}")
+            raise ValueError(f"env spaces do not match the model's (env vs model): {'; '.join(diffs)}")
         self.observation_space, self.action_space = env_obs, env_act
         for module in (self.policy, self.actor, self.critic, self.actor_target, self.critic_target):
             module.observation_space = env_obs
@@ -576,14 +610,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         from sb3_offline.datasets import as_dataset
 
         data = as_dataset(dataset, observation_space=self.observation_space, action_space=self.action_space)
-        held_out = TensorReplayBuffer(
-            self.observation_space,
-            self.action_space,
-            device=self.device,
-            capacity=len(data),
-            with_masks=self.replay_buffer.with_masks,
+        held_out = TensorReplayBuffer.from_dataset(
+            data, self.observation_space, self.action_space, device=self.device, action_mask_fn=self._dataset_mask_fn()
         )
-        held_out.extend(**self._buffer_rows(data), offline=True)
         total = 0.0
         with th.no_grad():
             for start in range(0, len(held_out), batch_size):

@@ -14,6 +14,8 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
+from sb3_offline.common.buffers import CHUNK_ROWS
+
 
 class NormalizedFlattenExtractor(BaseFeaturesExtractor):
     """Flattens the observation and applies ``(obs - mean) / std``.
@@ -51,3 +53,34 @@ def get_normalization(policy: BasePolicy) -> tuple[np.ndarray, np.ndarray]:
         if isinstance(module, NormalizedFlattenExtractor):
             return module.mean.cpu().numpy().copy(), module.std.cpu().numpy().copy()
     raise ValueError(f"{type(policy).__name__} has no NormalizedFlattenExtractor")
+
+
+def chunked_mean_std(x: np.ndarray, chunk_rows: int = CHUNK_ROWS) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column mean and (population) standard deviation of ``x`` (N, d), accumulated in float64 over chunks
+    of ``chunk_rows`` rows (two passes: the mean, then the squared deviations from it).
+
+    Same values as ``x.mean(0, dtype=float64)`` / ``x.std(0, dtype=float64)`` up to float64 rounding, without
+    their full-size float64 temporaries (an (N, d) float64 copy is twice the size of float32 data).
+    """
+    n = len(x)
+    if n == 0:
+        raise ValueError("cannot compute statistics of 0 rows")
+    total = np.zeros(x.shape[1:], dtype=np.float64)
+    for start in range(0, n, chunk_rows):
+        total += x[start : start + chunk_rows].sum(axis=0, dtype=np.float64)
+    mean = total / n
+    squares = np.zeros_like(mean)
+    for start in range(0, n, chunk_rows):
+        dev = x[start : start + chunk_rows].astype(np.float64) - mean
+        squares += np.einsum("ij,ij->j", dev, dev) if dev.ndim == 2 else (dev * dev).sum(axis=0)
+    return mean, np.sqrt(squares / n)
+
+
+def describe_space(space: spaces.Space) -> str:
+    """A one-line description of a space for error messages: ``Box(shape=(4,), float32)``, ``Discrete(3)``;
+    never the bounds (which can run to pages for large spaces)."""
+    if isinstance(space, spaces.Box):
+        return f"Box(shape={tuple(space.shape)}, {space.dtype})"
+    if isinstance(space, spaces.Discrete):
+        return f"Discrete({int(space.n)})" if int(space.start) == 0 else f"Discrete({int(space.n)}, start={int(space.start)})"
+    return f"{type(space).__name__}(shape={space.shape})"

@@ -250,6 +250,7 @@ class TD4BC(OfflineAlgorithm):
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """Greedy (``deterministic``) or sampled action. Masks: ``action_masks`` if given, else
         ``action_mask_fn(observation)``; masked actions are never returned."""
+        self._check_observation(observation)
         if action_masks is None and self.action_mask_fn is not None:
             obs = np.asarray(observation)
             masks = self._masks_from_fn(obs.reshape(-1, spaces.flatdim(self.observation_space)))
