@@ -342,9 +342,10 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             return
         shape, expected = tuple(np.shape(observation)), tuple(self.observation_space.shape)
         if shape != expected and shape[1:] != expected:
+            batch = f"(n_envs, {', '.join(map(str, expected))})"
             raise ValueError(
                 f"{type(self).__name__}.predict: observation of shape {shape} does not fit the observation space "
-                f"{describe_space(self.observation_space)}: expected {expected} or (n_envs, {', '.join(map(str, expected))})"
+                f"{describe_space(self.observation_space)}: expected {expected} or {batch}"
             )
 
     def predict(
@@ -539,6 +540,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         self.learning_starts = 0
         self.train_freq, self.gradient_steps = 1, 1  # one update per new transition
         self._convert_train_freq()
+        if progress_bar:  # SB3's rich bar is silent when stdout is not a terminal; this one logs lines then
+            callbacks = [] if callback is None else list(callback) if isinstance(callback, list) else [callback]
+            callback = CallbackList([*callbacks, GradientStepProgressBar()])
         try:
             OffPolicyAlgorithm.learn(
                 self,
@@ -547,7 +551,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
                 log_interval=log_interval,
                 tb_log_name=tb_log_name,
                 reset_num_timesteps=reset_num_timesteps,
-                progress_bar=progress_bar,
+                progress_bar=False,
             )
         finally:
             self.use_bc, self.learning_starts, self.train_freq, self.gradient_steps = previous

@@ -82,5 +82,6 @@ def describe_space(space: spaces.Space) -> str:
     if isinstance(space, spaces.Box):
         return f"Box(shape={tuple(space.shape)}, {space.dtype})"
     if isinstance(space, spaces.Discrete):
-        return f"Discrete({int(space.n)})" if int(space.start) == 0 else f"Discrete({int(space.n)}, start={int(space.start)})"
+        start = int(space.start)
+        return f"Discrete({int(space.n)})" if start == 0 else f"Discrete({int(space.n)}, start={start})"
     return f"{type(space).__name__}(shape={space.shape})"
