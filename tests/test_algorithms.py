@@ -18,9 +18,11 @@ from stable_baselines3.common.callbacks import (
     StopTrainingOnNoModelImprovement,
 )
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_offline import TD3BC, TD4BC, DatasetError
+from sb3_offline.common.callbacks import GradientStepProgressBar
 from tests._toy import (
     MaskedEnv,
     bandit_data,
@@ -101,9 +103,20 @@ def test_save_load_with_dataset_continues_offline(algo, tmp_path):
     loaded = algo.load(tmp_path / "model", dataset=DATA[algo]())
     obs = DATA[algo]()["observations"][:10]
     np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
-    assert loaded.has_offline_data
+    assert loaded.has_offline_data and loaded.replay_buffer.n_offline == len(DATA[algo]()["actions"])
+    saved_norm = loaded.observation_normalization
+    before = _params(loaded)
     loaded.learn(20, reset_num_timesteps=False)
-    assert loaded.num_timesteps == 50
+    assert loaded.num_timesteps == 50 and loaded._n_updates == 50  # the counters go on from the checkpoint
+    assert all(not np.array_equal(x, y) for x, y in zip(before, _params(loaded)))  # every tensor trained on
+    for x, y in zip(saved_norm, loaded.observation_normalization):  # the saved normalisation is kept
+        np.testing.assert_array_equal(x, y)
+    # the dataset given to load() is what training samples: a shifted copy is normalised with the old stats
+    shifted = DATA[algo]()
+    shifted["observations"] = shifted["observations"] + 100.0
+    other = algo.load(tmp_path / "model", dataset=shifted)
+    np.testing.assert_array_equal(other.observation_normalization[0], saved_norm[0])
+    assert float(other.replay_buffer.fields()["observations"].mean()) > 90.0
 
 
 def test_normalisation_statistics_come_from_dataset():
@@ -142,14 +155,24 @@ def test_learn_offline_drives_sb3_callbacks_once_per_gradient_step(algo, tmp_pat
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_logger_records_thesis_quantities(algo, tmp_path):
-    model = _model(algo)
+    model = _model(algo, learning_rate=1e-4, alpha=2.5)
+    with th.no_grad():  # Q = 100 everywhere at first (and still > 0 after 40 small steps): |Q| = Q
+        for q in (*model.critic.q_networks, *model.critic_target.q_networks):
+            q[-1].weight.zero_()
+            q[-1].bias.fill_(100.0)
     model.set_logger(configure(str(tmp_path), ["csv"]))
     model.learn_offline(40, log_interval=20)
     log = pd.read_csv(tmp_path / "progress.csv")
     for key in ("critic_loss", "actor_loss", "rl_loss", "bc_loss", "lambda", "q_pi_mean", "q_mean", "bc_coef"):
         assert f"train/{key}" in log.columns, key
-        assert np.isfinite(log[f"train/{key}"]).all()
-    assert len(log) == 2
+    assert len(log) == 2 and log["train/n_updates"].tolist() == [20, 40]
+    assert (log["train/bc_coef"] == 1.0).all()
+    # lambda = alpha / mean |Q(s, pi(s))| per batch, so with Q > 0 the RL term is exactly -alpha
+    np.testing.assert_allclose(log["train/rl_loss"], -2.5, rtol=1e-5)
+    np.testing.assert_allclose(log["train/actor_loss"], log["train/rl_loss"] + log["train/bc_loss"], rtol=1e-5)
+    assert ((log["train/lambda"] - 2.5 / log["train/q_pi_mean"]).abs() < 1e-3).all()
+    assert (log["train/q_mean"] > 90).all() and (log["train/critic_loss"] > 0).all()
+    assert (log["train/bc_loss"] > 0).all()
 
 
 def test_td4bc_large_alpha_finds_optimal_action_small_alpha_clones_behaviour():
@@ -215,8 +238,17 @@ def test_td3bc_maps_dataset_actions_to_scaled_space():
     model = TD3BC.load_dataset(data, action_space=spaces.Box(-2, 2, (2,)), **TINY)
     stored = model.replay_buffer.fields()["actions"].numpy()
     np.testing.assert_allclose(stored, data["actions"] / 2.0, atol=1e-6)
-    pred, _ = model.predict(data["observations"][:50], deterministic=True)
-    assert np.abs(pred).max() <= 2.0
+    obs = data["observations"][:50]
+    pred, _ = model.predict(obs, deterministic=True)
+    with th.no_grad():
+        scaled = model.actor(th.as_tensor(obs)).numpy()  # the tanh output in [-1, 1]
+    np.testing.assert_allclose(pred, 2.0 * scaled, rtol=1e-6, atol=1e-6)  # predict maps it back to [-2, 2]
+    # and training on those scaled actions imitates the logged ones in env units: all logged actions 1.5
+    data["actions"][:] = 1.5
+    bc = TD3BC.load_dataset(data, action_space=spaces.Box(-2, 2, (2,)), alpha=1e-4, learning_rate=3e-3, **TINY)
+    bc.learn_offline(300)
+    imitated = bc.predict(obs, deterministic=True)[0]
+    assert (imitated > 1.0).all() and abs(float(imitated.mean()) - 1.5) < 0.1  # beyond tanh's [-1, 1]: unscaled
 
 
 # ---------------------------------------------------------------------------- action masks
@@ -283,12 +315,28 @@ def test_target_action_distribution_respects_masks():
         assert (unmasked > 400).all()
 
 
-def test_masked_action_gets_zero_probability_in_policy_update():
-    model = TD4BC.load_dataset(_forbid_data(bandit_data(), 2), alpha=20.0, **TINY).learn_offline(300)
-    # action 2 pays but is infeasible everywhere: E_pi Q and acting must ignore it
-    obs = np.eye(3, dtype=np.float32)
-    actions, _ = model.predict(obs, deterministic=True, action_masks=np.tile([True, True, False], (3, 1)))
-    assert (actions != 2).all()
+def test_masked_action_gets_zero_probability_in_policy_update(tmp_path):
+    # Q_1 values action 2 at 1000, the others at 0; action 2 is infeasible everywhere. With lr = 0 nothing
+    # moves, so the logged E_pi Q is exactly sum_a pi(a|s) Q_1(s, a) over the feasible actions: 0.
+    logged = {}
+    for name, data in (("masked", _forbid_data(bandit_data(), 2)), ("unmasked", bandit_data())):
+        model = TD4BC.load_dataset(data, learning_rate=0.0, policy_delay=1, **TINY)
+        with th.no_grad():
+            for q in model.critic.q_networks:
+                q[-1].weight.zero_()
+                q[-1].bias.copy_(th.tensor([0.0, 0.0, 1000.0]))
+        model.set_logger(configure(str(tmp_path / name), ["csv"]))
+        model.learn_offline(3, log_interval=3)
+        logged[name] = pd.read_csv(tmp_path / name / "progress.csv")["train/q_pi_mean"].iloc[-1]
+    assert logged["masked"] == 0.0 and logged["unmasked"] > 100.0
+    # in training, the logit of an always-infeasible action gets no gradient at all (neither from E_pi Q nor
+    # from the cross-entropy), so its output weights never move, while those of the feasible ones do
+    model = TD4BC.load_dataset(_forbid_data(bandit_data(), 2), alpha=20.0, **TINY)
+    head = model.actor.logits_net[-1]
+    w0, b0 = head.weight.detach().clone(), head.bias.detach().clone()
+    model.learn_offline(30)
+    assert th.equal(head.weight[2], w0[2]) and th.equal(head.bias[2], b0[2])
+    assert not th.equal(head.weight[:2], w0[:2])
 
 
 def test_finetune_never_takes_infeasible_env_actions():
@@ -408,7 +456,15 @@ def test_buffer_cap_evicts_online_rows_only_unless_asked():
     assert th.equal(model.replay_buffer.fields()["observations"][:200], offline)
     evicting = TD4BC.load_dataset(data, env=env, buffer_size=250, evict_offline=True, **TINY)
     evicting.finetune(env, total_timesteps=120)
-    assert not th.equal(evicting.replay_buffer.fields()["observations"][:200], offline)
+    f = {k: v.numpy() for k, v in evicting.replay_buffer.fields().items()}
+    assert len(evicting.replay_buffer) == 250
+    # 50 online rows fill 200..249, the next 70 overwrite the oldest rows 0..69; rows 70..199 stay offline
+    np.testing.assert_array_equal(f["observations"][70:200], offline[70:200].numpy())
+    assert (f["observations"][:70] != offline[:70].numpy()).any(axis=1).all()
+    # the overwritten rows continue the online stream: s of online step k+1 is s' of step k (same episode)
+    np.testing.assert_array_equal(f["observations"][0], f["next_observations"][249])  # steps 50 and 51
+    same_episode = [i for i in range(69) if (i + 51) % 20 != 0]  # MaskedEnv episodes last 20 steps
+    np.testing.assert_array_equal(f["observations"][1:70][same_episode], f["next_observations"][:69][same_episode])
 
 
 @pytest.mark.parametrize("algo", ALGOS)
@@ -464,34 +520,70 @@ def test_predict_never_returns_a_masked_action(masks, deterministic, seed):
     assert masks[np.arange(len(masks)), actions].all()
 
 
+class _EpisodeCounter(gym.Wrapper):
+    """Counts the episodes that end in the wrapped env."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.episodes = 0
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.episodes += int(terminated or truncated)
+        return obs, reward, terminated, truncated, info
+
+
 def test_learn_offline_eval_env_and_early_stopping(tmp_path):
     env_id = "CartPole-v1"
     data = _env_space_data(gym.make(env_id), 200)
     data["actions"][:] = 0
     data["rewards"][:] = 0.0
     model = TD4BC.load_dataset(data, env=env_id, **TINY)
-    model.learn_offline(60, eval_env=gym.make(env_id), eval_freq=20, n_eval_episodes=1)
+    eval_env = _EpisodeCounter(gym.make(env_id))
+    model.learn_offline(60, eval_env=eval_env, eval_freq=20, n_eval_episodes=2)
     assert model.num_timesteps == 60
-    evaluation = EvalCallback(
-        gym.make(env_id),
-        eval_freq=10,
-        n_eval_episodes=1,
-        callback_after_eval=StopTrainingOnNoModelImprovement(max_no_improvement_evals=1, min_evals=1),
-    )
+    assert eval_env.episodes == 3 * 2  # evaluations at steps 20, 40 and 60, two episodes each
+    stopper = StopTrainingOnNoModelImprovement(max_no_improvement_evals=1, min_evals=1)
+    counted = _EpisodeCounter(gym.make(env_id))
+    evaluation = EvalCallback(counted, eval_freq=10, n_eval_episodes=1, callback_after_eval=stopper)
     model.learn_offline(1000, callback=evaluation)
-    assert model.num_timesteps < 1000  # the deterministic policy on this data never improves: stopped early
+    # training stops right after the second evaluation in a row without improvement: a multiple of eval_freq
+    assert model.num_timesteps < 1000 and model.num_timesteps % 10 == 0
+    assert stopper.no_improvement_evals == 2 and counted.episodes == model.num_timesteps // 10
+
+
+class _CountingNoise:
+    """Wraps an action noise and counts its draws."""
+
+    def __init__(self, noise) -> None:
+        self.noise, self.calls = noise, 0
+
+    def __call__(self) -> np.ndarray:
+        self.calls += 1
+        return self.noise()
+
+    def reset(self) -> None:
+        self.noise.reset()
 
 
 def test_td3bc_online_without_dataset_uses_gaussian_exploration():
     model = TD3BC("MlpPolicy", "Pendulum-v1", learning_starts=30, seed=0, **TINY)
-    assert model.action_noise is not None  # TD3's N(0, 0.1) exploration when acting online from scratch
+    # TD3's N(0, 0.1) exploration when acting online from scratch
+    assert isinstance(model.action_noise, NormalActionNoise)
+    np.testing.assert_array_equal(model.action_noise._sigma, [0.1])
+    model.action_noise = _CountingNoise(model.action_noise)
     model.learn(120)
     assert model.num_timesteps == 120 and len(model.replay_buffer) == 120 and model._n_updates == 120 - 30
+    assert model.action_noise.calls == 120  # SB3 adds the noise to every action, warm-up included
 
 
 def test_sb3_progress_bar_callback_counts_gradient_steps_offline():
     from stable_baselines3.common.callbacks import ProgressBarCallback
 
     model = _model(TD4BC)
-    model.learn(25, callback=[ProgressBarCallback()])  # SB3's own bar would read the (absent) env's num_envs
+    bar = ProgressBarCallback()
+    model.learn(25, callback=[bar])  # SB3's own bar would read the (absent) env's num_envs
     assert model.num_timesteps == 25
+    assert isinstance(bar, GradientStepProgressBar)  # converted in place
+    done = bar.pbar.n if bar.pbar is not None else bar.progress_log.n  # rich bar on a terminal, log lines otherwise
+    assert done == 25
