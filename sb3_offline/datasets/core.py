@@ -154,12 +154,19 @@ def _f32(arr: np.ndarray) -> np.ndarray:
         return np.ascontiguousarray(arr, dtype=np.float32)
 
 
+#: rows per chunk of the finite check: its boolean temporaries stay small next to millions of rows
+_FINITE_CHUNK_ROWS = 65_536
+
+
 def _check_finite(source: str, field: str, arr: np.ndarray) -> None:
     if arr.dtype.kind == "f":
-        bad = ~np.isfinite(arr)
-        if bad.any():
-            i = _first_bad(bad)
-            raise DatasetError(source, field, "finite values", f"{arr[i].item()!r}", index=i)
+        for start in range(0, max(len(arr), 1) if arr.ndim else 1, _FINITE_CHUNK_ROWS):
+            part = arr[start : start + _FINITE_CHUNK_ROWS] if arr.ndim else arr
+            bad = ~np.isfinite(part)
+            if bad.any():
+                i = _first_bad(bad)
+                i = (i + start) if isinstance(i, int) else (i[0] + start, *i[1:])
+                raise DatasetError(source, field, "finite values", f"{arr[i].item()!r}", index=i)
 
 
 def _to_bool(source: str, field: str, value: Any, n: int) -> np.ndarray:
@@ -322,9 +329,9 @@ class OfflineDataset:
 
     # ---------------------------------------------------------------- inference
     def _infer_observation_space(self) -> spaces.Box:
-        both = np.concatenate([self.observations, self.next_observations], axis=0)
-        low = both.min(axis=0)
-        high = both.max(axis=0)
+        # min/max of each array, then of the two: no concatenated (2N, ...) copy of the observations
+        low = np.minimum(self.observations.min(axis=0), self.next_observations.min(axis=0))
+        high = np.maximum(self.observations.max(axis=0), self.next_observations.max(axis=0))
         return spaces.Box(low=low, high=high, shape=low.shape, dtype=np.float32)
 
     def _infer_action_space(self) -> spaces.Space:

@@ -107,8 +107,9 @@ def load_npz(path: str | os.PathLike, **kw: Any) -> OfflineDataset:
     try:
         with np.load(path, allow_pickle=False) as z:
             files = list(z.files)
-            arrays = {k: np.array(z[k]) for k in files if k in ARRAY_KEYS}
-            infos = {k[len(INFO_PREFIX) :]: np.array(z[k]) for k in files if k.startswith(INFO_PREFIX)}
+            # z[k] already reads a fresh array: no np.array() copy (it doubled the peak memory of large files)
+            arrays = {k: z[k] for k in files if k in ARRAY_KEYS}
+            infos = {k[len(INFO_PREFIX) :]: z[k] for k in files if k.startswith(INFO_PREFIX)}
             header = _header_decode(z[HEADER_KEY], source) if HEADER_KEY in files else None
     except DatasetError:
         raise
