@@ -7,18 +7,21 @@ from __future__ import annotations
 import io
 import logging
 import re
+import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_offline import TD3BC, TD4BC, DatasetError, OfflineDataset
-from sb3_offline.common.buffers import TensorReplayBuffer, scale_box_actions
+from sb3_offline.common.buffers import TensorReplayBuffer, dataset_masks, scale_box_actions
 from sb3_offline.common.callbacks import GradientStepProgressBar
 from sb3_offline.common.policies import NormalizedFlattenExtractor, chunked_mean_std
 from sb3_offline.datasets import as_dataset
@@ -331,3 +334,43 @@ def test_dataset_keeps_its_episode_bounds_type():
     data = as_dataset(masked_env_data(45))
     assert isinstance(data, OfflineDataset)
     np.testing.assert_array_equal(data.episode_bounds(), [[0, 20], [20, 40], [40, 45]])
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    ends=st.lists(st.sampled_from(["", "terminal", "timeout", "seam"]), min_size=2, max_size=40),
+    seed=st.integers(0, 2**16),
+)
+def test_inferred_next_masks_follow_the_episodes(ends, seed):
+    """Random episode structures: inside an episode the next mask is the next row's, at the end of an
+    episode (terminal, time-out, seam between stitched runs, last row) it is all-True."""
+    rng = np.random.default_rng(seed)
+    n = len(ends)
+    obs = rng.normal(size=(n, 2)).astype(np.float32)
+    nxt = np.empty_like(obs)
+    nxt[:-1] = obs[1:]
+    nxt[-1] = rng.normal(size=2)
+    seams = np.array([e == "seam" for e in ends])
+    nxt[:-1][seams[:-1]] += 10.0  # s' of a seam row is not the next row's s
+    masks = rng.random((n, 3)) < 0.5
+    masks[np.arange(n), rng.integers(0, 3, n)] = True
+    actions = np.array([rng.choice(np.flatnonzero(m)) for m in masks])
+    data = OfflineDataset(
+        obs,
+        actions,
+        np.zeros(n, np.float32),
+        nxt,
+        np.array([e == "terminal" for e in ends]),
+        np.array([e == "timeout" for e in ends]),
+        action_masks=masks,
+        action_space=spaces.Discrete(3),
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        got_masks, got_next = dataset_masks(data, 3)
+    assert got_masks is masks or np.array_equal(got_masks, masks)
+    end_of_episode = np.array([e != "" for e in ends])
+    end_of_episode[-1] = True
+    for i in range(n):
+        expected = np.ones(3, bool) if end_of_episode[i] else masks[i + 1]
+        np.testing.assert_array_equal(got_next[i], expected, err_msg=f"row {i} ({ends[i]!r})")

@@ -175,6 +175,11 @@ class TensorReplayBuffer:
             return
         if offline and self.size != self.n_offline:
             raise ValueError("Offline data must be added before any online transition.")
+        if offline and self.max_size is not None and self.size + n > self.max_size:
+            raise ValueError(
+                f"max_size={self.max_size} cannot hold {self.size + n} offline rows: "
+                f"{self.size + n - self.max_size} would be dropped."
+            )
 
         def put(x: Any, dtype: th.dtype, shape: tuple[int, ...]) -> th.Tensor:
             return (

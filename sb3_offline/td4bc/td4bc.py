@@ -55,7 +55,10 @@ class TD4BC(OfflineAlgorithm):
 
     Infeasible actions (masks from the dataset's ``action_masks``, from ``env.action_masks()`` online, or
     from ``action_mask_fn(raw_obs)``) get probability 0 in acting, in the target-action distribution and
-    in ``E_pi Q``.
+    in ``E_pi Q``. Masks of ``s'`` for the dataset: its stored ``next_action_masks``, else
+    ``action_mask_fn(next_obs)``, else the next row's mask within the same episode (see
+    :func:`~sb3_offline.common.buffers.dataset_masks`); masks from ``action_mask_fn`` must allow every
+    logged action (checked at load time).
 
     :param alpha: weight of the RL term against BC (thesis-tuned 5.0, Tables 6.1-6.2)
     :param policy_delay: critic updates per actor/target update (thesis "p-freq", tuned 3)
