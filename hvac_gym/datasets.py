@@ -14,12 +14,16 @@ CLI (console script ``hvac-datasets``)::
     hvac-datasets --zone E B --controller pi-const fqi --year 2016 --out-dir data/
 
 Datasets are cached under ``cache_dir`` (default ``$SB3_OFFLINE_CACHE/hvac`` or
-``~/.cache/sb3_offline/hvac``) as ``.npz`` files without pickles; the trained FQI agent is cached
-next to them (a pickle of the scikit-learn model, local cache only) so the FQI baseline can carry
-on learning through the test year.
+``~/.cache/sb3_offline/hvac``) as ``.npz`` files without pickles, each with a ``.sha256`` sidecar:
+a cached file is used only when its checksum matches and it loads (else it is regenerated, with a
+warning), generation runs under a file lock (concurrent processes generate once), and every write
+is atomic. The registry ids ``hvac-<zone>-<controller>-<year>-v0`` of :mod:`sb3_offline.datasets`
+use these same files (one cache). The trained FQI agent is cached next to them (a pickle of the
+scikit-learn model, local cache only) so the FQI baseline can carry on learning through the test year.
 
 Layout: D4RL keys (``observations``, ``actions`` int64, ``rewards``, ``next_observations``,
-``terminals`` all False, ``timeouts`` True at each day's closing, ``action_masks`` bool (N, 15)),
+``terminals`` all False, ``timeouts`` True at each day's closing, ``action_masks`` bool (N, 15),
+``next_action_masks`` bool (N, 15): the mask of ``next_observations``, at the day's closing too),
 ``infos`` with per-step KPIs (``episode``, ``timestep``, ``cost_eur``, ``electric_kwh``,
 ``gas_kwh``, ``comfort_violation_kh``, ``t_in_sales``, ``action_applied``) and ``metadata``.
 """
@@ -30,25 +34,30 @@ import argparse
 import datetime as dt
 import hashlib
 import json
-import os
 import pickle
 import shutil
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
+
+from sb3_offline.common.atomic import atomic_write
+from sb3_offline.common.progress import ProgressLog
+from sb3_offline.datasets.cache import cache_lock, cache_root, verify_checksum, write_checksum
+from sb3_offline.datasets.core import DatasetError, OfflineDataset
 
 from .controllers import FQIController, PIConstController, make_controller
 from .env import ACTION_NAMES, N_ACTIONS, OBS_DIM, OBSERVATION_NAMES, HVACSupermarketEnv
 
 CONTROLLERS = ("pi-const", "fqi")
-DATASET_VERSION = 2
+#: 3: ``next_action_masks`` stored, checksummed cache
+DATASET_VERSION = 3
 
 
 def default_cache_dir() -> Path:
-    root = os.environ.get("SB3_OFFLINE_CACHE")
-    base = Path(root) if root else Path.home() / ".cache" / "sb3_offline"
-    return base / "hvac"
+    """``$SB3_OFFLINE_CACHE/hvac`` or ``~/.cache/sb3_offline/hvac`` (the registry's HVAC files live here too)."""
+    return cache_root() / "hvac"
 
 
 def _check_controller(controller: str) -> str:
@@ -85,10 +94,11 @@ def rollout(
     ``end_episode()`` (:class:`~hvac_gym.controllers.FQIController`): it explores and trains online.
     """
     n_ep = len(env.episode_days) if n_episodes is None else min(n_episodes, len(env.episode_days))
-    obs_l, act_l, rew_l, nobs_l, tout_l, mask_l = [], [], [], [], [], []
+    obs_l, act_l, rew_l, nobs_l, tout_l, mask_l, nmask_l = [], [], [], [], [], [], []
     info_keys = ("cost_eur", "electric_kwh", "gas_kwh", "comfort_violation_kh", "comfort_penalty")
     inf = {k: [] for k in (*info_keys, "episode", "timestep", "t_in_sales", "action_applied")}
     returns, dates = [], []
+    progress = ProgressLog(n_ep, f"HVAC rollout, zone {getattr(env, 'zone', '?')}", unit="days")
     obs, info = env.reset(seed=seed)
     for ep in range(n_ep):
         if ep:
@@ -107,6 +117,7 @@ def rollout(
             nobs_l.append(nobs)
             tout_l.append(trunc)
             mask_l.append(mask)
+            nmask_l.append(info["action_mask"])  # the mask of nobs (at the day's closing too)
             for k in info_keys:
                 inf[k].append(info[k])
             inf["episode"].append(ep)
@@ -119,12 +130,14 @@ def rollout(
             obs = nobs
             mask = info["action_mask"]
         returns.append(ret)
+        progress.update()
         if learn:
             controller.end_episode()
         if verbose and (ep + 1) % 30 == 0:
             print(
                 f"  {env.current_date}: {ep + 1}/{n_ep} episodes, mean return {np.mean(returns[-30:]):.1f}", flush=True
             )
+    progress.close()
     n = len(obs_l)
     return {
         "observations": np.asarray(obs_l, dtype=np.float32).reshape(n, OBS_DIM),
@@ -134,6 +147,7 @@ def rollout(
         "terminals": np.zeros(n, dtype=bool),
         "timeouts": np.asarray(tout_l, dtype=bool),
         "action_masks": np.asarray(mask_l, dtype=bool).reshape(n, N_ACTIONS),
+        "next_action_masks": np.asarray(nmask_l, dtype=bool).reshape(n, N_ACTIONS),
         "infos": {k: np.asarray(v) for k, v in inf.items()},
         "episode_returns": np.asarray(returns),
         "episode_dates": dates,
@@ -162,8 +176,6 @@ def _jsonable(v):
 
 
 def _wrap(data: dict, metadata: dict, env: HVACSupermarketEnv):
-    from sb3_offline.datasets import OfflineDataset
-
     return OfflineDataset(
         data["observations"],
         data["actions"],
@@ -172,6 +184,7 @@ def _wrap(data: dict, metadata: dict, env: HVACSupermarketEnv):
         data["terminals"],
         timeouts=data["timeouts"],
         action_masks=data["action_masks"],
+        next_action_masks=data.get("next_action_masks"),
         infos=data["infos"],
         metadata=metadata,
         observation_space=env.observation_space,
@@ -202,6 +215,22 @@ def load_fqi_agent(zone: str, year: int = 2016, seed: int = 0, cache_dir=None, *
         return pickle.load(f)
 
 
+def _load_verified(path: Path):
+    """The dataset cached at ``path`` when its checksum matches and it loads; else None (with a warning
+    saying why, when a file is there)."""
+    if not path.exists():
+        return None
+    if not verify_checksum(path):
+        why = "has no checksum" if not Path(str(path) + ".sha256").exists() else "does not match its checksum"
+        warnings.warn(f"cached HVAC dataset {path} {why}; regenerating", UserWarning, stacklevel=3)
+        return None
+    try:
+        return OfflineDataset.load(path)
+    except DatasetError as exc:
+        warnings.warn(f"cached HVAC dataset {path} does not load ({exc}); regenerating", UserWarning, stacklevel=3)
+        return None
+
+
 def generate_dataset(
     zone: str,
     controller: str,
@@ -209,25 +238,42 @@ def generate_dataset(
     seed: int = 0,
     cache_dir: str | None = None,
     verbose: int = 0,
+    regenerate: bool = False,
     **env_kwargs,
 ):
     """The ``controller`` dataset ("pi-const" or "fqi") of ``zone`` for ``year`` as an
-    :class:`sb3_offline.datasets.OfflineDataset` (generated once, then loaded from the cache)."""
-    from sb3_offline.datasets import OfflineDataset
+    :class:`sb3_offline.datasets.OfflineDataset` (generated once, then loaded from the cache).
 
+    :param zone: "E" or "B"
+    :param controller: "pi-const" or "fqi"
+    :param year: the simulated year
+    :param seed: seeds the env (and FQI's exploration)
+    :param cache_dir: cache folder (default :func:`default_cache_dir`)
+    :param verbose: 1 prints FQI's learning progress
+    :param regenerate: generate afresh even when a verified copy is cached
+    :param env_kwargs: extra ``HVACSupermarketEnv`` arguments (part of the cached file's name)
+    """
     c = _check_controller(controller)
     path = dataset_path(zone, c, year, seed, cache_dir, **env_kwargs)
-    if path.exists():
-        return OfflineDataset.load(path)
-    default = dataset_path(zone, c, year, seed, None, **env_kwargs)
-    if cache_dir is not None and default.exists():  # already generated in the default cache: reuse it
-        ds = OfflineDataset.load(default)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        ds.save(path)
-        agent = default.with_suffix(".agent.pkl")
-        if c == "fqi" and agent.exists():
-            shutil.copyfile(agent, path.with_suffix(".agent.pkl"))
-        return ds
+    with cache_lock(path):
+        return _generate_locked(path, zone, c, year, seed, cache_dir, verbose, regenerate, **env_kwargs)
+
+
+def _generate_locked(path: Path, zone, c, year, seed, cache_dir, verbose, regenerate, **env_kwargs):
+    if not regenerate:
+        ds = _load_verified(path)
+        if ds is not None:
+            return ds
+        default = dataset_path(zone, c, year, seed, None, **env_kwargs)
+        ds = _load_verified(default) if cache_dir is not None and default != path else None
+        if ds is not None:  # already generated (and verified) in the default cache: reuse it
+            ds.save(path)
+            write_checksum(path)
+            agent = default.with_suffix(".agent.pkl")
+            if c == "fqi" and agent.exists():
+                with atomic_write(path.with_suffix(".agent.pkl")) as tmp:
+                    shutil.copyfile(agent, tmp)
+            return ds
     t0 = time.perf_counter()
     if c == "fqi":
         agent, data, env = train_fqi(zone, year, seed, cache_dir, verbose=verbose, **env_kwargs)
@@ -258,12 +304,11 @@ def generate_dataset(
     }
     ds = _wrap(data, metadata, env)
     path.parent.mkdir(parents=True, exist_ok=True)
-    ds.save(path)
-    if c == "fqi":
-        tmp = fqi_agent_path(zone, year, seed, cache_dir, **env_kwargs).with_suffix(".tmp")
-        with open(tmp, "wb") as f:
+    if c == "fqi":  # the agent first: a dataset whose checksum is written always has its agent
+        with atomic_write(fqi_agent_path(zone, year, seed, cache_dir, **env_kwargs)) as tmp, open(tmp, "wb") as f:
             pickle.dump(agent, f)
-        os.replace(tmp, fqi_agent_path(zone, year, seed, cache_dir, **env_kwargs))
+    ds.save(path)
+    write_checksum(path)
     return ds
 
 

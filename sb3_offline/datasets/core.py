@@ -11,15 +11,18 @@ field                  shape                       dtype
 ``next_observations``  ``(N, *obs_shape)``         float32
 ``terminals``          ``(N,)``                    bool (true MDP termination, no bootstrap)
 ``timeouts``           ``(N,)``                    bool (truncation, e.g. a time limit)
-``action_masks``       ``(N, n_actions)`` or None  bool (True = action allowed)
+``action_masks``       ``(N, n_actions)`` or None  bool (True = action allowed in ``s``)
+``next_action_masks``  ``(N, n_actions)`` or None  bool (actions allowed in ``s'``)
 ``infos``              dict of ``(N, ...)`` arrays or None
 =====================  ==========================  =========================================
 """
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -27,9 +30,49 @@ import numpy as np
 from gymnasium import spaces
 
 REQUIRED_KEYS = ("observations", "actions", "rewards", "next_observations", "terminals")
-OPTIONAL_KEYS = ("timeouts", "action_masks", "infos")
+OPTIONAL_KEYS = ("timeouts", "action_masks", "next_action_masks", "infos")
 #: the per-transition arrays of a dataset, in their canonical order (``infos`` is a dict of arrays)
-ARRAY_KEYS = REQUIRED_KEYS + ("timeouts", "action_masks")
+ARRAY_KEYS = REQUIRED_KEYS + ("timeouts", "action_masks", "next_action_masks")
+#: keys of a D4RL-style dict that are not per-transition arrays but are understood
+KNOWN_EXTRA_KEYS = ("infos", "metadata")
+#: prefixes of flattened D4RL keys (``infos/qpos``, ``metadata/algorithm``) that are understood
+KNOWN_PREFIXES = ("infos/", "metadata/")
+
+#: a feature whose standard deviation exceeds this is reported: no observation of the shipped envs
+#: (HVACSupermarket-v0, LunarLander-v3) comes near it, and beyond it float32 squares of normalised
+#: differences lose all precision (one corrupt 1e30 value makes the std ~1e29)
+EXTREME_STD = 1e6
+
+#: ``n_actions`` inferred as ``actions.max() + 1`` is trusted up to this many actions ...
+MAX_FREE_N_ACTIONS = 64
+#: ... and beyond it only when at least 1/this of the inferred actions occur in the data
+#: (a single corrupt action of 1e6 would otherwise build a model with a million outputs)
+UNSEEN_ACTIONS_FACTOR = 4
+
+
+def check_keys(source: str, keys: Any, known: tuple[str, ...], what: str = "key") -> None:
+    """Refuse misspelled keys, warn about other unknown ones.
+
+    A key close to a known one (``timeout`` for ``timeouts``) raises :class:`DatasetError` naming the
+    intended key; any other unknown key (not under ``infos/`` or ``metadata/``) is ignored with a
+    ``UserWarning`` that lists them all.
+
+    :param source: file or object name used in messages
+    :param keys: the keys found
+    :param known: the keys that are understood
+    :param what: "key", "HDF5 group/dataset", ... for messages
+    """
+    unknown = [str(k) for k in keys if str(k) not in known and not str(k).startswith(KNOWN_PREFIXES)]
+    for k in unknown:
+        close = difflib.get_close_matches(k, known, n=1, cutoff=0.8)
+        if close:
+            raise DatasetError(source, k, f"a known {what} (did you mean '{close[0]}'?)", f"unknown {what} '{k}'")
+    if unknown:
+        warnings.warn(
+            f"{source}: ignoring unknown {what}s {sorted(unknown)} (understood: {list(known)})",
+            UserWarning,
+            stacklevel=3,
+        )
 
 
 class DatasetError(ValueError):
@@ -177,6 +220,20 @@ def _to_bool(source: str, field: str, value: Any, n: int) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=bool)
 
 
+def _to_masks(source: str, field: str, value: Any, n: int) -> np.ndarray:
+    """Bool ``(n, n_actions)`` masks from bool or 0/1 values."""
+    masks = _as_numeric(source, field, value)
+    if masks.ndim != 2 or masks.shape[0] != n or masks.shape[1] == 0:
+        raise DatasetError(source, field, f"shape ({n}, n_actions)", f"shape {masks.shape}")
+    if masks.dtype.kind != "b":
+        bad = ~((masks == 0) | (masks == 1))
+        if bad.any():
+            i = _first_bad(bad)
+            raise DatasetError(source, field, "boolean values", f"{masks[i]!r}", index=i)
+        masks = masks != 0
+    return np.ascontiguousarray(masks, dtype=bool)
+
+
 def _json_check(source: str, metadata: Any) -> dict:
     if metadata is None:
         return {}
@@ -221,6 +278,7 @@ class OfflineDataset:
         observation_space: spaces.Space | None = None,
         action_space: spaces.Space | None = None,
         source: str = "<memory>",
+        next_action_masks: Any = None,
     ) -> None:
         self.source = str(source)
         src = self.source
@@ -232,6 +290,8 @@ class OfflineDataset:
         n = obs.shape[0]
         if n == 0:
             raise DatasetError(src, "observations", "at least one transition", "0 transitions")
+        if obs[0].size == 0:
+            raise DatasetError(src, "observations", "at least one feature per observation", f"shape {obs.shape}")
         obs = _f32(obs)
         _check_finite(src, "observations", obs)
 
@@ -252,24 +312,26 @@ class OfflineDataset:
         term = _to_bool(src, "terminals", terminals, n)
         tout = np.zeros(n, dtype=bool) if timeouts is None else _to_bool(src, "timeouts", timeouts, n)
 
-        masks = None
-        if action_masks is not None:
-            masks = _as_numeric(src, "action_masks", action_masks)
-            if masks.ndim != 2 or masks.shape[0] != n or masks.shape[1] == 0:
-                raise DatasetError(src, "action_masks", f"shape ({n}, n_actions)", f"shape {masks.shape}")
-            if masks.dtype.kind != "b":
-                bad = ~((masks == 0) | (masks == 1))
-                if bad.any():
-                    i = _first_bad(bad)
-                    raise DatasetError(src, "action_masks", "boolean values", f"{masks[i]!r}", index=i)
-            masks = np.ascontiguousarray(masks != 0 if masks.dtype.kind != "b" else masks, dtype=bool)
+        masks = None if action_masks is None else _to_masks(src, "action_masks", action_masks, n)
+        next_masks = None if next_action_masks is None else _to_masks(src, "next_action_masks", next_action_masks, n)
+        if next_masks is not None and masks is not None and next_masks.shape != masks.shape:
+            raise DatasetError(
+                src, "next_action_masks", f"shape {masks.shape} (as action_masks)", f"{next_masks.shape}"
+            )
 
         act = _as_numeric(src, "actions", actions)
         discrete = isinstance(action_space, spaces.Discrete) or (
-            action_space is None and (act.dtype.kind in "biu" or masks is not None)
+            action_space is None and (act.dtype.kind in "biu" or masks is not None or next_masks is not None)
         )
         if action_space is not None and not isinstance(action_space, spaces.Discrete | spaces.Box):
             raise DatasetError(src, "action_space", "a Discrete or Box space", repr(action_space))
+        if isinstance(action_space, spaces.Discrete) and int(action_space.start) != 0:
+            raise DatasetError(
+                src,
+                "action_space",
+                "a Discrete space with start=0 (shift the actions by -start and use Discrete(n))",
+                f"Discrete({int(action_space.n)}, start={int(action_space.start)})",
+            )
         if discrete:
             if act.ndim == 2 and act.shape[1] == 1:
                 act = act[:, 0]
@@ -303,6 +365,7 @@ class OfflineDataset:
                 arr = _as_numeric(src, f"infos/{key}", val)
                 if arr.ndim == 0 or arr.shape[0] != n:
                     raise DatasetError(src, f"infos/{key}", f"length {n}", f"shape {arr.shape}")
+                _check_finite(src, f"infos/{key}", arr)
                 info_arrays[str(key)] = np.ascontiguousarray(arr)
 
         self.observations: np.ndarray = obs
@@ -312,6 +375,7 @@ class OfflineDataset:
         self.terminals: np.ndarray = term
         self.timeouts: np.ndarray = tout
         self.action_masks: np.ndarray | None = masks
+        self.next_action_masks: np.ndarray | None = next_masks
         self.infos: dict[str, np.ndarray] | None = info_arrays
 
         self.observation_space: spaces.Space = (
@@ -319,6 +383,37 @@ class OfflineDataset:
         )
         self.action_space: spaces.Space = action_space if action_space is not None else self._infer_action_space()
         self.validate()
+        self._warn_feature_scales()
+
+    # ---------------------------------------------------------------- feature scales
+    def _feature_name(self, j: int) -> str:
+        names = self.metadata.get("observation_names")
+        if isinstance(names, list) and len(names) == self.observations[0].size and isinstance(names[j], str):
+            return f"observation feature {j} ('{names[j]}')"
+        return f"observation feature {j}"
+
+    def _warn_feature_scales(self) -> None:
+        """Warn about observation features that normalisation cannot handle: constant ones (std 0, divided
+        by the normalisation epsilon only) and ones with an extreme spread (std > :data:`EXTREME_STD`)."""
+        if len(self) < 2:
+            return
+        flat = self.observations.reshape(len(self), -1)
+        std = flat.std(axis=0, dtype=np.float64)
+        for j in np.flatnonzero(std == 0.0):
+            warnings.warn(
+                f"{self.source}: {self._feature_name(int(j))} is constant ({float(flat[0, j])!r} in all "
+                f"{len(self)} rows): it carries no information and normalisation leaves it unscaled",
+                UserWarning,
+                stacklevel=3,
+            )
+        for j in np.flatnonzero(~(std <= EXTREME_STD)):
+            i = int(np.argmax(np.abs(flat[:, j] - np.median(flat[:, j]))))
+            warnings.warn(
+                f"{self.source}: {self._feature_name(int(j))} has an extreme std {float(std[j]):.3g} "
+                f"(> {EXTREME_STD:g}); most extreme value {float(flat[i, j])!r} at index {i} (corrupt data?)",
+                UserWarning,
+                stacklevel=3,
+            )
 
     # ---------------------------------------------------------------- inference
     def _infer_observation_space(self) -> spaces.Box:
@@ -333,6 +428,8 @@ class OfflineDataset:
             amin = int(self.actions.min())
             if self.action_masks is not None:
                 n = self.action_masks.shape[1]
+            elif self.next_action_masks is not None:
+                n = self.next_action_masks.shape[1]
             elif "n_actions" in meta:
                 try:
                     n = int(meta["n_actions"])
@@ -342,6 +439,17 @@ class OfflineDataset:
                     ) from exc
             else:
                 n = int(self.actions.max()) + 1
+                n_seen = int(np.unique(self.actions).size)
+                if n > MAX_FREE_N_ACTIONS and n > UNSEEN_ACTIONS_FACTOR * n_seen:
+                    i = int(np.argmax(self.actions))
+                    raise DatasetError(
+                        self.source,
+                        "actions",
+                        f"an action_space (or metadata['n_actions'] / action_masks): inferring n_actions = "
+                        f"max + 1 = {n} from {n_seen} distinct actions looks like a corrupt action",
+                        f"action {n - 1} (the largest)",
+                        index=i,
+                    )
             if amin < 0:
                 raise DatasetError(
                     self.source,
@@ -418,6 +526,13 @@ class OfflineDataset:
             if bad.any():
                 i = _first_bad(bad)
                 raise DatasetError(src, "actions", f"actions in [{lo}, {hi})", str(int(self.actions[i])), index=i)
+            if self.next_action_masks is not None and self.next_action_masks.shape[1] != int(act_space.n):
+                raise DatasetError(
+                    src,
+                    "next_action_masks",
+                    f"width {int(act_space.n)} (the action space)",
+                    f"width {self.next_action_masks.shape[1]}",
+                )
             if self.action_masks is not None:
                 if self.action_masks.shape[1] != int(act_space.n):
                     raise DatasetError(
@@ -456,8 +571,9 @@ class OfflineDataset:
                     f"{self.actions[i]!r}",
                     index=i,
                 )
-            if self.action_masks is not None:
-                raise DatasetError(src, "action_masks", "no masks for a continuous action space", "masks")
+            for name in ("action_masks", "next_action_masks"):
+                if getattr(self, name) is not None:
+                    raise DatasetError(src, name, "no masks for a continuous action space", "masks")
         else:
             raise DatasetError(src, "action_space", "a Discrete or Box space", repr(act_space))
 
@@ -483,7 +599,8 @@ class OfflineDataset:
 
     @property
     def dones(self) -> np.ndarray:
-        """``terminals | timeouts`` as bool (N,)."""
+        """``terminals | timeouts`` as bool (N,): where an episode ends. Only for episode bookkeeping:
+        a learner must bootstrap through time-outs, so its ``dones`` are ``terminals`` alone."""
         return self.terminals | self.timeouts
 
     def to_dict(self) -> dict[str, Any]:
@@ -498,6 +615,8 @@ class OfflineDataset:
         }
         if self.action_masks is not None:
             d["action_masks"] = self.action_masks
+        if self.next_action_masks is not None:
+            d["next_action_masks"] = self.next_action_masks
         if self.infos is not None:
             d["infos"] = dict(self.infos)
         return d
@@ -579,6 +698,7 @@ class OfflineDataset:
             observation_space=self.observation_space,
             action_space=self.action_space,
             source=source or self.source,
+            next_action_masks=None if self.next_action_masks is None else self.next_action_masks[index],
         )
 
     def split(self, val_fraction: float = 0.1, seed: int = 0) -> tuple[OfflineDataset, OfflineDataset]:
@@ -670,10 +790,13 @@ class OfflineDataset:
             raise DatasetError("<memory>", "datasets", "at least one dataset", "none")
         first = datasets[0]
         has_masks = first.action_masks is not None
+        has_next = first.next_action_masks is not None
         keys = set(first.infos) if first.infos is not None else None
         for d in datasets[1:]:
             if (d.action_masks is not None) != has_masks:
                 raise DatasetError(d.source, "action_masks", "masks in all or none of the datasets", "a mix")
+            if (d.next_action_masks is not None) != has_next:
+                raise DatasetError(d.source, "next_action_masks", "masks in all or none of the datasets", "a mix")
             if (set(d.infos) if d.infos is not None else None) != keys:
                 raise DatasetError(d.source, "infos", f"the same info keys {keys}", f"{d.infos and set(d.infos)}")
         cat = lambda name: np.concatenate([getattr(d, name) for d in datasets])  # noqa: E731
@@ -690,6 +813,7 @@ class OfflineDataset:
             observation_space=first.observation_space,
             action_space=first.action_space,
             source=first.source,
+            next_action_masks=cat("next_action_masks") if has_next else None,
         )
 
     # ---------------------------------------------------------------- I/O (see io.py)
@@ -719,6 +843,7 @@ class OfflineDataset:
         """Build from a D4RL-style dict; missing required keys raise :class:`DatasetError`."""
         if not isinstance(data, Mapping):
             raise DatasetError(source, "<root>", "a dict of arrays", type(data).__name__)
+        check_keys(source, data.keys(), ARRAY_KEYS + KNOWN_EXTRA_KEYS)
         for key in REQUIRED_KEYS:
             if key not in data:
                 raise DatasetError(source, key, "the key to be present", f"keys {sorted(map(str, data))}")
@@ -733,12 +858,24 @@ class OfflineDataset:
             data["terminals"],
             data.get("timeouts"),
             action_masks=data.get("action_masks"),
-            infos=data.get("infos"),
+            infos=_infos_of(data),
             metadata=meta,
             observation_space=observation_space,
             action_space=action_space,
             source=source,
+            next_action_masks=data.get("next_action_masks"),
         )
+
+
+def _infos_of(data: Mapping[str, Any]) -> Any:
+    """``data["infos"]`` plus D4RL's flattened ``infos/<name>`` keys (None when there are none)."""
+    flat = {k[len("infos/") :]: v for k, v in data.items() if isinstance(k, str) and k.startswith("infos/")}
+    if not flat:
+        return data.get("infos")
+    infos = data.get("infos")
+    if infos is None:
+        return flat
+    return {**flat, **dict(infos)} if isinstance(infos, Mapping) else infos
 
 
 def d4rl_score(score: float | np.ndarray, random_score: float, expert_score: float) -> float | np.ndarray:
@@ -792,5 +929,6 @@ def as_dataset(
             observation_space=observation_space if observation_space is not None else ds.observation_space,
             action_space=action_space if action_space is not None else ds.action_space,
             source=ds.source,
+            next_action_masks=ds.next_action_masks,
         )
     return ds

@@ -11,7 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 from sb3_offline.datasets.core import DatasetError, OfflineDataset, space_from_json
-from sb3_offline.datasets.io import _header_decode
+from sb3_offline.datasets.headers import decode_header
 
 MINARI_HEADER_KEY = "sb3_offline_header"
 
@@ -76,7 +76,7 @@ def load_minari(
     meta: dict[str, Any] = {}
     header = None
     if MINARI_HEADER_KEY in raw_meta:
-        header = _header_decode(raw_meta[MINARI_HEADER_KEY], source)
+        header = decode_header(raw_meta[MINARI_HEADER_KEY], source)
         meta.update(header.get("metadata", {}) or {})
     for k in ("dataset_id", "ref_min_score", "ref_max_score", "algorithm_name"):
         v = raw_meta.get(k)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import tempfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -19,70 +18,28 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from sb3_offline.datasets.core import ARRAY_KEYS, DatasetError, OfflineDataset, space_from_json
+from sb3_offline.datasets.cache import clean_interrupted, dataset_write
+from sb3_offline.datasets.core import ARRAY_KEYS, KNOWN_EXTRA_KEYS, DatasetError, OfflineDataset, check_keys
+from sb3_offline.datasets.headers import HEADER_KEY, decode_header, from_parts
 
-HEADER_KEY = "__sb3_offline__"
 INFO_PREFIX = "infos/"
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[str]:
-    """Yield a temporary file name next to ``path``; on success rename it onto ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{suffix}", dir=path.parent)
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.remove(tmp)
-        raise
+    """Yield a temporary file name next to ``path``; on success it is fsynced and renamed onto ``path``
+    (kept for compatibility; see :func:`sb3_offline.datasets.cache.dataset_write`).
+
+    :param path: the final file name
+    :param suffix: unused (the temporary keeps ``path``'s own suffix)
+    """
+    with dataset_write(path) as tmp:
+        yield str(tmp)
 
 
-def _header_decode(raw: Any, source: str) -> dict:
-    try:
-        if isinstance(raw, np.ndarray):
-            if raw.dtype.kind not in "US" or raw.size != 1:
-                raise ValueError(f"dtype {raw.dtype}, shape {raw.shape}")
-            raw = raw.reshape(()).item()
-        if isinstance(raw, bytes):
-            raw = raw.decode("utf-8")
-        header = json.loads(raw)
-        if not isinstance(header, dict):
-            raise ValueError("not a JSON object")
-        return header
-    except Exception as exc:  # noqa: BLE001
-        raise DatasetError(source, HEADER_KEY, "a JSON header string", f"{exc}") from exc
-
-
-def _from_parts(
-    arrays: Mapping[str, Any],
-    infos: Mapping[str, Any] | None,
-    header: Mapping | None,
-    source: str,
-    observation_space: spaces.Space | None = None,
-    action_space: spaces.Space | None = None,
-    metadata: Mapping | None = None,
-) -> OfflineDataset:
-    header = header or {}
-    meta = header.get("metadata", {}) or {}
-    if not isinstance(meta, Mapping):
-        raise DatasetError(source, "metadata", "a JSON object", type(meta).__name__)
-    meta = dict(meta)
-    if metadata:
-        meta.update(metadata)
-    obs_space = observation_space or space_from_json(header.get("observation_space"), source, "observation_space")
-    act_space = action_space or space_from_json(header.get("action_space"), source, "action_space")
-    data = dict(arrays)
-    if infos:
-        data["infos"] = dict(infos)
-    data["metadata"] = meta
-    return OfflineDataset.from_dict(data, observation_space=obs_space, action_space=act_space, source=source)
+# compatibility aliases (the helpers now live in :mod:`.headers`)
+_header_decode = decode_header
+_from_parts = from_parts
 
 
 # --------------------------------------------------------------------------------------------
@@ -96,27 +53,28 @@ def save_npz(ds: OfflineDataset, path: str | os.PathLike, compress: bool = False
     for k, v in (ds.infos or {}).items():
         arrays[INFO_PREFIX + k] = v
     arrays[HEADER_KEY] = np.array(json.dumps(ds.header()))
-    with atomic_path(path, ".npz") as tmp:
-        with open(tmp, "wb") as f:
-            (np.savez_compressed if compress else np.savez)(f, **arrays)
+    with dataset_write(path) as tmp, open(tmp, "wb") as f:
+        (np.savez_compressed if compress else np.savez)(f, **arrays)
 
 
 def load_npz(path: str | os.PathLike, **kw: Any) -> OfflineDataset:
     """Read an ``.npz`` written by :func:`save_npz` or any npz with D4RL keys (never unpickles)."""
     source = str(path)
+    clean_interrupted(path)
     try:
         with np.load(path, allow_pickle=False) as z:
             files = list(z.files)
             arrays = {k: np.array(z[k]) for k in files if k in ARRAY_KEYS}
             infos = {k[len(INFO_PREFIX) :]: np.array(z[k]) for k in files if k.startswith(INFO_PREFIX)}
-            header = _header_decode(z[HEADER_KEY], source) if HEADER_KEY in files else None
+            header = decode_header(z[HEADER_KEY], source) if HEADER_KEY in files else None
     except DatasetError:
         raise
     except Exception as exc:  # noqa: BLE001 - corrupt zip, pickled object arrays, I/O errors, ...
         raise DatasetError(
             source, "<file>", "a readable .npz file without pickled objects", f"{type(exc).__name__}: {exc}"
         ) from exc
-    return _from_parts(arrays, infos or None, header, source, **kw)
+    check_keys(source, files, ARRAY_KEYS + (HEADER_KEY,), "array")
+    return from_parts(arrays, infos or None, header, source, **kw)
 
 
 # --------------------------------------------------------------------------------------------
@@ -128,7 +86,7 @@ def save_hdf5(ds: OfflineDataset, path: str | os.PathLike, compression: str | No
     """Write ``ds`` in the D4RL HDF5 layout (root datasets, ``infos/`` and ``metadata/`` groups)."""
     import h5py
 
-    with atomic_path(path, ".h5") as tmp:
+    with dataset_write(path) as tmp:
         with h5py.File(tmp, "w") as f:
             for k, v in ds.to_dict().items():
                 if k == "infos":
@@ -156,8 +114,10 @@ def load_hdf5(path: str | os.PathLike, **kw: Any) -> OfflineDataset:
     import h5py
 
     source = str(path)
+    clean_interrupted(path)
     try:
         with h5py.File(path, "r") as f:
+            root_keys = list(f.keys())
             arrays = {}
             for k in ARRAY_KEYS:
                 if k in f:
@@ -169,7 +129,7 @@ def load_hdf5(path: str | os.PathLike, **kw: Any) -> OfflineDataset:
                 for k, v in f["infos"].items():
                     if isinstance(v, h5py.Dataset):
                         infos[k] = np.array(v[()])
-            header = _header_decode(f.attrs[HEADER_KEY], source) if HEADER_KEY in f.attrs else None
+            header = decode_header(f.attrs[HEADER_KEY], source) if HEADER_KEY in f.attrs else None
             d4rl_meta = {}
             if header is None and "metadata" in f and isinstance(f["metadata"], h5py.Group):
                 for k, v in f["metadata"].items():
@@ -183,7 +143,8 @@ def load_hdf5(path: str | os.PathLike, **kw: Any) -> OfflineDataset:
         raise DatasetError(source, "<file>", "a readable HDF5 file", f"{type(exc).__name__}: {exc}") from exc
     if header is None and d4rl_meta:
         header = {"metadata": _json_safe(d4rl_meta)}
-    return _from_parts(arrays, infos or None, header, source, **kw)
+    check_keys(source, root_keys, ARRAY_KEYS + KNOWN_EXTRA_KEYS, "HDF5 group/dataset")
+    return from_parts(arrays, infos or None, header, source, **kw)
 
 
 def _json_safe(meta: Mapping) -> dict:

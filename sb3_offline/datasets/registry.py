@@ -1,14 +1,24 @@
 """Named datasets, generated on first use and cached with a sha256 checksum.
 
-The cache directory is ``$SB3_OFFLINE_CACHE`` or ``~/.cache/sb3_offline``. Each id maps to
-``<cache>/<id>.npz`` plus ``<cache>/<id>.npz.sha256``; with ``SB3_OFFLINE_QUICK=1`` (or
-``quick=True``) tiny smoke-test versions live in ``<cache>/quick/`` instead. A file whose checksum
-does not match (or that fails to load) is regenerated.
+The cache directory is ``$SB3_OFFLINE_CACHE`` or ``~/.cache/sb3_offline``. Each id maps to one file
+in it (``<cache>/<id>.npz`` unless registered with another ``filename``; the HVAC ids use
+``<cache>/hvac/...``, the very file :func:`hvac_gym.datasets.generate_dataset` caches) plus its
+``.sha256`` sidecar; with ``SB3_OFFLINE_QUICK=1`` (or ``quick=True``) tiny smoke-test versions live
+in ``<cache>/quick/`` instead.
+
+* A cached file is used only when its checksum matches and it loads; otherwise it is regenerated
+  (with a warning saying why), as it is with ``regenerate=True``.
+* The checksum is written by the registry after each generation, from the freshly generated file,
+  replacing any stale sidecar (a stale one used to make every later call regenerate).
+* Generation runs under an inter-process file lock (``<file>.lock``, :mod:`filelock`): several
+  processes asking for the same id at once generate it once; the others wait and then load it.
+* An id that is not registered raises :class:`DatasetError` with the closest registered ids
+  (and nothing is created on disk).
 """
 
 from __future__ import annotations
 
-import hashlib
+import difflib
 import os
 import warnings
 from collections.abc import Callable
@@ -16,71 +26,108 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sb3_offline.common.progress import ProgressLog
+from sb3_offline.datasets.cache import (
+    CACHE_ENV,
+    cache_lock,
+    cache_root,
+    checksum_path,
+    sha256_file,
+    verify_checksum,
+    write_checksum,
+)
 from sb3_offline.datasets.core import DatasetError, OfflineDataset
+from sb3_offline.datasets.io import load_npz
 
-CACHE_ENV = "SB3_OFFLINE_CACHE"
+__all__ = [
+    "CACHE_ENV",
+    "DatasetSpec",
+    "cache_dir",
+    "dataset_path",
+    "list_datasets",
+    "load_registered",
+    "register_dataset",
+    "sha256_file",
+    "suggest_ids",
+    "unknown_id_error",
+    "verify_checksum",
+    "write_checksum",
+]
+
+#: environment variable with a true value: tiny smoke-test versions of the datasets
+QUICK_ENV = "SB3_OFFLINE_QUICK"
+
+
+def quick_mode() -> bool:
+    """True when the environment variable ``SB3_OFFLINE_QUICK`` is set to a true value."""
+    return os.environ.get(QUICK_ENV, "").lower() in ("1", "true", "yes", "on")
 
 
 def cache_dir(quick: bool = False) -> Path:
-    """The dataset cache directory (``$SB3_OFFLINE_CACHE`` or ``~/.cache/sb3_offline``)."""
-    root = Path(os.environ.get(CACHE_ENV) or Path.home() / ".cache" / "sb3_offline").expanduser()
+    """The dataset cache directory (``$SB3_OFFLINE_CACHE`` or ``~/.cache/sb3_offline``; ``quick/`` inside it
+    for the smoke-test versions).
+
+    :param quick: the directory of the quick versions
+    """
+    root = cache_root()
     return root / "quick" if quick else root
 
 
-def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
-    """Hex sha256 of a file."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(chunk):
-            h.update(block)
-    return h.hexdigest()
-
-
-def write_checksum(path: str | os.PathLike) -> str:
-    """Write ``<path>.sha256`` (``"<hex>  <name>"``) and return the digest."""
-    path = Path(path)
-    digest = sha256_file(path)
-    tmp = path.with_name(path.name + ".sha256.tmp")
-    tmp.write_text(f"{digest}  {path.name}\n")
-    os.replace(tmp, path.with_name(path.name + ".sha256"))
-    return digest
-
-
-def verify_checksum(path: str | os.PathLike) -> bool:
-    """True when ``path`` and its sidecar exist and the digest matches."""
-    path = Path(path)
-    side = path.with_name(path.name + ".sha256")
-    if not path.is_file() or not side.is_file():
-        return False
-    try:
-        expected = side.read_text().split()[0]
-    except (OSError, IndexError):
-        return False
-    return sha256_file(path) == expected
-
-
 Generator = Callable[[Path, bool], None]
-"""``generator(cache_dir, quick)`` writes ``<cache_dir>/<id>.npz`` (and may write sibling ids)."""
+"""``generator(cache_dir, quick)`` writes the id's file ``<cache_dir>/<filename>`` (and may write sibling
+ids). The registry writes the checksum afterwards."""
 
 
 @dataclass
 class DatasetSpec:
-    """A registered dataset: its id, generator and a one-line description."""
+    """A registered dataset.
+
+    :param id: the dataset id
+    :param generator: ``generator(cache_dir, quick)`` writing ``<cache_dir>/<filename>``
+    :param description: one line
+    :param kwargs: free-form extra information
+    :param filename: the file inside the cache directory (default ``<id>.npz``)
+    :param group: ids generated together (one generator call writes them all) share a group and so a lock
+    """
 
     id: str
     generator: Generator
     description: str = ""
     kwargs: dict[str, Any] = field(default_factory=dict)
+    filename: str | Callable[[], str] | None = None
+    group: str | None = None
+
+    @property
+    def relative_path(self) -> str:
+        """The cached file, relative to the cache directory."""
+        if callable(self.filename):
+            return self.filename()
+        return self.filename or f"{self.id}.npz"
 
 
 _REGISTRY: dict[str, DatasetSpec] = {}
 
 
-def register_dataset(dataset_id: str, generator: Generator, description: str = "", overwrite: bool = False) -> None:
-    """Register ``dataset_id``; ``generator(cache_dir, quick)`` must write ``<cache_dir>/<id>.npz``."""
+def register_dataset(
+    dataset_id: str,
+    generator: Generator,
+    description: str = "",
+    overwrite: bool = False,
+    filename: str | Callable[[], str] | None = None,
+    group: str | None = None,
+) -> None:
+    """Register ``dataset_id``.
+
+    :param dataset_id: the id
+    :param generator: ``generator(cache_dir, quick)`` must write ``<cache_dir>/<filename>``
+    :param description: one line shown by listings
+    :param overwrite: replace an existing registration
+    :param filename: the file inside the cache directory (default ``<id>.npz``), or a function returning it
+    :param group: ids written by one generator call share a group (and a generation lock)
+    """
     if dataset_id in _REGISTRY and not overwrite:
         raise ValueError(f"dataset id {dataset_id!r} is already registered")
-    _REGISTRY[dataset_id] = DatasetSpec(dataset_id, generator, description)
+    _REGISTRY[dataset_id] = DatasetSpec(dataset_id, generator, description, filename=filename, group=group)
 
 
 def list_datasets() -> list[str]:
@@ -88,42 +135,101 @@ def list_datasets() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def dataset_path(dataset_id: str, quick: bool | None = None) -> Path:
-    """Where the cached file of ``dataset_id`` lives."""
-    from sb3_offline.datasets.lunarlander import quick_mode
+def suggest_ids(name: str, n: int = 3) -> list[str]:
+    """The registered ids closest to ``name`` (``difflib``), best first.
 
+    :param name: a dataset id that is not registered
+    :param n: at most this many
+    """
+    ids = list_datasets()
+    close = difflib.get_close_matches(name, ids, n=n, cutoff=0.5)
+    if not close:  # compare case-insensitively and without separators (hvac-E-piconst vs hvac-E-pi-const)
+        norm = {i.lower().replace("-", "").replace("_", ""): i for i in ids}
+        key = name.lower().replace("-", "").replace("_", "")
+        close = [norm[k] for k in difflib.get_close_matches(key, list(norm), n=n, cutoff=0.5)]
+    return close
+
+
+def unknown_id_error(name: str) -> DatasetError:
+    """The error for a dataset id that is not registered: the closest ids and what else is accepted.
+
+    :param name: the id asked for
+    """
+    close = suggest_ids(name)
+    hint = f"did you mean {' or '.join(repr(c) for c in close)}? " if close else ""
+    return DatasetError(
+        name,
+        "<id>",
+        f"a registered dataset id ({hint}registered: {', '.join(list_datasets())}), an existing file or "
+        "directory, or a Minari dataset id already downloaded under namespace/name",
+        "unknown id",
+    )
+
+
+def dataset_path(dataset_id: str, quick: bool | None = None) -> Path:
+    """Where the cached file of ``dataset_id`` lives (nothing is created).
+
+    :param dataset_id: a registered id
+    :param quick: the quick version (default: ``SB3_OFFLINE_QUICK``)
+    """
+    if dataset_id not in _REGISTRY:
+        raise unknown_id_error(dataset_id)
     quick = quick_mode() if quick is None else quick
-    return cache_dir(quick) / f"{dataset_id}.npz"
+    return cache_dir(quick) / _REGISTRY[dataset_id].relative_path
+
+
+def _load_cached(path: Path, dataset_id: str, **kw: Any) -> OfflineDataset | None:
+    """The cached dataset when its checksum matches and it loads; None (with a warning saying why) else."""
+    if not path.exists():
+        return None
+    if not verify_checksum(path):
+        why = "has no checksum" if not checksum_path(path).exists() else "does not match its checksum"
+        warnings.warn(f"cached {path} of {dataset_id} {why}; regenerating", UserWarning, stacklevel=3)
+        return None
+    try:
+        return load_npz(path, **kw)
+    except DatasetError as exc:
+        warnings.warn(f"cached {path} of {dataset_id} does not load ({exc}); regenerating", UserWarning, stacklevel=3)
+        return None
 
 
 def load_registered(dataset_id: str, quick: bool | None = None, regenerate: bool = False, **kw: Any) -> OfflineDataset:
     """Load a registered dataset, generating it (or regenerating a corrupt copy) when needed.
 
-    ``quick`` defaults to the ``SB3_OFFLINE_QUICK`` environment variable; extra keywords
-    (``observation_space``, ``action_space``) go to the loader.
+    :param dataset_id: a registered id (see :func:`list_datasets`)
+    :param quick: the tiny smoke-test version (default: the ``SB3_OFFLINE_QUICK`` environment variable)
+    :param regenerate: generate afresh even when a verified copy is cached
+    :param kw: ``observation_space`` / ``action_space`` for the loader
     """
     if dataset_id not in _REGISTRY:
-        raise DatasetError(dataset_id, "<id>", f"a registered dataset id ({', '.join(list_datasets())})", "unknown")
-    from sb3_offline.datasets.io import load_npz
-    from sb3_offline.datasets.lunarlander import quick_mode
-
+        raise unknown_id_error(dataset_id)
+    spec = _REGISTRY[dataset_id]
     quick = quick_mode() if quick is None else quick
     path = dataset_path(dataset_id, quick)
-    if not regenerate and path.exists():
-        if verify_checksum(path):
+    if not regenerate:
+        ds = _load_cached(path, dataset_id, **kw)
+        if ds is not None:
+            return ds
+    directory = cache_dir(quick)
+    lock_file = directory / ".locks" / f"{spec.group or dataset_id}"
+    with cache_lock(lock_file):
+        # Another process may have generated it while this one waited for the lock.
+        if not regenerate and path.exists() and verify_checksum(path):
             try:
                 return load_npz(path, **kw)
-            except DatasetError as exc:
-                warnings.warn(f"cached {path} does not load ({exc}); regenerating", stacklevel=2)
-        else:
-            warnings.warn(f"checksum of cached {path} does not match; regenerating", stacklevel=2)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    _REGISTRY[dataset_id].generator(path.parent, quick)
-    if not path.exists():
-        raise DatasetError(str(path), "<file>", f"the generator of {dataset_id} to write this file", "no file")
-    if not Path(str(path) + ".sha256").exists():
+            except DatasetError:
+                pass
+        side = checksum_path(path)
+        if side.exists():
+            side.unlink()  # a stale checksum must not outlive the file it described
+        with ProgressLog(None, f"generating dataset {dataset_id} (first use; cached in {path})", unit="files") as p:
+            spec.generator(directory, quick)
+            p.update()
+        if not path.exists():
+            raise DatasetError(str(path), "<file>", f"the generator of {dataset_id} to write this file", "no file")
+        ds = load_npz(path, **kw)  # refuse to checksum a file that does not load
         write_checksum(path)
-    return load_npz(path, **kw)
+    return ds
 
 
 # --------------------------------------------------------------------------------------------
@@ -148,24 +254,36 @@ def _lunarlander_generator(variant: str) -> Generator:
     return gen
 
 
-def _hvac_generator(zone: str, controller: str, year: int) -> Generator:
+def _hvac_module() -> Any:
+    """``hvac_gym.datasets``, imported only when an HVAC id is used (sb3_offline does not need the simulator)."""
+    try:
+        import hvac_gym.datasets as hvac_datasets
+    except ImportError as exc:
+        raise DatasetError("hvac", "<generator>", "hvac_gym.datasets to be importable", str(exc)) from exc
+    return hvac_datasets
+
+
+def _hvac_filename(zone: str, controller: str, year: int, **env_kwargs: Any) -> Callable[[], str]:
+    """The HVAC id's file relative to the cache: the one ``hvac_gym.datasets.generate_dataset`` caches, so that
+    the registry and direct calls share one verified copy."""
+
+    def filename() -> str:
+        return "hvac/" + _hvac_module().dataset_path(zone, controller, year, 0, cache_dir=".", **env_kwargs).name
+
+    return filename
+
+
+def _hvac_generator(zone: str, controller: str, year: int, **env_kwargs: Any) -> Generator:
     def gen(directory: Path, quick: bool) -> None:
-        try:
-            from hvac_gym.datasets import generate_dataset
-        except ImportError as exc:
-            raise DatasetError(
-                f"hvac-{zone}-{controller}-{year}-v0",
-                "<generator>",
-                "hvac_gym.datasets.generate_dataset to be importable",
-                str(exc),
-            ) from exc
-        ds = generate_dataset(
-            zone=zone, controller=controller, year=year, seed=0, cache_dir=str(directory / "hvac_gym")
+        _hvac_module().generate_dataset(
+            zone=zone,
+            controller=controller,
+            year=year,
+            seed=0,
+            cache_dir=str(directory / "hvac"),
+            regenerate=True,
+            **env_kwargs,
         )
-        ds = ds if isinstance(ds, OfflineDataset) else OfflineDataset.from_dict(ds)
-        path = directory / f"hvac-{zone}-{controller}-{year}-v0.npz"
-        ds.save(path)
-        write_checksum(path)
 
     return gen
 
@@ -176,6 +294,7 @@ for _variant in ("discrete", "continuous"):
             f"lunarlander-{_variant}-{_quality}-v0",
             _lunarlander_generator(_variant),
             f"LunarLander-v3 ({_variant}) {_quality} dataset, thesis §5.1.3",
+            group=f"lunarlander-{_variant}",
         )
 for _zone in ("E", "B"):
     for _ctrl in ("pi-const", "fqi"):
@@ -184,4 +303,5 @@ for _zone in ("E", "B"):
                 f"hvac-{_zone}-{_ctrl}-{_year}-v0",
                 _hvac_generator(_zone, _ctrl, _year),
                 f"HVACSupermarket-v0 zone {_zone}, {_ctrl} controller, year {_year}",
+                filename=_hvac_filename(_zone, _ctrl, _year),
             )

@@ -7,13 +7,23 @@ Two ways in:
   and a time column (e.g. the step of the day). Rows are sorted by (episode, time);
   ``next_observations`` are the next row's observation in the same episode.
 * the default layout written by :func:`save_table` (``obs_0..``, ``next_obs_0..``, ``action`` or
-  ``action_0..``, ``reward``, ``terminal``, ``timeout``, ``mask_0..``, ``info.<name>``), which
-  round-trips exactly (CSV floats are written with 17 significant digits; spaces and metadata go
-  to a ``<file>.meta.json`` sidecar for CSV and to the schema metadata for parquet).
+  ``action_0..``, ``reward``, ``terminal``, ``timeout``, ``mask_0..``, ``next_mask_0..``,
+  ``info.<name>``), which round-trips exactly (CSV floats are written with 17 significant digits;
+  spaces and metadata go to a ``<file>.meta.json`` sidecar for CSV and to the schema metadata for
+  parquet).
+
+The CSV + ``.meta.json`` pair is saved crash-safely: both are written to temporary files first, the
+sidecar records the CSV's sha256 and row count, and it is renamed into place before the CSV. A
+loader that finds a sidecar whose checksum does not match the CSV completes an interrupted save
+from its temporary CSV when that is still there, and otherwise refuses the pair
+(:class:`DatasetError`): new rows are never read with old metadata, nor old rows with new metadata.
+Only numeric and boolean columns are read as numbers: strings (even ``"1.5"``) and datetimes raise.
 """
 
 from __future__ import annotations
 
+import contextlib
+import difflib
 import json
 import os
 import re
@@ -24,8 +34,10 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from sb3_offline.common.atomic import fsync_file, temporary_path
+from sb3_offline.datasets.cache import clean_interrupted, dataset_write, sha256_file, temporaries, writer_alive
 from sb3_offline.datasets.core import DatasetError, OfflineDataset
-from sb3_offline.datasets.io import _from_parts, _header_decode, atomic_path
+from sb3_offline.datasets.headers import decode_header, from_parts
 
 PARQUET_META_KEY = b"sb3_offline"
 
@@ -59,6 +71,9 @@ def to_dataframe(ds: OfflineDataset) -> Any:
     if ds.action_masks is not None:
         for i in range(ds.action_masks.shape[1]):
             cols[f"mask_{i}"] = ds.action_masks[:, i]
+    if ds.next_action_masks is not None:
+        for i in range(ds.next_action_masks.shape[1]):
+            cols[f"next_mask_{i}"] = ds.next_action_masks[:, i]
     for k, v in (ds.infos or {}).items():
         if v.ndim != 1:
             raise ValueError(f"only 1-D infos can be written to a table (infos/{k} has shape {v.shape})")
@@ -83,17 +98,78 @@ def save_table(ds: OfflineDataset, path: str | os.PathLike) -> None:
         meta = dict(table.schema.metadata or {})
         meta[PARQUET_META_KEY] = json.dumps(header).encode()
         table = table.replace_schema_metadata(meta)
-        with atomic_path(path, ".parquet") as tmp:
+        with dataset_write(path) as tmp:
             pq.write_table(table, tmp)
     else:
         # float32 -> float64 is exact, and pandas writes float64 with round-trip precision.
         for c in df.columns:
             if df[c].dtype == np.float32:
                 df[c] = df[c].astype(np.float64)
-        with atomic_path(path, ".csv") as tmp:
-            df.to_csv(tmp, index=False)
-        with atomic_path(str(path) + ".meta.json", ".json") as tmp:
-            Path(tmp).write_text(json.dumps(header))
+        _save_csv_pair(df, header, Path(path))
+
+
+def meta_path(path: str | os.PathLike) -> Path:
+    """The ``<file>.meta.json`` sidecar of a CSV file."""
+    return Path(str(path) + ".meta.json")
+
+
+def _save_csv_pair(df: Any, header: dict, path: Path) -> None:
+    """Write ``path`` and its sidecar so that a crash at any point leaves a consistent pair (or one that
+    the next load completes): temporaries first, sidecar (with the CSV's sha256) renamed before the CSV."""
+    side = meta_path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    clean_interrupted(path)
+    clean_interrupted(side)
+    csv_tmp, side_tmp = temporary_path(path), temporary_path(side)
+    side_done = False
+    try:
+        df.to_csv(csv_tmp, index=False)
+        fsync_file(csv_tmp)
+        header = {**header, "csv_sha256": sha256_file(csv_tmp), "n_rows": len(df)}
+        side_tmp.write_text(json.dumps(header))
+        fsync_file(side_tmp)
+        os.replace(side_tmp, side)
+        side_done = True
+        os.replace(csv_tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            side_tmp.unlink()
+        if not side_done:  # after the sidecar is in place its CSV temporary completes the save on load
+            with contextlib.suppress(OSError):
+                csv_tmp.unlink()
+        raise
+    with contextlib.suppress(OSError):  # the renames reach the disk
+        fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _csv_for_header(path: Path, header: dict | None) -> Path:
+    """The CSV file that belongs to ``header`` (its sha256 is recorded by :func:`save_table`): ``path``
+    itself, or the temporary CSV of an interrupted save (moved into place when its writer is gone)."""
+    expected = None if header is None else header.get("csv_sha256")
+    if expected is None:  # written before checksums were recorded: nothing to compare
+        return path
+    if path.is_file() and sha256_file(path) == expected:
+        return path
+    for tmp in temporaries(path):
+        with contextlib.suppress(OSError):
+            if sha256_file(tmp) == expected:
+                if not writer_alive(tmp):
+                    os.replace(tmp, path)  # complete the interrupted save
+                    return path
+                return tmp  # a save still running: read its finished CSV
+    raise DatasetError(
+        str(meta_path(path)),
+        "csv_sha256",
+        f"the sha256 of {path.name} ({str(expected)[:16]}...): the CSV and its .meta.json must come from the same save",
+        f"{sha256_file(path)[:16]}... (the pair comes from different saves, e.g. an interrupted save or a "
+        "CSV edited without its sidecar; delete the .meta.json to read the CSV alone)"
+        if path.is_file()
+        else "no CSV file",
+    )
 
 
 def _read_table(path: str | os.PathLike) -> tuple[Any, dict | None]:
@@ -105,16 +181,23 @@ def _read_table(path: str | os.PathLike) -> tuple[Any, dict | None]:
         if source.lower().endswith(".parquet"):
             import pyarrow.parquet as pq
 
+            clean_interrupted(source)
             table = pq.read_table(source)
             meta = table.schema.metadata or {}
             if PARQUET_META_KEY in meta:
-                header = _header_decode(meta[PARQUET_META_KEY], source)
+                header = decode_header(meta[PARQUET_META_KEY], source)
             df = table.to_pandas()
         else:
-            df = pd.read_csv(source)
-            side = Path(source + ".meta.json")
+            side = meta_path(source)
             if side.is_file():
-                header = _header_decode(side.read_text(), source + ".meta.json")
+                header = decode_header(side.read_text(), str(side))
+            csv = _csv_for_header(Path(source), header)
+            clean_interrupted(source)
+            clean_interrupted(side)
+            df = pd.read_csv(csv)
+            n_rows = None if header is None else header.get("n_rows")
+            if n_rows is not None and n_rows != len(df):
+                raise DatasetError(str(side), "n_rows", f"{n_rows} rows in {Path(source).name}", f"{len(df)} rows")
     except DatasetError:
         raise
     except Exception as exc:  # noqa: BLE001 - unreadable/corrupt table
@@ -138,16 +221,51 @@ def load_table(
     return from_dataframe(df, observation_space, action_space, source=str(path), header=header)
 
 
+def _missing_columns(df: Any, names: Sequence[str], source: str, field: str) -> None:
+    """Raise one :class:`DatasetError` listing every column of ``names`` that ``df`` lacks (with the
+    closest existing column names)."""
+    cols = [str(c) for c in df.columns]
+    missing = [c for c in names if c not in cols]
+    if missing:
+        hints = {c: difflib.get_close_matches(c, cols, n=1, cutoff=0.6) for c in missing}
+        hint = "; ".join(f"'{c}' -> did you mean '{h[0]}'?" for c, h in hints.items() if h)
+        raise DatasetError(
+            source,
+            field,
+            f"columns {list(names)[:20]} to be present",
+            f"missing {missing}" + (f" ({hint})" if hint else "") + f"; the table has {cols[:20]}",
+        )
+
+
 def _col(df: Any, name: str, source: str) -> np.ndarray:
+    """Column ``name`` as a numeric/bool array. Strings (even numeric-looking ones), datetimes and other
+    objects raise :class:`DatasetError` instead of being parsed as floats."""
     if name not in df.columns:
-        raise DatasetError(source, name, "the column to be present", f"columns {list(map(str, df.columns))[:20]}")
-    values = df[name].to_numpy()
-    if values.dtype.kind not in "biuf":
-        try:
-            values = values.astype(np.float64)
-        except (TypeError, ValueError) as exc:
-            raise DatasetError(source, name, "numeric values", f"dtype {df[name].dtype}") from exc
-    return values
+        _missing_columns(df, [name], source, name)
+    col = df[name]
+    dtype = col.dtype
+    if getattr(dtype, "kind", "O") in "biuf":
+        return col.to_numpy()
+    if getattr(dtype, "kind", "O") in "Mm" or "datetime" in str(dtype) or "timedelta" in str(dtype):
+        raise DatasetError(source, name, "numeric values", f"dtype {dtype} (dates/times are not numbers)")
+    try:  # pandas nullable types (Int64, Float64, boolean): missing values become NaN
+        import pandas as pd
+
+        if isinstance(dtype, pd.api.extensions.ExtensionDtype) and pd.api.types.is_numeric_dtype(dtype):
+            return col.to_numpy(dtype=np.float64, na_value=np.nan)
+    except (TypeError, ValueError) as exc:
+        raise DatasetError(source, name, "numeric values", f"dtype {dtype}") from exc
+    values = col.to_numpy()
+    for i, v in enumerate(values):
+        if isinstance(v, bool | np.bool_) or (isinstance(v, int | float | np.number) and not isinstance(v, str)):
+            continue
+        if v is None:
+            continue
+        raise DatasetError(source, name, "numeric values", f"{type(v).__name__} {v!r:.40}", index=i)
+    try:
+        return values.astype(np.float64)
+    except (TypeError, ValueError) as exc:
+        raise DatasetError(source, name, "numeric values", f"dtype {dtype}") from exc
 
 
 def from_dataframe(
@@ -183,6 +301,7 @@ def from_dataframe(
         except (TypeError, ValueError) as exc:
             raise DatasetError(source, "obs_shape", f"a shape matching {obs.shape[1]} columns", f"{shape!r}") from exc
     mask_cols = _sorted_prefix(cols, "mask_")
+    next_mask_cols = _sorted_prefix(cols, "next_mask_")
     arrays = {
         "observations": obs,
         "actions": actions,
@@ -194,8 +313,10 @@ def from_dataframe(
         arrays["timeouts"] = _col(df, "timeout", source)
     if mask_cols:
         arrays["action_masks"] = np.stack([_col(df, c, source) for c in mask_cols], axis=1)
+    if next_mask_cols:
+        arrays["next_action_masks"] = np.stack([_col(df, c, source) for c in next_mask_cols], axis=1)
     infos = {c[len("info.") :]: _col(df, c, source) for c in cols if c.startswith("info.")}
-    return _from_parts(arrays, infos or None, header, source, observation_space, action_space)
+    return from_parts(arrays, infos or None, header, source, observation_space, action_space)
 
 
 def from_table(
@@ -252,19 +373,33 @@ def from_table(
     def names(spec: Sequence[str] | str, field: str) -> list[str]:
         if isinstance(spec, str):
             found = [spec] if spec in cols else _sorted_prefix(cols, spec)
+            if found and found[0] != spec:  # numbered columns: no gap allowed (obs_0, obs_2 lacks obs_1)
+                numbers = [int(c[len(spec) :]) for c in found]
+                gaps = sorted(set(range(max(numbers) + 1)) - set(numbers))
+                if gaps:
+                    raise DatasetError(
+                        src, field, f"columns {spec}0..{spec}{max(numbers)}", f"missing {[spec + str(g) for g in gaps]}"
+                    )
             if not found:
                 found = [c for c in cols if c.startswith(spec)]
             if not found:
-                raise DatasetError(src, field, f"column(s) named or prefixed {spec!r}", f"columns {cols[:20]}")
+                close = difflib.get_close_matches(spec, cols, n=3, cutoff=0.6)
+                raise DatasetError(
+                    src,
+                    field,
+                    f"column(s) named or prefixed {spec!r}" + (f" (did you mean {close}?)" if close else ""),
+                    f"columns {cols[:20]}",
+                )
             return found
-        return [str(s) for s in spec]
+        spec = [str(s) for s in spec]
+        _missing_columns(df, spec, src, field)
+        return spec
 
     if len(df) == 0:
         raise DatasetError(src, "<rows>", "at least one row", "an empty table")
     order_keys = [k for k in (episode, time) if k is not None]
-    for k in order_keys:
-        if k not in df.columns:
-            raise DatasetError(src, k, "the column to be present", f"columns {cols[:20]}")
+    named = [c for c in (rewards, episode, time, terminals, timeouts, *(infos or [])) if c is not None]
+    _missing_columns(df, [str(c) for c in named], src, "<mapping>")
     if episode is not None:  # without an episode column the row order defines the episodes
         df = df.sort_values(order_keys, kind="stable").reset_index(drop=True)
     n = len(df)
@@ -273,8 +408,12 @@ def from_table(
     if episode is not None:
         ep_codes = pd.factorize(df[episode], sort=False)[0]
     elif time is not None:
-        t = _col(df, time, src)
-        ep_codes = np.concatenate([[0], np.cumsum(np.diff(t) <= 0)])
+        t = df[time].to_numpy()
+        if t.dtype.kind in "Mm":  # a timestamp column orders rows too
+            steps_back = np.diff(t) <= np.timedelta64(0, "ns")
+        else:
+            steps_back = np.diff(_col(df, time, src)) <= 0
+        ep_codes = np.concatenate([[0], np.cumsum(steps_back)])
     else:
         ep_codes = np.zeros(n, dtype=np.int64)
     term_col = _col(df, terminals, src) if terminals is not None else np.zeros(n)
@@ -334,4 +473,4 @@ def from_table(
     }
     if masks is not None:
         arrays["action_masks"] = masks[keep]
-    return _from_parts(arrays, infos_d, {"metadata": metadata or {}}, src, observation_space, action_space)
+    return from_parts(arrays, infos_d, {"metadata": metadata or {}}, src, observation_space, action_space)
