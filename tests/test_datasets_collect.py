@@ -185,7 +185,12 @@ def test_action_heatmap(tmp_path):
     )
     assert (tmp_path / "h.png").stat().st_size > 0 and len(fig.axes) >= 2
     box = OfflineDataset.from_dict(
-        {**ds.to_dict(), "actions": ds.actions.astype(np.float32)[:, None] - 1, "action_masks": None}
+        {
+            **ds.to_dict(),
+            "actions": ds.actions.astype(np.float32)[:, None] - 1,
+            "action_masks": None,
+            "next_action_masks": None,
+        }
     )
     panels, rows, _ = action_coverage(box, action_bins=4)
     assert len(rows) == 4
