@@ -21,6 +21,28 @@ MINARI_HEADER_KEY = "sb3_offline_header"
 # --------------------------------------------------------------------------------------------
 
 
+def minari_root() -> Path:
+    """Minari's local datasets folder (``$MINARI_DATASETS_PATH`` or ``~/.minari/datasets``), without creating it
+    (``minari`` itself creates it on every look-up)."""
+    env = os.environ.get("MINARI_DATASETS_PATH")
+    return Path(env) if env else Path.home() / ".minari" / "datasets"
+
+
+def minari_dataset_exists(dataset_id: str) -> bool:
+    """True when ``dataset_id`` (``namespace/name-vN``, or without ``-vN`` for the latest version) is a local
+    Minari dataset. Touches nothing on disk and never downloads.
+
+    :param dataset_id: a Minari dataset id
+    """
+    root = minari_root()
+    if "/" not in dataset_id or not root.is_dir():
+        return False
+    if (root / dataset_id).is_dir():
+        return True
+    folder, _, name = dataset_id.rpartition("/")
+    return (root / folder).is_dir() and any(p.is_dir() for p in (root / folder).glob(f"{name}-v*"))
+
+
 def load_minari(
     dataset: Any,
     observation_space: spaces.Space | None = None,

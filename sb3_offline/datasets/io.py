@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from sb3_offline.datasets import formats
 from sb3_offline.datasets.cache import clean_interrupted, dataset_write
 from sb3_offline.datasets.core import ARRAY_KEYS, KNOWN_EXTRA_KEYS, DatasetError, OfflineDataset, check_keys
 from sb3_offline.datasets.headers import HEADER_KEY, decode_header, from_parts
@@ -210,9 +211,7 @@ def load(path: str | os.PathLike, allow_pickle: bool = False, **kw: Any) -> Offl
                 "allow_pickle=True to read a pickled SB3 replay buffer (unpickling runs arbitrary code)",
                 "allow_pickle=False",
             )
-        from sb3_offline.datasets.formats import load_replay_buffer
-
-        return load_replay_buffer(path, **kw)
+        return formats.load_replay_buffer(path, **kw)
     raise DatasetError(str(path), "<file>", "a .npz, .h5, .hdf5, .csv, .parquet or .pkl file", f"extension {ext!r}")
 
 
@@ -229,19 +228,17 @@ def load_any(
         if p.is_file():
             return load(p, allow_pickle=allow_pickle, **kw)
         if p.is_dir():
-            from sb3_offline.datasets.formats import load_minari
-
-            return load_minari(p, **kw)
+            return formats.load_minari(p, **kw)
         name = str(data)
-        from sb3_offline.datasets import registry
+        from sb3_offline.datasets import registry  # (registry imports this module)
 
         if name in registry.list_datasets():
             return registry.load_registered(name, **kw)
         if _suffix(name) in (".npz", ".h5", ".hdf5", ".csv", ".parquet", ".pkl", ".pickle"):
             raise DatasetError(name, "<file>", "an existing file", "no such file")
-        from sb3_offline.datasets.formats import load_minari
-
-        return load_minari(name, **kw)
+        if formats.minari_dataset_exists(name):  # only local Minari datasets: never downloads, creates nothing
+            return formats.load_minari(name, **kw)
+        raise registry.unknown_id_error(name)
     try:
         import pandas as pd
     except ImportError:  # pragma: no cover

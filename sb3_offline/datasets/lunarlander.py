@@ -29,6 +29,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import NormalActionNoise
 
+from sb3_offline.common.atomic import atomic_write_text
+from sb3_offline.common.progress import ProgressLog
+from sb3_offline.datasets.cache import write_checksum
 from sb3_offline.datasets.collect import collect_dataset
 from sb3_offline.datasets.core import OfflineDataset, d4rl_score
 
@@ -79,8 +82,20 @@ class QualityCheckpoint(BaseCallback):
         prefix: str,
         window: int = WINDOW,
         max_seconds: float | None = None,
+        total_timesteps: int | None = None,
     ):
+        """
+        :param thresholds: quality -> mean return to reach
+        :param save_dir: where the agents are saved
+        :param prefix: file name prefix (``lunarlander-<variant>``)
+        :param window: episodes averaged
+        :param max_seconds: wall-clock training limit
+        :param total_timesteps: the step budget (for the progress lines' percentage and ETA)
+        """
         super().__init__()
+        self.total_timesteps = total_timesteps
+        self.progress: ProgressLog | None = None
+        self._logged_steps = 0
         self.max_seconds = max_seconds
         self.timed_out = False
         self.thresholds = dict(sorted(thresholds.items(), key=lambda kv: kv[1]))
@@ -94,7 +109,19 @@ class QualityCheckpoint(BaseCallback):
     def path(self, quality: str) -> Path:
         return self.save_dir / f"{self.prefix}-{quality}.zip"
 
+    def _on_training_start(self) -> None:
+        self.progress = ProgressLog(
+            self.total_timesteps, f"training the {self.prefix} behaviour agent (until expert level)", unit="steps"
+        )
+
+    def _on_training_end(self) -> None:
+        if self.progress is not None:
+            self.progress.close()
+
     def _on_step(self) -> bool:
+        if self.progress is not None:
+            self.progress.update(self.num_timesteps - self._logged_steps)
+            self._logged_steps = self.num_timesteps
         for info in self.locals.get("infos", []):
             if "episode" in info:
                 self.returns.append(float(info["episode"]["r"]))
@@ -205,7 +232,7 @@ def train_behaviour_agents(
     prefix = f"lunarlander-{variant}"
     env = make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs=_env_kwargs(variant))
     model = make_agent(variant, env, seed, quick=quick)
-    cb = QualityCheckpoint(THRESHOLDS, agent_dir, prefix, max_seconds=max_train_seconds)
+    cb = QualityCheckpoint(THRESHOLDS, agent_dir, prefix, max_seconds=max_train_seconds, total_timesteps=max_timesteps)
     cb.verbose = verbose
     t0 = time.time()
     model.learn(total_timesteps=max_timesteps, callback=cb, progress_bar=False)
@@ -294,8 +321,6 @@ def _make_datasets(
     retrain: bool,
     max_train_seconds: float | None,
 ) -> dict[str, OfflineDataset]:
-    from sb3_offline.datasets.registry import write_checksum
-
     out_dir = Path(out_dir)
     agent_dir = out_dir / "agents"
     t_start = time.time()
@@ -318,7 +343,7 @@ def _make_datasets(
         )
         record["seed"] = seed
         record_path.parent.mkdir(parents=True, exist_ok=True)
-        record_path.write_text(json.dumps(record, indent=2))
+        atomic_write_text(record_path, json.dumps(record, indent=2))
     t_trained = time.time()
 
     env_kwargs = _env_kwargs(variant)
@@ -401,7 +426,7 @@ def _make_datasets(
         "total": time.time() - t_start,
         "training_recorded": record.get("train_seconds"),
     }
-    (out_dir / f"lunarlander-{variant}-summary.json").write_text(json.dumps(summary, indent=2))
+    atomic_write_text(out_dir / f"lunarlander-{variant}-summary.json", json.dumps(summary, indent=2))
     return datasets
 
 
