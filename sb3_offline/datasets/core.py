@@ -399,10 +399,12 @@ class OfflineDataset:
             return
         flat = self.observations.reshape(len(self), -1)
         std = flat.std(axis=0, dtype=np.float64)
-        for j in np.flatnonzero(std == 0.0):
+        constant = np.flatnonzero(std == 0.0)
+        if constant.size:
+            names = ", ".join(f"{self._feature_name(int(j))} = {float(flat[0, j])!r}" for j in constant)
             warnings.warn(
-                f"{self.source}: {self._feature_name(int(j))} is constant ({float(flat[0, j])!r} in all "
-                f"{len(self)} rows): it carries no information and normalisation leaves it unscaled",
+                f"{self.source}: {constant.size} constant observation feature(s) (std 0 over {len(self)} rows; "
+                f"they carry no information and normalisation leaves them unscaled): {names}",
                 UserWarning,
                 stacklevel=3,
             )

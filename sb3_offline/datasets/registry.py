@@ -161,7 +161,7 @@ def unknown_id_error(name: str) -> DatasetError:
         name,
         "<id>",
         f"a registered dataset id ({hint}registered: {', '.join(list_datasets())}), an existing file or "
-        "directory, or a Minari dataset id already downloaded under namespace/name",
+        "directory, or the namespace/name id of a local Minari dataset",
         "unknown id",
     )
 
