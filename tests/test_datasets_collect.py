@@ -205,3 +205,112 @@ def test_collect_box_actions_with_noise_stay_in_bounds():
     assert np.all(np.abs(ds.actions) <= 2.0) and len(np.unique(ds.actions)) > 5
     assert ds.timeouts.sum() == 2 and ds.metadata["action_noise"] == 0.5
     assert ds.action_space == env.action_space
+
+
+class OddWalk(gym.Env):
+    """Action 2 is allowed only at odd steps. Episodes truncate at step 5 (an odd step: action 2 allowed in the
+    final observation) or terminate at |x| >= 2; every reset is at step 0 (action 2 forbidden), so a next mask
+    taken after the auto-reset is wrong at every episode end."""
+
+    observation_space = spaces.Box(-10.0, 10.0, (2,), np.float32)
+    action_space = spaces.Discrete(3)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t, self.x = 0, 0.0
+        return self._obs(), {}
+
+    def _obs(self):
+        return np.array([self.x, self.t], dtype=np.float32)
+
+    def step(self, action):
+        self.x += float(action) - 1.0
+        self.t += 1
+        terminated = abs(self.x) >= 2
+        return self._obs(), 1.0, terminated, self.t >= 5 and not terminated, {}
+
+
+class OddToy(OddWalk):
+    """:class:`OddWalk` with sb3-contrib style ``action_masks()``."""
+
+    def action_masks(self):
+        return np.array([True, True, self.t % 2 == 1])
+
+
+def _true_masks(obs: np.ndarray) -> np.ndarray:
+    return np.stack([np.ones(len(obs), bool), np.ones(len(obs), bool), obs[:, 1] % 2 == 1], axis=1)
+
+
+@pytest.mark.parametrize("n_envs", [1, 3])
+def test_next_action_masks_are_the_masks_of_next_observations(n_envs):
+    """Every row's next mask is the env's mask of its next observation: at time-outs, terminals, the seams where
+    sub-envs are laid end to end, and the last row of each sub-env; never the next episode's first mask."""
+    ds = collect_dataset(make_vec_env(OddToy, n_envs=n_envs), "random", 61, seed=0, progress_bar=False)
+    assert ds.next_action_masks is not None and ds.next_action_masks.shape == (61, 3)
+    np.testing.assert_array_equal(ds.action_masks, _true_masks(ds.observations))
+    np.testing.assert_array_equal(ds.next_action_masks, _true_masks(ds.next_observations))
+    assert ds.timeouts.any() and ds.terminals.any()
+    ends = np.flatnonzero(ds.timeouts)
+    assert ds.next_action_masks[ends, 2].all()  # step 5: allowed; the reset state (step 0) forbids it
+    # stitching the rows' own masks (mask of the next row) would be wrong exactly at the episode ends
+    stitched = np.ones_like(ds.action_masks)
+    stitched[:-1] = ds.action_masks[1:]
+    assert (stitched[ends] != ds.next_action_masks[ends]).any()
+
+
+def test_next_action_masks_from_action_mask_fn_without_env_masks():
+    def fn(obs):
+        return np.array([True, True, obs[1] % 2 == 1])
+
+    ds = collect_dataset(OddWalk(), lambda o: 1, 20, seed=0, progress_bar=False, action_mask_fn=fn)
+    np.testing.assert_array_equal(ds.action_masks, _true_masks(ds.observations))
+    np.testing.assert_array_equal(ds.next_action_masks, _true_masks(ds.next_observations))
+    assert ds.timeouts.sum() == 4
+
+
+def test_next_action_masks_survive_every_format(tmp_path):
+    ds = collect_dataset(make_vec_env(OddToy, n_envs=2), "random", 30, seed=1, progress_bar=False)
+    for ext in ("npz", "h5", "csv", "parquet"):
+        ds.save(tmp_path / f"d.{ext}")
+        back = as_dataset(str(tmp_path / f"d.{ext}"))
+        assert back.next_action_masks.tobytes() == ds.next_action_masks.tobytes(), ext
+    sub = ds.subset(slice(3, 9))
+    np.testing.assert_array_equal(sub.next_action_masks, ds.next_action_masks[3:9])
+    both = OfflineDataset.concatenate([ds, ds])
+    np.testing.assert_array_equal(both.next_action_masks[30:], ds.next_action_masks)
+
+
+def test_collect_logs_progress_lines_when_not_a_tty(monkeypatch, caplog):
+    import logging
+    import sys
+
+    from sb3_offline.datasets import collect
+
+    now = {"t": 0.0}
+
+    def clock():  # every call: 4 s later
+        now["t"] += 4.0
+        return now["t"]
+
+    monkeypatch.setattr(collect, "PROGRESS_CLOCK", clock)
+    assert not sys.stderr.isatty()
+    with caplog.at_level(logging.INFO, logger="sb3_offline.progress"):
+        collect_dataset(make_vec_env(OddToy, n_envs=2), "random", 40, seed=0, progress_bar=True)
+    lines = [r.getMessage() for r in caplog.records if r.name == "sb3_offline.progress"]
+    middle = [line for line in lines if "/40 transitions" in line]
+    assert lines[0].startswith("collecting 40 transitions") and "started" in lines[0]
+    assert middle and all("transitions/s" in line and "ETA" in line for line in middle)
+    assert "done, 40 transitions" in lines[-1]
+
+
+def test_timeouts_bootstrap_in_the_learner_buffer():
+    """A time-out is not a terminal: the buffer's ``dones`` (the (1 - done) of the target) are the terminals
+    only, so the value of the state after a time limit is still bootstrapped."""
+    from sb3_offline import TD4BC
+
+    ds = collect_dataset(make_vec_env(OddToy, n_envs=1), "random", 40, seed=0, progress_bar=False)
+    assert ds.timeouts.any() and ds.terminals.any()
+    model = TD4BC.load_dataset(ds, policy_kwargs={"net_arch": [8]}, seed=0)
+    dones = model.replay_buffer.fields()["dones"].cpu().numpy().reshape(-1).astype(bool)
+    np.testing.assert_array_equal(dones, ds.terminals)
+    assert not dones[ds.timeouts].any()
