@@ -36,8 +36,10 @@ def test_dtypes_and_inferred_spaces():
     ds = as_dataset(_episodic())
     assert ds.observations.dtype == np.float32 and ds.actions.dtype == np.int64
     assert ds.rewards.dtype == np.float32 and ds.terminals.dtype == bool and ds.timeouts.dtype == bool
-    assert ds.action_space == spaces.Discrete(4) or ds.action_space.n <= 4
-    assert ds.observation_space.shape == (3,)
+    assert set(np.unique(ds.actions)) == {0, 1, 2, 3}  # every action occurs, so n = max + 1 = 4 exactly
+    assert ds.action_space == spaces.Discrete(4)
+    both = np.concatenate([ds.observations, ds.next_observations])
+    assert ds.observation_space == spaces.Box(both.min(axis=0), both.max(axis=0), (3,), np.float32)
     assert len(ds) == 20 and ds.n_episodes == 4
     np.testing.assert_array_equal(ds.episode_starts, [0, 5, 10, 15])
 
@@ -47,9 +49,13 @@ def test_float_actions_box_inference():
     d["actions"] = np.random.default_rng(1).uniform(-1, 1, size=(20, 2))
     ds = as_dataset(d)
     assert ds.action_space == spaces.Box(-1.0, 1.0, (2,), np.float32)
-    d["actions"] = d["actions"] * 3
+    d["actions"] = d["actions"] * 3  # beyond [-1, 1]: the per-dimension range of the data
     ds = as_dataset(d)
-    assert np.all(ds.action_space.high <= 3) and np.all(ds.action_space.high > 1)
+    acts = d["actions"].astype(np.float32)
+    assert ds.action_space == spaces.Box(acts.min(axis=0), acts.max(axis=0), (2,), np.float32)
+    assert np.all(ds.action_space.high > 1) and np.all(ds.action_space.low < -1)
+    d["metadata"] = {"action_low": [-3.0, -4.0], "action_high": [3.0, 4.0]}  # the metadata's bounds win
+    assert as_dataset(d).action_space == spaces.Box(np.array([-3.0, -4.0]), np.array([3.0, 4.0]), (2,), np.float32)
 
 
 def test_timeouts_default_zero_and_int_terminals():
@@ -120,9 +126,22 @@ def test_split_by_episode_and_summary():
     ds = as_dataset(_episodic(n_ep=10))
     tr, va = ds.split(0.2, seed=0)
     assert len(tr) + len(va) == len(ds) and va.n_episodes == 2 and tr.n_episodes == 8
-    s = ds.summary()
-    json.dumps(s)
-    assert s["size"] == 50 and s["episodes"] == 10 and sum(s["action_coverage"]["counts"]) == 50
+    # whole episodes, disjoint, together all rows: each row's observation is in exactly one part
+    rows = {o.tobytes() for o in ds.observations}
+    tr_rows, va_rows = {o.tobytes() for o in tr.observations}, {o.tobytes() for o in va.observations}
+    assert tr_rows | va_rows == rows and not tr_rows & va_rows
+    assert sorted(np.concatenate([tr.episode_returns(), va.episode_returns()])) == pytest.approx(
+        sorted(ds.episode_returns())
+    )
+    assert ds.split(0.2, seed=1)[1].observations.tobytes() != va.observations.tobytes()  # the seed matters
+    s = json.loads(json.dumps(ds.summary(), allow_nan=False))
+    assert s["size"] == 50 and s["episodes"] == 10
+    assert s["terminals"] == int(ds.terminals.sum()) == 5 and s["timeouts"] == int(ds.timeouts.sum()) == 5
+    assert s["action_coverage"]["counts"] == np.bincount(ds.actions, minlength=4).tolist()
+    assert s["returns"]["mean"] == pytest.approx(float(ds.episode_returns().mean()))
+    assert s["returns"]["min"] == pytest.approx(float(ds.episode_returns().min()))
+    assert s["episode_length"] == {"mean": 5.0, "min": 5, "max": 5}
+    assert s["observation_ranges"]["max"] == pytest.approx(ds.observations.max(axis=0).tolist())
 
 
 def test_npz_h5_roundtrip_bit_exact(tmp_path):

@@ -186,4 +186,7 @@ def test_foreign_d4rl_hdf5(tmp_path):
     back = as_dataset(str(path))
     assert back.metadata == {"algorithm": "SAC"} and back.infos["qpos"].shape == (len(ds), 2)
     assert back.actions.tobytes() == ds.actions.tobytes()
-    assert back.action_space == spaces.Box(-2.0, 2.0, (2,), np.float32) or np.all(back.action_space.high <= 2)
+    # no header: the Box is inferred from the data (actions beyond [-1, 1] -> their per-dimension range)
+    acts = ds.actions
+    assert back.action_space == spaces.Box(acts.min(axis=0), acts.max(axis=0), (2,), np.float32)
+    assert back.observation_space.shape == (3,) and back.timeouts.tobytes() == ds.timeouts.tobytes()

@@ -6,11 +6,12 @@ import tempfile
 
 import numpy as np
 import pandas as pd
+from gymnasium import spaces
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from sb3_offline.datasets import DatasetError, OfflineDataset, as_dataset, space_to_json
+from sb3_offline.datasets import DatasetError, OfflineDataset, as_dataset, space_from_json, space_to_json
 from sb3_offline.datasets.tabular import from_table
 
 FIELDS = ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts", "action_masks")
@@ -182,7 +183,18 @@ def test_table_mapping_only_raises_dataset_error(ops, column):
     _only_dataset_error(from_table, df, observations=["t_in"], actions="a", rewards="r", episode="day", time="step")
 
 
-def test_space_json_has_no_pickles():
-    ds = OfflineDataset.from_dict(_valid())
-    json.dumps(space_to_json(ds.observation_space), allow_nan=False)
-    json.dumps(space_to_json(ds.action_space), allow_nan=False)
+_bounds = st.floats(-1e6, 1e6, allow_nan=False, width=32) | st.sampled_from([-np.inf, np.inf])
+
+
+@SETTINGS
+@given(st.lists(st.tuples(_bounds, _bounds), min_size=1, max_size=4), st.integers(1, 50))
+def test_space_json_round_trips_exactly_as_strict_json(bounds, n):
+    """Spaces go to strict JSON (no pickles, no NaN/inf literals) and come back equal, infinite bounds included."""
+    low = np.array([min(a, b) for a, b in bounds], np.float32)
+    high = np.array([max(a, b) for a, b in bounds], np.float32)
+    for space in (spaces.Box(low, high, low.shape, np.float32), spaces.Discrete(n)):
+        text = json.dumps(space_to_json(space), allow_nan=False)
+        back = space_from_json(json.loads(text))
+        assert back == space and type(back) is type(space)
+        if isinstance(space, spaces.Box):
+            assert back.low.tobytes() == space.low.tobytes() and back.high.tobytes() == space.high.tobytes()

@@ -110,7 +110,9 @@ def test_parquet_strings_and_datetimes_are_not_parsed_as_floats(tmp_path):
     with pytest.raises(DatasetError, match="obs_0.*dates"):
         from_table(str(tmp_path / "t.parquet"), observations=["obs_0"], actions="a", rewards="r", episode="day")
     # a timestamp is fine where an order is expected
-    ds = from_table(_log().assign(step=pd.date_range("2016-01-01", periods=6, freq="h")), "obs_0", "a", "r", time="step")
+    ds = from_table(
+        _log().assign(step=pd.date_range("2016-01-01", periods=6, freq="h")), "obs_0", "a", "r", time="step"
+    )
     assert len(ds) == 5
 
 
