@@ -12,7 +12,7 @@ import pytest
 from sb3_offline.datasets import DatasetError, OfflineDataset, as_dataset, registry
 from sb3_offline.datasets.cache import checksum_path, sha256_file, verify_checksum, write_checksum
 
-SHORT = {"start_date": "2016-04-10", "end_date": "2016-04-14"}  # 4 opening days: a fast HVAC dataset
+SHORT = {"start_date": "2016-04-10", "end_date": "2016-04-14"}  # 5 opening days: a fast HVAC dataset
 
 
 def _tiny(reward: float = 1.0) -> OfflineDataset:
@@ -132,7 +132,28 @@ def test_hvac_id_uses_one_verified_cache(tmp_path, monkeypatch):
     write_checksum(inner)  # even a "verified" corrupt file does not brick the id with regenerate=True
     fresh = registry.load_registered(name, regenerate=True)
     np.testing.assert_array_equal(fresh.rewards, ds.rewards)
-    assert fresh.next_action_masks is not None and fresh.next_action_masks.shape == fresh.action_masks.shape
+    # the HVAC datasets store the real mask of every next observation, the day's closing state included
+    from hvac_gym.env import action_mask
+
+    np.testing.assert_array_equal(fresh.next_action_masks, action_mask(fresh.next_observations))
+    assert fresh.timeouts.sum() == 5  # 10-14 April 2016: five opening days
+
+
+def test_generate_dataset_verifies_its_cache(tmp_path):
+    """hvac_gym's own cache is verified: a tampered file is regenerated (not returned), regenerate=True works."""
+    from hvac_gym.datasets import dataset_path, generate_dataset
+
+    ds = generate_dataset("B", "pi-const", 2016, cache_dir=str(tmp_path), **SHORT)
+    path = dataset_path("B", "pi-const", 2016, 0, str(tmp_path), **SHORT)
+    assert verify_checksum(path)
+    OfflineDataset.from_dict({**ds.to_dict(), "rewards": ds.rewards + 1.0}, metadata=ds.metadata).save(path)
+    with pytest.warns(UserWarning, match="checksum"):
+        again = generate_dataset("B", "pi-const", 2016, cache_dir=str(tmp_path), **SHORT)
+    np.testing.assert_array_equal(again.rewards, ds.rewards)
+    path.write_bytes(b"junk")
+    np.testing.assert_array_equal(
+        generate_dataset("B", "pi-const", 2016, cache_dir=str(tmp_path), regenerate=True, **SHORT).rewards, ds.rewards
+    )
 
 
 def test_unknown_id_suggests_registered_ids_and_creates_nothing(tmp_path, monkeypatch):
