@@ -198,3 +198,82 @@ def test_space_json_round_trips_exactly_as_strict_json(bounds, n):
         assert back == space and type(back) is type(space)
         if isinstance(space, spaces.Box):
             assert back.low.tobytes() == space.low.tobytes() and back.high.tobytes() == space.high.tobytes()
+
+
+@st.composite
+def _datasets(draw):
+    n = draw(st.integers(1, 12))
+    dim = draw(st.integers(1, 4))
+    discrete = draw(st.booleans())
+    rng = np.random.default_rng(draw(st.integers(0, 2**16)))
+    obs = rng.normal(size=(n, dim)).astype(np.float32) * 10.0
+    kw = {}
+    if discrete:
+        n_actions = draw(st.integers(1, 5))
+        actions = rng.integers(0, n_actions, n)
+        action_space = spaces.Discrete(n_actions)
+        if draw(st.booleans()):
+            masks = rng.random((n, n_actions)) < 0.7
+            masks[np.arange(n), actions] = True
+            kw = {"action_masks": masks, "next_action_masks": rng.random((n, n_actions)) < 0.5}
+    else:
+        actions = rng.uniform(-1, 1, (n, draw(st.integers(1, 3)))).astype(np.float32)
+        action_space = spaces.Box(-1.0, 1.0, actions.shape[1:], np.float32)
+    term = rng.random(n) < 0.2
+    if draw(st.booleans()):
+        kw["infos"] = {"kpi": rng.normal(size=n), "flag": rng.random(n) < 0.5}
+    return OfflineDataset(
+        obs,
+        actions,
+        rng.normal(size=n).astype(np.float32),
+        rng.normal(size=(n, dim)).astype(np.float32),
+        term,
+        (rng.random(n) < 0.2) & ~term,
+        metadata={"note": draw(st.text(max_size=8))},
+        action_space=action_space,
+        **kw,
+    )
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_datasets(), st.sampled_from(["npz", "h5", "csv", "parquet"]))
+def test_every_format_round_trips_any_valid_dataset_bit_for_bit(ds, ext):
+    import warnings
+
+    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # constant features of tiny datasets
+        path = os.path.join(tmp, f"d.{ext}")
+        ds.save(path)
+        back = as_dataset(path)
+        for key, val in ds.to_dict().items():
+            if key == "infos":
+                for k, v in val.items():
+                    assert back.infos[k].tobytes() == v.astype(back.infos[k].dtype).tobytes(), k
+                continue
+            got = getattr(back, key)
+            assert got is not None and got.dtype == val.dtype and got.tobytes() == val.tobytes(), key
+        assert back.next_action_masks is None or ds.next_action_masks is not None
+        assert back.metadata == ds.metadata and back.action_space == ds.action_space
+        assert sorted(os.listdir(tmp)) == sorted(["d.csv", "d.csv.meta.json"] if ext == "csv" else [f"d.{ext}"])
+
+
+@SETTINGS
+@given(st.sampled_from(["timeouts", "action_masks", "next_action_masks", "next_observations", "rewards"]), st.data())
+def test_one_typo_in_a_key_is_always_named(key, data):
+    """Dropping, doubling or swapping one letter of a known key gives an error that names the intended key."""
+    i = data.draw(st.integers(0, len(key) - 2))
+    typo = data.draw(
+        st.sampled_from(
+            [key[:i] + key[i + 1 :], key[:i] + key[i] + key[i:], key[:i] + key[i + 1] + key[i] + key[i + 2 :]]
+        )
+    )
+    if typo == key:
+        return
+    d = _valid()
+    d[typo] = d.pop(key) if key in d else np.ones((6, 3), bool)
+    try:
+        as_dataset(d)
+    except DatasetError as exc:
+        assert key in str(exc), str(exc)
+    else:
+        raise AssertionError(f"{typo!r} for {key!r} was accepted")
