@@ -314,3 +314,20 @@ def test_timeouts_bootstrap_in_the_learner_buffer():
     dones = model.replay_buffer.fields()["dones"].cpu().numpy().reshape(-1).astype(bool)
     np.testing.assert_array_equal(dones, ds.terminals)
     assert not dones[ds.timeouts].any()
+
+
+def test_behaviour_agent_training_says_what_it_does(tmp_path, caplog):
+    """The LunarLander behaviour-agent callback logs start, progress (steps of the budget) and end lines."""
+    import logging
+
+    from stable_baselines3 import DQN
+
+    from sb3_offline.datasets.lunarlander import QualityCheckpoint
+
+    cb = QualityCheckpoint({"medium": 1e9}, tmp_path, "toy", total_timesteps=64)
+    model = DQN("MlpPolicy", make_vec_env("CartPole-v1", n_envs=1, seed=0), policy_kwargs={"net_arch": [4]}, seed=0)
+    with caplog.at_level(logging.INFO, logger="sb3_offline.progress"):
+        model.learn(64, callback=cb)
+    lines = [r.getMessage() for r in caplog.records if r.name == "sb3_offline.progress"]
+    assert lines[0] == "training the toy behaviour agent (until expert level): started (64 steps)"
+    assert lines[-1].startswith("training the toy behaviour agent (until expert level): done, 64 steps")

@@ -7,8 +7,8 @@ those whose writing process no longer exists at once, any other after
 :data:`~sb3_offline.common.atomic.STALE_AFTER_S`.
 
 The registry cache uses :func:`write_checksum` / :func:`verify_checksum` (``<file>.sha256``
-sidecars) and :func:`cache_lock` (a :mod:`filelock` lock file ``<file>.lock``, filelock >= 3.13 for ``is_singleton``) so that concurrent
-processes generate a dataset once.
+sidecars) and :func:`cache_lock` (a :mod:`filelock` lock file ``<file>.lock``; filelock >= 3.13
+for ``is_singleton``) so that concurrent processes generate a dataset once.
 """
 
 from __future__ import annotations

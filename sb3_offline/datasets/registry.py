@@ -206,19 +206,19 @@ def load_registered(dataset_id: str, quick: bool | None = None, regenerate: bool
     spec = _REGISTRY[dataset_id]
     quick = quick_mode() if quick is None else quick
     path = dataset_path(dataset_id, quick)
-    if not regenerate:
-        ds = _load_cached(path, dataset_id, **kw)
-        if ds is not None:
-            return ds
+    if not regenerate and verify_checksum(path):  # the common case, without waiting for the lock
+        try:
+            return load_npz(path, **kw)
+        except DatasetError:
+            pass  # reported below, under the lock
     directory = cache_dir(quick)
     lock_file = directory / ".locks" / f"{spec.group or dataset_id}"
     with cache_lock(lock_file):
-        # Another process may have generated it while this one waited for the lock.
-        if not regenerate and path.exists() and verify_checksum(path):
-            try:
-                return load_npz(path, **kw)
-            except DatasetError:
-                pass
+        # Checked again under the lock: another process may have generated it while this one waited.
+        if not regenerate:
+            ds = _load_cached(path, dataset_id, **kw)
+            if ds is not None:
+                return ds
         side = checksum_path(path)
         if side.exists():
             side.unlink()  # a stale checksum must not outlive the file it described
