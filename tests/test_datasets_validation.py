@@ -172,6 +172,19 @@ def test_discrete_start_other_than_zero_is_refused():
     with pytest.raises(DatasetError, match="start=0") as err:
         as_dataset({**d, "actions": d["actions"] + 1}, action_space=spaces.Discrete(3, start=1))
     assert "start=1" in str(err.value)
+    import gymnasium as gym
+
+    from sb3_offline.datasets.collect import collect_dataset
+
+    class Shifted(gym.Env):
+        observation_space = spaces.Box(-1, 1, (1,), np.float32)
+        action_space = spaces.Discrete(2, start=1)
+
+        def reset(self, seed=None, options=None):
+            raise AssertionError("refused before any step")
+
+    with pytest.raises(DatasetError, match="start=1"):
+        collect_dataset(Shifted(), "random", 10, progress_bar=False)
 
 
 def test_next_action_masks_are_checked():

@@ -22,7 +22,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from sb3_offline.common.progress import ProgressLog
-from sb3_offline.datasets.core import OfflineDataset
+from sb3_offline.datasets.core import DatasetError, OfflineDataset
 
 Policy = BaseAlgorithm | Callable[[np.ndarray], Any] | str
 
@@ -128,6 +128,14 @@ def collect_dataset(
     if n_transitions <= 0:
         raise ValueError("n_transitions must be positive")
     venv = env if isinstance(env, VecEnv) else DummyVecEnv([lambda: env])
+    space = venv.action_space
+    if isinstance(space, spaces.Discrete) and int(space.start) != 0:  # refused before any step, not after
+        raise DatasetError(
+            f"<collect {type(env).__name__}>",
+            "action_space",
+            "a Discrete space with start=0 (wrap the env to shift its actions)",
+            f"Discrete({int(space.n)}, start={int(space.start)})",
+        )
     recorders = isinstance(venv, DummyVecEnv)
     if recorders:  # read each env's mask after its step, before DummyVecEnv resets it
         originals = list(venv.envs)
