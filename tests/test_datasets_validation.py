@@ -51,6 +51,16 @@ def test_npz_with_a_misspelled_key_is_refused(tmp_path):
         as_dataset(str(tmp_path / "d.npz"))
 
 
+def test_default_table_layout_with_a_misspelled_column_is_refused():
+    from sb3_offline.datasets import to_dataframe
+
+    df = to_dataframe(as_dataset({**_valid(), "timeouts": np.arange(10) == 4}))
+    with pytest.raises(DatasetError, match="did you mean 'timeout'"):
+        as_dataset(df.rename(columns={"timeout": "timeouts"}))  # would silently lose every time-out
+    with pytest.warns(UserWarning, match=r"\['operator'\]"):
+        as_dataset(df.assign(operator="bob"))
+
+
 def test_unknown_hdf5_groups_are_listed(tmp_path):
     import h5py
 

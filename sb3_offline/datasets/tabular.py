@@ -36,10 +36,12 @@ from gymnasium import spaces
 
 from sb3_offline.common.atomic import fsync_file, temporary_path
 from sb3_offline.datasets.cache import clean_interrupted, dataset_write, sha256_file, temporaries, writer_alive
-from sb3_offline.datasets.core import DatasetError, OfflineDataset
+from sb3_offline.datasets.core import DatasetError, OfflineDataset, check_keys
 from sb3_offline.datasets.headers import decode_header, from_parts
 
 PARQUET_META_KEY = b"sb3_offline"
+#: the un-numbered columns of the default layout (besides ``obs_<i>``, ``mask_<i>``, ``info.<name>``, ...)
+DEFAULT_COLUMNS = ("action", "reward", "terminal", "timeout", "episode", "step")
 
 
 def _sorted_prefix(columns: Sequence[str], prefix: str) -> list[str]:
@@ -275,8 +277,18 @@ def from_dataframe(
     source: str = "<DataFrame>",
     header: dict | None = None,
 ) -> OfflineDataset:
-    """Build from a DataFrame in the default layout (see the module docstring)."""
+    """Build from a DataFrame in the default layout (see the module docstring).
+
+    :param df: the table
+    :param observation_space: overrides the header's / inferred observation space
+    :param action_space: overrides the header's / inferred action space
+    :param source: name used in errors
+    :param header: the decoded ``.meta.json`` / parquet header
+    """
     cols = [str(c) for c in df.columns]
+    numbered = ("obs_", "next_obs_", "action_", "mask_", "next_mask_")
+    plain = [c for c in cols if not c.startswith("info.") and not any(_sorted_prefix([c], p) for p in numbered)]
+    check_keys(source, plain, DEFAULT_COLUMNS, "column")
     obs_cols = _sorted_prefix(cols, "obs_")
     nobs_cols = _sorted_prefix(cols, "next_obs_")
     if not obs_cols:
