@@ -7,8 +7,10 @@ Quick use::
     train, val = ds.split(0.1, seed=0)
 
 Formats: ``.npz`` and D4RL-style HDF5 (:mod:`.io`), CSV/parquet/DataFrame logs (:mod:`.tabular`),
-Minari and SB3 replay buffers (:mod:`.formats`). Collection: :func:`collect_dataset`. Named datasets:
-:mod:`.registry`. Heatmaps: :mod:`.plots`. LunarLander datasets of the thesis: :mod:`.lunarlander`.
+Minari and SB3 replay buffers (:mod:`.formats`); every save is atomic and interrupted saves are
+cleaned up (:mod:`.cache`). Collection: :func:`collect_dataset`. Named datasets (one verified,
+locked cache): :mod:`.registry`. Heatmaps: :mod:`.plots`. LunarLander datasets of the thesis:
+:mod:`.lunarlander`. User guide: ``docs/datasets.md``.
 """
 
 from sb3_offline.datasets.core import (
