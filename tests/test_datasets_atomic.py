@@ -121,3 +121,35 @@ def test_csv_with_metadata_of_another_save_is_refused(tmp_path):
     os.replace(meta_path(b), meta_path(a))  # a's rows, b's metadata
     with pytest.raises(DatasetError, match="csv_sha256"):
         as_dataset(str(a))
+
+
+def test_minari_export_killed_midway_leaves_no_half_dataset(tmp_path, monkeypatch):
+    from sb3_offline.datasets.formats import load_minari, to_minari
+
+    root = tmp_path / "minari"
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    ds = _ds(1.0)
+
+    def child(_: str) -> None:
+        from minari.dataset.minari_storage import MinariStorage
+
+        real, calls = MinariStorage.update_metadata, []
+
+        def die(self, *a, **k):  # the 2nd call: episodes written, the export not finished
+            calls.append(1)
+            if len(calls) == 2:
+                os._exit(17)
+            real(self, *a, **k)
+
+        MinariStorage.update_metadata = die
+        to_minari(ds, "toy/crash-v0")
+        os._exit(0)
+
+    _crash_in_child(root, child)
+    assert not (root / "toy" / "crash-v0").exists()  # nothing half-written where Minari looks
+    with pytest.raises(DatasetError, match="unknown id"):
+        as_dataset("toy/crash-v0")
+    to_minari(ds, "toy/crash-v0")  # the id is free, and the killed export's staging folder is removed
+    assert [p.name for p in tmp_path.iterdir()] == ["minari"]
+    back = load_minari("toy/crash-v0")
+    assert back.rewards.tobytes() == ds.rewards.tobytes() and back.metadata["version"] == 1.0

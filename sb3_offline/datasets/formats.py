@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
+import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
+from sb3_offline.common.atomic import TMP_MARKER
+from sb3_offline.datasets.cache import writer_alive
 from sb3_offline.datasets.core import DatasetError, OfflineDataset, space_from_json
 from sb3_offline.datasets.headers import decode_header
 
@@ -135,6 +139,9 @@ def to_minari(ds: OfflineDataset, dataset_id: str, env: Any = None, **kw: Any) -
     observations are its observations plus the last ``next_observation``. The dataset's spaces,
     metadata and reference scores go with it (``action_masks``/``infos`` are not exported).
     Extra keywords go to ``minari.create_dataset_from_buffers``. Returns the ``MinariDataset``.
+
+    The export is atomic: it is written under a private staging folder next to the Minari root and
+    renamed into place, so a killed export leaves no half-written dataset behind.
     """
     from minari import create_dataset_from_buffers
     from minari.data_collector.episode_buffer import EpisodeBuffer
@@ -164,17 +171,47 @@ def to_minari(ds: OfflineDataset, dataset_id: str, env: Any = None, **kw: Any) -
     kw.setdefault("author_email", "unknown")
     kw.setdefault("code_permalink", "https://github.com/sb3-offline")
     kw.setdefault("description", f"Exported from sb3_offline ({ds.source})")
-    mds = create_dataset_from_buffers(
-        dataset_id,
-        buffers,
-        env=env,
-        observation_space=ds.observation_space,
-        action_space=ds.action_space,
-        **refs,
-        **kw,
-    )
-    mds.storage.update_metadata({MINARI_HEADER_KEY: json.dumps(ds.header())})
-    return mds
+    root = minari_root()
+    final = root / dataset_id
+    for old in root.parent.glob(f".{root.name}{TMP_MARKER}*"):  # staging folders of killed exports
+        if not writer_alive(old):
+            shutil.rmtree(old, ignore_errors=True)
+    if final.exists():
+        raise ValueError(f"a Minari dataset {dataset_id!r} already exists at {final}")
+    # Written into a private staging root, then renamed into place: a killed export leaves no half dataset.
+    staging = root.parent / f".{root.name}{TMP_MARKER}{os.getpid()}-{secrets.token_hex(4)}"
+    old_env = os.environ.get("MINARI_DATASETS_PATH")
+    try:
+        os.environ["MINARI_DATASETS_PATH"] = str(staging)
+        mds = create_dataset_from_buffers(
+            dataset_id,
+            buffers,
+            env=env,
+            observation_space=ds.observation_space,
+            action_space=ds.action_space,
+            **refs,
+            **kw,
+        )
+        mds.storage.update_metadata({MINARI_HEADER_KEY: json.dumps(ds.header())})
+        del mds
+        # rename the highest folder of the dataset's path that the real root lacks (new namespaces come along)
+        top = final
+        while top.parent != root and not top.parent.exists():
+            top = top.parent
+        root.mkdir(parents=True, exist_ok=True)
+        try:
+            os.rename(staging / top.relative_to(root), top)
+        except OSError:  # e.g. the root is a mount point: not atomic, but complete
+            shutil.move(str(staging / top.relative_to(root)), str(top))
+    finally:
+        if old_env is None:
+            os.environ.pop("MINARI_DATASETS_PATH", None)
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old_env
+        shutil.rmtree(staging, ignore_errors=True)
+    from minari.dataset.minari_dataset import MinariDataset
+
+    return MinariDataset(final / "data")
 
 
 # --------------------------------------------------------------------------------------------
