@@ -215,7 +215,9 @@ def _datasets(draw):
         if draw(st.booleans()):
             masks = rng.random((n, n_actions)) < 0.7
             masks[np.arange(n), actions] = True
-            kw = {"action_masks": masks, "next_action_masks": rng.random((n, n_actions)) < 0.5}
+            next_masks = rng.random((n, n_actions)) < 0.5
+            next_masks[np.arange(n), rng.integers(0, n_actions, n)] = True  # some action allowed in every s'
+            kw = {"action_masks": masks, "next_action_masks": next_masks}
     else:
         actions = rng.uniform(-1, 1, (n, draw(st.integers(1, 3)))).astype(np.float32)
         action_space = spaces.Box(-1.0, 1.0, actions.shape[1:], np.float32)

@@ -205,6 +205,12 @@ def test_next_action_masks_are_checked():
         bad = np.ones((10, 3))
         bad[2, 1] = 0.5
         as_dataset({**d, "next_action_masks": bad})
+    empty = np.ones((10, 3), bool)
+    empty[9] = False  # the last row is terminal: its next mask is never used
+    assert as_dataset({**d, "next_action_masks": empty}).next_action_masks[9].sum() == 0
+    empty[4] = False
+    with pytest.raises(DatasetError, match=r"next_action_masks', index 4: expected at least one allowed"):
+        as_dataset({**d, "next_action_masks": empty})
     with pytest.raises(DatasetError, match="continuous"):
         OfflineDataset.from_dict(
             {**d, "actions": np.zeros((10, 1), np.float32), "next_action_masks": np.ones((10, 3), bool)},

@@ -535,6 +535,18 @@ class OfflineDataset:
                     f"width {int(act_space.n)} (the action space)",
                     f"width {self.next_action_masks.shape[1]}",
                 )
+            if self.next_action_masks is not None:
+                # a bootstrapped next state needs an allowed action (the target maximises over them)
+                empty = ~self.next_action_masks.any(axis=1) & ~self.terminals
+                if empty.any():
+                    i = _first_bad(empty)
+                    raise DatasetError(
+                        src,
+                        "next_action_masks",
+                        "at least one allowed action in every non-terminal next state",
+                        "an all-False mask",
+                        index=i,
+                    )
             if self.action_masks is not None:
                 if self.action_masks.shape[1] != int(act_space.n):
                     raise DatasetError(
