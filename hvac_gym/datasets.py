@@ -98,7 +98,8 @@ def rollout(
     info_keys = ("cost_eur", "electric_kwh", "gas_kwh", "comfort_violation_kh", "comfort_penalty")
     inf = {k: [] for k in (*info_keys, "episode", "timestep", "t_in_sales", "action_applied")}
     returns, dates = [], []
-    progress = ProgressLog(n_ep, f"HVAC rollout, zone {getattr(env, 'zone', '?')}", unit="days")
+    what = f"{type(controller).__name__}{' learning online' if learn else ''}"
+    progress = ProgressLog(n_ep, f"HVAC rollout ({what}), zone {getattr(env, 'zone', '?')}", unit="days")
     obs, info = env.reset(seed=seed)
     for ep in range(n_ep):
         if ep:
