@@ -112,6 +112,16 @@ def test_csv_killed_between_the_two_renames_is_completed_not_mixed(tmp_path):
     assert as_dataset(str(path)).metadata["version"] == 2.0  # and the pair is complete on disk now
 
 
+def test_csv_two_interrupted_saves_in_a_row_stay_consistent(tmp_path):
+    """Killed between the renames, then killed again before any rename: the pair is still the second save's."""
+    path = tmp_path / "d.csv"
+    _ds(1.0).save(path)
+    _crash_in_child(path, _die_on_replace(1))
+    _crash_in_child(path, _die_on_replace(0))
+    back = as_dataset(str(path))
+    assert back.metadata["version"] == 2.0 and np.all(back.rewards == 2.0)
+
+
 def test_csv_with_metadata_of_another_save_is_refused(tmp_path):
     """A CSV and a .meta.json from different saves (e.g. the temporary of the interrupted save was deleted, or the
     CSV was replaced by hand) raise a DatasetError instead of pairing rows with the wrong metadata."""

@@ -120,6 +120,9 @@ def _save_csv_pair(df: Any, header: dict, path: Path) -> None:
     the next load completes): temporaries first, sidecar (with the CSV's sha256) renamed before the CSV."""
     side = meta_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    if side.is_file():  # first complete an earlier save killed between its renames (keeps the pair consistent)
+        with contextlib.suppress(DatasetError, OSError, ValueError):
+            _csv_for_header(path, json.loads(side.read_text()))
     clean_interrupted(path)
     clean_interrupted(side)
     csv_tmp, side_tmp = temporary_path(path), temporary_path(side)
