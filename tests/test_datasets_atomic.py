@@ -38,8 +38,8 @@ def _crash_in_child(target, fn) -> None:
     assert proc.exitcode == 17, f"the child should have been killed mid-save (exit code {proc.exitcode})"
 
 
-def _die_on_replace(n_ok: int):
-    """A save that is killed at its (n_ok + 1)-th ``os.replace`` (0: before any rename)."""
+def _die_on_replace(n_ok: int, reward: float = 2.0):
+    """A save (of ``_ds(reward)``) that is killed at its (n_ok + 1)-th ``os.replace`` (0: before any rename)."""
 
     def child(path: str) -> None:
         calls = {"n": 0}
@@ -52,7 +52,7 @@ def _die_on_replace(n_ok: int):
             real(src, dst)
 
         os.replace = replace
-        _ds(2.0).save(path)
+        _ds(reward).save(path)
         os._exit(0)
 
     return child
@@ -117,7 +117,7 @@ def test_csv_two_interrupted_saves_in_a_row_stay_consistent(tmp_path):
     path = tmp_path / "d.csv"
     _ds(1.0).save(path)
     _crash_in_child(path, _die_on_replace(1))
-    _crash_in_child(path, _die_on_replace(0))
+    _crash_in_child(path, _die_on_replace(0, reward=3.0))  # other rows, other checksum
     back = as_dataset(str(path))
     assert back.metadata["version"] == 2.0 and np.all(back.rewards == 2.0)
 
