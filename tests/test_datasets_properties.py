@@ -6,11 +6,12 @@ import tempfile
 
 import numpy as np
 import pandas as pd
+from gymnasium import spaces
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from sb3_offline.datasets import DatasetError, OfflineDataset, as_dataset, space_to_json
+from sb3_offline.datasets import DatasetError, OfflineDataset, as_dataset, space_from_json, space_to_json
 from sb3_offline.datasets.tabular import from_table
 
 FIELDS = ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts", "action_masks")
@@ -182,7 +183,99 @@ def test_table_mapping_only_raises_dataset_error(ops, column):
     _only_dataset_error(from_table, df, observations=["t_in"], actions="a", rewards="r", episode="day", time="step")
 
 
-def test_space_json_has_no_pickles():
-    ds = OfflineDataset.from_dict(_valid())
-    json.dumps(space_to_json(ds.observation_space), allow_nan=False)
-    json.dumps(space_to_json(ds.action_space), allow_nan=False)
+_bounds = st.floats(-1e6, 1e6, allow_nan=False, width=32) | st.sampled_from([-np.inf, np.inf])
+
+
+@SETTINGS
+@given(st.lists(st.tuples(_bounds, _bounds), min_size=1, max_size=4), st.integers(1, 50))
+def test_space_json_round_trips_exactly_as_strict_json(bounds, n):
+    """Spaces go to strict JSON (no pickles, no NaN/inf literals) and come back equal, infinite bounds included."""
+    low = np.array([min(a, b) for a, b in bounds], np.float32)
+    high = np.array([max(a, b) for a, b in bounds], np.float32)
+    for space in (spaces.Box(low, high, low.shape, np.float32), spaces.Discrete(n)):
+        text = json.dumps(space_to_json(space), allow_nan=False)
+        back = space_from_json(json.loads(text))
+        assert back == space and type(back) is type(space)
+        if isinstance(space, spaces.Box):
+            assert back.low.tobytes() == space.low.tobytes() and back.high.tobytes() == space.high.tobytes()
+
+
+@st.composite
+def _datasets(draw):
+    n = draw(st.integers(1, 12))
+    dim = draw(st.integers(1, 4))
+    discrete = draw(st.booleans())
+    rng = np.random.default_rng(draw(st.integers(0, 2**16)))
+    obs = rng.normal(size=(n, dim)).astype(np.float32) * 10.0
+    kw = {}
+    if discrete:
+        n_actions = draw(st.integers(1, 5))
+        actions = rng.integers(0, n_actions, n)
+        action_space = spaces.Discrete(n_actions)
+        if draw(st.booleans()):
+            masks = rng.random((n, n_actions)) < 0.7
+            masks[np.arange(n), actions] = True
+            next_masks = rng.random((n, n_actions)) < 0.5
+            next_masks[np.arange(n), rng.integers(0, n_actions, n)] = True  # some action allowed in every s'
+            kw = {"action_masks": masks, "next_action_masks": next_masks}
+    else:
+        actions = rng.uniform(-1, 1, (n, draw(st.integers(1, 3)))).astype(np.float32)
+        action_space = spaces.Box(-1.0, 1.0, actions.shape[1:], np.float32)
+    term = rng.random(n) < 0.2
+    if draw(st.booleans()):
+        kw["infos"] = {"kpi": rng.normal(size=n), "flag": rng.random(n) < 0.5}
+    return OfflineDataset(
+        obs,
+        actions,
+        rng.normal(size=n).astype(np.float32),
+        rng.normal(size=(n, dim)).astype(np.float32),
+        term,
+        (rng.random(n) < 0.2) & ~term,
+        metadata={"note": draw(st.text(max_size=8))},
+        action_space=action_space,
+        **kw,
+    )
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_datasets(), st.sampled_from(["npz", "h5", "csv", "parquet"]))
+def test_every_format_round_trips_any_valid_dataset_bit_for_bit(ds, ext):
+    import warnings
+
+    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # constant features of tiny datasets
+        path = os.path.join(tmp, f"d.{ext}")
+        ds.save(path)
+        back = as_dataset(path)
+        for key, val in ds.to_dict().items():
+            if key == "infos":
+                for k, v in val.items():
+                    assert back.infos[k].tobytes() == v.astype(back.infos[k].dtype).tobytes(), k
+                continue
+            got = getattr(back, key)
+            assert got is not None and got.dtype == val.dtype and got.tobytes() == val.tobytes(), key
+        assert back.next_action_masks is None or ds.next_action_masks is not None
+        assert back.metadata == ds.metadata and back.action_space == ds.action_space
+        assert sorted(os.listdir(tmp)) == sorted(["d.csv", "d.csv.meta.json"] if ext == "csv" else [f"d.{ext}"])
+
+
+@SETTINGS
+@given(st.sampled_from(["timeouts", "action_masks", "next_action_masks", "next_observations", "rewards"]), st.data())
+def test_one_typo_in_a_key_is_always_named(key, data):
+    """Dropping, doubling or swapping one letter of a known key gives an error that names the intended key."""
+    i = data.draw(st.integers(0, len(key) - 2))
+    typo = data.draw(
+        st.sampled_from(
+            [key[:i] + key[i + 1 :], key[:i] + key[i] + key[i:], key[:i] + key[i + 1] + key[i] + key[i + 2 :]]
+        )
+    )
+    if typo == key:
+        return
+    d = _valid()
+    d[typo] = d.pop(key) if key in d else np.ones((6, 3), bool)
+    try:
+        as_dataset(d)
+    except DatasetError as exc:
+        assert key in str(exc), str(exc)
+    else:
+        raise AssertionError(f"{typo!r} for {key!r} was accepted")
