@@ -65,13 +65,23 @@ from __future__ import annotations
 import collections
 import datetime as dt
 import math
+import numbers
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from . import calendar as cal
-from .params import DEFAULT_PARAMS, ZONES, SimParams, zone_params
+from .params import (
+    DEFAULT_PARAMS,
+    ZONES,
+    Range,
+    SimParams,
+    check_range,
+    parameter_names,
+    unknown_name_message,
+    zone_params,
+)
 from .physics import (
     COOL,
     HEAT,
@@ -171,6 +181,102 @@ def _mask_list(winter: bool, timestep: float, steps_left: float) -> tuple:
     return _MASKS[_mask_key(winter, timestep, steps_left)]
 
 
+class InvalidActionError(ValueError, TypeError):
+    """An action that is not an integral action index in ``[0, 15)`` (both a ``ValueError`` and a
+    ``TypeError``, so either ``except`` catches it)."""
+
+
+def _action_error(action) -> InvalidActionError:
+    return InvalidActionError(
+        f"action must be an int in [0, {N_ACTIONS - 1}] (a Python int, a numpy integer or a 1-element integer "
+        f"array), got {type(action).__name__} {action!r}"
+    )
+
+
+def validate_action(action) -> int:
+    """The action index of ``action``, checked: only integral actions in ``[0, 15)`` are accepted.
+
+    Accepted: Python ``int`` (not ``bool``), numpy integer scalars, 0-d or 1-element numpy arrays of an
+    integer dtype. Rejected with :class:`InvalidActionError`: floats (even ``3.0``), strings, bools,
+    arrays of another dtype or size, anything else, and out-of-range indices.
+
+    :param action: the action given to ``step``
+    :return: the action index as a Python ``int``
+    """
+    if type(action) is int:  # fast path of the common case
+        a = action
+    elif isinstance(action, bool | np.bool_):
+        raise _action_error(action)
+    elif isinstance(action, numbers.Integral):
+        a = int(action)
+    elif isinstance(action, np.ndarray) and action.size == 1 and np.issubdtype(action.dtype, np.integer):
+        a = int(action.reshape(-1)[0])
+    else:
+        raise _action_error(action)
+    if not 0 <= a < N_ACTIONS:
+        raise InvalidActionError(f"action must be in [0, {N_ACTIONS - 1}], got {a}")
+    return a
+
+
+def comfort_penalty(t_in: float, band: tuple[float, float]) -> tuple[float, float]:
+    """Comfort term of the reward (thesis section 5.2.1) for the Sales temperature ``t_in``.
+
+    :param t_in: C, Sales air temperature at the end of the step
+    :param band: C, (low, high) comfort band of the season
+    :return: ``(p, penalty)``: ``p = max(low - t_in, 0) + max(t_in - high, 0)`` in K and the penalty
+        ``0`` inside the band (edges included), ``exp(p)`` outside
+    """
+    lo, hi = band
+    pen_k = (lo - t_in if t_in < lo else 0.0) + (t_in - hi if t_in > hi else 0.0)
+    comfort = math.exp(pen_k) if (t_in < lo or t_in > hi) else 0.0
+    return pen_k, comfort
+
+
+def step_reward(
+    cost: float,
+    t_in: float,
+    band: tuple[float, float],
+    lam: float,
+    feasible: bool = True,
+    infeasible_penalty: float = 0.0,
+) -> tuple[float, float, float]:
+    """Reward of one step: ``-lam * cost - comfort_penalty(t_in, band) - (infeasible_penalty if not feasible)``.
+
+    :param cost: EUR, energy cost of the step counted in the reward
+    :param t_in: C, Sales temperature at the end of the step
+    :param band: C, (low, high) comfort band of the season
+    :param lam: -, weight of the cost (thesis lambda = 2)
+    :param feasible: whether the requested action was feasible
+    :param infeasible_penalty: >= 0, subtracted when the action was infeasible
+    :return: ``(reward, p, comfort_penalty)``, ``p`` in K outside the band
+    """
+    pen_k, comfort = comfort_penalty(t_in, band)
+    reward = -lam * cost - comfort
+    if not feasible:
+        reward -= infeasible_penalty
+    return reward, pen_k, comfort
+
+
+class SimulationError(RuntimeError):
+    """The simulation left its physical range (an observation outside ``observation_space``)."""
+
+
+def check_observation(obs: np.ndarray, where: str = "") -> None:
+    """Raise :class:`SimulationError` naming the feature(s) if ``obs`` leaves the observation bounds
+    (or is NaN): a physics blow-up or an input outside its validated range must never pass unnoticed.
+
+    :param obs: observation, shape ``(28,)``
+    :param where: context for the message (date and step)
+    """
+    ok = (obs >= _OBS_LOW) & (obs <= _OBS_HIGH)
+    if not ok.all():
+        bad = np.flatnonzero(~ok)
+        items = ", ".join(
+            f"{OBSERVATION_NAMES[k]}={obs[k]!r} (bounds [{_OBS_LOW[k]:g}, {_OBS_HIGH[k]:g}])" for k in bad[:5]
+        )
+        raise SimulationError(f"observation out of its physical range{' ' + where if where else ''}: {items}")
+
+
 def _schedules(close_hour: float):
     """Per-slot (occupancy, lights, zones_open) lists for a day closing at ``close_hour``."""
     occ, lights, zopen = [], [], []
@@ -196,6 +302,12 @@ class _YearData:
         self.poa = w.poa_south.tolist()
         self.w_out = [humidity_ratio(t, rh) for t, rh in zip(self.t_out, self.rh_out, strict=True)]
         elec, gas = price_arrays(prices, year)
+        for what, arr in (("electricity", elec), ("gas", gas)):
+            if not (np.isfinite(arr).all() and PRICE_RANGE[0] <= arr.min() and arr.max() <= PRICE_RANGE[1]):
+                raise ValueError(
+                    f"prices: the {what} price of {year} must stay in [{PRICE_RANGE[0]:g}, {PRICE_RANGE[1]:g}] "
+                    f"EUR/kWh, got values in [{np.nanmin(arr):g}, {np.nanmax(arr):g}]"
+                )
         self.elec = elec.tolist()
         self.gas = gas.tolist()
         self.t_ground = _ground_temperature(w.t_out, params)
@@ -258,6 +370,25 @@ def _parse_date(value, year: int, what: str) -> dt.date:
     return d
 
 
+#: The environment's own keyword arguments (everything else is a simulator parameter override).
+ENV_ARGUMENTS = (
+    "zone",
+    "year",
+    "weather",
+    "prices",
+    "params",
+    "start_date",
+    "end_date",
+    "forecast_error_std",
+    "render_mode",
+)
+#: K, accepted standard deviation of the t+4 forecast error (beyond ~5 K the "forecast" carries no
+#: information, and the forecast feature could leave its observation bounds at weather extremes).
+FORECAST_ERROR_STD_RANGE = Range(0.0, 5.0)
+#: EUR/kWh, accepted energy prices (the observation bounds of the price features).
+PRICE_RANGE = (0.0, float(_OBS_HIGH[3]))
+
+
 class HVACSupermarketEnv(gym.Env):
     """Supermarket HVAC retrofitting environment of thesis section 5.2 (see the module docstring).
 
@@ -312,11 +443,14 @@ class HVACSupermarketEnv(gym.Env):
         else:
             raise TypeError(f"params must be None, a dict or a SimParams, got {type(params).__name__}")
         if param_overrides:
+            physics = set(parameter_names())
+            for key in param_overrides:
+                if key not in physics:
+                    raise ValueError("HVACSupermarket-v0: " + unknown_name_message(key, ENV_ARGUMENTS, "argument"))
             sp = sp.replace(**param_overrides)
         sp = zone_params(zone, sp)
         sp.validate()
-        if not (isinstance(forecast_error_std, int | float) and forecast_error_std >= 0):
-            raise ValueError(f"forecast_error_std must be a number >= 0, got {forecast_error_std!r}")
+        check_range("forecast_error_std", forecast_error_std, FORECAST_ERROR_STD_RANGE, what="argument")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.zone = zone
@@ -477,7 +611,7 @@ class HVACSupermarketEnv(gym.Env):
         ]
         obs = self._obs
         obs[:] = vals
-        obs.clip(_OBS_LOW, _OBS_HIGH, out=obs)
+        check_observation(obs, f"on {self._date_iso} at step {ts}")
         return obs.copy()
 
     # ------------------------------------------------------------------ API
@@ -537,12 +671,7 @@ class HVACSupermarketEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if self._t >= self._n_steps:
             raise RuntimeError("the episode is over (truncated); call reset()")
-        try:
-            a = int(action)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"action must be an int in [0, {N_ACTIONS - 1}], got {action!r}") from exc
-        if not 0 <= a < N_ACTIONS:
-            raise ValueError(f"action must be in [0, {N_ACTIONS - 1}], got {a}")
+        a = validate_action(action)
         mask = self._mask_now()
         feasible = mask[a]
         applied = a if feasible else (VENT_WINTER if self._winter else VENT_SUMMER)
@@ -572,13 +701,7 @@ class HVACSupermarketEnv(gym.Env):
         cost_sales = el_s * pe + gas_s * pg
         cost_building = cost_sales + el_o * pe + gas_o * pg
         cost = cost_building if self._building_cost else cost_sales
-        t_in = m.t_a
-        lo, hi = self._band
-        pen_k = (lo - t_in if t_in < lo else 0.0) + (t_in - hi if t_in > hi else 0.0)
-        comfort = math.exp(pen_k) if (t_in < lo or t_in > hi) else 0.0
-        reward = -self._lam * cost - comfort
-        if not feasible:
-            reward -= self._infeasible_penalty
+        reward, pen_k, comfort = step_reward(cost, m.t_a, self._band, self._lam, feasible, self._infeasible_penalty)
         self._record()
         self._t += 1
         self._slot = i + 1

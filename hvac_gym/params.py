@@ -14,6 +14,9 @@ A user overrides any field through ``gym.make("HVACSupermarket-v0", params={...}
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import math
+import numbers
 from dataclasses import dataclass, field
 
 # --- physical constants --------------------------------------------------------------------------
@@ -186,14 +189,19 @@ class SimParams:
     reward: RewardParams = field(default_factory=RewardParams)
 
     def replace(self, **overrides) -> SimParams:
-        """Return a copy with flat field overrides (``supply_flow=10.0``, ``lam=1.0``, ...)."""
+        """Return a copy with flat field overrides (``supply_flow=10.0``, ``lam=1.0``, ...).
+
+        :param overrides: flat names of :class:`BuildingParams`, :class:`AHUParams` or :class:`RewardParams`
+            fields and their new values
+        :return: the validated new parameters
+        :raises ValueError: an unknown name (with the closest known names) or an invalid value
+        """
         groups = {"building": {}, "ahu": {}, "reward": {}}
         names = {g: {f.name for f in dataclasses.fields(getattr(self, g))} for g in groups}
         for key, value in overrides.items():
             owners = [g for g in groups if key in names[g]]
             if not owners:
-                known = sorted(set().union(*names.values()))
-                raise ValueError(f"unknown simulator parameter {key!r}; known parameters: {known}")
+                raise ValueError(unknown_name_message(key, (), "simulator parameter"))
             groups[owners[0]][key] = value
         new = {g: dataclasses.replace(getattr(self, g), **groups[g]) for g in groups}
         out = SimParams(**new)
@@ -201,32 +209,183 @@ class SimParams:
         return out
 
     def validate(self) -> None:
+        """Check every numeric parameter against its physical range (:data:`PARAM_RANGES`).
+
+        :raises ValueError: naming the first invalid parameter, its allowed range and the value got
+        """
         b, a, r = self.building, self.ahu, self.reward
-        positive = {
-            "sales_area": b.sales_area,
-            "ceiling_height": b.ceiling_height,
-            "air_capacity_factor": b.air_capacity_factor,
-            "mass_capacity_per_area": b.mass_capacity_per_area,
-            "supply_flow": a.supply_flow,
-            "fan_efficiency": a.fan_efficiency,
-            "heating_efficiency": a.heating_efficiency,
-            "cop_rated": a.cop_rated,
-            "ti": a.ti,
-        }
-        for k, v in positive.items():
-            if not v > 0:
-                raise ValueError(f"simulator parameter {k!r} must be > 0, got {v!r}")
-        if not (isinstance(a.substeps, int) and a.substeps >= 1):
-            raise ValueError(f"simulator parameter 'substeps' must be an int >= 1, got {a.substeps!r}")
+        for group in (b, a, r):
+            for f in dataclasses.fields(group):
+                if f.name in PARAM_RANGES:
+                    check_range(f.name, getattr(group, f.name), PARAM_RANGES[f.name])
+        if not (isinstance(a.substeps, int) and not isinstance(a.substeps, bool) and 1 <= a.substeps <= 900):
+            raise ValueError(f"simulator parameter 'substeps' must be an int in [1, 900], got {a.substeps!r}")
         if not a.t_send_min < a.t_send_max:
-            raise ValueError("t_send_min must be < t_send_max")
+            raise ValueError(
+                f"simulator parameters 't_send_min' < 't_send_max' required, got {a.t_send_min!r} >= {a.t_send_max!r}"
+            )
+        if not a.cop_min <= a.cop_max:
+            raise ValueError(f"simulator parameters 'cop_min' <= 'cop_max' required, got {a.cop_min!r} > {a.cop_max!r}")
         for nm, band in (("winter_band", r.winter_band), ("summer_band", r.summer_band)):
             if band is None:
                 continue
-            if len(band) != 2 or not band[0] < band[1]:
-                raise ValueError(f"{nm} must be (low, high) with low < high, got {band!r}")
+            if isinstance(band, str | bytes) or not hasattr(band, "__len__") or len(band) != 2:
+                raise ValueError(f"simulator parameter {nm!r} must be (low, high), got {band!r}")
+            for edge, v in zip(("low", "high"), band, strict=True):
+                check_range(f"{nm}[{edge}]", v, COMFORT_BAND_RANGE)
+            if not band[0] < band[1]:
+                raise ValueError(f"simulator parameter {nm!r} must be (low, high) with low < high, got {band!r}")
         if r.cost_scope not in ("sales", "building"):
-            raise ValueError(f"cost_scope must be 'sales' or 'building', got {r.cost_scope!r}")
+            raise ValueError(f"simulator parameter 'cost_scope' must be 'sales' or 'building', got {r.cost_scope!r}")
+        if not isinstance(b.zones, tuple | list) or not all(isinstance(z, ZoneParams) for z in b.zones):
+            raise ValueError(f"simulator parameter 'zones' must be a tuple of ZoneParams, got {b.zones!r}")
+        for z in b.zones:
+            for f in dataclasses.fields(z):
+                if f.name in ZONE_PARAM_RANGES:
+                    check_range(f"zones[{z.name!r}].{f.name}", getattr(z, f.name), ZONE_PARAM_RANGES[f.name])
+            if not z.heat_sp <= z.cool_sp:
+                raise ValueError(
+                    f"simulator parameter zones[{z.name!r}]: heat_sp <= cool_sp required, got {z.heat_sp} > {z.cool_sp}"
+                )
+
+
+@dataclass(frozen=True)
+class Range:
+    """Allowed values of a numeric parameter: finite, ``low <= v <= high`` (``low < v`` if ``low_open``)."""
+
+    low: float
+    high: float = math.inf
+    low_open: bool = False
+
+    def describe(self) -> str:
+        if self.high == math.inf:
+            return f"> {self.low:g}" if self.low_open else f">= {self.low:g}"
+        return f"in {'(' if self.low_open else '['}{self.low:g}, {self.high:g}]"
+
+    def contains(self, v: float) -> bool:
+        if not math.isfinite(v) or v > self.high:
+            return False
+        return v > self.low if self.low_open else v >= self.low
+
+
+def check_range(name: str, value, rng: Range, what: str = "simulator parameter") -> None:
+    """Raise ``ValueError`` naming ``name`` unless ``value`` is a finite real number inside ``rng``.
+
+    :param name: parameter name used in the message
+    :param value: the value to check (bools and strings are rejected)
+    :param rng: allowed range
+    :param what: how to call the parameter in the message
+    """
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    if ok:
+        try:
+            ok = rng.contains(float(value))
+        except (TypeError, ValueError, OverflowError):
+            ok = False
+    if not ok:
+        raise ValueError(f"{what} {name!r} must be a finite number {rng.describe()}, got {value!r}")
+
+
+POSITIVE = Range(0.0, low_open=True)
+NON_NEGATIVE = Range(0.0)
+FRACTION = Range(0.0, 1.0)
+# Temperatures a building simulator can meet: world records of outdoor air are -89.2 C / +56.7 C
+# (WMO); indoor set-points, supply air and the ground stay well inside [-60, 80] C, the bounds of the
+# observation space of ``env.py``.
+TEMPERATURE = Range(-60.0, 80.0)
+# Comfort band edges of an occupied room, C (EN 16798-1 categories span roughly 16-28 C; a wide margin).
+COMFORT_BAND_RANGE = Range(0.0, 50.0)
+
+#: Physical range of every numeric field of BuildingParams, AHUParams and RewardParams (validated on
+#: construction of the environment and by :meth:`SimParams.replace`).
+PARAM_RANGES: dict[str, Range] = {
+    # building
+    "sales_area": POSITIVE,
+    "ceiling_height": POSITIVE,
+    "air_capacity_factor": Range(1.0),  # the air node holds at least the air itself
+    "mass_capacity_per_area": POSITIVE,
+    "h_ms_per_area": POSITIVE,
+    "ua_opaque": NON_NEGATIVE,
+    "ua_ground": NON_NEGATIVE,
+    "ground_depth": NON_NEGATIVE,
+    "soil_diffusivity": POSITIVE,
+    "ground_temp_offset": Range(-20.0, 20.0),  # K
+    "window_area": NON_NEGATIVE,
+    "window_u": NON_NEGATIVE,
+    "window_shgc": FRACTION,
+    "roof_solar_factor": FRACTION,
+    "infiltration_ach": NON_NEGATIVE,
+    "infiltration_ach_fan_on": NON_NEGATIVE,
+    "lights": NON_NEGATIVE,
+    "plugs": NON_NEGATIVE,
+    "people_density": NON_NEGATIVE,
+    "people_sensible": NON_NEGATIVE,
+    "people_latent": NON_NEGATIVE,
+    "lights_closed": FRACTION,
+    "refrigeration_sensible": NON_NEGATIVE,
+    "refrigeration_dehum": NON_NEGATIVE,
+    "refrigeration_night_factor": FRACTION,
+    "night_setback_heat": TEMPERATURE,
+    "solar_to_air": FRACTION,
+    # AHU
+    "supply_flow": POSITIVE,
+    "oa_per_area": NON_NEGATIVE,
+    "fan_pressure": NON_NEGATIVE,
+    "fan_efficiency": Range(0.0, 1.0, low_open=True),
+    "heating_efficiency": Range(0.0, 1.0, low_open=True),
+    "heating_capacity": NON_NEGATIVE,
+    "cooling_capacity": NON_NEGATIVE,
+    "cop_rated": POSITIVE,
+    "cop_rated_tout": TEMPERATURE,
+    "cop_slope": Range(-1.0, 1.0),  # 1/K, relative COP change per K
+    "cop_min": POSITIVE,
+    "cop_max": POSITIVE,
+    "t_send_min": TEMPERATURE,
+    "t_send_max": TEMPERATURE,
+    "coil_bypass": Range(0.0, 20.0),  # K
+    "kp": NON_NEGATIVE,
+    "ti": POSITIVE,
+    "economizer_max_oa": FRACTION,
+    # reward
+    "lam": NON_NEGATIVE,
+    "infeasible_penalty": NON_NEGATIVE,  # a penalty: it can only lower the reward
+}
+
+#: Physical range of the numeric fields of each passive zone (:class:`ZoneParams`).
+ZONE_PARAM_RANGES: dict[str, Range] = {
+    "floor_area": POSITIVE,
+    "ua_out": NON_NEGATIVE,
+    "g_sales": NON_NEGATIVE,
+    "capacity": POSITIVE,
+    "gain_peak": NON_NEGATIVE,
+    "gain_closed": NON_NEGATIVE,
+    "heat_sp": TEMPERATURE,
+    "cool_sp": TEMPERATURE,
+    "heat_sp_closed": TEMPERATURE,
+    "heat_capacity": NON_NEGATIVE,
+    "cool_capacity": NON_NEGATIVE,
+}
+
+
+def parameter_names() -> list[str]:
+    """Flat names accepted as simulator parameter overrides (sorted)."""
+    return sorted(f.name for cls in (BuildingParams, AHUParams, RewardParams) for f in dataclasses.fields(cls))
+
+
+def unknown_name_message(name: str, env_arguments, what: str = "argument") -> str:
+    """Message for an unknown keyword: the closest valid names (difflib) first, then the environment's
+    own arguments, then the simulator parameters.
+
+    :param name: the unknown keyword
+    :param env_arguments: names of the environment's own arguments (listed before the physics names)
+    :param what: how to call the keyword in the message
+    """
+    env_arguments = list(env_arguments)
+    physics = parameter_names()
+    close = difflib.get_close_matches(name, env_arguments + physics, n=3, cutoff=0.6)
+    hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+    env_part = f" environment arguments: {', '.join(env_arguments)};" if env_arguments else ""
+    return f"unknown {what} {name!r}{hint}{env_part} simulator parameters: {', '.join(physics)}"
 
 
 DEFAULT_PARAMS = SimParams()

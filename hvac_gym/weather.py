@@ -29,6 +29,7 @@ All times are local standard time (CET, UTC+1, no daylight saving), 96 slots per
 from __future__ import annotations
 
 import functools
+import math
 import os
 import warnings
 import zlib
@@ -271,82 +272,121 @@ def saturation_pressure_np(t):
 
 
 REQUIRED_COLUMNS = ("temp_air", "relative_humidity", "ghi")
+OPTIONAL_COLUMNS = ("poa_south",)
+
+#: Accepted range of each user weather column, (low, high) in the column's unit. Values outside are an
+#: error naming the column, the first offending timestamp and the value.
+WEATHER_RANGES = {
+    # C: the world's recorded extremes are -89.2 / +56.7 C (WMO); a supermarket climate stays inside
+    # [-50, 60] C, which keeps the t+4 forecast (+- a few K of error) inside the observation bounds.
+    "temp_air": (-50.0, 60.0),
+    # %: the EPW format allows 0-110 (EnergyPlus Auxiliary Programs, field "relative humidity");
+    # values above 100 (supersaturated sensor readings) are set to 100.
+    "relative_humidity": (0.0, 110.0),
+    # W/m2: the solar constant is 1361 W/m2; ground-level irradiance stays below ~1400 (1500 with
+    # cloud enhancement). Small negative night readings (thermopile offset, down to about -10 W/m2)
+    # are set to 0.
+    "ghi": (-10.0, 1500.0),
+    "poa_south": (-10.0, 1500.0),
+}
+#: EPW "missing value" codes (EnergyPlus Auxiliary Programs, EPW data fields): read as missing data.
+EPW_MISSING = {"temp_air": 99.9, "relative_humidity": 999.0, "ghi": 9999.0}
+#: h, longest run of missing data that is filled by (time-linear) interpolation, with a warning; longer
+#: gaps are an error. Six hours keeps the diurnal cycle of temperature and irradiance recognisable.
+MAX_GAP_HOURS = 6.0
+#: h, coarsest time resolution accepted (hourly, like EPW / TMY files); finer data are fine.
+MAX_RESOLUTION_HOURS = 1.0
 
 
-def load_weather(source, zone: str, year: int) -> Weather:
-    """Weather for ``year`` from an EPW path, a CSV path or a DataFrame (see module docstring)."""
-    check_zone_year(zone, year)
-    site = SITES[zone]
-    name = "DataFrame"
+class WeatherGapWarning(UserWarning):
+    """Short gaps in a user weather source were filled by interpolation."""
+
+
+def _read_source(source) -> tuple[pd.DataFrame, str, bool]:
+    """(frame, name for messages, is_epw) of a weather source."""
     if isinstance(source, pd.DataFrame):
-        df = source.copy()
-    elif isinstance(source, str | os.PathLike):
-        path = os.fspath(source)
-        name = path
-        if not os.path.exists(path):
-            raise FileNotFoundError(f"weather file {path!r} does not exist")
-        if path.lower().endswith(".epw"):
-            try:
-                df, _meta = pvlib.iotools.read_epw(path)
-            except Exception as exc:  # noqa: BLE001 - re-raised with the file name
-                raise ValueError(f"weather file {path!r} is not a readable EPW file: {exc}") from exc
-        else:
-            try:
-                df = pd.read_csv(path)
-            except Exception as exc:  # noqa: BLE001
-                raise ValueError(f"weather file {path!r} is not a readable CSV file: {exc}") from exc
-    else:
+        return source.copy(), "DataFrame", False
+    if not isinstance(source, str | os.PathLike):
         raise TypeError(f"weather must be None, a path (EPW/CSV) or a pandas DataFrame, got {type(source).__name__}")
+    path = os.fspath(source)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"weather file {path!r} does not exist")
+    if path.lower().endswith(".epw"):
+        try:
+            df, _meta = pvlib.iotools.read_epw(path)
+        except Exception as exc:  # noqa: BLE001 - re-raised with the file name
+            raise ValueError(f"weather file {path!r} is not a readable EPW file: {exc}") from exc
+        return df, path, True
+    try:
+        df = pd.read_csv(path)
+    except Exception as exc:  # noqa: BLE001
+        raise ValueError(f"weather file {path!r} is not a readable CSV file: {exc}") from exc
+    return df, path, False
 
+
+def _frame_with_time_index(df: pd.DataFrame, name: str) -> pd.DataFrame:
+    """The weather columns, numeric, indexed by naive local standard time (validated, unsorted)."""
     missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
     if missing:
         raise ValueError(
             f"weather source {name!r} lacks column(s) {missing}; required columns are "
             f"{list(REQUIRED_COLUMNS)} (optional 'poa_south'), found {list(df.columns)}"
         )
-    if not isinstance(df.index, pd.DatetimeIndex):
+    if isinstance(df.index, pd.DatetimeIndex):
+        idx = df.index
+    else:
         tcol = next((c for c in ("time", "timestamp", "datetime", "date") if c in df.columns), None)
         if tcol is None:
             raise ValueError(f"weather source {name!r} needs a DatetimeIndex or a 'time' column")
         try:
-            df.index = pd.to_datetime(df[tcol])
+            idx = pd.DatetimeIndex(pd.to_datetime(df[tcol]))
         except Exception as exc:  # noqa: BLE001
             raise ValueError(f"weather source {name!r}: column {tcol!r} is not parseable as dates: {exc}") from exc
-    idx = df.index
     if idx.tz is not None:
         idx = idx.tz_convert(TZ).tz_localize(None)
-    cols = [c for c in (*REQUIRED_COLUMNS, "poa_south") if c in df.columns]
-    data = df[cols].copy()
-    data.index = idx
+    if idx.hasnans:
+        raise ValueError(f"weather source {name!r}: missing timestamp in row {int(np.flatnonzero(idx.isna())[0])}")
+    cols = [c for c in (*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS) if c in df.columns]
+    data = pd.DataFrame(index=idx)
     for c in cols:
-        vals = pd.to_numeric(data[c], errors="coerce")
-        bad = vals.isna() & data[c].notna()
+        raw = pd.Series(df[c].to_numpy(), index=idx)
+        vals = pd.to_numeric(raw, errors="coerce")
+        bad = vals.isna() & raw.notna()
         if bad.any():
             raise ValueError(f"weather source {name!r}: column {c!r} has non-numeric values (first at {bad.idxmax()})")
-        data[c] = vals
-    data = data.sort_index()
-    data = data[~data.index.duplicated()]
-    target = _times(year).tz_localize(None)
-    in_year = data[data.index.year == year]
-    if (
-        len(in_year)
-        and in_year.index.min() <= target[0] + pd.Timedelta(hours=1)
-        and in_year.index.max() >= target[-1] - pd.Timedelta(hours=1)
-    ):
-        src = in_year
-    else:
-        # typical year: map onto the requested year by month/day/time
-        years = sorted(set(data.index.year))
-        base = max(years, key=lambda y: (data.index.year == y).sum())
-        src = data[data.index.year == base]
-        if len(src) < 24 * 360:
+        data[c] = vals.astype(float)
+    dup = data.index.duplicated(keep=False)
+    if dup.any():
+        times = sorted(set(data.index[dup]))
+        shown = ", ".join(str(t) for t in times[:5]) + (", ..." if len(times) > 5 else "")
+        raise ValueError(
+            f"weather source {name!r}: {len(times)} duplicated timestamp(s) ({shown}); give one row per time "
+            "(local standard time, no daylight saving)"
+        )
+    return data
+
+
+def _check_ranges(data: pd.DataFrame, name: str) -> None:
+    for c in data.columns:
+        lo, hi = WEATHER_RANGES[c]
+        v = data[c]
+        bad = v.notna() & ~((v >= lo) & (v <= hi))  # NaN is missing data; +-inf is out of range
+        if bad.any():
+            first = bad.idxmax()
             raise ValueError(
-                f"weather source {name!r} does not cover year {year} and holds no full typical year "
-                f"(largest year {base} has {len(src)} rows; need >= 8640 hourly rows)"
+                f"weather source {name!r}: column {c!r} has {int(bad.sum())} value(s) outside the physical "
+                f"range [{lo:g}, {hi:g}] (first at {first}: {v[first]!r})"
             )
-        keep = ~((src.index.month == 2) & (src.index.day == 29))
-        src = src[keep]
-        new_idx = pd.to_datetime(
+
+
+def _map_onto_year(data: pd.DataFrame, year: int, name: str) -> pd.DataFrame:
+    """A typical year (TMY/EPW, any source years) re-labelled onto ``year`` by month, day and time.
+
+    February 29 is dropped for a common year and copied from February 28 for a leap year.
+    """
+    src = data[~((data.index.month == 2) & (data.index.day == 29))]
+    new_idx = pd.DatetimeIndex(
+        pd.to_datetime(
             {
                 "year": year,
                 "month": src.index.month,
@@ -355,14 +395,119 @@ def load_weather(source, zone: str, year: int) -> Weather:
                 "minute": src.index.minute,
             }
         )
-        src = src.set_axis(pd.DatetimeIndex(new_idx))
+    )
+    if new_idx.duplicated().any():
+        years = sorted(set(data.index.year))
+        raise ValueError(
+            f"weather source {name!r} does not cover year {year} and is not a single typical year: it holds "
+            f"{len(data)} rows over the years {years}, several rows fall on the same time of year (first "
+            f"{new_idx[new_idx.duplicated()][0]:%m-%d %H:%M}); pass data of {year} or one typical year"
+        )
+    out = src.set_axis(new_idx).sort_index()
+    leap = (year % 4 == 0 and year % 100 != 0) or year % 400 == 0
+    if leap:
+        feb28 = out[(out.index.month == 2) & (out.index.day == 28)]
+        out = pd.concat([out, feb28.set_axis(feb28.index + pd.Timedelta(days=1))]).sort_index()
+    return out
+
+
+def _gaps(valid: pd.DatetimeIndex, start: pd.Timestamp, end: pd.Timestamp, step: pd.Timedelta) -> list:
+    """Runs of missing data, ``[(from, to, hours missing)]``, of the valid times over ``[start, end]``.
+
+    A run counts when consecutive valid times are more than 1.5 native steps apart; its missing time is
+    the spacing minus one step. Before the first and after the last valid time, the uncovered part of
+    ``[start, end]`` minus one step counts the same way.
+    """
+    if len(valid) == 0:
+        return [(start, end, (end - start) / pd.Timedelta(hours=1))]
+    pts = valid.to_numpy()
+    out = []
+    edges = [(start, pd.Timestamp(pts[0])), (pd.Timestamp(pts[-1]), end)]
+    inner = np.diff(pts)
+    for k in np.flatnonzero(inner > 1.5 * step.to_timedelta64()):
+        edges.append((pd.Timestamp(pts[k]), pd.Timestamp(pts[k + 1])))
+    for a, b in edges:
+        missing = (b - a - step) / pd.Timedelta(hours=1)
+        if (b - a) > 1.5 * step and missing > 0:
+            out.append((a, b, missing))
+    return sorted(out)
+
+
+def load_weather(source, zone: str, year: int, max_gap_hours: float = MAX_GAP_HOURS) -> Weather:
+    """Weather for ``year`` from an EPW path, a CSV path or a DataFrame (see module docstring).
+
+    Validation (each failure is a ``ValueError`` naming the source and the column / timestamp):
+    required columns, numeric values, no duplicated timestamp, values inside :data:`WEATHER_RANGES`,
+    a resolution of at most one hour, and the whole requested year covered -- runs of missing data
+    (absent rows, empty cells, EPW missing codes) up to ``max_gap_hours`` are interpolated with a
+    :class:`WeatherGapWarning` giving the number of hours filled; longer runs are an error.
+
+    :param source: EPW path, CSV path or :class:`pandas.DataFrame`
+    :param zone: climate zone ("E" or "B"): the site used for the facade irradiance
+    :param year: the calendar year to simulate
+    :param max_gap_hours: h, longest run of missing data that is interpolated
+    :return: the year's weather on the 15-minute grid
+    """
+    check_zone_year(zone, year)
+    year = int(year)
+    if not (isinstance(max_gap_hours, int | float) and math.isfinite(max_gap_hours) and max_gap_hours >= 0):
+        raise ValueError(f"max_gap_hours must be a finite number >= 0, got {max_gap_hours!r}")
+    site = SITES[zone]
+    df, name, is_epw = _read_source(source)
+    data = _frame_with_time_index(df, name)
+    if is_epw:
+        for c, code in EPW_MISSING.items():
+            data.loc[data[c] == code, c] = np.nan
+    _check_ranges(data, name)
+    data = data.sort_index()
+    if len(data) < 2:
+        raise ValueError(f"weather source {name!r} does not cover year {year}: {len(data)} row(s)")
+    step = pd.Timedelta(np.median(np.diff(data.index.to_numpy())))
+    if step > pd.Timedelta(hours=MAX_RESOLUTION_HOURS):
+        raise ValueError(
+            f"weather source {name!r}: time resolution {step} is coarser than {MAX_RESOLUTION_HOURS:g} h "
+            "(hourly or finer data are needed)"
+        )
+    target = _times(year).tz_localize(None)
+    start, end = target[0], target[-1]
+    margin = pd.Timedelta(hours=max_gap_hours) + step
+    near = data[(data.index >= start - step) & (data.index <= end + step)]
+    if len(near) and near.index[0] - start <= margin and end - near.index[-1] <= margin:
+        src = near  # the requested year itself (its neighbours help the interpolation at the edges)
+    elif len(near) > 0.5 * len(target) * (pd.Timedelta(minutes=15) / step):
+        src = near  # most of the year is there: report its gaps rather than re-label the data
+    else:
+        src = _map_onto_year(data, year, name)
+    gaps = []
+    for c in src.columns:
+        if c not in REQUIRED_COLUMNS and src[c].isna().all():
+            continue
+        for a, b, hours in _gaps(src[c].dropna().index, start, end, step):
+            gaps.append((hours, c, a, b))
+    long = [g for g in gaps if g[0] > max_gap_hours]
+    if long:
+        hours, c, a, b = max(long, key=lambda g: g[0])
+        raise ValueError(
+            f"weather source {name!r} does not cover year {year}: {len(long)} gap(s) longer than "
+            f"{max_gap_hours:g} h; the longest, in column {c!r}, misses {hours:.2f} h between {a} and {b} "
+            f"(gaps up to {max_gap_hours:g} h are interpolated)"
+        )
+    if gaps:
+        total = sum(g[0] for g in gaps)
+        warnings.warn(
+            f"weather source {name!r}: interpolated {total:.2f} h of missing data in year {year} "
+            f"({len(gaps)} gap(s), longest {max(g[0] for g in gaps):.2f} h, column(s) "
+            f"{sorted({g[1] for g in gaps})})",
+            WeatherGapWarning,
+            stacklevel=3,
+        )
     full = src.reindex(src.index.union(target)).interpolate(method="time", limit_direction="both").reindex(target)
     if full[list(REQUIRED_COLUMNS)].isna().any().any():
         raise ValueError(f"weather source {name!r}: could not fill year {year} from the data")
     t_out = full["temp_air"].to_numpy(float)
     rh = np.clip(full["relative_humidity"].to_numpy(float), 0.0, 100.0)
     ghi = np.clip(full["ghi"].to_numpy(float), 0.0, None)
-    if "poa_south" in full:
+    if "poa_south" in full and not full["poa_south"].isna().any():
         poa = np.clip(full["poa_south"].to_numpy(float), 0.0, None)
     else:
         times, solpos, _ = _solar(zone, int(year))
