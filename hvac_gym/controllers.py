@@ -6,10 +6,17 @@ model), so they plug into :func:`hvac_gym.evaluation.evaluate_year` and the data
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
+
+from sb3_offline.common.progress import ProgressLog, get_progress_logger
 
 from .calendar import OFF_WINDOW_STEPS
 from .env import I_SEASON, I_STEPS_LEFT, I_TIMESTEP, N_ACTIONS, OBS_DIM, TURN_OFF, action_mask
+
+#: Logger of the FQI fits (a child of ``sb3_offline.progress``; set it to WARNING to silence the refits).
+FQI_LOGGER_NAME = "sb3_offline.progress.fqi"
 
 # PI-CONST constant seasonal setpoints (CALIBRATED within the action set; see hvac_gym/README.md).
 PI_CONST_WINTER_ACTION = 4  # winter setpoint 17.0 C
@@ -177,6 +184,12 @@ class FQIController:
                 done[keep],
                 nmask[keep],
             )
+        progress = ProgressLog(
+            n_iterations,
+            f"FQI fit ({len(obs)} transitions, {n_iterations} iteration(s), {N_ACTIONS} ensembles each)",
+            unit="iterations",
+            logger=_fqi_logger(),
+        )
         for _ in range(n_iterations):
             if self.model is None:
                 target = rew
@@ -199,10 +212,17 @@ class FQIController:
                 models.append(m)
             self._default_q = float(np.mean(target))
             self.model = models
+            progress.update()
+        progress.close()
 
     @property
     def n_transitions(self) -> int:
         return len(self._obs)
+
+
+def _fqi_logger():
+    get_progress_logger()  # makes sure the parent logger reaches a handler
+    return logging.getLogger(FQI_LOGGER_NAME)
 
 
 def make_controller(name: str, seed: int = 0, **kwargs):

@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sb3_offline.common.progress import ProgressLog
+
 from .calendar import day_dates, episode_steps
 from .controllers import FQIController, PIConstController
 from .env import N_ACTIONS, HVACSupermarketEnv
@@ -61,6 +63,17 @@ def _predictor(policy):
     if callable(policy):
         return lambda o, m: int(policy(o))
     raise TypeError(f"policy must be an SB3 model, a callable obs -> action or 'pi-const'/'fqi', got {policy!r}")
+
+
+def policy_label(policy) -> str:
+    """Short name of a policy for progress lines: ``"PI-CONST"``, ``"FQI"``, the model class or function name."""
+    if isinstance(policy, PIConstController):
+        return "PI-CONST"
+    if isinstance(policy, FQIController):
+        return "FQI"
+    if hasattr(policy, "predict"):
+        return type(policy).__name__
+    return getattr(policy, "__name__", type(policy).__name__)
 
 
 def _new_counts() -> dict:
@@ -124,9 +137,12 @@ def evaluate_year(
     returns, dates = [], []
     kpi = {"electric_kwh": 0.0, "gas_kwh": 0.0, "cost_eur": 0.0, "comfort_violation_kh": 0.0}
     n_ep = len(env.episode_days) if n_episodes is None else min(n_episodes, len(env.episode_days))
+    what = "running and learning" if learn else "evaluating"
+    progress = ProgressLog(n_ep, f"{what} {policy_label(policy)} on zone {zone} {year}", unit="days")
     obs, info = env.reset(seed=seed)
     for ep in range(n_ep):
         if ep:
+            progress.update()
             obs, info = env.reset()
         mask = info["action_mask"]
         winter = bool(obs[0] > 0.5)
@@ -147,6 +163,8 @@ def evaluate_year(
         returns.append(ret)
         if learn:
             policy.end_episode()
+    progress.update()
+    progress.close()
     return _result(zone, year, returns, dates, counts, kpi)
 
 
@@ -161,6 +179,9 @@ def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int
     counts = _new_counts()
     kpi = {"electric_kwh": 0.0, "gas_kwh": 0.0, "cost_eur": 0.0, "comfort_violation_kh": 0.0}
     dates: list = []
+    progress = ProgressLog(
+        len(days), f"fine-tuning {policy_label(model)} on zone {env.zone} {env.year} ({total} steps)", unit="days"
+    )
 
     class _Recorder(BaseCallback):
         def _on_step(self) -> bool:
@@ -170,8 +191,11 @@ def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int
                 _count(counts, info["winter"], info["timestep"], info["action_requested"])
                 for k in kpi:
                     kpi[k] += info[k]
+                date = dt.date.fromisoformat(info["date"])
                 if info["timestep"] == 1:
-                    dates.append(dt.date.fromisoformat(info["date"]))
+                    dates.append(date)
+                if info["timestep"] == episode_steps(date):
+                    progress.update()
             return True
 
     env.reset(seed=seed)  # seeds the forecast error ...
@@ -179,7 +203,8 @@ def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int
     mon = Monitor(env)
     kwargs = dict(finetune)
     kwargs.pop("total_timesteps", None)
-    model.finetune(mon, total_timesteps=total, callback=_Recorder(), **kwargs)
+    with progress:
+        model.finetune(mon, total_timesteps=total, callback=_Recorder(), **kwargs)
     returns = list(mon.get_episode_rewards())
     dates = dates[: len(returns)]
     return _result(env.zone, env.year, returns, dates, counts, kpi)
