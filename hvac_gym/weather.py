@@ -375,7 +375,7 @@ def _check_ranges(data: pd.DataFrame, name: str) -> None:
             first = bad.idxmax()
             raise ValueError(
                 f"weather source {name!r}: column {c!r} has {int(bad.sum())} value(s) outside the physical "
-                f"range [{lo:g}, {hi:g}] (first at {first}: {v[first]!r})"
+                f"range [{lo:g}, {hi:g}] (first at {first}: {float(v[first])!r})"
             )
 
 
@@ -478,18 +478,18 @@ def load_weather(source, zone: str, year: int, max_gap_hours: float = MAX_GAP_HO
         src = near  # most of the year is there: report its gaps rather than re-label the data
     else:
         src = _map_onto_year(data, year, name)
-    gaps = []
-    for c in src.columns:
-        if c not in REQUIRED_COLUMNS and src[c].isna().all():
-            continue
-        for a, b, hours in _gaps(src[c].dropna().index, start, end, step):
-            gaps.append((hours, c, a, b))
+    cols = [c for c in src.columns if c in REQUIRED_COLUMNS or not src[c].isna().all()]
+    gaps = []  # (hours missing, from, to, columns missing) over the rows where every column is valid
+    for a, b, hours in _gaps(src.dropna(subset=cols).index, start, end, step):
+        inside = src[(src.index > a) & (src.index < b)]
+        missing_cols = [c for c in cols if len(inside) == 0 or inside[c].isna().any()]
+        gaps.append((hours, a, b, missing_cols))
     long = [g for g in gaps if g[0] > max_gap_hours]
     if long:
-        hours, c, a, b = max(long, key=lambda g: g[0])
+        hours, a, b, missing_cols = max(long, key=lambda g: g[0])
         raise ValueError(
             f"weather source {name!r} does not cover year {year}: {len(long)} gap(s) longer than "
-            f"{max_gap_hours:g} h; the longest, in column {c!r}, misses {hours:.2f} h between {a} and {b} "
+            f"{max_gap_hours:g} h; the longest misses {hours:.2f} h of {missing_cols} between {a} and {b} "
             f"(gaps up to {max_gap_hours:g} h are interpolated)"
         )
     if gaps:
@@ -497,7 +497,7 @@ def load_weather(source, zone: str, year: int, max_gap_hours: float = MAX_GAP_HO
         warnings.warn(
             f"weather source {name!r}: interpolated {total:.2f} h of missing data in year {year} "
             f"({len(gaps)} gap(s), longest {max(g[0] for g in gaps):.2f} h, column(s) "
-            f"{sorted({g[1] for g in gaps})})",
+            f"{sorted({c for g in gaps for c in g[3]})})",
             WeatherGapWarning,
             stacklevel=3,
         )

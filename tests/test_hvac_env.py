@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -15,6 +16,7 @@ import hvac_gym
 from hvac_gym import calendar as cal
 from hvac_gym.env import (
     ACTION_NAMES,
+    ENV_ARGUMENTS,
     OBS_DIM,
     OBS_INDEX,
     OBSERVATION_NAMES,
@@ -22,12 +24,13 @@ from hvac_gym.env import (
     VENT_SUMMER,
     VENT_WINTER,
     HVACSupermarketEnv,
+    InvalidActionError,
     action_mask,
 )
-from hvac_gym.params import DEFAULT_PARAMS
-from hvac_gym.physics import OFF, SupermarketModel
+from hvac_gym.params import DEFAULT_PARAMS, P_ATM
+from hvac_gym.physics import OFF, SupermarketModel, p_sat
 from hvac_gym.prices import PUN_MONTHLY, PriceTables, price_arrays
-from hvac_gym.weather import SLOTS_PER_DAY, synthetic_weather
+from hvac_gym.weather import MAX_GAP_HOURS, SLOTS_PER_DAY, WeatherGapWarning, load_weather, synthetic_weather
 
 
 def run_day(env, policy, **reset_kw):
@@ -120,14 +123,19 @@ def test_higher_winter_setpoint_costs_more_gas_and_warms_sales():
 
 def test_lower_summer_setpoint_costs_more_electricity():
     env = HVACSupermarketEnv(zone="B", year=2017)
-    el, temp = [], []
+    el, temp, gas = [], [], []
     for a in (8, 10, 12):
         _, infos = run_day(env, lambda o, a=a: a, options={"day": "2017-07-17"})
         el.append(sum(i["electric_kwh"] for i in infos))
         temp.append(max(i["T_in"]["Sales"] for i in infos[8:]))
+        gas.append([i["gas_kwh"] for i in infos])
     assert el[0] > el[1] > el[2]
     assert temp[0] < temp[2]
-    assert all(sum(i["gas_kwh"] for i in infos) == 0.0 for _ in [0])  # no heating in summer
+    # summer setpoints run the DX coil only: the Sales gas coil never fires, for any of the three days
+    assert all(g == 0.0 for day in gas for g in day)
+    # ... while a winter setpoint on a winter day does burn gas (the check above could fail)
+    _, winter = run_day(env, lambda o: 6, options={"day": "2017-01-16"})
+    assert sum(i["gas_kwh"] for i in winter) > 1.0
 
 
 def test_turning_off_drifts_toward_outdoor():
@@ -150,14 +158,23 @@ def test_energy_cost_never_negative_and_humidity_bounded():
     env = HVACSupermarketEnv(zone="B", year=2017)
     rng = np.random.default_rng(1)
     for day in ("2017-01-10", "2017-04-03", "2017-08-01", "2017-11-20"):
-        _, infos = run_day(env, lambda o: int(rng.choice(np.flatnonzero(action_mask(o)))), options={"day": day})
-        for i in infos:
+        obs, _ = env.reset(options={"day": day})
+        lo, hi = env._band
+        done = False
+        while not done:
+            obs, r, _, done, i = env.step(int(rng.choice(np.flatnonzero(action_mask(obs)))))
             for k in ("electric_kwh", "gas_kwh", "building_electric_kwh", "building_gas_kwh", "cost_eur"):
                 assert i[k] >= 0.0, k
-            assert 0.0 <= i["rh_sales"] <= 100.0
-            assert i["comfort_violation_kh"] >= 0.0
+            # the moisture balance itself stays physical: the RH of the model's humidity ratio, computed
+            # here without the clipping of ``relative_humidity``, is in (0, 100] (no supersaturated air)
+            t, w = i["T_in"]["Sales"], env.model.w
+            assert 0.0 < 100.0 * (w * P_ATM / (0.622 + w)) / p_sat(t) <= 100.0
+            # the comfort violation is the distance to the band (both edges), zero exactly inside it
+            dist = max(lo - t, 0.0) + max(t - hi, 0.0)
+            assert i["comfort_violation_kh"] == pytest.approx(0.25 * dist, abs=1e-12)
+            assert (i["comfort_penalty"] > 0.0) == (not lo <= t <= hi)
             assert set(i["T_in"]) == set(hvac_gym.params.ZONES)
-            assert i["reward"] <= 0.0
+            assert r <= 0.0
 
 
 def test_reward_formula():
@@ -228,7 +245,11 @@ def test_random_actions_never_crash_and_report_feasibility(actions, zone, day_in
             assert info["action_applied"] == a
         else:
             assert info["action_applied"] in (VENT_WINTER, VENT_SUMMER) and mask[info["action_applied"]]
+        # no clipping: the observation is the simulated state itself, inside the bounds
         assert np.isfinite(r) and env.observation_space.contains(obs)
+        assert obs[OBS_INDEX["t_in_sales"]] == np.float32(info["T_in"]["Sales"])
+        assert obs[OBS_INDEX["t_in_bakery"]] == np.float32(info["T_in"]["Bakery"])
+        assert obs[OBS_INDEX["t_send_sales"]] == np.float32(info["T_send"])
         if trunc:
             obs, info = env.reset()
 
@@ -245,6 +266,15 @@ def test_bad_actions_raise_clearly():
         env.step(15)
     with pytest.raises(ValueError, match="action must be an int"):
         env.step("heat")
+    # issue 8: non-integral actions used to be truncated by int() and run
+    for bad in (3.7, "3", True, np.float64(3.0), np.array([3.0]), np.array([3, 4]), None):
+        with pytest.raises(InvalidActionError, match="action must be an int"):
+            env.step(bad)
+        with pytest.raises((ValueError, TypeError)):
+            env.step(bad)
+    for good in (3, np.int64(3), np.uint8(3), np.array(3), np.array([3]), np.array([[3]], dtype=np.int32)):
+        _, _, _, _, info = env.step(good)
+        assert info["action_requested"] == 3 and type(info["action_requested"]) is int
 
 
 def test_deterministic_for_a_seed():
@@ -315,7 +345,11 @@ def test_user_weather_dataframe_csv_and_epw(tmp_path):
     env_syn = HVACSupermarketEnv(zone="E", year=2017)
     o1, _ = env_df.reset(seed=0)
     o2, _ = env_syn.reset(seed=0)
-    np.testing.assert_allclose(o1, o2, atol=0.5)
+    # the same 15-minute data as a DataFrame gives the same year, bit for bit
+    np.testing.assert_array_equal(env_df.data.t_out, env_syn.data.t_out)
+    np.testing.assert_array_equal(env_df.data.ghi, env_syn.data.ghi)
+    np.testing.assert_array_equal(o1, o2)
+    np.testing.assert_array_equal(env_df.step(4)[0], env_syn.step(4)[0])
     hourly = df.iloc[::4].copy()
     path = tmp_path / "w.csv"
     hourly.rename_axis("time").reset_index().to_csv(path, index=False)
@@ -348,9 +382,11 @@ def test_bad_kwargs_give_clear_errors(tmp_path):
         HVACSupermarketEnv(year=2018)
     with pytest.raises(TypeError, match="year must be an int"):
         HVACSupermarketEnv(year="2017")
-    with pytest.raises(ValueError, match="unknown simulator parameter 'supply_flw'"):
+    with pytest.raises(ValueError, match="unknown argument 'supply_flw'; did you mean 'supply_flow'"):
         HVACSupermarketEnv(supply_flw=3.0)
-    with pytest.raises(ValueError, match="'supply_flow' must be > 0"):
+    with pytest.raises(ValueError, match="unknown simulator parameter 'supply_flw'; did you mean 'supply_flow'"):
+        HVACSupermarketEnv(params={"supply_flw": 3.0})
+    with pytest.raises(ValueError, match="'supply_flow' must be a finite number > 0"):
         HVACSupermarketEnv(params={"supply_flow": -1.0})
     with pytest.raises(ValueError, match="winter_band"):
         HVACSupermarketEnv(winter_band=(22.0, 16.0))
@@ -409,3 +445,130 @@ def test_render_ansi():
     env = HVACSupermarketEnv(render_mode="ansi")
     env.reset(seed=0)
     assert "T_sales" in env.render()
+
+
+def _hourly_frame(year=2017):
+    return _weather_frame("E", year).iloc[::4].copy()
+
+
+def test_user_weather_out_of_physical_range_is_an_error(tmp_path):
+    # issue 8: 5000 C crashed mid-step, -300 C gave a reward of -1.9e88; now both fail at construction
+    for col, value in (("temp_air", 5000.0), ("temp_air", -300.0), ("relative_humidity", 150.0), ("ghi", -50.0)):
+        df = _hourly_frame()
+        df.iloc[100, df.columns.get_loc(col)] = value
+        with pytest.raises(
+            ValueError, match=rf"'{col}' has 1 value\(s\) outside the physical range.*2017-01-05 04:00:00: {value}"
+        ):
+            HVACSupermarketEnv(zone="E", year=2017, weather=df)
+    df = _hourly_frame()
+    df.iloc[7, 0] = np.inf
+    with pytest.raises(ValueError, match="'temp_air'.*outside the physical range"):
+        load_weather(df, "E", 2017)
+
+
+def test_user_weather_duplicated_timestamps_are_named(tmp_path):
+    df = _hourly_frame()
+    dup = pd.concat([df, df.iloc[[10, 20]].assign(temp_air=99.0)])
+    with pytest.raises(ValueError, match=r"2 duplicated timestamp\(s\) \(2017-01-01 10:00:00, 2017-01-01 20:00:00\)"):
+        load_weather(dup, "E", 2017)
+    path = tmp_path / "dup.csv"
+    dup.rename_axis("time").reset_index().to_csv(path, index=False)
+    with pytest.raises(ValueError, match=r"dup\.csv.*duplicated timestamp"):
+        HVACSupermarketEnv(zone="E", year=2017, weather=str(path))
+
+
+def test_user_weather_short_gaps_are_interpolated_with_a_warning_long_gaps_fail():
+    df = _hourly_frame()
+    full = load_weather(df, "E", 2017)
+    # 3 missing hourly rows (one 4-hour spacing) and 2 empty GHI cells: 3 + 2 = 5 hours interpolated
+    gappy = df.drop(df.index[[500, 501, 502]])
+    gappy.iloc[3000:3002, gappy.columns.get_loc("ghi")] = np.nan
+    with pytest.warns(WeatherGapWarning, match=r"interpolated 5\.00 h of missing data in year 2017 \(2 gap"):
+        w = load_weather(gappy, "E", 2017)
+    # the filled hours are the straight line between the neighbours
+    i0, i1 = 499 * 4, 503 * 4
+    np.testing.assert_allclose(w.t_out[i0 : i1 + 1], np.linspace(full.t_out[i0], full.t_out[i1], i1 - i0 + 1))
+    # no gap: no warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_weather(df, "E", 2017)
+    # a 7-hour hole is longer than MAX_GAP_HOURS (6 h): an error naming the column and the times
+    assert MAX_GAP_HOURS == 6.0
+    long = df.drop(df.index[1000:1007])
+    with pytest.raises(
+        ValueError,
+        match=r"does not cover year 2017: 1 gap.*misses 7\.00 h of \['temp_air', 'relative_humidity', 'ghi'\] "
+        r"between 2017-02-11 15:00",
+    ):
+        load_weather(long, "E", 2017)
+    holes = df.copy()
+    holes.iloc[2000:2010, holes.columns.get_loc("relative_humidity")] = np.nan
+    with pytest.raises(ValueError, match=r"misses 10\.00 h of \['relative_humidity'\]"):
+        load_weather(holes, "E", 2017)
+    # the limit is a parameter: allowing 12 h interpolates the 7-hour hole (warning gives the hours)
+    with pytest.warns(WeatherGapWarning, match=r"interpolated 7\.00 h"):
+        load_weather(long, "E", 2017, max_gap_hours=12)
+
+
+def test_user_weather_must_cover_the_requested_year():
+    df = _hourly_frame()
+    # the last 10 days of December missing: not interpolated
+    with pytest.raises(
+        ValueError, match=r"does not cover year 2017.*between 2017-12-20 23:00:00 and 2017-12-31 23:45:00"
+    ):
+        load_weather(df[df.index < "2017-12-21"], "E", 2017)
+    with pytest.raises(ValueError, match=r"does not cover year 2017.*between 2017-01-01 00:00:00 and 2017-01-04"):
+        load_weather(df[df.index >= "2017-01-04"], "E", 2017)
+    # two years, neither the requested one: not a typical year either
+    two = pd.concat([df.set_axis(df.index - pd.DateOffset(years=2)), df.set_axis(df.index - pd.DateOffset(years=1))])
+    with pytest.raises(ValueError, match=r"not a single typical year.*\[2015, 2016\]"):
+        load_weather(two, "E", 2017)
+    three_hourly = df.iloc[::3]
+    with pytest.raises(ValueError, match="coarser than 1 h"):
+        load_weather(three_hourly, "E", 2017)
+
+
+def test_typical_year_with_months_from_different_years_and_epw_missing_codes(tmp_path):
+    # a TMY takes each month from another year: it is mapped onto the requested year month by month
+    df = _hourly_frame()
+    shifted = df.index.map(lambda t: t.replace(year=2000 + t.month))
+    tmy = df.set_axis(pd.DatetimeIndex(shifted))
+    w = load_weather(tmy, "E", 2017)
+    np.testing.assert_array_equal(w.t_out, load_weather(df, "E", 2017).t_out)
+    # EPW missing codes (99.9 C, 999 %, 9999 W/m2) are missing data, not values
+    epw = tmp_path / "codes.epw"
+    head = ["LOCATION,Bergamo,-,ITA,synthetic,160760,45.7,9.7,1.0,249.0"] + ["X"] * 7
+    rows = []
+    for k, (ts, r) in enumerate(df.iterrows()):
+        temp = 99.9 if k in (40, 41) else r.temp_air
+        f = [1999, ts.month, ts.day, ts.hour + 1, 0, "?", temp, 0, r.relative_humidity, 101325, 0, 0, 0]
+        f += [9999 if k == 300 else r.ghi, 0, 0] + [0] * 19
+        rows.append(",".join(str(x) for x in f))
+    epw.write_text("\n".join(head + rows) + "\n")
+    with pytest.warns(WeatherGapWarning, match=r"interpolated 3\.00 h.*\['ghi', 'temp_air'\]"):
+        w = load_weather(str(epw), "E", 2017)
+    assert np.isfinite(w.t_out).all() and w.t_out.max() < 40.0
+
+
+def test_misspelled_argument_suggests_the_closest_name_and_lists_env_arguments_first():
+    # issue 9: gym.make(..., zon="E") listed 54 physics names but neither zone nor year
+    with pytest.raises(ValueError) as err:
+        gym.make("HVACSupermarket-v0", zon="E")
+    msg = str(err.value)
+    assert "unknown argument 'zon'; did you mean 'zone'" in msg
+    env_part = msg.index("environment arguments: zone, year, weather")
+    assert env_part < msg.index("simulator parameters:") < msg.index("supply_flow")
+    with pytest.raises(ValueError, match="did you mean 'year'"):
+        HVACSupermarketEnv(yaer=2017)
+    with pytest.raises(ValueError, match="did you mean 'start_date'"):
+        HVACSupermarketEnv(start_dat="2017-02-01")
+    with pytest.raises(ValueError, match="did you mean 'lam'"):
+        gym.make("HVACSupermarket-v0", lamb=1.0)
+    with pytest.raises(ValueError) as err:
+        HVACSupermarketEnv(qwertyuiop=1)
+    assert "did you mean" not in str(err.value) and "environment arguments: zone" in str(err.value)
+    # the listed environment arguments are exactly the constructor's own
+    import inspect
+
+    sig = [p for p in inspect.signature(HVACSupermarketEnv.__init__).parameters if p not in ("self", "param_overrides")]
+    assert list(ENV_ARGUMENTS) == sig
