@@ -272,7 +272,7 @@ def check_observation(obs: np.ndarray, where: str = "") -> None:
     if not ok.all():
         bad = np.flatnonzero(~ok)
         items = ", ".join(
-            f"{OBSERVATION_NAMES[k]}={obs[k]!r} (bounds [{_OBS_LOW[k]:g}, {_OBS_HIGH[k]:g}])" for k in bad[:5]
+            f"{OBSERVATION_NAMES[k]}={float(obs[k])!r} (bounds [{_OBS_LOW[k]:g}, {_OBS_HIGH[k]:g}])" for k in bad[:5]
         )
         raise SimulationError(f"observation out of its physical range{' ' + where if where else ''}: {items}")
 
