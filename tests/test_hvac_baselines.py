@@ -77,11 +77,30 @@ def test_fqi_tiny_online_training():
     data = rollout(env, agent, learn=True)
     assert agent.model is not None and agent.n_transitions == len(data["rewards"]) == 6 * 50
     assert data["action_masks"][np.arange(len(data["actions"])), data["actions"]].all()
-    assert len(np.unique(data["actions"])) > 3  # explores
-    q = agent.q_values(data["observations"][:5])
-    assert q.shape == (5, N_ACTIONS) and np.isfinite(q).all()
-    acts, _ = agent.predict(data["observations"][:5])
-    masks = action_mask(data["observations"][:5])
+    # explores: epsilon starts at 1 (uniform over the feasible actions), and 29 March - 3 April spans both
+    # seasons of zone B, so every one of the 15 actions is tried
+    assert set(np.unique(data["actions"])) == set(range(N_ACTIONS))
+    # the fitted Q is a regression of the Bellman targets: from scratch, one sweep fits Q(s, a) ~ r(s, a)
+    fresh = FQIController(n_estimators=8, n_iterations=1, min_samples_leaf=2, seed=0)
+    for o, a, r, no, d in zip(
+        data["observations"], data["actions"], data["rewards"], data["next_observations"], data["timeouts"], strict=True
+    ):
+        fresh.observe(o, a, r, no, d)
+    fresh.fit(1)
+    q_taken = fresh.q_values(data["observations"])[np.arange(len(data["actions"])), data["actions"]]
+    assert np.corrcoef(q_taken, data["rewards"])[0, 1] > 0.9
+    # a second sweep bootstraps: Q(s, a) ~ r + gamma * max_a' feasible Q_1(s', a'), zero at the end of the day
+    q1_next = np.where(action_mask(data["next_observations"]), fresh.q_values(data["next_observations"]), -np.inf)
+    target = data["rewards"] + fresh.gamma * np.where(data["timeouts"], 0.0, q1_next.max(axis=1))
+    fresh.fit(1)
+    q2_taken = fresh.q_values(data["observations"])[np.arange(len(data["actions"])), data["actions"]]
+    assert np.corrcoef(q2_taken, target)[0, 1] > 0.9
+    assert np.abs(q2_taken - target).mean() < np.abs(q_taken - target).mean()
+    # greedy prediction = argmax of Q over the feasible actions only
+    obs5 = data["observations"][:5]
+    acts, _ = agent.predict(obs5)
+    masks = action_mask(obs5)
+    np.testing.assert_array_equal(acts, np.argmax(np.where(masks, agent.q_values(obs5), -np.inf), axis=1))
     assert masks[np.arange(5), acts].all()
 
 
@@ -107,7 +126,11 @@ def test_evaluate_year_with_callable_and_sb3_like_model(tmp_path):
     assert m.seen == 100 and len(res2.returns) == 2
     assert res2.episode_dates[0].isoformat() == "2017-06-30" and np.isfinite(res2.mean_6m)
     fig = plot_action_heatmaps(res, tmp_path / "h.png")
-    assert (tmp_path / "h.png").exists() and fig is not None
+    # the two panels show exactly the counts (action x time-step), and a real PNG was written
+    np.testing.assert_array_equal(fig.axes[0].images[0].get_array(), res.action_counts["winter"])
+    np.testing.assert_array_equal(fig.axes[1].images[0].get_array(), res.action_counts["summer"])
+    assert [ax.get_title() for ax in fig.axes[:2]] == ["winter", "summer"]
+    assert (tmp_path / "h.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_evaluate_year_finetune_protocol():
@@ -152,7 +175,15 @@ def test_evaluate_fqi_keeps_learning():
     res = evaluate_year(agent, "B", 2017, n_episodes=2, start_date="2017-06-01")
     assert len(res.returns) == 2 and agent.n_transitions == n0  # the caller's agent is not mutated
     res_frozen = evaluate_year(agent, "B", 2017, n_episodes=2, start_date="2017-06-01", fqi_online=False)
-    assert len(res_frozen.returns) == 2
+    # frozen: exactly the greedy policy over the feasible actions (no exploration, no learning)
+    greedy = evaluate_year(lambda o: agent.greedy(o), "B", 2017, n_episodes=2, start_date="2017-06-01")
+    np.testing.assert_array_equal(res_frozen.returns, greedy.returns)
+    for s in ("winter", "summer"):
+        np.testing.assert_array_equal(res_frozen.action_counts[s], greedy.action_counts[s])
+    # online: epsilon-greedy at fqi_epsilon; with epsilon 1 it explores (other actions than greedy)
+    explore = evaluate_year(agent, "B", 2017, n_episodes=2, start_date="2017-06-01", fqi_epsilon=1.0)
+    assert (explore.action_counts["summer"] != greedy.action_counts["summer"]).any()
+    assert agent.n_transitions == n0
 
 
 def test_default_cache_is_reused_for_other_cache_dirs(tmp_path, monkeypatch):
