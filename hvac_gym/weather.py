@@ -29,6 +29,7 @@ All times are local standard time (CET, UTC+1, no daylight saving), 96 slots per
 from __future__ import annotations
 
 import functools
+import logging
 import math
 import os
 import warnings
@@ -38,6 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 import pvlib
+
+logger = logging.getLogger("hvac_gym.weather")
 
 SLOTS_PER_DAY = 96  # 15-minute resolution
 STEP_SECONDS = 900.0
@@ -478,6 +481,12 @@ def load_weather(source, zone: str, year: int, max_gap_hours: float = MAX_GAP_HO
         src = near  # most of the year is there: report its gaps rather than re-label the data
     else:
         src = _map_onto_year(data, year, name)
+        logger.info(
+            "weather source %r: typical year (source years %s) mapped onto %d by month, day and time",
+            name,
+            sorted(set(data.index.year)),
+            year,
+        )
     cols = [c for c in src.columns if c in REQUIRED_COLUMNS or not src[c].isna().all()]
     gaps = []  # (hours missing, from, to, columns missing) over the rows where every column is valid
     for a, b, hours in _gaps(src.dropna(subset=cols).index, start, end, step):

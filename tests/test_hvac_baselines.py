@@ -193,3 +193,47 @@ def test_default_cache_is_reused_for_other_cache_dirs(tmp_path, monkeypatch):
     other = generate_dataset("B", "pi-const", 2016, cache_dir=str(tmp_path / "other"), **SHORT)
     np.testing.assert_array_equal(other.rewards, ds.rewards)
     assert dataset_path("B", "pi-const", 2016, 0, str(tmp_path / "other"), **SHORT).exists()
+
+
+def test_long_steps_log_progress_lines_with_rate_and_eta(caplog, monkeypatch):
+    import functools
+    import logging
+
+    import hvac_gym.controllers as controllers
+    import hvac_gym.evaluation as evaluation
+    from sb3_offline.common.progress import ProgressLog
+
+    # a zero interval makes every update a line (the default is one line every 10 s)
+    monkeypatch.setattr(evaluation, "ProgressLog", functools.partial(ProgressLog, interval_s=0.0))
+    monkeypatch.setattr(controllers, "ProgressLog", functools.partial(ProgressLog, interval_s=0.0))
+    with caplog.at_level(logging.INFO, logger="sb3_offline.progress"):
+        evaluate_year("pi-const", "B", 2017, n_episodes=3)
+    lines = [r.getMessage() for r in caplog.records if r.name.startswith("sb3_offline.progress")]
+    assert lines[0] == "evaluating PI-CONST on zone B 2017: started (3 days)"
+    assert any(
+        ln.startswith("evaluating PI-CONST on zone B 2017: 2/3 days (66.7%)") and "days/s" in ln and "ETA" in ln
+        for ln in lines
+    )
+    assert lines[-1].startswith("evaluating PI-CONST on zone B 2017: done, 3 days in")
+    caplog.clear()
+    agent = FQIController(n_estimators=2, n_iterations=2, refit_every=1, seed=0)
+    env = HVACSupermarketEnv(zone="B", year=2016, start_date="2016-06-01", end_date="2016-06-01")
+    with caplog.at_level(logging.INFO, logger="sb3_offline.progress"):
+        rollout(env, agent, learn=True)
+    fit = [r.getMessage() for r in caplog.records if r.name == "sb3_offline.progress.fqi"]
+    assert fit[0] == "FQI fit (50 transitions, 2 iteration(s), 15 ensembles each): started (2 iterations)"
+    assert any("1/2 iterations (50.0%)" in ln and "ETA" in ln for ln in fit) and "done, 2 iterations" in fit[-1]
+
+
+def test_simulator_modules_do_not_import_sb3_offline():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; import hvac_gym, hvac_gym.env, hvac_gym.params, hvac_gym.weather, hvac_gym.prices, "
+        "hvac_gym.calendar, hvac_gym.physics; "
+        "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('sb3_offline', 'torch', 'stable_baselines3')); "
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
