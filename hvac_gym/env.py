@@ -99,6 +99,8 @@ from .weather import (
     SLOTS_PER_DAY,
     STEP_SECONDS,
     YEARS,
+    Weather,
+    check_weather,
     check_zone_year,
     load_weather,
     synthetic_weather,
@@ -294,7 +296,12 @@ class _YearData:
     """Per-year exogenous inputs as Python lists (fast scalar indexing in the step)."""
 
     def __init__(self, zone: str, year: int, weather, prices: PriceTables, params: SimParams):
-        w = synthetic_weather(zone, year) if weather is None else load_weather(weather, zone, year)
+        if weather is None:
+            w = synthetic_weather(zone, year)
+        elif isinstance(weather, Weather):
+            w = check_weather(weather, year)
+        else:
+            w = load_weather(weather, zone, year)
         self.weather = w
         self.t_out = w.t_out.tolist()
         self.rh_out = w.rh_out.tolist()
@@ -396,8 +403,8 @@ class HVACSupermarketEnv(gym.Env):
     ----------
     zone: ``"E"`` (Bergamo) or ``"B"`` (Catania).
     year: simulated calendar year (2016 and 2017 with the built-in weather and prices).
-    weather: ``None`` (synthetic, deterministic) or an EPW / CSV path or a DataFrame
-        (see :mod:`hvac_gym.weather`).
+    weather: ``None`` (synthetic, deterministic), an EPW / CSV path, a DataFrame or a
+        :class:`~hvac_gym.weather.Weather` (see :mod:`hvac_gym.weather` and ``docs/hvac.md`` for the checks).
     prices: ``None`` or a dict / :class:`~hvac_gym.prices.PriceTables` overriding the price tables.
     params: ``None``, a :class:`~hvac_gym.params.SimParams` or a dict of flat parameter overrides;
         further keyword arguments are flat parameter overrides too (e.g. ``lam=1.0``,

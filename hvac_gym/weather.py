@@ -292,6 +292,13 @@ WEATHER_RANGES = {
     "ghi": (-10.0, 1500.0),
     "poa_south": (-10.0, 1500.0),
 }
+#: Range of each variable after loading (RH above 100 and small negative irradiance set to the limit).
+PROCESSED_RANGES = {
+    "temp_air": WEATHER_RANGES["temp_air"],
+    "relative_humidity": (0.0, 100.0),
+    "ghi": (0.0, WEATHER_RANGES["ghi"][1]),
+    "poa_south": (0.0, WEATHER_RANGES["poa_south"][1]),
+}
 #: EPW "missing value" codes (EnergyPlus Auxiliary Programs, EPW data fields): read as missing data.
 EPW_MISSING = {"temp_air": 99.9, "relative_humidity": 999.0, "ghi": 9999.0}
 #: h, longest run of missing data that is filled by (time-linear) interpolation, with a warning; longer
@@ -522,3 +529,30 @@ def load_weather(source, zone: str, year: int, max_gap_hours: float = MAX_GAP_HO
         times, solpos, _ = _solar(zone, int(year))
         poa = _south_poa(times, solpos, ghi, site)
     return Weather(zone, int(year), _ro(t_out), _ro(rh), _ro(ghi), _ro(poa), f"file:{name}")
+
+
+def check_weather(w: Weather, year: int) -> Weather:
+    """Check a ready :class:`Weather` (e.g. from :func:`load_weather` with another ``max_gap_hours``).
+
+    :param w: the weather to check
+    :param year: the simulated year it must cover
+    :return: ``w``
+    :raises ValueError: wrong year or length, non-finite values or values outside :data:`WEATHER_RANGES`
+    """
+    n = len(_times(year))
+    if w.year != year:
+        raise ValueError(f"weather {w.source!r} is for year {w.year}, the environment simulates {year}")
+    arrays = {"temp_air": w.t_out, "relative_humidity": w.rh_out, "ghi": w.ghi, "poa_south": w.poa_south}
+    for col, arr in arrays.items():
+        arr = np.asarray(arr, dtype=float)
+        if arr.shape != (n,):
+            raise ValueError(f"weather {w.source!r}: {col} has shape {arr.shape}, expected ({n},) (15-minute slots)")
+        lo, hi = PROCESSED_RANGES[col]
+        bad = ~((arr >= lo) & (arr <= hi))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"weather {w.source!r}: {col} has {int(bad.sum())} value(s) outside [{lo:g}, {hi:g}] "
+                f"(first at slot {k}: {float(arr[k])!r})"
+            )
+    return w

@@ -572,3 +572,19 @@ def test_misspelled_argument_suggests_the_closest_name_and_lists_env_arguments_f
 
     sig = [p for p in inspect.signature(HVACSupermarketEnv.__init__).parameters if p not in ("self", "param_overrides")]
     assert list(ENV_ARGUMENTS) == sig
+
+
+def test_a_ready_weather_object_is_accepted_and_checked():
+    import dataclasses
+
+    df = _hourly_frame()
+    long = df.drop(df.index[1000:1007])
+    with pytest.warns(WeatherGapWarning):
+        w = load_weather(long, "E", 2017, max_gap_hours=12)
+    env = HVACSupermarketEnv(zone="E", year=2017, weather=w)
+    np.testing.assert_array_equal(env.data.t_out, w.t_out)
+    with pytest.raises(ValueError, match="is for year 2017, the environment simulates 2016"):
+        HVACSupermarketEnv(zone="E", year=2016, weather=w)
+    hot = dataclasses.replace(w, t_out=np.where(np.arange(len(w.t_out)) == 9, 5000.0, w.t_out))
+    with pytest.raises(ValueError, match=r"temp_air has 1 value\(s\) outside \[-50, 60\] \(first at slot 9: 5000.0\)"):
+        HVACSupermarketEnv(zone="E", year=2017, weather=hot)
