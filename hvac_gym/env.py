@@ -259,6 +259,21 @@ def step_reward(
     return reward, pen_k, comfort
 
 
+_T_LO, _T_HI = float(_OBS_LOW[OBS_INDEX["t_in_sales"]]), float(_OBS_HIGH[OBS_INDEX["t_in_sales"]])
+_RH_LO, _RH_HI = float(_OBS_LOW[OBS_INDEX["rh_sales"]]), float(_OBS_HIGH[OBS_INDEX["rh_sales"]])
+I_FORECAST = OBS_INDEX["t_out_forecast4"]
+_FC_LO, _FC_HI = float(_OBS_LOW[I_FORECAST]), float(_OBS_HIGH[I_FORECAST])
+
+
+def _state_in_bounds(h: tuple) -> bool:
+    """Fast check of one history entry ``(T passive zones, RH Sales, T_send, T_Sales)`` (False for NaN)."""
+    tz, rh, t_send, t_a = h
+    for t in tz:
+        if not _T_LO <= t <= _T_HI:
+            return False
+    return _RH_LO <= rh <= _RH_HI and _T_LO <= t_send <= _T_HI and _T_LO <= t_a <= _T_HI
+
+
 class SimulationError(RuntimeError):
     """The simulation left its physical range (an observation outside ``observation_space``)."""
 
@@ -618,7 +633,17 @@ class HVACSupermarketEnv(gym.Env):
         ]
         obs = self._obs
         obs[:] = vals
-        check_observation(obs, f"on {self._date_iso} at step {ts}")
+        # The exogenous features (calendar, prices, weather) are validated on construction; the simulated
+        # state is checked here. The lagged values were checked when they were "now", and at the start of
+        # a day the whole history (warm-up) is checked.
+        if self._t == 0 or not (_state_in_bounds(h_now) and _FC_LO <= vals[I_FORECAST] <= _FC_HI):
+            check_observation(obs, f"on {self._date_iso} at step {ts}")
+            for h in self._hist:
+                if not _state_in_bounds(h):
+                    raise SimulationError(
+                        f"simulated state out of its physical range before {self._date_iso} step {ts}: T_in of the "
+                        f"passive zones {h[0]}, RH {h[1]!r}, T_send {h[2]!r}, T_sales {h[3]!r}"
+                    )
         return obs.copy()
 
     # ------------------------------------------------------------------ API
