@@ -13,6 +13,7 @@ Both are overridable: pass ``prices={"pun": {2016: [12 values EUR/MWh], ...}, "g
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -71,19 +72,23 @@ class PriceTables:
                 table = dict(getattr(base, key))
                 for y, vals in spec[key].items():
                     vals = tuple(float(v) for v in vals)
-                    if len(vals) != 12 or any(v < 0 for v in vals):
-                        raise ValueError(f"prices[{key!r}][{y}] must be 12 non-negative monthly values")
+                    if len(vals) != 12 or not all(math.isfinite(v) and v >= 0 for v in vals):
+                        raise ValueError(
+                            f"prices[{key!r}][{y}] must be 12 finite non-negative monthly values, got {vals}"
+                        )
                     table[int(y)] = vals
                 kw[key] = table
         if "band_factors" in spec:
             bf = tuple(float(v) for v in spec["band_factors"])
-            if len(bf) != 3 or any(v < 0 for v in bf):
-                raise ValueError("prices['band_factors'] must be 3 non-negative factors (F1, F2, F3)")
+            if len(bf) != 3 or not all(math.isfinite(v) and v >= 0 for v in bf):
+                raise ValueError(f"prices['band_factors'] must be 3 finite non-negative factors (F1, F2, F3), got {bf}")
             kw["band_factors"] = bf
         if "electricity_adder" in spec:
             kw["electricity_adder"] = float(spec["electricity_adder"])
-            if kw["electricity_adder"] < 0:
-                raise ValueError("prices['electricity_adder'] must be >= 0")
+            if not (math.isfinite(kw["electricity_adder"]) and kw["electricity_adder"] >= 0):
+                raise ValueError(
+                    f"prices['electricity_adder'] must be a finite number >= 0, got {kw['electricity_adder']!r}"
+                )
         return cls(**{**base.__dict__, **kw})
 
     def key(self):

@@ -385,3 +385,18 @@ def test_a_physics_blow_up_raises_instead_of_being_clipped():
     # an in-range day: the observation is exactly the state, nothing clipped
     obs, _ = env.reset(options={"day": "2017-01-10"})
     assert obs[OBS_INDEX["t_in_sales"]] == np.float32(env.model.t_a)
+
+
+@pytest.mark.parametrize(
+    "prices, match",
+    [
+        ({"electricity_adder": math.nan}, r"prices\['electricity_adder'\] must be a finite number >= 0, got nan"),
+        ({"gas": {2017: [math.nan] * 12}}, r"prices\['gas'\]\[2017\] must be 12 finite non-negative"),
+        ({"pun": {2017: [math.inf] * 12}}, r"prices\['pun'\]\[2017\] must be 12 finite"),
+        ({"band_factors": (1.0, -1.0, 1.0)}, "band_factors"),
+        ({"pun": {2017: [1e6] * 12}}, r"electricity price of 2017 must stay in \[0, 10\] EUR/kWh"),
+    ],
+)
+def test_bad_prices_raise(prices, match):
+    with pytest.raises(ValueError, match=match):
+        HVACSupermarketEnv(zone="E", year=2017, prices=prices)
