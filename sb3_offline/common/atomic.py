@@ -95,3 +95,39 @@ def atomic_write_text(target: str | os.PathLike[str], text: str, encoding: str =
     """Writes ``text`` to ``target`` atomically."""
     with atomic_write(target) as tmp:
         tmp.write_text(text, encoding=encoding)
+
+
+def _temporary_owner(path: Path, target: Path) -> int | None:
+    """The pid in a temporary's name ``.<stem>.tmp-<pid>-<hex><suffix>``, None if the name holds none."""
+    token = path.name[len(f".{target.stem}{TMP_MARKER}") :].split("-", 1)[0]
+    return int(token) if token.isdigit() else None
+
+
+def _process_running(pid: int) -> bool:
+    """Whether process ``pid`` runs on this machine (True when it cannot be told, e.g. on Windows)."""
+    if pid == os.getpid() or os.name == "nt":  # os.kill(pid, 0) is not a probe on Windows
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # e.g. PermissionError: it exists, owned by someone else
+        return True
+    return True
+
+
+def clean_orphaned_temporaries(target: str | os.PathLike[str], older_than_s: float = STALE_AFTER_S) -> list[Path]:
+    """Removes the temporaries of ``target`` left by a killed save: those whose writing process (the pid in
+    the name) no longer runs on this machine, whatever their age, and those older than ``older_than_s``.
+    A save still running in another process keeps its temporary. Returns the removed paths."""
+    target = Path(target)
+    removed = clean_stale_temporaries(target, older_than_s)
+    if not target.parent.is_dir():
+        return removed
+    for p in target.parent.glob(f".{target.stem}{TMP_MARKER}*{target.suffix}"):
+        pid = _temporary_owner(p, target)
+        if pid is not None and not _process_running(pid):
+            with contextlib.suppress(OSError):
+                p.unlink()
+                removed.append(p)
+    return removed

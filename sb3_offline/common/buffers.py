@@ -14,6 +14,10 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
+#: tag and version of a saved buffer (``TensorReplayBuffer.state_dict``), checked when it is loaded
+BUFFER_FORMAT = "sb3_offline.TensorReplayBuffer"
+BUFFER_FORMAT_VERSION = 1
+
 
 class OfflineBufferSamples(NamedTuple):
     """One mini-batch. Shapes: observations (B, obs_dim) raw (not normalised); actions (B,) int64 for
@@ -243,3 +247,64 @@ class TensorReplayBuffer:
         self.device = th.device(device)
         self._data = {k: v.to(self.device) for k, v in self._data.items()}
         return self
+
+    # ------------------------------------------------------------------ saving (save_replay_buffer)
+    def state_dict(self, include_offline: bool = True) -> dict[str, Any]:
+        """The stored rows and their bookkeeping as plain tensors and numbers (loadable with
+        ``torch.load(weights_only=True)``, no pickle of code).
+
+        :param include_offline: keep the offline rows too; False keeps only the online rows (the dataset
+            is then attached again before :meth:`load_state_dict`)
+        """
+        first = 0 if include_offline else self.n_offline
+        return {
+            "format": BUFFER_FORMAT,
+            "version": BUFFER_FORMAT_VERSION,
+            "obs_dim": self.obs_dim,
+            "action_dim": self.action_dim,
+            "discrete": self.discrete,
+            "n_actions": self.n_actions,
+            "with_masks": self.with_masks,
+            "size": self.size,
+            "n_offline": self.n_offline,
+            "next_online": self._next_online,
+            "masks_used": self.masks_used,
+            "first_row": first,
+            "fields": {name: values[first : self.size].detach().cpu().clone() for name, values in self._data.items()},
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restores rows and bookkeeping saved by :meth:`state_dict`. A state with the offline rows replaces
+        everything; one with only the online rows needs this buffer to hold exactly the same number of offline
+        rows (the dataset attached again) and no online row."""
+        if not isinstance(state, dict) or state.get("format") != BUFFER_FORMAT:
+            raise ValueError(f"not a saved {type(self).__name__} (no format tag {BUFFER_FORMAT!r})")
+        if state.get("version") != BUFFER_FORMAT_VERSION:
+            raise ValueError(f"replay buffer format version {state.get('version')}, expected {BUFFER_FORMAT_VERSION}")
+        for key in ("obs_dim", "action_dim", "discrete", "n_actions", "with_masks"):
+            if state[key] != getattr(self, key):
+                raise ValueError(f"saved replay buffer has {key}={state[key]}, this model's buffer {getattr(self, key)}")
+        size, first, n_offline = int(state["size"]), int(state["first_row"]), int(state["n_offline"])
+        if self.max_size is not None and size > self.max_size:
+            raise ValueError(f"saved replay buffer holds {size} rows, more than this model's buffer_size={self.max_size}")
+        fields = state["fields"]
+        if set(fields) != set(self._data):
+            raise ValueError(f"saved replay buffer fields {sorted(fields)}, expected {sorted(self._data)}")
+        for name, values in fields.items():
+            if len(values) != size - first:
+                raise ValueError(f"saved replay buffer field {name!r} has {len(values)} rows, expected {size - first}")
+        if first == 0:
+            self._allocate(max(size, 1))
+        elif self.n_offline != first or self.size != self.n_offline:
+            raise ValueError(
+                f"the saved replay buffer holds only online rows, after {first} offline rows: attach the same dataset "
+                f"({first} rows) to an otherwise empty buffer first (this buffer: {self.n_offline} offline rows, "
+                f"{self.size - self.n_offline} online rows), or save with include_offline=True"
+            )
+        else:
+            self._grow(size)
+        for name, values in fields.items():
+            self._data[name][first:size] = values.to(device=self.device, dtype=self._data[name].dtype)
+        self.size, self.n_offline, self._next_online = size, n_offline, int(state["next_online"])
+        self.masks_used = bool(state["masks_used"]) or (first > 0 and self.masks_used)
+        self._staged_masks = (None, None)

@@ -187,12 +187,10 @@ class TD3BC(OfflineAlgorithm):
     def _q1(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         return self.q_nets[0](th.cat([obs, actions], dim=1)).squeeze(1)
 
-    def finetune(self, env: GymEnv, total_timesteps: int, *args: Any, **kwargs: Any) -> SelfTD3BC:
+    def finetune(self, env: GymEnv, total_timesteps: int | None = None, *args: Any, **kwargs: Any) -> SelfTD3BC:
         """As :meth:`OfflineAlgorithm.finetune`; exploration is Gaussian noise whose std (in scaled action
         units) decays from ``eps_start`` to ``eps_end``."""
-        previous = self.action_noise
-        self.action_noise = _DecayingNormalNoise(self, int(np.prod(self.action_space.shape)))
-        try:
-            return super().finetune(env, total_timesteps, *args, **kwargs)
-        finally:
-            self.action_noise = previous
+        return super().finetune(env, total_timesteps, *args, **kwargs)
+
+    def _finetune_noise(self) -> ActionNoise:
+        return _DecayingNormalNoise(self, int(np.prod(self.action_space.shape)))
