@@ -283,10 +283,14 @@ class TensorReplayBuffer:
             raise ValueError(f"replay buffer format version {state.get('version')}, expected {BUFFER_FORMAT_VERSION}")
         for key in ("obs_dim", "action_dim", "discrete", "n_actions", "with_masks"):
             if state[key] != getattr(self, key):
-                raise ValueError(f"saved replay buffer has {key}={state[key]}, this model's buffer {getattr(self, key)}")
+                raise ValueError(
+                    f"saved replay buffer has {key}={state[key]}, this model's buffer {getattr(self, key)}"
+                )
         size, first, n_offline = int(state["size"]), int(state["first_row"]), int(state["n_offline"])
         if self.max_size is not None and size > self.max_size:
-            raise ValueError(f"saved replay buffer holds {size} rows, more than this model's buffer_size={self.max_size}")
+            raise ValueError(
+                f"saved replay buffer holds {size} rows, more than this model's buffer_size={self.max_size}"
+            )
         fields = state["fields"]
         if set(fields) != set(self._data):
             raise ValueError(f"saved replay buffer fields {sorted(fields)}, expected {sorted(self._data)}")

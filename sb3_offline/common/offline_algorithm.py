@@ -54,6 +54,7 @@ def _zip_path(path: str | pathlib.Path) -> pathlib.Path:
     path = pathlib.Path(path)
     return path if path.exists() else _with_suffix(path, "zip")
 
+
 #: gradient steps between two dumps of the logger in offline training, unless told otherwise
 DEFAULT_OFFLINE_LOG_INTERVAL = 1000
 
@@ -385,9 +386,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         else:
             th.save(state, path)
 
-    def load_replay_buffer(
-        self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True
-    ) -> None:
+    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
         """Loads a buffer saved by :meth:`save_replay_buffer`. A file with the offline rows replaces the
         buffer; one with only the online rows is appended after the attached dataset.
 
@@ -402,7 +401,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         try:
             state = th.load(path, map_location=self.device, weights_only=True)
         except Exception as error:  # a pickle with code, a torn file, ...: say which file
-            raise ValueError(f"{path} is not a replay buffer saved by {type(self).__name__}.save_replay_buffer: {error}") from error
+            raise ValueError(
+                f"{path} is not a replay buffer saved by {type(self).__name__}.save_replay_buffer: {error}"
+            ) from error
         self.replay_buffer.load_state_dict(state)
 
     def attach_dataset(self, dataset: Any, update_normalization: bool = False) -> None:
@@ -558,7 +559,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             self.ep_info_buffer = deque(maxlen=self._stats_window_size)
             self.ep_success_buffer = deque(maxlen=self._stats_window_size)
         if reset_num_timesteps:
+            # offline, a step is one update: both counters restart together (a resumed run passes False)
             self.num_timesteps = 0
+            self._n_updates = 0
             self._episode_num = 0
         else:
             total_steps += self.num_timesteps
@@ -661,7 +664,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             if session is None:
                 raise ValueError("finetune(resume=True) needs a model loaded from a checkpoint saved during finetune")
             if total_timesteps is not None and total_timesteps != session["total"]:
-                raise ValueError(f"the interrupted finetune ran total_timesteps={session['total']}, got {total_timesteps}")
+                raise ValueError(
+                    f"the interrupted finetune ran total_timesteps={session['total']}, got {total_timesteps}"
+                )
             if self._last_obs is None:
                 raise ValueError(
                     "finetune(resume=True) continues from the saved last observation: load the checkpoint with "
@@ -746,7 +751,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             self._last_action_masks = step["last_action_masks"]
         dones, infos = step["dones"], step["infos"]
         self._update_info_buffer(infos, dones)
-        self._store_transition(self.replay_buffer, step["buffer_actions"], step["new_obs"], step["rewards"], dones, infos)
+        self._store_transition(
+            self.replay_buffer, step["buffer_actions"], step["new_obs"], step["rewards"], dones, infos
+        )
         self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
         self._on_step()
         for idx, done in enumerate(dones):

@@ -189,6 +189,36 @@ class OfflineExperimentManager(ExperimentManager):
             self.eval_env_kwargs = self.env_kwargs
         return processed
 
+    # --- training ----------------------------------------------------------------------------------------
+
+    def learn(self, model: Any) -> None:
+        """rl-zoo3's ``learn``; an offline model continued with ``-i`` keeps counting: rl-zoo3 calls
+        ``model.learn(n)`` with SB3's default ``reset_num_timesteps=True``, which would restart
+        ``num_timesteps`` (and, offline, ``_n_updates``) at 0; here they go on from the loaded model's, so that
+        ``-i`` continues the run it loads (the same weights as one uninterrupted run, see docs/saving.md)."""
+        if not (self.continue_training and self.is_offline):
+            super().learn(model)
+            return
+        kwargs: dict[str, Any] = {}
+        if self.log_interval > -1:  # rl-zoo3's convention: -1 default, < -1 no logging
+            kwargs["log_interval"] = self.log_interval
+        elif self.log_interval < -1:
+            kwargs["log_interval"] = None
+        if self.callbacks:
+            kwargs["callback"] = self.callbacks
+        try:
+            model.learn(self.n_timesteps, reset_num_timesteps=False, **kwargs)
+        except KeyboardInterrupt:  # as rl-zoo3: the model is still saved
+            pass
+        finally:
+            if self.callbacks:
+                self.callbacks[0].on_training_end()
+            if model.env is not None:
+                try:
+                    model.env.close()
+                except EOFError:
+                    pass
+
     # --- sweeps ------------------------------------------------------------------------------------------
 
     def _create_sampler(self, sampler_method: str) -> optuna.samplers.BaseSampler:
