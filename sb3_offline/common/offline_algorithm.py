@@ -35,6 +35,7 @@ from stable_baselines3.common.utils import safe_mean
 from sb3_offline.common.atomic import atomic_write, clean_orphaned_temporaries
 from sb3_offline.common.buffers import TensorReplayBuffer
 from sb3_offline.common.callbacks import GradientStepProgressBar, offline_progress_bars
+from sb3_offline.common.export import export_policy
 from sb3_offline.common.policies import get_normalization, set_normalization
 
 SelfOffline = TypeVar("SelfOffline", bound="OfflineAlgorithm")
@@ -368,6 +369,18 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         generator = getattr(self.replay_buffer, "generator", None)
         if "buffer_generator" in state and isinstance(generator, th.Generator):
             generator.set_state(state["buffer_generator"])
+
+    def export(self, path: str | pathlib.Path, format: str = "torchscript") -> pathlib.Path:
+        """Writes the deterministic policy, with the observation normalisation inside, as a pickle-free
+        TorchScript or ONNX file that needs neither this package nor SB3 to run (crash-safe, like ``save``).
+        TD4BC's graph takes an ``action_mask`` input (bool (B, n)); TD3BC's returns actions in the env's
+        bounds. Its output equals ``predict(obs, deterministic=True)``; see ``sb3_offline.common.export``.
+
+        :param path: output file; ``.pt`` (TorchScript) or ``.onnx`` is appended when it has no suffix
+        :param format: ``"torchscript"`` or ``"onnx"`` (``pip install sb3-offline[export]``)
+        :return: the written path
+        """
+        return export_policy(self, path, format=format)
 
     def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, include_offline: bool = True) -> None:
         """Saves the replay buffer (rows and offline/online bookkeeping), crash-safe, as tensors that

@@ -14,6 +14,8 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
+MASKED_LOGIT = -1e8  # logit given to infeasible actions: softmax probability exactly 0 in float32
+
 
 class NormalizedFlattenExtractor(BaseFeaturesExtractor):
     """Flattens the observation and applies ``(obs - mean) / std``.

@@ -13,9 +13,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from sb3_offline.common.policies import NormalizedFlattenExtractor
-
-MASKED_LOGIT = -1e8  # logit given to infeasible actions: softmax probability exactly 0 in float32
+from sb3_offline.common.policies import MASKED_LOGIT, NormalizedFlattenExtractor
 
 
 def apply_mask(values: th.Tensor, mask: th.Tensor | None, fill: float = MASKED_LOGIT) -> th.Tensor:
