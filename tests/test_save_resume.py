@@ -162,6 +162,21 @@ def test_both_optimizer_states_are_saved(algo, tmp_path):
     _assert_same_state(model, loaded, atol=0)
 
 
+def test_file_without_optimizer_states_loads_with_a_warning(tmp_path):
+    import zipfile
+
+    model = _model(TD4BC).learn_offline(10)
+    model.save(tmp_path / "new.zip")
+    with zipfile.ZipFile(tmp_path / "new.zip") as src, zipfile.ZipFile(tmp_path / "old.zip", "w") as dst:
+        for item in src.namelist():
+            if "optimizer" not in item:  # what files saved before optimizers were saved hold
+                dst.writestr(item, src.read(item))
+    with pytest.warns(UserWarning, match="actor.optimizer, critic.optimizer"):
+        old = TD4BC.load(tmp_path / "old.zip")
+    obs = DATA[TD4BC]()["observations"][:20]
+    np.testing.assert_array_equal(old.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
 @pytest.mark.parametrize("algo", ALGOS)
 def test_offline_checkpoint_resumes_exactly(algo, tmp_path):
     total, cut = 60, 25

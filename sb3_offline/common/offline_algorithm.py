@@ -19,6 +19,7 @@ import pathlib
 import random
 import sys
 import time
+import warnings
 from collections import deque
 from typing import Any, TypeVar
 
@@ -28,7 +29,7 @@ from gymnasium import spaces
 from stable_baselines3.common import utils
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback, EvalCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.save_util import recursive_getattr, save_to_zip_file
+from stable_baselines3.common.save_util import load_from_zip_file, recursive_getattr, save_to_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import safe_mean
 
@@ -332,6 +333,25 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
                 save_to_zip_file(tmp, data=data, params=params, pytorch_variables=pytorch_variables)
         else:
             save_to_zip_file(path, data=data, params=params, pytorch_variables=pytorch_variables)
+
+    def set_parameters(
+        self, load_path_or_dict: str | dict[str, Any], exact_match: bool = True, device: th.device | str = "auto"
+    ) -> None:
+        """SB3's ``set_parameters``; a file saved without optimizer states (by sb3-offline before they were
+        saved) is accepted with a warning, and those optimizers start afresh."""
+        params = load_path_or_dict
+        if not isinstance(params, dict):
+            _, params, _ = load_from_zip_file(params, device=device)
+        names = self._get_torch_save_params()[0]
+        missing = [name for name in names if name.endswith(".optimizer") and name not in params]
+        if missing and "policy" in params:
+            warnings.warn(
+                f"{', '.join(missing)} not in the saved parameters (a file saved by an older sb3-offline): "
+                "those optimizers start afresh, so training does not continue exactly",
+                stacklevel=2,
+            )
+            params = {**params, **{name: recursive_getattr(self, name).state_dict() for name in missing}}
+        super().set_parameters(params, exact_match=exact_match, device=device)
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         """The policy (networks, targets, normalisation) and both optimizers, as SB3's TD3 saves them."""
