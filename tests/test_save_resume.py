@@ -227,6 +227,7 @@ class LineEnv(gym.Env):
         self.action_space = spaces.Discrete(3) if discrete else spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.x, self.t = 0.0, 0
         self.lock = threading.Lock()  # unpicklable, as many real envs (sockets, simulators) are
+        self.trace = np.zeros(10_000)  # a bulky info entry (a simulator's trace): not a checkpoint's business
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -240,7 +241,7 @@ class LineEnv(gym.Env):
         move = int(action) - 1 if self.discrete else float(np.asarray(action).reshape(-1)[0])
         self.x = float(np.clip(self.x + 0.2 * move, -10.0, 10.0))
         self.t += 1
-        return self._obs(), -abs(self.x - 1.0), False, self.t >= self.length, {}
+        return self._obs(), -abs(self.x - 1.0), False, self.t >= self.length, {"trace": self.trace}
 
     def get_state(self) -> tuple[float, int]:
         return self.x, self.t

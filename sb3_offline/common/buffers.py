@@ -287,6 +287,10 @@ class TensorReplayBuffer:
                     f"saved replay buffer has {key}={state[key]}, this model's buffer {getattr(self, key)}"
                 )
         size, first, n_offline = int(state["size"]), int(state["first_row"]), int(state["n_offline"])
+        if not (0 <= n_offline <= size and first in (0, n_offline)):
+            raise ValueError(
+                f"saved replay buffer bookkeeping is inconsistent: {size=}, {n_offline=}, first_row={first}"
+            )
         if self.max_size is not None and size > self.max_size:
             raise ValueError(
                 f"saved replay buffer holds {size} rows, more than this model's buffer_size={self.max_size}"
@@ -295,8 +299,10 @@ class TensorReplayBuffer:
         if set(fields) != set(self._data):
             raise ValueError(f"saved replay buffer fields {sorted(fields)}, expected {sorted(self._data)}")
         for name, values in fields.items():
-            if len(values) != size - first:
-                raise ValueError(f"saved replay buffer field {name!r} has {len(values)} rows, expected {size - first}")
+            expected = (size - first, *self._data[name].shape[1:])
+            if not isinstance(values, th.Tensor) or tuple(values.shape) != expected:
+                got = tuple(values.shape) if isinstance(values, th.Tensor) else type(values).__name__
+                raise ValueError(f"saved replay buffer field {name!r} has shape {got}, expected {expected}")
         if first == 0:
             self._allocate(max(size, 1))
         elif self.n_offline != first or self.size != self.n_offline:

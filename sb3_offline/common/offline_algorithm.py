@@ -871,6 +871,10 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         return total / max(len(held_out), 1)
 
 
+#: the ``infos`` entries SB3's ``_store_transition`` / ``_update_info_buffer`` and the buffer read
+_STORED_INFO_KEYS = ("terminal_observation", "TimeLimit.truncated", "episode", "is_success")
+
+
 class _StepRecorder(BaseCallback):
     """First callback of ``finetune``: keeps the env step SB3 has taken but not yet stored while the other
     callbacks run, so that a checkpoint saved by them can finish it on resumption; with ``complete_pending``
@@ -885,7 +889,9 @@ class _StepRecorder(BaseCallback):
             self.model._complete_pending_step()  # type: ignore[attr-defined]
 
     def _on_step(self) -> bool:
-        step = {key: self.locals[key] for key in ("buffer_actions", "new_obs", "rewards", "dones", "infos")}
+        step = {key: self.locals[key] for key in ("buffer_actions", "new_obs", "rewards", "dones")}
+        # only what storing the transition reads from infos: the rest may not pickle (env objects, handles)
+        step["infos"] = [{k: v for k, v in info.items() if k in _STORED_INFO_KEYS} for info in self.locals["infos"]]
         if getattr(self.model, "_last_action_masks", None) is not None:
             step["last_action_masks"] = self.model._last_action_masks  # type: ignore[attr-defined]
         self.model._pending_step = step  # type: ignore[attr-defined]
