@@ -177,9 +177,10 @@ def test_file_without_optimizer_states_loads_with_a_warning(tmp_path):
     np.testing.assert_array_equal(old.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
 
 
+@pytest.mark.parametrize("reset_num_timesteps", [False, True])
 @pytest.mark.parametrize("algo", ALGOS)
-def test_offline_checkpoint_resumes_exactly(algo, tmp_path):
-    total, cut = 60, 25
+def test_offline_checkpoint_resumes_exactly(algo, reset_num_timesteps, tmp_path):
+    total, cut = 60, 25  # cut not a multiple of policy_delay: the update counter must go on
     full = _model(algo, seed=5).learn_offline(total)
     killed = _model(algo, seed=5)
     killed.learn_offline(total, callback=[CheckpointCallback(save_freq=cut, save_path=str(tmp_path)), _StopAt(cut)])
@@ -188,8 +189,11 @@ def test_offline_checkpoint_resumes_exactly(algo, tmp_path):
     _scramble_global_rng()
     resumed = algo.load(tmp_path / f"rl_model_{cut}_steps.zip", dataset=DATA[algo]())
     assert resumed.num_timesteps == resumed._n_updates == cut
-    resumed.learn_offline(total - cut, reset_num_timesteps=False)
-    assert resumed.num_timesteps == resumed._n_updates == full._n_updates == total
+    resumed.learn(total - cut, reset_num_timesteps=reset_num_timesteps)
+    # SB3's default (True) restarts num_timesteps, never the update counter; a constant learning rate makes
+    # the weights the same either way
+    assert resumed.num_timesteps == (total - cut if reset_num_timesteps else total)
+    assert resumed._n_updates == full._n_updates == total
     _assert_same_state(full, resumed)
 
 
@@ -206,14 +210,6 @@ def test_training_mode_is_restored_and_a_new_seed_reseeds(tmp_path):
     _assert_same_state(a, b, atol=0)
     with pytest.raises(AssertionError):
         _assert_same_state(a, c)
-
-
-def test_learn_with_reset_restarts_both_counters():
-    model = _model(TD4BC).learn(30)
-    model.learn(20)  # SB3's default reset_num_timesteps=True: a new count of gradient steps
-    assert model.num_timesteps == model._n_updates == 20
-    model.learn(10, reset_num_timesteps=False)
-    assert model.num_timesteps == model._n_updates == 30
 
 
 # ---------------------------------------------------------------------------- fine-tuning

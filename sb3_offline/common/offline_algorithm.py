@@ -592,9 +592,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             self.ep_info_buffer = deque(maxlen=self._stats_window_size)
             self.ep_success_buffer = deque(maxlen=self._stats_window_size)
         if reset_num_timesteps:
-            # offline, a step is one update: both counters restart together (a resumed run passes False)
             self.num_timesteps = 0
-            self._n_updates = 0
             self._episode_num = 0
         else:
             total_steps += self.num_timesteps
