@@ -287,9 +287,10 @@ def _pretrained(algo, data, seed=3):
     return algo.load_dataset(data, **TINY, seed=seed, **kw).learn_offline(20)
 
 
+@pytest.mark.parametrize("cut", [17, 12])  # mid-episode; on an episode's last step (episodes of 12 steps)
 @pytest.mark.parametrize("algo", ALGOS)
-def test_finetune_checkpoint_resumes_exactly_with_a_restored_env(algo, tmp_path):
-    discrete, total, cut = algo is TD4BC, 45, 17  # cut: mid-episode (episodes of 12 steps)
+def test_finetune_checkpoint_resumes_exactly_with_a_restored_env(algo, cut, tmp_path):
+    discrete, total = algo is TD4BC, 45
     data = _line_data(discrete)
     kw = dict(eps_start=0.5, eps_end=0.1, eps_decay_steps=30, conservative=False)
     full = _pretrained(algo, data).finetune(_venv(discrete), total, **kw)
