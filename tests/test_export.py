@@ -132,3 +132,9 @@ def test_export_is_atomic_and_checks_its_format(exported, tmp_path, monkeypatch)
     assert target.read_bytes() == before and not [p for p in tmp_path.iterdir() if TMP_MARKER in p.name]
     with pytest.raises(ValueError, match="format must be one of"):
         model.export(tmp_path / "x", format="pickle")
+    model.action_mask_fn = lambda obs: np.ones((len(obs), 5), bool)
+    try:
+        with pytest.warns(UserWarning, match="action_mask_fn"):
+            model.export(tmp_path / "masked.pt")
+    finally:
+        model.action_mask_fn = None

@@ -125,6 +125,30 @@ def test_model_killed_mid_save_keeps_previous_file_and_leaves_no_temporary(tmp_p
     assert _temporaries(tmp_path) == []
 
 
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="kills a forked child; the torn-write test above covers others")
+def test_sigkill_at_random_moments_of_repeated_saves_never_leaves_an_unloadable_file(tmp_path):
+    import signal
+    import time
+    import zipfile
+
+    model = TD4BC.load_dataset(DATA[TD4BC](), policy_kwargs=dict(net_arch=[128, 128]), seed=0)  # ~300 KB zips
+    target = tmp_path / "model.zip"
+    model.save(target)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        pid = os.fork()
+        if pid == 0:  # pragma: no cover - the child saves until it is killed
+            while True:
+                model.save(target)
+        time.sleep(float(rng.uniform(0.02, 0.2)))
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        with zipfile.ZipFile(target) as whole:  # whatever the moment, a whole zip is there
+            assert whole.testzip() is None
+    assert TD4BC.load(target).num_timesteps == 0
+    assert _temporaries(tmp_path) == []  # load removed the killed saves' temporaries
+
+
 def test_failed_save_leaves_previous_file_and_next_save_cleans_up(tmp_path, monkeypatch):
     import sb3_offline.common.offline_algorithm as oa
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -121,6 +122,12 @@ def export_policy(model: Any, path: str | os.PathLike[str], format: str = "torch
         target = Path(f"{target}.{FORMATS[format]}")
     module = policy_module(model)
     discrete = isinstance(module, DiscretePolicy)
+    if getattr(model, "action_mask_fn", None) is not None:
+        warnings.warn(
+            "the exported policy does not apply the model's action_mask_fn (Python code): compute its masks and "
+            "pass them as the graph's action_mask input",
+            stacklevel=3,
+        )
     example_obs = th.as_tensor(np.stack([model.observation_space.sample()] * 2), dtype=th.float32)
     clean_orphaned_temporaries(target)
     with atomic_write(target) as tmp:
