@@ -130,6 +130,7 @@ def test_export_is_atomic_and_checks_its_format(exported, tmp_path, monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         model.export(target)
     assert target.read_bytes() == before and not [p for p in tmp_path.iterdir() if TMP_MARKER in p.name]
+    monkeypatch.undo()
     with pytest.raises(ValueError, match="format must be one of"):
         model.export(tmp_path / "x", format="pickle")
     model.action_mask_fn = lambda obs: np.ones((len(obs), 5), bool)
