@@ -25,6 +25,10 @@ CHUNK_ROWS = 65_536
 MaskFn = Callable[[np.ndarray], "np.ndarray | None"]
 _NUMPY_DTYPES = {th.float32: np.float32, th.long: np.int64, th.bool: np.bool_}
 
+#: tag and version of a saved buffer (``TensorReplayBuffer.state_dict``), checked when it is loaded
+BUFFER_FORMAT = "sb3_offline.TensorReplayBuffer"
+BUFFER_FORMAT_VERSION = 1
+
 
 class OfflineBufferSamples(NamedTuple):
     """One mini-batch. Shapes: observations (B, obs_dim) raw (not normalised); actions (B,) int64 for
@@ -366,6 +370,85 @@ class TensorReplayBuffer:
         if self.device.type != "cpu":
             self._borrowed_rows = 0  # copied to the device
         return self
+
+    # ------------------------------------------------------------------ saving (save_replay_buffer)
+    def state_dict(self, include_offline: bool = True) -> dict[str, Any]:
+        """The stored rows and their bookkeeping as plain tensors and numbers (loadable with
+        ``torch.load(weights_only=True)``, no pickle of code).
+
+        :param include_offline: keep the offline rows too; False keeps only the online rows (the dataset
+            is then attached again before :meth:`load_state_dict`)
+        """
+        first = 0 if include_offline else self.n_offline
+        return {
+            "format": BUFFER_FORMAT,
+            "version": BUFFER_FORMAT_VERSION,
+            "obs_dim": self.obs_dim,
+            "action_dim": self.action_dim,
+            "discrete": self.discrete,
+            "n_actions": self.n_actions,
+            "with_masks": self.with_masks,
+            "size": self.size,
+            "n_offline": self.n_offline,
+            "next_online": self._next_online,
+            "masks_used": self.masks_used,
+            "first_row": first,
+            "fields": {name: values[first : self.size].detach().cpu().clone() for name, values in self._data.items()},
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restores rows and bookkeeping saved by :meth:`state_dict`. A state with the offline rows replaces
+        everything; one with only the online rows needs this buffer to hold exactly the same number of offline
+        rows (the dataset attached again) and no online row."""
+        if not isinstance(state, dict) or state.get("format") != BUFFER_FORMAT:
+            raise ValueError(f"not a saved {type(self).__name__} (no format tag {BUFFER_FORMAT!r})")
+        if state.get("version") != BUFFER_FORMAT_VERSION:
+            raise ValueError(f"replay buffer format version {state.get('version')}, expected {BUFFER_FORMAT_VERSION}")
+        for key in ("obs_dim", "action_dim", "discrete", "n_actions", "with_masks"):
+            if state[key] != getattr(self, key):
+                raise ValueError(
+                    f"saved replay buffer has {key}={state[key]}, this model's buffer {getattr(self, key)}"
+                )
+        size, first, n_offline = int(state["size"]), int(state["first_row"]), int(state["n_offline"])
+        if not (0 <= n_offline <= size and first in (0, n_offline)):
+            raise ValueError(
+                f"saved replay buffer bookkeeping is inconsistent: {size=}, {n_offline=}, first_row={first}"
+            )
+        if self.max_size is not None and size > self.max_size:
+            raise ValueError(
+                f"saved replay buffer holds {size} rows, more than this model's buffer_size={self.max_size}"
+            )
+        fields = state["fields"]
+        # mask fields exist only once a mask forbade something (see _empty): either both or none
+        mask_fields = {"action_masks", "next_action_masks"}
+        saved_masks = mask_fields <= set(fields)
+        expected_fields = (set(self._data) - mask_fields) | (mask_fields if saved_masks else set())
+        if set(fields) != expected_fields:
+            raise ValueError(f"saved replay buffer fields {sorted(fields)}, expected {sorted(expected_fields)}")
+        for name, values in fields.items():
+            width = (self.n_actions,) if name in mask_fields else self._data[name].shape[1:]
+            expected = (size - first, *width)
+            if not isinstance(values, th.Tensor) or tuple(values.shape) != expected:
+                got = tuple(values.shape) if isinstance(values, th.Tensor) else type(values).__name__
+                raise ValueError(f"saved replay buffer field {name!r} has shape {got}, expected {expected}")
+        if first == 0:
+            self.masks_used = saved_masks
+            self._allocate(max(size, 1))
+        elif self.n_offline != first or self.size != self.n_offline:
+            raise ValueError(
+                f"the saved replay buffer holds only online rows, after {first} offline rows: attach the same dataset "
+                f"({first} rows) to an otherwise empty buffer first (this buffer: {self.n_offline} offline rows, "
+                f"{self.size - self.n_offline} online rows), or save with include_offline=True"
+            )
+        else:
+            self._grow(size)
+            if saved_masks and not self.masks_used:
+                self._add_mask_fields()
+        for name, values in fields.items():
+            self._data[name][first:size] = values.to(device=self.device, dtype=self._data[name].dtype)
+        self.size, self.n_offline, self._next_online = size, n_offline, int(state["next_online"])
+        self.masks_used = bool(state["masks_used"]) or (first > 0 and self.masks_used)
+        self._staged_masks = (None, None)
 
 
 def scale_box_actions(actions: np.ndarray, action_space: spaces.Box) -> np.ndarray:

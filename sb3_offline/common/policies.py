@@ -16,6 +16,8 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from sb3_offline.common.buffers import CHUNK_ROWS
 
+MASKED_LOGIT = -1e8  # logit given to infeasible actions: softmax probability exactly 0 in float32
+
 
 class NormalizedFlattenExtractor(BaseFeaturesExtractor):
     """Flattens the observation and applies ``(obs - mean) / std``.
