@@ -1,0 +1,83 @@
+"""Command line of the thesis runner (see benchmarks/thesis/README.md).
+
+    python -m benchmarks.thesis 6.3 --protocol quick          # run what Table 6.3 still lacks
+    python -m benchmarks.thesis all --protocol smoke          # every table, CI-sized
+    python -m benchmarks.thesis --report --protocol quick     # tables + figures from the rows alone
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+import torch as th
+
+from . import hvac, lunar
+from .protocols import PROTOCOLS, get_protocol
+from .report import Report, table_markdown
+from .store import LOGGER, ResultStore
+from .tables import ALL_TABLES, HVAC_TABLES
+
+
+def _overrides(items: list[str]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key.count("-") != 1 or key.split("-")[0] not in ("discrete", "continuous"):
+            raise SystemExit(f"--dataset expects <discrete|continuous>-<quality>=<id or file>, got {item!r}")
+        out[key] = value
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m benchmarks.thesis",
+        description="Reproduce the thesis's chapter 6 tables (resumable; rows in benchmarks/results/thesis/).",
+    )
+    p.add_argument("tables", nargs="*", help=f"tables to run: {', '.join(ALL_TABLES)} or 'all'")
+    p.add_argument("--protocol", required=True, choices=sorted(PROTOCOLS))
+    p.add_argument("--report", action="store_true", help="only rebuild report.md and the figures from the rows")
+    p.add_argument("--results", default=None, help="results folder (default benchmarks/results/thesis)")
+    p.add_argument("--seeds", type=int, nargs="+", default=None, help="subset of the protocol's seeds")
+    p.add_argument("--max-runs", type=int, default=None, help="stop each table after this many new runs")
+    p.add_argument("--dataset", action="append", default=[], metavar="VARIANT-QUALITY=ID",
+                   help="LunarLander dataset id or file to use instead of lunarlander-<variant>-<quality>-v0")
+    p.add_argument("--device", default="cpu", help="torch device of the models (default cpu)")
+    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="[%(asctime)s] %(message)s", datefmt="%H:%M:%S")
+    protocol = get_protocol(args.protocol)
+    store = ResultStore(args.results, protocol.name)
+    tables = list(ALL_TABLES) if "all" in args.tables else args.tables
+    unknown = [t for t in tables if t not in ALL_TABLES]
+    if unknown:
+        raise SystemExit(f"unknown table(s) {unknown}: expected {', '.join(ALL_TABLES)} or 'all'")
+    if args.report:
+        path = Report(store).build(tuple(tables) or ALL_TABLES)
+        print(f"wrote {path} and {store.folder / 'figures'}/")
+        return 0
+    if not tables:
+        raise SystemExit("name the table(s) to run (or 'all'), or pass --report")
+    seeds = tuple(protocol.seeds if args.seeds is None else args.seeds)
+    bad = [s for s in seeds if s not in protocol.seeds]
+    if bad:
+        LOGGER.warning("seeds %s are not the protocol's %s: their rows are extra", bad, list(protocol.seeds))
+    th.set_num_threads(args.threads)
+    overrides = _overrides(args.dataset)
+    LOGGER.info("%s; rows -> %s", protocol.describe(), store.rows_path)
+    for table in tables:
+        if table in HVAC_TABLES:
+            hvac.run_table(store, table, protocol, seeds, device=args.device, max_runs=args.max_runs)
+        else:
+            lunar.run_table(store, table, protocol, seeds, overrides, device=args.device, max_runs=args.max_runs)
+        print(f"\nTable {table} ({protocol.name}):\n{table_markdown(store, table)}\n", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

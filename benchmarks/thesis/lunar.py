@@ -1,0 +1,287 @@
+"""Tables 6.1-6.3: TD4-BC on LunarLander-v3 and TD3-BC on its continuous version, offline, over seeds.
+
+A run trains ``protocol.lunar_steps`` gradient steps and is evaluated every ``protocol.eval_freq`` steps
+(``n_eval_episodes`` greedy episodes); its score is the mean D4RL score of its last ``final_evals``
+evaluations (thesis §6.1). Datasets come from the registry (``lunarlander-<variant>-<quality>-v0``, or
+any id / file given with ``--dataset``).
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+
+from sb3_offline import TD3BC, TD4BC, as_dataset
+from sb3_offline.common.progress import ProgressLog
+from sb3_offline.datasets import OfflineDataset, load_registered
+from sb3_offline.datasets.lunarlander import ENV_ID
+from sb3_offline.datasets.registry import dataset_path
+
+from . import engine
+from .protocols import Protocol
+from .store import LOGGER, ResultStore, read_state
+from .tables import LunarRun, lunar_runs
+
+ALGOS = {"TD4BC": TD4BC, "TD3BC": TD3BC}
+
+#: minutes to generate one variant's three 10^6-transition datasets on the 2-core CPU (behaviour agent
+#: training + collection, measured: benchmarks/lunarlander/README.md "How long it took")
+GENERATION_MINUTES = "35-45"
+
+#: the batched trainer is only used for runs this short: it has no per-run checkpoints here, so a
+#: killed batch is lost as a whole (a few minutes at most under ``quick``)
+BATCHED_MAX_STEPS = 50_000
+
+
+def batched_trainer() -> Any:
+    """``sb3_offline.train_many`` (K seeds in one batch, issue 11) when the installed library has it, else
+    None. The one place that decides between batched and sequential seeds."""
+    try:
+        from sb3_offline import train_many  # optional: newer library versions only
+    except ImportError:
+        return None
+    return train_many
+
+
+def default_dataset_id(variant: str, quality: str) -> str:
+    return f"lunarlander-{variant}-{quality}-v0"
+
+
+@functools.lru_cache(maxsize=6)
+def _load_dataset(source: str, quick: bool) -> OfflineDataset:
+    if Path(source).suffix and Path(source).exists():
+        return as_dataset(source)
+    if not quick and not dataset_path(source, quick=False).exists():
+        LOGGER.warning(
+            "dataset %s is not in the cache (%s): generating it now with the thesis's recipe (behaviour agent "
+            "trained to the quality thresholds, then 3 x 10^6 transitions): about %s min per variant on the "
+            "2-core CPU; see benchmarks/lunarlander/README.md",
+            source,
+            dataset_path(source, quick=False),
+            GENERATION_MINUTES,
+        )
+    return load_registered(source, quick=quick)
+
+
+def lunar_dataset(run: LunarRun, protocol: Protocol, overrides: dict[str, str]) -> tuple[str, OfflineDataset]:
+    """``(dataset id or path, dataset)`` of a run; ``overrides`` maps ``"<variant>-<quality>"`` to an id/file."""
+    source = overrides.get(f"{run.variant}-{run.quality}", default_dataset_id(run.variant, run.quality))
+    return source, _load_dataset(source, protocol.lunar_quick_data)
+
+
+def eval_seed(seed: int, step: int) -> int:
+    """Env seed of the evaluation of run ``seed`` at ``step``: the same episodes after a resume."""
+    return zlib.crc32(f"{seed}:{step}".encode()) & 0x7FFFFFFF
+
+
+def make_evaluator(run: LunarRun, dataset: OfflineDataset, protocol: Protocol, seed: int):
+    """``evaluate(model, step) -> {return_mean, return_std, d4rl}`` on ``n_eval_episodes`` greedy episodes."""
+    venv = make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs={"continuous": run.variant == "continuous"})
+
+    def evaluate(model: Any, step: int) -> dict[str, float]:
+        venv.seed(eval_seed(seed, step))
+        returns, _ = evaluate_policy(
+            model, venv, n_eval_episodes=protocol.n_eval_episodes, deterministic=True, return_episode_rewards=True
+        )
+        returns = np.asarray(returns, dtype=float)
+        return {
+            "return_mean": float(returns.mean()),
+            "return_std": float(returns.std()),
+            "d4rl": float(np.mean(dataset.normalized_score(returns))),
+        }
+
+    return evaluate
+
+
+def run_score(evals: list[dict[str, float]], final_evals: int) -> dict[str, float]:
+    """The thesis's score of one run: mean D4RL score (and return) of its last ``final_evals`` evaluations."""
+    last = evals[-final_evals:]
+    if not last:
+        return {"d4rl": float("nan"), "return": float("nan"), "n_evals": 0}
+    return {
+        "d4rl": float(np.mean([e["d4rl"] for e in last])),
+        "return": float(np.mean([e["return_mean"] for e in last])),
+        "n_evals": len(last),
+    }
+
+
+def _row(
+    table: str,
+    run: LunarRun,
+    seed: int,
+    source: str,
+    dataset: OfflineDataset,
+    protocol: Protocol,
+    evals: list,
+    train: list,
+    extra: dict,
+) -> dict[str, Any]:
+    meta = dataset.metadata
+    return {
+        "table": table,
+        "kind": "lunar",
+        "run_id": run.run_id,
+        "seed": int(seed),
+        "config": {"algo": run.algo, "variant": run.variant, "quality": run.quality, **run.hyperparams},
+        "dataset": {
+            "source": source,
+            "transitions": len(dataset),
+            "behavior_d4rl": meta.get("d4rl_score"),
+            "ref_min_score": meta.get("ref_min_score"),
+            "ref_max_score": meta.get("ref_max_score"),
+        },
+        "sizes": {
+            "gradient_steps": protocol.lunar_steps,
+            "eval_freq": protocol.eval_freq,
+            "n_eval_episodes": protocol.n_eval_episodes,
+            "final_evals": protocol.final_evals,
+            "net_arch": list(protocol.net_arch),
+            "batch_size": protocol.batch_size,
+        },
+        "metrics": run_score(evals, protocol.final_evals),
+        "curves": {"eval": evals, "train": train},
+        **extra,
+    }
+
+
+def run_one_seed(
+    store: ResultStore, table: str, run: LunarRun, seed: int, protocol: Protocol, overrides: dict, device: str
+) -> bool:
+    """Trains (or resumes) one seed of ``run`` and appends its row; False when another process holds it."""
+    source, dataset = lunar_dataset(run, protocol, overrides)
+    cls = ALGOS[run.algo]
+    with store.claim(run.run_id, seed) as mine:
+        if not mine:
+            LOGGER.info("%s seed %d is being run by another process: skipped", run.run_id, seed)
+            return False
+        t0 = time.perf_counter()
+        model, state = engine.train_resumable(
+            store.checkpoint_dir(run.run_id, seed),
+            run.run_id,
+            seed,
+            protocol.lunar_steps,
+            build=lambda: cls.load_dataset(
+                dataset,
+                seed=seed,
+                device=device,
+                batch_size=protocol.batch_size,
+                policy_kwargs=protocol.policy_kwargs,
+                **run.hyperparams,
+            ),
+            load=lambda path: cls.load(path, dataset=dataset, device=device),
+            checkpoint_freq=protocol.checkpoint_freq,
+            log_freq=protocol.log_freq,
+            evaluate=make_evaluator(run, dataset, protocol, seed),
+            eval_freq=protocol.eval_freq,
+        )
+        extra = {
+            "resumed_from_step": state["resumed_from"],
+            "train_seconds": round(state["train_seconds"], 2),
+            "wall_seconds": round(time.perf_counter() - t0, 2),
+            "batched": False,
+        }
+        store.append(_row(table, run, seed, source, dataset, protocol, state["evals"], state["train"], extra))
+    return True
+
+
+def _curves_from_batched_log(log: Any, dataset: OfflineDataset) -> tuple[list, list]:
+    """Evaluation and training curves from one member's log of ``train_many`` (issue 11's contract: per-run
+    evaluation curves of steps / mean return / std and training logs of critic loss, E_pi Q, lambda)."""
+    ev = log["eval"] if "eval" in log else log.get("evaluations", {})
+    steps = ev.get("steps", ev.get("timesteps", []))
+    means = ev.get("mean_return", ev.get("return_mean", []))
+    stds = ev.get("std_return", ev.get("return_std", [0.0] * len(steps)))
+    evals = [
+        {"step": int(s), "return_mean": float(m), "return_std": float(sd), "d4rl": float(dataset.normalized_score(m))}
+        for s, m, sd in zip(steps, means, stds, strict=True)
+    ]
+    tr = log.get("train", log)
+    tsteps = tr.get("steps", [])
+    train = [
+        {"step": int(s), **{k: float(tr[k][i]) for k in engine.TRAIN_KEYS if k in tr and i < len(tr[k])}}
+        for i, s in enumerate(tsteps)
+    ]
+    if not evals:
+        raise KeyError("no evaluation curve in the batched log")
+    return evals, train
+
+
+def run_batched(
+    store: ResultStore, table: str, run: LunarRun, seeds: list[int], protocol: Protocol, overrides: dict, device: str
+) -> bool:
+    """All ``seeds`` of ``run`` in one ``train_many`` batch; False (nothing written) when the batched trainer
+    does not take these arguments, so the caller falls back to sequential seeds."""
+    trainer = batched_trainer()
+    source, dataset = lunar_dataset(run, protocol, overrides)
+    eval_env = make_vec_env(ENV_ID, n_envs=1, seed=seeds[0], env_kwargs={"continuous": run.variant == "continuous"})
+    t0 = time.perf_counter()
+    try:
+        result = trainer(
+            ALGOS[run.algo],
+            dataset,
+            seeds,
+            protocol.lunar_steps,
+            eval_env=eval_env,
+            eval_freq=protocol.eval_freq,
+            n_eval_episodes=protocol.n_eval_episodes,
+            batch_size=protocol.batch_size,
+            policy_kwargs=protocol.policy_kwargs,
+            device=device,
+            **run.hyperparams,
+        )
+        models, logs = result if isinstance(result, tuple) else (result.models, result.logs)
+        curves = [_curves_from_batched_log(log, dataset) for log in logs]
+    except (TypeError, KeyError, AttributeError, ValueError) as exc:
+        LOGGER.warning("train_many did not run %s as expected (%s): running its seeds one by one", run.run_id, exc)
+        return False
+    wall = time.perf_counter() - t0
+    for seed, (evals, train) in zip(seeds, curves, strict=True):
+        extra = {"resumed_from_step": 0, "train_seconds": round(wall / len(seeds), 2), "batched": True}
+        store.append(_row(table, run, seed, source, dataset, protocol, evals, train, extra))
+    return True
+
+
+def run_table(
+    store: ResultStore,
+    table: str,
+    protocol: Protocol,
+    seeds: tuple[int, ...],
+    overrides: dict[str, str] | None = None,
+    device: str = "cpu",
+    max_runs: int | None = None,
+) -> int:
+    """Runs every (config, seed) of a LunarLander table that has no row yet; returns how many were run."""
+    overrides = overrides or {}
+    done = store.done()
+    todo = [(run, [s for s in seeds if (run.run_id, s) not in done]) for run in lunar_runs(table)]
+    todo = [(run, s) for run, s in todo if s]
+    n_units = sum(len(s) for _, s in todo)
+    if max_runs is not None:
+        n_units = min(n_units, max_runs)
+    LOGGER.info("Table %s (%s): %d (config, seed) runs to do", table, protocol.name, n_units)
+    ran = 0
+    with ProgressLog(total=n_units, desc=f"Table {table} ({protocol.name})", unit="runs") as progress:
+        for run, run_seeds in todo:
+            if max_runs is not None and ran >= max_runs:
+                break
+            if max_runs is not None:
+                run_seeds = run_seeds[: max_runs - ran]
+            fresh = all(read_state(store.checkpoint_dir(run.run_id, s)) is None for s in run_seeds)
+            use_batch = batched_trainer() is not None and fresh and len(run_seeds) > 1
+            if use_batch and protocol.lunar_steps <= BATCHED_MAX_STEPS:
+                if run_batched(store, table, run, run_seeds, protocol, overrides, device):
+                    ran += len(run_seeds)
+                    progress.update(len(run_seeds))
+                    continue
+            for seed in run_seeds:
+                if run_one_seed(store, table, run, seed, protocol, overrides, device):
+                    ran += 1
+                progress.update()
+    return ran

@@ -1,0 +1,393 @@
+"""``--report``: markdown tables (ours next to the thesis's) and figures, rebuilt from ``rows.jsonl`` alone.
+
+Cells are ``mean ± std`` over seeds (numpy's population std, ``ddof=0``); a LunarLander "Total" is the sum
+of the three means ± the sum of the three stds, which is how the thesis's totals add up (e.g. Table 6.1,
+alpha 2.5, lr 3e-4: 4.38 + 3.07 + 7.28 = 14.73). A dagger marks a cell whose difference from the thesis is
+larger than the two stds added. Figures (PNG, ``figures/``): learning curves with a mean ± std band and the
+behaviour policy's score, ``E_pi Q`` and critic-loss curves, return-delta curves against the behaviour
+policy over 2017 (7-episode rolling mean) and winter / summer action heatmaps.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from hvac_gym.evaluation import YearResult, plot_action_heatmaps  # noqa: E402
+from sb3_offline.common.atomic import atomic_write_text  # noqa: E402
+
+from .protocols import get_protocol  # noqa: E402
+from .store import ResultStore, safe_name  # noqa: E402
+from .tables import (  # noqa: E402
+    ALL_TABLES,
+    BASELINE_LABEL,
+    HVAC_COLUMNS,
+    HVAC_TABLES,
+    QUALITIES,
+    THESIS_HVAC,
+    THESIS_HVAC_STEPS,
+    THESIS_LUNAR,
+    ZONES,
+    baseline_run_id,
+    finetune_run_id,
+    lunar_layout,
+    offline_run_id,
+    online_run_id,
+    steps_label,
+)
+
+SMOOTH_EPISODES = 7  # rolling mean of the return-delta curves (one shop week)
+TABLE_TITLES = {
+    "6.1": "TD4-BC, alpha x learning rate (p-freq 2), D4RL score",
+    "6.2": "TD4-BC alpha 5, p-freq x learning rate, D4RL score",
+    "6.3": "TD3-BC (LunarLanderContinuous) vs TD4-BC, D4RL score",
+    "6.4": "TD4-BC on FQI data, mean 2017 return (12m / last 6m)",
+    "6.5": "Fine-tuning TD4-BC on FQI data through 2017",
+    "6.6": "TD4-BC on PI-CONST data, mean 2017 return (12m / last 6m)",
+    "6.7": "Fine-tuning TD4-BC on PI-CONST data through 2017, and TD4 online",
+}
+
+
+def _stats(values: list[float]) -> tuple[float, float, int]:
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return float("nan"), float("nan"), 0
+    return float(v.mean()), float(v.std()), int(v.size)
+
+
+def _cell(mean: float, std: float, n: int, n_expected: int) -> str:
+    if n == 0:
+        return "-"
+    text = f"{mean:.2f} ± {std:.2f}"
+    return text if n >= n_expected else f"{text} (n={n})"
+
+
+def _flag(ours: tuple[float, float, int], thesis: tuple[float, float] | None) -> str:
+    mean, std, n = ours
+    if thesis is None or n == 0:
+        return ""
+    return " †" if abs(mean - thesis[0]) > std + thesis[1] else ""
+
+
+def _thesis_cell(thesis: tuple[float, float] | None) -> str:
+    return "-" if thesis is None else f"{thesis[0]:.2f} ± {thesis[1]:.2f}"
+
+
+class Report:
+    """Builds the report of one protocol from its rows.
+
+    :param store: the protocol's results
+    """
+
+    def __init__(self, store: ResultStore) -> None:
+        self.store = store
+        self.rows = store.rows()
+        self.by_run: dict[str, list[dict[str, Any]]] = defaultdict(list)
+        for row in self.rows:
+            self.by_run[row["run_id"]].append(row)
+        for rows in self.by_run.values():
+            rows.sort(key=lambda r: int(r["seed"]))
+        self.figures = store.folder / "figures"
+        try:
+            self.protocol = get_protocol(store.protocol)
+        except ValueError:
+            self.protocol = None
+        self.n_seeds = len(self.protocol.seeds) if self.protocol else 5
+
+    # ------------------------------------------------------------------ helpers
+    def metric(self, run_id: str, key: str) -> tuple[float, float, int]:
+        return _stats([r["metrics"].get(key) for r in self.by_run.get(run_id, [])])
+
+    def _fig(self, name: str) -> Path:
+        self.figures.mkdir(parents=True, exist_ok=True)
+        return self.figures / f"{safe_name(name)}.png"
+
+    # ------------------------------------------------------------------ LunarLander
+    def lunar_table(self, table: str) -> str:
+        head = ["config"] + [f"{q.capitalize()} {w}" for q in (*QUALITIES[::-1], "total") for w in ("ours", "thesis")]
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        thesis = THESIS_LUNAR[table]
+        for label, runs in lunar_layout(table):
+            cells = [label]
+            means, stds, ns = [], [], []
+            for q in QUALITIES[::-1]:  # the thesis's column order: Expert, Medium, Random
+                ours = self.metric(runs[q].run_id, "d4rl")
+                means.append(ours[0])
+                stds.append(ours[1])
+                ns.append(ours[2])
+                ref = thesis.get(label, {}).get(q)
+                cells += [_cell(*ours, self.n_seeds) + _flag(ours, ref), _thesis_cell(ref)]
+            total = (float(np.sum(means)), float(np.sum(stds)), min(ns)) if min(ns) > 0 else (np.nan, np.nan, 0)
+            ref = thesis.get(label, {}).get("total")
+            cells += [_cell(*total, self.n_seeds) + _flag(total, ref), _thesis_cell(ref)]
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines)
+
+    def _curve(self, rows: list[dict], curve: str, key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        series = []
+        for row in rows:
+            points = [(p["step"], p[key]) for p in row["curves"].get(curve, []) if key in p and p[key] is not None]
+            if points:
+                series.append(dict(points))
+        if not series:
+            return None
+        steps = sorted(set.intersection(*(set(s) for s in series)))
+        if not steps:
+            return None
+        values = np.asarray([[s[t] for t in steps] for s in series], dtype=float)
+        return np.asarray(steps), values.mean(axis=0), values.std(axis=0)
+
+    def lunar_figures(self, table: str) -> list[Path]:
+        """One PNG per group of lines: learning curve | E_pi Q | critic loss."""
+        layout = lunar_layout(table)
+        groups: dict[str, list[tuple[str, Any]]] = defaultdict(list)
+        for label, runs in layout:
+            for q, run in runs.items():
+                if table == "6.1":
+                    alpha, lr = label.split(" ")
+                    groups[f"{q} {lr}"].append((alpha, run))
+                else:
+                    groups[q].append((label, run))
+        paths = []
+        for group, lines in groups.items():
+            if not any(self.by_run.get(run.run_id) for _, run in lines):
+                continue
+            fig, axes = plt.subplots(1, 3, figsize=(16, 4.2))
+            behaviour = None
+            for label, run in lines:
+                rows = self.by_run.get(run.run_id, [])
+                if not rows:
+                    continue
+                behaviour = rows[0]["dataset"].get("behavior_d4rl", behaviour)
+                for ax, curve, key in zip(
+                    axes, ("eval", "train", "train"), ("d4rl", "q_pi_mean", "critic_loss"), strict=True
+                ):
+                    c = self._curve(rows, curve, key)
+                    if c is None:
+                        continue
+                    steps, mean, std = c
+                    ax.plot(steps, mean, label=f"{label} (n={len(rows)})")
+                    ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+            if behaviour is not None:
+                axes[0].axhline(behaviour, color="k", ls="--", lw=1, label=f"behaviour ({behaviour:.1f})")
+            for ax, title in zip(axes, ("D4RL score", "E_pi Q (train/q_pi_mean)", "critic loss"), strict=True):
+                ax.set_title(title)
+                ax.set_xlabel("gradient step")
+            axes[2].set_yscale("log")
+            axes[0].legend(fontsize=7)
+            fig.suptitle(f"Table {table}: {group} ({self.store.protocol}); mean ± std over seeds")
+            fig.tight_layout()
+            path = self._fig(f"table{table}-{group}")
+            fig.savefig(path, dpi=90)
+            plt.close(fig)
+            paths.append(path)
+        return paths
+
+    # ------------------------------------------------------------------ HVAC
+    def hvac_layout(self, table: str) -> list[tuple[str, str | None, dict[str, str]]]:
+        """``(our label, thesis label, {zone: run_id})`` rows of an HVAC table."""
+        data, part = HVAC_TABLES[table]
+        base = BASELINE_LABEL[data]
+        rows: list[tuple[str, str | None, dict[str, str]]] = [(base, base, {z: baseline_run_id(data, z) for z in ZONES})]
+        steps = self.protocol.hvac_steps if self.protocol else THESIS_HVAC_STEPS
+        if part == "offline":
+            for i, n in enumerate(steps):
+                ref = f"tr-steps={steps_label(THESIS_HVAC_STEPS[i])}" if i < len(THESIS_HVAC_STEPS) else None
+                ours = f"TD4-BC tr-steps={steps_label(n)}"
+                rows.append((ours, ref, {z: offline_run_id(data, z, n) for z in ZONES}))
+            return rows
+        b = self.protocol.finetune_base if self.protocol else 50_000
+        rows.append((f"TD4-BC tr-steps={steps_label(b)} (no fine-tuning)", "TD4-BC" if table == "6.5" else None,
+                     {z: offline_run_id(data, z, b) for z in ZONES}))
+        if table == "6.7":
+            rows.append(("TD4 Online eps-start=1", "TD4 Online eps-start=1", {z: online_run_id(z) for z in ZONES}))
+        planned = {(f.method, f.eps_start) for f in self.protocol.finetunes} if self.protocol else None
+        for method in ("FTC", "FT"):
+            for eps in (0.2, 0.02):
+                label = f"TD4-BC-{method} eps-start={eps:g}"
+                run_ids = {z: finetune_run_id(data, z, b, method, eps) for z in ZONES}
+                has_rows = any(self.by_run.get(r) for r in run_ids.values())
+                if planned is None or (method, eps) in planned or has_rows:
+                    rows.append((label, label, run_ids))
+        return rows
+
+    def hvac_table(self, table: str) -> str:
+        head = ["row"] + [f"{c} {w}" for c in HVAC_COLUMNS for w in ("ours", "thesis")]
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        thesis = THESIS_HVAC[table]
+        for label, ref_label, run_ids in self.hvac_layout(table):
+            cells = [label if ref_label in (None, label) else f"{label} (thesis: {ref_label})"]
+            is_base = label.endswith("baseline")
+            for col in HVAC_COLUMNS:
+                zone, period = col.split(" ")
+                ours = self.metric(run_ids[zone], period)
+                ref = thesis.get(ref_label, {}).get(col) if ref_label else None
+                n_expected = 1 if is_base else self.n_seeds
+                cells += [_cell(*ours, n_expected) + _flag(ours, ref), _thesis_cell(ref)]
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines)
+
+    def _baseline_returns(self, data: str, zone: str) -> np.ndarray | None:
+        rows = self.by_run.get(baseline_run_id(data, zone), [])
+        if not rows:
+            return None
+        n = min(len(r["curves"]["returns"]) for r in rows)
+        return np.mean([r["curves"]["returns"][:n] for r in rows], axis=0)
+
+    def hvac_figures(self, table: str) -> list[Path]:
+        data, part = HVAC_TABLES[table]
+        paths = []
+        layout = [r for r in self.hvac_layout(table) if not r[0].endswith("baseline")]
+        for zone in ZONES:
+            base = self._baseline_returns(data, zone)
+            if base is None:
+                continue
+            fig, ax = plt.subplots(figsize=(11, 4.5))
+            drawn = False
+            for label, _, run_ids in layout:
+                rows = self.by_run.get(run_ids[zone], [])
+                if not rows:
+                    continue
+                n = min(len(base), *(len(r["curves"]["returns"]) for r in rows))
+                deltas = np.asarray([np.asarray(r["curves"]["returns"][:n]) - base[:n] for r in rows])
+                k = min(SMOOTH_EPISODES, n)
+                kernel = np.ones(k) / k
+                smooth = np.asarray([np.convolve(d, kernel, mode="valid") for d in deltas])
+                x = np.arange(smooth.shape[1]) + (k - 1)
+                mean, std = smooth.mean(axis=0), smooth.std(axis=0)
+                ax.plot(x, mean, label=f"{label} (n={len(rows)})")
+                ax.fill_between(x, mean - std, mean + std, alpha=0.2)
+                drawn = True
+            if not drawn:
+                plt.close(fig)
+                continue
+            ax.axhline(0.0, color="k", lw=1, ls="--", label=BASELINE_LABEL[data])
+            ax.set_xlabel("test episode (opening day of 2017)")
+            ax.set_ylabel(f"return - behaviour return ({SMOOTH_EPISODES}-episode mean)")
+            ax.set_title(f"Table {table}, zone {zone}: return deltas vs {BASELINE_LABEL[data]} ({self.store.protocol})")
+            ax.legend(fontsize=7)
+            fig.tight_layout()
+            path = self._fig(f"table{table}-deltas-{zone}")
+            fig.savefig(path, dpi=90)
+            plt.close(fig)
+            paths.append(path)
+        paths += self._heatmaps(table)
+        if part == "offline":
+            paths += self._hvac_train_curves(table)
+        return paths
+
+    def _heatmaps(self, table: str) -> list[Path]:
+        """Action counts summed over seeds (thesis Figs 6.17-6.18, 6.21-6.24, 6.27-6.28, 6.31-6.34)."""
+        data, part = HVAC_TABLES[table]
+        b = self.protocol.finetune_base if self.protocol else 50_000
+        if part == "offline":
+            chosen = [(f"TD4-BC {steps_label(b)}", lambda z: offline_run_id(data, z, b))]
+        else:
+            chosen = [
+                ("TD4-BC-FTC eps 0.02", lambda z: finetune_run_id(data, z, b, "FTC", 0.02)),
+                ("TD4-BC-FT eps 0.2", lambda z: finetune_run_id(data, z, b, "FT", 0.2)),
+            ]
+        paths = []
+        for name, run_id_of in chosen:
+            for zone in ZONES:
+                rows = self.by_run.get(run_id_of(zone), [])
+                if not rows:
+                    continue
+                counts = {
+                    s: np.sum([np.asarray(r["curves"]["action_counts"][s]) for r in rows], axis=0)
+                    for s in ("winter", "summer")
+                }
+                result = YearResult(zone, 2017, np.zeros(0), [], float("nan"), float("nan"), action_counts=counts)
+                fig = plot_action_heatmaps(result, title=f"Table {table}: {name}, zone {zone}, 2017, {len(rows)} seeds")
+                path = self._fig(f"table{table}-heatmap-{name}-{zone}")
+                fig.savefig(path, dpi=80)
+                plt.close(fig)
+                paths.append(path)
+        return paths
+
+    def _hvac_train_curves(self, table: str) -> list[Path]:
+        data, _ = HVAC_TABLES[table]
+        steps = self.protocol.hvac_steps if self.protocol else THESIS_HVAC_STEPS
+        fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+        drawn = False
+        for zone in ZONES:
+            rows = self.by_run.get(offline_run_id(data, zone, max(steps)), [])
+            for ax, key in zip(axes, ("q_pi_mean", "critic_loss"), strict=True):
+                c = self._curve(rows, "train", key)
+                if c is None:
+                    continue
+                x, mean, std = c
+                ax.plot(x, mean, label=f"zone {zone} (n={len(rows)})")
+                ax.fill_between(x, mean - std, mean + std, alpha=0.2)
+                drawn = True
+        if not drawn:
+            plt.close(fig)
+            return []
+        for ax, title in zip(axes, ("E_pi Q", "critic loss"), strict=True):
+            ax.set_title(title)
+            ax.set_xlabel("gradient step")
+            ax.legend(fontsize=7)
+        axes[1].set_yscale("log")
+        fig.suptitle(f"Table {table}: offline TD4-BC training statistics ({self.store.protocol})")
+        fig.tight_layout()
+        path = self._fig(f"table{table}-training")
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        return [path]
+
+    # ------------------------------------------------------------------ the whole report
+    def provenance(self) -> str:
+        commits = sorted({r.get("commit", "?") for r in self.rows})
+        machines = sorted({f"{r['machine'].get('cpu', '?')} x{r['machine'].get('cpu_count', '?')}, torch "
+                           f"{r['machine'].get('torch', '?')}, {r['machine'].get('torch_threads', '?')} thread(s)"
+                           for r in self.rows if isinstance(r.get("machine"), dict)})
+        times = sorted(r.get("finished_utc", "") for r in self.rows)
+        lines = [
+            f"- rows: {len(self.rows)} in `{self.store.rows_path.name}` ({times[0]} .. {times[-1]})" if times else "",
+            f"- commit(s): {', '.join(commits)}",
+            f"- machine(s): {'; '.join(machines)}",
+        ]
+        if self.protocol is not None:
+            lines.insert(0, f"- {self.protocol.describe()}")
+        return "\n".join(line for line in lines if line)
+
+    def build(self, tables: tuple[str, ...] = ALL_TABLES) -> Path:
+        """Writes ``report.md`` and the figures; returns the report's path."""
+        parts = [
+            f"# Thesis chapter 6, protocol `{self.store.protocol}`",
+            "",
+            f"Rebuilt from the rows alone on {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC by "
+            f"`python -m benchmarks.thesis --report --protocol {self.store.protocol}`.",
+            "",
+            self.provenance(),
+            "",
+            "Cells: mean ± std over seeds (`(n=k)` when fewer seeds than the protocol's are in); † = differs "
+            "from the thesis by more than the two stds added. LunarLander: D4RL score, mean of the last "
+            "evaluations of each run; Total = sum of means ± sum of stds, as the thesis adds them. HVAC: mean "
+            "episode return over 2017 (12m) and over its last six months (6m); our baselines act with the "
+            "training seeds.",
+        ]
+        for table in tables:
+            body = self.lunar_table(table) if table in THESIS_LUNAR else self.hvac_table(table)
+            figures = self.lunar_figures(table) if table in THESIS_LUNAR else self.hvac_figures(table)
+            parts += ["", f"## Table {table}: {TABLE_TITLES[table]}", "", body]
+            if figures:
+                parts += ["", "Figures: " + ", ".join(f"[{p.stem}](figures/{p.name})" for p in figures)]
+        path = self.store.folder / "report.md"
+        self.store.folder.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, "\n".join(parts) + "\n")
+        return path
+
+
+def table_markdown(store: ResultStore, table: str) -> str:
+    """One table's markdown from the current rows (printed after a run)."""
+    report = Report(store)
+    return report.lunar_table(table) if table in THESIS_LUNAR else report.hvac_table(table)

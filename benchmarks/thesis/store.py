@@ -1,0 +1,207 @@
+"""Where the runner keeps its work: one JSON-lines file of finished rows per protocol, checkpoints of
+running models, and the provenance (commit, machine) stamped on every row.
+
+Layout under ``<results>/<protocol>/`` (``<results>`` defaults to ``benchmarks/results/thesis``):
+
+* ``rows.jsonl``: one JSON object per finished (table, config, seed), appended under a file lock and
+  fsynced; a line cut by a kill is skipped when reading (and isolated by a newline before the next append);
+* ``checkpoints/<run>/seed<k>/``: ``state.json`` (step, curves so far, which model file) and the model
+  zips it names; ``snap-<steps>.zip`` are the HVAC milestone models that fine-tuning starts from;
+* ``report.md`` and ``figures/*.png``: written by ``--report`` from ``rows.jsonl`` alone.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as dt
+import json
+import logging
+import os
+import platform
+import re
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import torch as th
+
+from sb3_offline.common.atomic import atomic_write_text
+
+try:  # POSIX advisory locks; elsewhere the runner still works, without protection against a 2nd process
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
+
+LOGGER = logging.getLogger("benchmarks.thesis")
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_RESULTS = REPO / "benchmarks" / "results" / "thesis"
+
+
+def _git(*args: str) -> str:
+    try:
+        out = subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, timeout=10, check=True)
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return out.stdout.strip()
+
+
+def commit_hash() -> str:
+    """Short hash of HEAD, ``-dirty`` when tracked files differ from it, ``unknown`` outside git."""
+    head = _git("rev-parse", "--short=12", "HEAD")
+    if not head:
+        return "unknown"
+    dirty = _git("status", "--porcelain", "--untracked-files=no")
+    return head + ("-dirty" if dirty else "")
+
+
+def machine() -> dict[str, Any]:
+    """What ran the row: host, CPU model and count, torch version and threads."""
+    cpu = platform.processor() or ""
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    return {
+        "host": platform.node(),
+        "cpu": cpu,
+        "cpu_count": os.cpu_count(),
+        "torch": th.__version__,
+        "torch_threads": th.get_num_threads(),
+        "python": platform.python_version(),
+    }
+
+
+def utc_now() -> str:
+    return dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+@contextlib.contextmanager
+def file_lock(path: Path, blocking: bool = True) -> Iterator[bool]:
+    """An exclusive advisory lock on ``path`` (created if needed); yields whether it was acquired
+    (always True when ``blocking``)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+") as handle:
+        if fcntl is None:
+            yield True
+            return
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def safe_name(text: str) -> str:
+    """A run id as a folder name: ``TD4BC|lunar...|lr=3e-4`` -> ``TD4BC__lunar..._lr-3e-4``."""
+    return re.sub(r"[^A-Za-z0-9.+-]+", "_", text.replace("|", "__").replace("=", "-")).strip("_")
+
+
+class ResultStore:
+    """The rows and checkpoints of one protocol.
+
+    :param root: the results folder (``benchmarks/results/thesis`` by default)
+    :param protocol: protocol name; rows and checkpoints live in ``root/protocol``
+    """
+
+    def __init__(self, root: str | os.PathLike[str] | None, protocol: str) -> None:
+        self.root = Path(root) if root is not None else DEFAULT_RESULTS
+        self.protocol = protocol
+        self.folder = self.root / protocol
+        self.rows_path = self.folder / "rows.jsonl"
+        self._provenance: dict[str, Any] | None = None
+
+    # ------------------------------------------------------------------ rows
+    def rows(self) -> list[dict[str, Any]]:
+        """Every complete row of the file, in order; lines that do not parse (a write cut by a kill) are
+        skipped with a warning naming the line number."""
+        if not self.rows_path.exists():
+            return []
+        rows = []
+        with open(self.rows_path, encoding="utf-8") as f:
+            for number, line in enumerate(f, start=1):
+                line = line.strip()
+                if not line:
+                    continue
+                try:
+                    row = json.loads(line)
+                except json.JSONDecodeError:
+                    LOGGER.warning("%s line %d is not a complete JSON row (interrupted write?): skipped",
+                                   self.rows_path, number)
+                    continue
+                if isinstance(row, dict) and "run_id" in row and "seed" in row:
+                    rows.append(row)
+        return rows
+
+    def done(self) -> set[tuple[str, int]]:
+        """``(run_id, seed)`` of every finished row."""
+        return {(r["run_id"], int(r["seed"])) for r in self.rows()}
+
+    def provenance(self) -> dict[str, Any]:
+        if self._provenance is None:
+            self._provenance = {"commit": commit_hash(), "machine": machine()}
+        return self._provenance
+
+    def append(self, row: dict[str, Any]) -> bool:
+        """Appends ``row`` (stamped with protocol, commit, machine and time) unless a row with the same
+        ``(run_id, seed)`` is already there; returns whether it was written."""
+        row = {**row, "protocol": self.protocol, **self.provenance(), "finished_utc": utc_now()}
+        line = json.dumps(row, separators=(",", ":"), allow_nan=True)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        with file_lock(self.folder / ".rows.lock"):
+            if (row["run_id"], int(row["seed"])) in self.done():
+                LOGGER.info("row %s seed %s is already in %s: not written twice", row["run_id"], row["seed"],
+                            self.rows_path)
+                return False
+            with open(self.rows_path, "a+b") as f:
+                f.seek(0, os.SEEK_END)
+                if f.tell() > 0:
+                    f.seek(-1, os.SEEK_END)
+                    if f.read(1) != b"\n":  # a line cut by a kill: close it so that it stays one bad line
+                        f.write(b"\n")
+                f.write(line.encode("utf-8") + b"\n")
+                f.flush()
+                os.fsync(f.fileno())
+        return True
+
+    # ------------------------------------------------------------------ checkpoints
+    def checkpoint_dir(self, run_key: str, seed: int) -> Path:
+        return self.folder / "checkpoints" / safe_name(run_key) / f"seed{seed}"
+
+    @contextlib.contextmanager
+    def claim(self, run_key: str, seed: int) -> Iterator[bool]:
+        """Non-blocking lock of one (run, seed): False when another runner process is working on it."""
+        with file_lock(self.checkpoint_dir(run_key, seed) / ".lock", blocking=False) as got:
+            yield got
+
+
+def read_state(folder: Path) -> dict[str, Any] | None:
+    """The checkpoint state of a run, or None when there is none (or it does not parse)."""
+    path = folder / "state.json"
+    if not path.exists():
+        return None
+    try:
+        state = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        LOGGER.warning("checkpoint state %s does not load (%s): starting that run afresh", path, exc)
+        return None
+    model = folder / str(state.get("model", ""))
+    if not model.is_file():
+        LOGGER.warning("checkpoint %s names a missing model %s: starting that run afresh", path, model)
+        return None
+    return state
+
+
+def write_state(folder: Path, state: dict[str, Any]) -> None:
+    """Writes ``state.json`` atomically, then removes model files it no longer names (milestone
+    snapshots ``snap-*.zip`` are kept)."""
+    atomic_write_text(folder / "state.json", json.dumps(state, allow_nan=True))
+    for old in folder.glob("ckpt-*.zip"):
+        if old.name != state.get("model"):
+            with contextlib.suppress(OSError):
+                old.unlink()
