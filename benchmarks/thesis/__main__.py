@@ -1,8 +1,8 @@
 """Command line of the thesis runner (see benchmarks/thesis/README.md).
 
-    python -m benchmarks.thesis 6.3 --protocol quick          # run what Table 6.3 still lacks
-    python -m benchmarks.thesis all --protocol smoke          # every table, CI-sized
-    python -m benchmarks.thesis --report --protocol quick     # tables + figures from the rows alone
+python -m benchmarks.thesis 6.3 --protocol quick          # run what Table 6.3 still lacks
+python -m benchmarks.thesis all --protocol smoke          # every table, CI-sized
+python -m benchmarks.thesis --report --protocol quick     # tables + figures from the rows alone
 """
 
 from __future__ import annotations
@@ -41,8 +41,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", default=None, help="results folder (default benchmarks/results/thesis)")
     p.add_argument("--seeds", type=int, nargs="+", default=None, help="subset of the protocol's seeds")
     p.add_argument("--max-runs", type=int, default=None, help="stop each table after this many new runs")
-    p.add_argument("--dataset", action="append", default=[], metavar="VARIANT-QUALITY=ID",
-                   help="LunarLander dataset id or file to use instead of lunarlander-<variant>-<quality>-v0")
+    p.add_argument(
+        "--dataset",
+        action="append",
+        default=[],
+        metavar="VARIANT-QUALITY=ID",
+        help="LunarLander dataset id or file to use instead of lunarlander-<variant>-<quality>-v0",
+    )
     p.add_argument("--device", default="cpu", help="torch device of the models (default cpu)")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
     return p

@@ -212,7 +212,7 @@ def run_finetune(
 
 
 def run_td4_online(store: ResultStore, table: str, zone: str, seed: int, protocol: Protocol, device: str) -> None:
-    """"TD4 online": the discrete TD3 without BC, trained from scratch while it runs through 2017."""
+    """ "TD4 online": the discrete TD3 without BC, trained from scratch while it runs through 2017."""
     env = hvac_gym.HVACSupermarketEnv(zone=zone, year=HVAC_YEAR_TEST)
     model = TD4BC(
         "MlpPolicy",
@@ -252,8 +252,9 @@ def table_units(table: str, protocol: Protocol, seeds: tuple[int, ...]) -> list[
                 if protocol.finetune_base in protocol.hvac_steps:  # the "TD4-BC" starting-point row
                     units.append((offline_run_id(data, zone, protocol.finetune_base), zone, seed, "offline"))
                 for ft in protocol.finetunes:
-                    units.append((finetune_run_id(data, zone, protocol.finetune_base, ft.method, ft.eps_start),
-                                  zone, seed, ft))
+                    units.append(
+                        (finetune_run_id(data, zone, protocol.finetune_base, ft.method, ft.eps_start), zone, seed, ft)
+                    )
                 if table == "6.7" and protocol.td4_online:
                     units.append((online_run_id(zone), zone, seed, "online"))
     return units

@@ -81,9 +81,17 @@ def eval_seed(seed: int, step: int) -> int:
     return zlib.crc32(f"{seed}:{step}".encode()) & 0x7FFFFFFF
 
 
+def eval_env_kwargs(run: LunarRun, protocol: Protocol) -> dict[str, Any]:
+    """``gym.make`` arguments of the evaluation env."""
+    kwargs: dict[str, Any] = {"continuous": run.variant == "continuous"}
+    if protocol.eval_max_episode_steps is not None:
+        kwargs["max_episode_steps"] = protocol.eval_max_episode_steps
+    return kwargs
+
+
 def make_evaluator(run: LunarRun, dataset: OfflineDataset, protocol: Protocol, seed: int):
     """``evaluate(model, step) -> {return_mean, return_std, d4rl}`` on ``n_eval_episodes`` greedy episodes."""
-    venv = make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs={"continuous": run.variant == "continuous"})
+    venv = make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs=eval_env_kwargs(run, protocol))
 
     def evaluate(model: Any, step: int) -> dict[str, float]:
         venv.seed(eval_seed(seed, step))
@@ -141,6 +149,7 @@ def _row(
             "gradient_steps": protocol.lunar_steps,
             "eval_freq": protocol.eval_freq,
             "n_eval_episodes": protocol.n_eval_episodes,
+            "eval_max_episode_steps": protocol.eval_max_episode_steps,
             "final_evals": protocol.final_evals,
             "net_arch": list(protocol.net_arch),
             "batch_size": protocol.batch_size,
@@ -220,7 +229,7 @@ def run_batched(
     does not take these arguments, so the caller falls back to sequential seeds."""
     trainer = batched_trainer()
     source, dataset = lunar_dataset(run, protocol, overrides)
-    eval_env = make_vec_env(ENV_ID, n_envs=1, seed=seeds[0], env_kwargs={"continuous": run.variant == "continuous"})
+    eval_env = make_vec_env(ENV_ID, n_envs=1, seed=seeds[0], env_kwargs=eval_env_kwargs(run, protocol))
     t0 = time.perf_counter()
     try:
         result = trainer(

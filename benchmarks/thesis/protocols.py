@@ -68,6 +68,8 @@ class Protocol:
     :param net_arch: hidden layers of actor and critics (thesis: 256-256)
     :param batch_size: mini-batch size (thesis: 256)
     :param log_freq: gradient steps between two records of the training statistics (E_pi Q, critic loss)
+    :param eval_max_episode_steps: cap on the length of a LunarLander evaluation episode (``None``: the
+        env's own 1,000-step limit)
     """
 
     name: str
@@ -89,6 +91,7 @@ class Protocol:
     net_arch: tuple[int, ...] = (256, 256)
     batch_size: int = 256
     log_freq: int = 1000
+    eval_max_episode_steps: int | None = None
 
     @property
     def policy_kwargs(self) -> dict[str, Any]:
@@ -144,7 +147,7 @@ SMOKE = Protocol(
     seeds=(0, 1),
     lunar_steps=200,
     eval_freq=50,
-    n_eval_episodes=2,
+    n_eval_episodes=1,
     final_evals=10,
     checkpoint_freq=100,
     lunar_quick_data=True,  # the registry's quick datasets: 2,000 transitions, seconds to generate
@@ -159,6 +162,7 @@ SMOKE = Protocol(
     net_arch=(32, 32),
     batch_size=64,
     log_freq=50,
+    eval_max_episode_steps=100,  # an untrained lander hovers for the full 1,000 steps: CI has no time for that
 )
 
 PROTOCOLS = {p.name: p for p in (THESIS, QUICK, SMOKE)}

@@ -196,7 +196,9 @@ class Report:
         """``(our label, thesis label, {zone: run_id})`` rows of an HVAC table."""
         data, part = HVAC_TABLES[table]
         base = BASELINE_LABEL[data]
-        rows: list[tuple[str, str | None, dict[str, str]]] = [(base, base, {z: baseline_run_id(data, z) for z in ZONES})]
+        rows: list[tuple[str, str | None, dict[str, str]]] = [
+            (base, base, {z: baseline_run_id(data, z) for z in ZONES})
+        ]
         steps = self.protocol.hvac_steps if self.protocol else THESIS_HVAC_STEPS
         if part == "offline":
             for i, n in enumerate(steps):
@@ -205,8 +207,13 @@ class Report:
                 rows.append((ours, ref, {z: offline_run_id(data, z, n) for z in ZONES}))
             return rows
         b = self.protocol.finetune_base if self.protocol else 50_000
-        rows.append((f"TD4-BC tr-steps={steps_label(b)} (no fine-tuning)", "TD4-BC" if table == "6.5" else None,
-                     {z: offline_run_id(data, z, b) for z in ZONES}))
+        rows.append(
+            (
+                f"TD4-BC tr-steps={steps_label(b)} (no fine-tuning)",
+                "TD4-BC" if table == "6.5" else None,
+                {z: offline_run_id(data, z, b) for z in ZONES},
+            )
+        )
         if table == "6.7":
             rows.append(("TD4 Online eps-start=1", "TD4 Online eps-start=1", {z: online_run_id(z) for z in ZONES}))
         planned = {(f.method, f.eps_start) for f in self.protocol.finetunes} if self.protocol else None
@@ -346,9 +353,14 @@ class Report:
     # ------------------------------------------------------------------ the whole report
     def provenance(self) -> str:
         commits = sorted({r.get("commit", "?") for r in self.rows})
-        machines = sorted({f"{r['machine'].get('cpu', '?')} x{r['machine'].get('cpu_count', '?')}, torch "
-                           f"{r['machine'].get('torch', '?')}, {r['machine'].get('torch_threads', '?')} thread(s)"
-                           for r in self.rows if isinstance(r.get("machine"), dict)})
+        machines = sorted(
+            {
+                f"{r['machine'].get('cpu', '?')} x{r['machine'].get('cpu_count', '?')}, torch "
+                f"{r['machine'].get('torch', '?')}, {r['machine'].get('torch_threads', '?')} thread(s)"
+                for r in self.rows
+                if isinstance(r.get("machine"), dict)
+            }
+        )
         times = sorted(r.get("finished_utc", "") for r in self.rows)
         lines = [
             f"- rows: {len(self.rows)} in `{self.store.rows_path.name}` ({times[0]} .. {times[-1]})" if times else "",

@@ -131,8 +131,9 @@ class ResultStore:
                 try:
                     row = json.loads(line)
                 except json.JSONDecodeError:
-                    LOGGER.warning("%s line %d is not a complete JSON row (interrupted write?): skipped",
-                                   self.rows_path, number)
+                    LOGGER.warning(
+                        "%s line %d is not a complete JSON row (interrupted write?): skipped", self.rows_path, number
+                    )
                     continue
                 if isinstance(row, dict) and "run_id" in row and "seed" in row:
                     rows.append(row)
@@ -155,8 +156,9 @@ class ResultStore:
         self.folder.mkdir(parents=True, exist_ok=True)
         with file_lock(self.folder / ".rows.lock"):
             if (row["run_id"], int(row["seed"])) in self.done():
-                LOGGER.info("row %s seed %s is already in %s: not written twice", row["run_id"], row["seed"],
-                            self.rows_path)
+                LOGGER.info(
+                    "row %s seed %s is already in %s: not written twice", row["run_id"], row["seed"], self.rows_path
+                )
                 return False
             with open(self.rows_path, "a+b") as f:
                 f.seek(0, os.SEEK_END)

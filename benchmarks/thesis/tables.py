@@ -43,7 +43,8 @@ class LunarRun:
 
     @property
     def run_id(self) -> str:
-        return f"{self.algo}|lunarlander-{self.variant}-{self.quality}|alpha={self.alpha:g}|lr={self.learning_rate:g}|pd={self.policy_delay}"
+        hp = f"alpha={self.alpha:g}|lr={self.learning_rate:g}|pd={self.policy_delay}"
+        return f"{self.algo}|lunarlander-{self.variant}-{self.quality}|{hp}"
 
     @property
     def hyperparams(self) -> dict:
@@ -114,7 +115,7 @@ THESIS_LUNAR = {
     },
 }
 
-# Behaviour D4RL scores of the thesis's datasets (Tables 5.4 discrete... 5.5): medium only (random 0, expert 100).
+# Behaviour D4RL scores of the thesis's medium datasets (Table 5.4 continuous, 5.5 discrete; random 0, expert 100)
 THESIS_BEHAVIOUR_MEDIUM = {"continuous": 70.83, "discrete": 72.20}
 
 
@@ -148,7 +149,7 @@ def finetune_run_id(data: str, zone: str, base: int, method: str, eps_start: flo
 
 
 def online_run_id(zone: str) -> str:
-    """"TD4 online" (Table 6.7): the unregularised discrete TD3 trained through 2017 from scratch."""
+    """ "TD4 online" (Table 6.7): the unregularised discrete TD3 trained through 2017 from scratch."""
     return f"TD4-online|zone={zone}|eps=1"
 
 

@@ -1,0 +1,235 @@
+"""The thesis runner (``python -m benchmarks.thesis``): smoke protocol end to end, resume, report from rows."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:  # benchmarks/ is not an installed package
+    sys.path.insert(0, str(REPO))
+
+from benchmarks.thesis import engine  # noqa: E402
+from benchmarks.thesis.__main__ import main  # noqa: E402
+from benchmarks.thesis.hvac import table_units  # noqa: E402
+from benchmarks.thesis.protocols import SMOKE  # noqa: E402
+from benchmarks.thesis.store import ResultStore  # noqa: E402
+from benchmarks.thesis.tables import lunar_runs  # noqa: E402
+
+
+def _env(cache: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update(SB3_OFFLINE_CACHE=str(cache), OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", MPLBACKEND="Agg")
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
+    return env
+
+
+def _cli(args: list[str], cache: Path, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "benchmarks.thesis", *args],
+        cwd=REPO,
+        env=_env(cache),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    """Table 6.3 (LunarLander, via the CLI) and Table 6.7 (HVAC, in process) under the smoke protocol."""
+    root = tmp_path_factory.mktemp("thesis")
+    cache, results = root / "cache", root / "results"
+    t0 = time.perf_counter()
+    proc = _cli(["6.3", "--protocol", "smoke", "--results", str(results)], cache)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lunar_s = time.perf_counter() - t0
+    old = os.environ.get("SB3_OFFLINE_CACHE")
+    os.environ["SB3_OFFLINE_CACHE"] = str(cache)
+    try:
+        t0 = time.perf_counter()
+        assert main(["6.7", "--protocol", "smoke", "--results", str(results)]) == 0
+        hvac_s = time.perf_counter() - t0
+    finally:
+        if old is None:
+            os.environ.pop("SB3_OFFLINE_CACHE")
+        else:
+            os.environ["SB3_OFFLINE_CACHE"] = old
+    return {
+        "root": root,
+        "cache": cache,
+        "results": results,
+        "lunar_s": lunar_s,
+        "hvac_s": hvac_s,
+        "stdout": proc.stdout,
+    }
+
+
+def _rows(results: Path) -> list[dict]:
+    return ResultStore(results, "smoke").rows()
+
+
+def test_smoke_lunarlander_table_runs_every_config_and_seed_with_thesis_scoring(smoke):
+    rows = [r for r in _rows(smoke["results"]) if r["kind"] == "lunar"]
+    expected = {(run.run_id, s) for run in lunar_runs("6.3") for s in SMOKE.seeds}
+    assert {(r["run_id"], r["seed"]) for r in rows} == expected and len(rows) == len(expected)
+    for row in rows:
+        assert row["protocol"] == "smoke" and row["commit"] and row["machine"]["cpu_count"] >= 1
+        evals = row["curves"]["eval"]
+        # an evaluation every eval_freq steps, and the score is the mean of the last final_evals of them
+        assert [e["step"] for e in evals] == list(range(SMOKE.eval_freq, SMOKE.lunar_steps + 1, SMOKE.eval_freq))
+        last = evals[-SMOKE.final_evals :]
+        assert row["metrics"]["d4rl"] == pytest.approx(np.mean([e["d4rl"] for e in last]))
+        ref_min, ref_max = row["dataset"]["ref_min_score"], row["dataset"]["ref_max_score"]
+        for e in evals:  # the D4RL score is the normalised return of the dataset's reference scores
+            assert e["d4rl"] == pytest.approx(100 * (e["return_mean"] - ref_min) / (ref_max - ref_min))
+        assert row["curves"]["train"] and all("critic_loss" in p and "q_pi_mean" in p for p in row["curves"]["train"])
+        assert row["config"]["algo"] == ("TD3BC" if row["config"]["variant"] == "continuous" else "TD4BC")
+    assert "| TD3-BC |" in smoke["stdout"] and "102.36 ± 0.25" in smoke["stdout"]  # ours next to Table 6.3's
+
+
+def test_smoke_hvac_table_has_every_row_with_year_metrics(smoke):
+    rows = {(r["run_id"], r["seed"]): r for r in _rows(smoke["results"]) if r["kind"] == "hvac"}
+    units = table_units("6.7", SMOKE, SMOKE.seeds)
+    assert {(u[0], u[2]) for u in units} <= set(rows)
+    kinds = {type(u[3]).__name__ if not isinstance(u[3], str) else u[3] for u in units}
+    assert kinds == {"baseline", "offline", "online", "FinetuneConfig"}
+    for run_id, _, seed, _ in units:
+        row = rows[(run_id, seed)]
+        returns = row["curves"]["returns"]
+        assert len(returns) == SMOKE.hvac_eval_episodes and np.isfinite(returns).all()
+        assert row["metrics"]["12m"] == pytest.approx(np.mean(returns))
+        july = [r for r, d in zip(returns, row["curves"]["dates"], strict=True) if d >= "2017-07-01"]
+        assert july and row["metrics"]["6m"] == pytest.approx(np.mean(july))
+        counts = np.asarray(row["curves"]["action_counts"]["winter"]) + row["curves"]["action_counts"]["summer"]
+        assert counts.shape == (15, 50) and counts.sum() > 0
+    # the offline run kept a copy at every milestone, and wrote Table 6.6's rows on the way
+    for steps in SMOKE.hvac_steps:
+        assert (f"TD4BC|hvac-E-pi-const-2016|steps={steps}", 0) in rows
+
+
+def test_rerun_skips_finished_rows(smoke, tmp_path):
+    store = ResultStore(smoke["results"], "smoke")
+    before = store.rows_path.read_bytes()
+    proc = _cli(["6.3", "--protocol", "smoke", "--results", str(smoke["results"])], smoke["cache"])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "0 (config, seed) runs to do" in proc.stderr
+    assert store.rows_path.read_bytes() == before
+
+
+def test_report_is_rebuilt_from_the_rows_alone(smoke, tmp_path):
+    copy = tmp_path / "results"
+    (copy / "smoke").mkdir(parents=True)
+    (copy / "smoke" / "rows.jsonl").write_bytes((smoke["results"] / "smoke" / "rows.jsonl").read_bytes())
+    proc = _cli(["--report", "--protocol", "smoke", "--results", str(copy)], smoke["cache"])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    text = (copy / "smoke" / "report.md").read_text()
+    rows = ResultStore(copy, "smoke").rows()
+    td3 = [r["metrics"]["d4rl"] for r in rows if r["run_id"] == lunar_runs("6.3")[0].run_id]
+    assert f"{np.mean(td3):.2f} ± {np.std(td3):.2f}" in text
+    for needle in ("## Table 6.3", "## Table 6.7", "26.48 ± 2.62", "-336.75 ± 4.63", "TD4 Online"):
+        assert needle in text
+    figures = {p.name for p in (copy / "smoke" / "figures").glob("*.png")}
+    assert {"table6.3-random.png", "table6.7-deltas-E.png", "table6.6-training.png"} <= figures
+    assert any(name.startswith("table6.7-heatmap-TD4-BC-FTC") for name in figures)
+    assert all((copy / "smoke" / "figures" / n).stat().st_size > 1000 for n in figures)
+
+
+def test_interrupted_run_keeps_its_rows_and_resumes_from_its_checkpoint(smoke, tmp_path, monkeypatch):
+    monkeypatch.setenv("SB3_OFFLINE_CACHE", str(smoke["cache"]))  # the datasets made by the smoke run
+    args = ["6.3", "--protocol", "smoke", "--results", str(tmp_path / "r"), "--max-runs", "3"]
+    target = (lunar_runs("6.3")[0].run_id, 1)  # the second unit: TD3-BC random, seed 1
+
+    def interrupt(run_key: str, seed: int, step: int) -> None:
+        if (run_key, seed) == target and step == SMOKE.checkpoint_freq:
+            raise KeyboardInterrupt("simulated kill after the first checkpoint")
+
+    monkeypatch.setattr(engine, "FAULT_HOOK", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        main(args)
+    store = ResultStore(tmp_path / "r", "smoke")
+    first = store.rows_path.read_text().splitlines()
+    assert len(first) == 1 and json.loads(first[0])["seed"] == 0
+    monkeypatch.setattr(engine, "FAULT_HOOK", None)
+    assert main(args) == 0
+    lines = store.rows_path.read_text().splitlines()
+    assert lines[0] == first[0]  # the row written before the interruption is kept as it was
+    rows = [json.loads(line) for line in lines]
+    keys = [(r["run_id"], r["seed"]) for r in rows]
+    assert len(keys) == len(set(keys)) == 1 + 3  # --max-runs counts the new runs of one call
+    resumed = rows[keys.index(target)]
+    assert resumed["resumed_from_step"] == SMOKE.checkpoint_freq
+    steps = [e["step"] for e in resumed["curves"]["eval"]]
+    assert steps == list(range(SMOKE.eval_freq, SMOKE.lunar_steps + 1, SMOKE.eval_freq))
+    assert all(r["resumed_from_step"] == 0 for r in rows if (r["run_id"], r["seed"]) != target)
+
+
+def test_killed_process_resumes_without_duplicate_rows(smoke, tmp_path):
+    results, cache = tmp_path / "r", smoke["cache"]
+    args = [sys.executable, "-m", "benchmarks.thesis", "6.3", "--protocol", "smoke", "--results", str(results)]
+    args += ["--max-runs", "6"]
+    store = ResultStore(results, "smoke")
+    proc = subprocess.Popen(args, cwd=REPO, env=_env(cache), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and proc.poll() is None and len(store.rows()) < 1:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before it could be killed"
+        time.sleep(0.3)  # into the next run
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    written = store.rows()
+    assert 1 <= len(written) < 6
+    done = subprocess.run(args[:-1] + ["1"], cwd=REPO, env=_env(cache), capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = store.rows()
+    keys = [(r["run_id"], r["seed"]) for r in rows]
+    assert len(keys) == len(set(keys)) == len(written) + 1  # --max-runs counts the new runs of one call
+    assert rows[: len(written)] == written
+
+
+def test_a_line_cut_by_a_kill_is_skipped_and_isolated(tmp_path):
+    store = ResultStore(tmp_path, "smoke")
+    assert store.append({"run_id": "a", "seed": 0, "metrics": {}})
+    with open(store.rows_path, "a") as f:
+        f.write('{"run_id": "b", "seed": 0, "metr')  # a write cut short
+    assert [r["run_id"] for r in store.rows()] == ["a"]
+    assert store.append({"run_id": "b", "seed": 0, "metrics": {}})
+    assert not store.append({"run_id": "a", "seed": 0, "metrics": {}})  # no duplicate
+    assert [(r["run_id"], r["seed"]) for r in store.rows()] == [("a", 0), ("b", 0)]
+
+
+def test_batched_trainer_is_used_when_the_library_has_one(smoke, tmp_path, monkeypatch):
+    """With ``sb3_offline.train_many`` present, the seeds of a run go through it in one call."""
+    import sb3_offline
+    from benchmarks.thesis import lunar
+
+    monkeypatch.setenv("SB3_OFFLINE_CACHE", str(smoke["cache"]))
+    calls = []
+
+    def fake_train_many(algo_class, dataset, seeds, total_steps, **kwargs):
+        calls.append((algo_class.__name__, list(seeds), total_steps, kwargs["eval_freq"]))
+        steps = list(range(kwargs["eval_freq"], total_steps + 1, kwargs["eval_freq"]))
+        logs = [
+            {"eval": {"steps": steps, "mean_return": [-100.0 + s] * len(steps)}, "train": {"steps": []}} for s in seeds
+        ]
+        return [None] * len(seeds), logs
+
+    monkeypatch.setattr(sb3_offline, "train_many", fake_train_many, raising=False)
+    assert lunar.batched_trainer() is fake_train_many
+    assert main(["6.3", "--protocol", "smoke", "--results", str(tmp_path / "r"), "--max-runs", "2"]) == 0
+    rows = ResultStore(tmp_path / "r", "smoke").rows()
+    assert calls == [("TD3BC", [0, 1], SMOKE.lunar_steps, SMOKE.eval_freq)]
+    assert [r["batched"] for r in rows] == [True, True]
+    assert [r["metrics"]["return"] for r in rows] == [-100.0, -99.0]
