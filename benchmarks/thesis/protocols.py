@@ -124,15 +124,16 @@ THESIS = Protocol(
     fqi_baseline_seeds=(0, 1, 2, 3, 4),
 )
 
-# Sized for ~3 h of the 2-core CPU with two runner processes (see benchmarks/thesis/README.md): measured
-# 170 gradient steps/s (LunarLander) and 107 steps/s (HVAC, masks) per core, ~140 s per fine-tuning year.
+# Sized for ~3 h of the idle 2-core CPU with three runner processes (benchmarks/thesis/README.md has the sum):
+# measured per core 170 gradient steps/s (LunarLander, 256-256, batch 256), 131 steps/s (HVAC, with masks),
+# ~4,000 LunarLander env steps/s in evaluation, 4.6 s per greedy HVAC year, ~150 s per fine-tuning year.
 QUICK = Protocol(
     name="quick",
     seeds=(0, 1, 2, 3, 4),
-    lunar_steps=5_000,
-    eval_freq=250,  # 20 evaluations, the last 10 scored, as in the thesis's 200 / 10
+    lunar_steps=5_000,  # 1/200 of the thesis's
+    eval_freq=500,  # 10 evaluations ...
     n_eval_episodes=5,
-    final_evals=10,
+    final_evals=5,  # ... the second half of training scored (the thesis: its last 5 %)
     checkpoint_freq=1_000,
     lunar_quick_data=False,
     hvac_steps=(1_000, 2_500, 5_000, 7_500, 15_000),  # the thesis's milestones / 10

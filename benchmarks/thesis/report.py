@@ -270,7 +270,7 @@ class Report:
                 smooth = np.asarray([np.convolve(d, kernel, mode="valid") for d in deltas])
                 x = np.arange(smooth.shape[1]) + (k - 1)
                 mean, std = smooth.mean(axis=0), smooth.std(axis=0)
-                ax.plot(x, mean, label=f"{label} (n={len(rows)})")
+                ax.plot(x, mean, marker="o" if len(x) < 20 else None, label=f"{label} (n={len(rows)})")
                 ax.fill_between(x, mean - std, mean + std, alpha=0.2)
                 drawn = True
             if not drawn:
