@@ -145,15 +145,16 @@ def run_baseline(store: ResultStore, table: str, data: str, zone: str, seed: int
 
 
 def run_offline(
-    store: ResultStore, data: str, zone: str, seed: int, protocol: Protocol, device: str, need_rows: bool = True
+    store: ResultStore, data: str, zone: str, seed: int, protocol: Protocol, device: str, wait: bool = False
 ) -> bool:
     """Trains (or resumes) the offline run of (data, zone, seed), keeps a copy at every milestone and appends
-    a 2017 row for each milestone that has none; False when another process holds the run."""
+    a 2017 row for each milestone that has none; False when another process holds the run (with ``wait``:
+    waits for that process, then finds the work done)."""
     table = "6.4" if data == "fqi" else "6.6"
     key = _offline_key(data, zone)
     dataset = hvac_dataset(zone, data, protocol)
     folder = store.checkpoint_dir(key, seed)
-    with store.claim(key, seed) as mine:
+    with store.claim(key, seed, wait=wait) as mine:
         if not mine:
             LOGGER.info("%s seed %d is being run by another process: skipped", key, seed)
             return False
@@ -169,8 +170,6 @@ def run_offline(
             log_freq=protocol.log_freq,
             milestones=milestones,
         )
-        if not need_rows:
-            return True
         done = store.done()
         for steps in protocol.hvac_steps:
             run_id = offline_run_id(data, zone, steps)
@@ -196,9 +195,7 @@ def run_finetune(
     key = _offline_key(data, zone)
     snapshot = store.checkpoint_dir(key, seed) / f"snap-{protocol.finetune_base}.zip"
     if not snapshot.exists():
-        run_offline(store, data, zone, seed, protocol, device)
-    if not snapshot.exists():
-        raise RuntimeError(f"{snapshot}: the offline model to fine-tune is missing (another process holds it?)")
+        run_offline(store, data, zone, seed, protocol, device, wait=True)  # a process running it: wait for it
     dataset = hvac_dataset(zone, data, protocol)
     t0 = time.perf_counter()
     model = TD4BC.load(snapshot, dataset=dataset, device=device)  # online rows join the offline data

@@ -176,9 +176,10 @@ class ResultStore:
         return self.folder / "checkpoints" / safe_name(run_key) / f"seed{seed}"
 
     @contextlib.contextmanager
-    def claim(self, run_key: str, seed: int) -> Iterator[bool]:
-        """Non-blocking lock of one (run, seed): False when another runner process is working on it."""
-        with file_lock(self.checkpoint_dir(run_key, seed) / ".lock", blocking=False) as got:
+    def claim(self, run_key: str, seed: int, wait: bool = False) -> Iterator[bool]:
+        """Lock of one (run, seed) against other runner processes: yields False when another process is
+        working on it (or, with ``wait``, waits for it to finish)."""
+        with file_lock(self.checkpoint_dir(run_key, seed) / ".lock", blocking=wait) as got:
             yield got
 
 
