@@ -8,8 +8,11 @@ python -m benchmarks.thesis --report --protocol quick     # tables + figures fro
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import logging
 import sys
+from typing import Any
 
 import torch as th
 
@@ -27,6 +30,19 @@ def _overrides(items: list[str]) -> dict[str, str]:
         if not sep or key.count("-") != 1 or key.split("-")[0] not in ("discrete", "continuous"):
             raise SystemExit(f"--dataset expects <discrete|continuous>-<quality>=<id or file>, got {item!r}")
         out[key] = value
+    return out
+
+
+def _env_kwargs(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.isidentifier():
+            raise SystemExit(f"--hvac-env expects KEY=VALUE (VALUE as JSON, or a plain string), got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
     return out
 
 
@@ -48,6 +64,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="VARIANT-QUALITY=ID",
         help="LunarLander dataset id or file to use instead of lunarlander-<variant>-<quality>-v0",
     )
+    p.add_argument(
+        "--hvac-env",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="extra HVACSupermarketEnv argument for the 2016 data and the 2017 tests (e.g. another "
+        "engine); use it with --tag so that its rows live apart",
+    )
+    p.add_argument("--tag", default=None, help="results in <protocol>-<tag>/ instead of <protocol>/")
     p.add_argument("--device", default="cpu", help="torch device of the models (default cpu)")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
     return p
@@ -57,7 +82,16 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s] %(message)s", datefmt="%H:%M:%S")
     protocol = get_protocol(args.protocol)
-    store = ResultStore(args.results, protocol.name)
+    hvac_env = _env_kwargs(args.hvac_env)
+    if hvac_env:
+        if not args.tag:
+            raise SystemExit("--hvac-env changes the HVAC experiments: give them a --tag (their own results folder)")
+        protocol = dataclasses.replace(
+            protocol,
+            hvac_dataset_kwargs={**protocol.hvac_dataset_kwargs, **hvac_env},
+            hvac_eval_kwargs={**protocol.hvac_eval_kwargs, **hvac_env},
+        )
+    store = ResultStore(args.results, protocol.name, args.tag)
     tables = list(ALL_TABLES) if "all" in args.tables else args.tables
     unknown = [t for t in tables if t not in ALL_TABLES]
     if unknown:

@@ -374,10 +374,12 @@ class Report:
     def build(self, tables: tuple[str, ...] = ALL_TABLES) -> Path:
         """Writes ``report.md`` and the figures; returns the report's path."""
         parts = [
-            f"# Thesis chapter 6, protocol `{self.store.protocol}`",
+            f"# Thesis chapter 6, protocol `{self.store.protocol}`"
+            + (f", `{self.store.tag}`" if self.store.tag else ""),
             "",
             f"Rebuilt from the rows alone on {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC by "
-            f"`python -m benchmarks.thesis --report --protocol {self.store.protocol}`.",
+            f"`python -m benchmarks.thesis --report --protocol {self.store.protocol}"
+            + (f" --tag {self.store.tag}`." if self.store.tag else "`."),
             "",
             self.provenance(),
             "",

@@ -106,13 +106,15 @@ class ResultStore:
     """The rows and checkpoints of one protocol.
 
     :param root: the results folder (``benchmarks/results/thesis`` by default)
-    :param protocol: protocol name; rows and checkpoints live in ``root/protocol``
+    :param protocol: protocol name; rows and checkpoints live in ``root/protocol`` (``root/protocol-tag``)
+    :param tag: optional name of a variant of the protocol's runs (e.g. another HVAC engine)
     """
 
-    def __init__(self, root: str | os.PathLike[str] | None, protocol: str) -> None:
+    def __init__(self, root: str | os.PathLike[str] | None, protocol: str, tag: str | None = None) -> None:
         self.root = Path(root) if root is not None else DEFAULT_RESULTS
         self.protocol = protocol
-        self.folder = self.root / protocol
+        self.tag = tag
+        self.folder = self.root / (protocol if not tag else f"{protocol}-{safe_name(tag)}")
         self.rows_path = self.folder / "rows.jsonl"
         self._provenance: dict[str, Any] | None = None
 
@@ -151,7 +153,7 @@ class ResultStore:
     def append(self, row: dict[str, Any]) -> bool:
         """Appends ``row`` (stamped with protocol, commit, machine and time) unless a row with the same
         ``(run_id, seed)`` is already there; returns whether it was written."""
-        row = {**row, "protocol": self.protocol, **self.provenance(), "finished_utc": utc_now()}
+        row = {**row, "protocol": self.protocol, "tag": self.tag, **self.provenance(), "finished_utc": utc_now()}
         line = json.dumps(row, separators=(",", ":"), allow_nan=True)
         self.folder.mkdir(parents=True, exist_ok=True)
         with file_lock(self.folder / ".rows.lock"):
