@@ -21,7 +21,7 @@ from benchmarks.thesis import engine  # noqa: E402
 from benchmarks.thesis.__main__ import main  # noqa: E402
 from benchmarks.thesis.hvac import table_units  # noqa: E402
 from benchmarks.thesis.protocols import SMOKE  # noqa: E402
-from benchmarks.thesis.store import ResultStore  # noqa: E402
+from benchmarks.thesis.store import ResultStore, file_lock  # noqa: E402
 from benchmarks.thesis.tables import lunar_runs  # noqa: E402
 
 
@@ -43,10 +43,7 @@ def _cli(args: list[str], cache: Path, timeout: float = 120) -> subprocess.Compl
     )
 
 
-@pytest.fixture(scope="module")
-def smoke(tmp_path_factory):
-    """Table 6.3 (LunarLander, via the CLI) and Table 6.7 (HVAC, in process) under the smoke protocol."""
-    root = tmp_path_factory.mktemp("thesis")
+def _run_smoke(root: Path) -> dict:
     cache, results = root / "cache", root / "results"
     t0 = time.perf_counter()
     proc = _cli(["6.3", "--protocol", "smoke", "--results", str(results)], cache)
@@ -63,14 +60,23 @@ def smoke(tmp_path_factory):
             os.environ.pop("SB3_OFFLINE_CACHE")
         else:
             os.environ["SB3_OFFLINE_CACHE"] = old
-    return {
-        "root": root,
-        "cache": cache,
-        "results": results,
-        "lunar_s": lunar_s,
-        "hvac_s": hvac_s,
-        "stdout": proc.stdout,
-    }
+    return {"cache": str(cache), "results": str(results), "lunar_s": lunar_s, "hvac_s": hvac_s, "stdout": proc.stdout}
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory, request):
+    """Table 6.3 (LunarLander, via the CLI) and Table 6.7 (HVAC, in process) under the smoke protocol, made
+    once per test session even when pytest-xdist spreads this module over several workers."""
+    base = tmp_path_factory.getbasetemp()
+    under_xdist = hasattr(request.config, "workerinput")  # then base is per worker, its parent per session
+    shared = (base.parent if under_xdist else base) / "thesis-smoke"
+    shared.mkdir(parents=True, exist_ok=True)
+    done = shared / "done.json"
+    with file_lock(shared / ".lock"):
+        if not done.exists():
+            done.write_text(json.dumps(_run_smoke(shared)))
+    info = json.loads(done.read_text())
+    return {**info, "cache": Path(info["cache"]), "results": Path(info["results"])}
 
 
 def _rows(results: Path) -> list[dict]:
@@ -233,3 +239,34 @@ def test_batched_trainer_is_used_when_the_library_has_one(smoke, tmp_path, monke
     assert calls == [("TD3BC", [0, 1], SMOKE.lunar_steps, SMOKE.eval_freq)]
     assert [r["batched"] for r in rows] == [True, True]
     assert [r["metrics"]["return"] for r in rows] == [-100.0, -99.0]
+
+
+def test_missing_full_size_dataset_is_announced_with_its_generation_time(tmp_path, monkeypatch, caplog):
+    from benchmarks.thesis import lunar
+
+    monkeypatch.setenv("SB3_OFFLINE_CACHE", str(tmp_path))
+    asked = []
+    monkeypatch.setattr(lunar, "load_registered", lambda source, quick: asked.append((source, quick)) or "data")
+    with caplog.at_level("WARNING", logger="benchmarks.thesis"):
+        assert lunar._load_dataset.__wrapped__("lunarlander-discrete-medium-v0", False) == "data"
+    assert asked == [("lunarlander-discrete-medium-v0", False)]  # obtained through the registry id
+    assert "lunarlander-discrete-medium-v0" in caplog.text and "35-45 min" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="benchmarks.thesis"):
+        lunar._load_dataset.__wrapped__("lunarlander-discrete-medium-v0", True)  # quick data: no warning
+    assert "min" not in caplog.text
+
+
+def test_protocols_keep_the_design_and_change_only_sizes():
+    from benchmarks.thesis.protocols import PROTOCOLS, QUICK, THESIS
+
+    assert QUICK.seeds == THESIS.seeds == (0, 1, 2, 3, 4)
+    assert THESIS.lunar_steps == 1_000_000 and THESIS.eval_freq == 5_000 and THESIS.n_eval_episodes == 10
+    assert THESIS.hvac_steps == (10_000, 25_000, 50_000, 75_000, 150_000) and THESIS.finetune_base == 50_000
+    for p in PROTOCOLS.values():
+        assert len(p.hvac_steps) == 5 and p.finetune_base in p.hvac_steps
+        assert p.lunar_steps // p.eval_freq >= min(p.final_evals, 4)
+    with pytest.raises(ValueError, match="unknown protocol 'fast'"):
+        from benchmarks.thesis.protocols import get_protocol
+
+        get_protocol("fast")
