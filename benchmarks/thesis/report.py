@@ -32,6 +32,7 @@ from .tables import (  # noqa: E402
     HVAC_COLUMNS,
     HVAC_TABLES,
     QUALITIES,
+    THESIS_BEHAVIOUR_MEDIUM,
     THESIS_HVAC,
     THESIS_HVAC_STEPS,
     THESIS_LUNAR,
@@ -129,7 +130,26 @@ class Report:
             ref = thesis.get(label, {}).get("total")
             cells += [_cell(*total, self.n_seeds) + _flag(total, ref), _thesis_cell(ref)]
             lines.append("| " + " | ".join(cells) + " |")
-        return "\n".join(lines)
+        return "\n".join(lines) + self._datasets_line(table)
+
+    def _datasets_line(self, table: str) -> str:
+        """Which datasets the rows used and their behaviour D4RL scores (the thesis's medium: Tables 5.4-5.5)."""
+        seen: dict[tuple[str, str], set[str]] = defaultdict(set)
+        for _, runs in lunar_layout(table):
+            for q, run in runs.items():
+                for row in self.by_run.get(run.run_id, []):
+                    ds = row["dataset"]
+                    score = ds.get("behavior_d4rl")
+                    text = f"`{ds.get('source')}` ({ds.get('transitions')} transitions, behaviour D4RL "
+                    text += f"{score:.2f})" if score is not None else "?)"
+                    seen[(run.variant, q)].add(text)
+        if not seen:
+            return ""
+        parts = []
+        for (variant, q), texts in sorted(seen.items()):
+            ref = f", thesis {THESIS_BEHAVIOUR_MEDIUM[variant]:.2f}" if q == "medium" else ""
+            parts.append(f"{variant} {q}: {' / '.join(sorted(texts))}{ref}")
+        return "\n\nDatasets: " + "; ".join(parts) + "."
 
     def _curve(self, rows: list[dict], curve: str, key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         series = []
