@@ -10,6 +10,7 @@ frozen buffer and training continues with ``reset_num_timesteps=False``. How exa
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -82,6 +83,16 @@ def segment_ends(start: int, total: int, checkpoint_freq: int, milestones: tuple
     ends |= {m for m in milestones if 0 < m <= total}
     ends.add(total)
     return sorted(e for e in ends if e > start)
+
+
+def keep_final_only(folder: Path) -> None:
+    """After a run's row is written: its last checkpoint becomes ``final.zip`` and the resume state goes (a
+    LunarLander checkpoint is ~3 MB with 256-256 nets; 195 of them add up)."""
+    state = read_state(folder)
+    if state is None:
+        return
+    os.replace(folder / state["model"], folder / "final.zip")
+    (folder / "state.json").unlink(missing_ok=True)
 
 
 def train_resumable(

@@ -197,6 +197,7 @@ def run_one_seed(
             "batched": False,
         }
         store.append(_row(table, run, seed, source, dataset, protocol, state["evals"], state["train"], extra))
+        engine.keep_final_only(store.checkpoint_dir(run.run_id, seed))
     return True
 
 
