@@ -17,6 +17,7 @@ from typing import Any
 import torch as th
 
 from . import hvac, lunar
+from .plan import plan
 from .protocols import PROTOCOLS, get_protocol
 from .report import Report, table_markdown
 from .store import LOGGER, ResultStore
@@ -54,6 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("tables", nargs="*", help=f"tables to run: {', '.join(ALL_TABLES)} or 'all'")
     p.add_argument("--protocol", required=True, choices=sorted(PROTOCOLS))
     p.add_argument("--report", action="store_true", help="only rebuild report.md and the figures from the rows")
+    p.add_argument("--plan", action="store_true", help="only print the rows each table lacks and their CPU time")
     p.add_argument("--results", default=None, help="results folder (default benchmarks/results/thesis)")
     p.add_argument("--seeds", type=int, nargs="+", default=None, help="subset of the protocol's seeds")
     p.add_argument("--max-runs", type=int, default=None, help="stop each table after this many new runs")
@@ -103,6 +105,9 @@ def main(argv: list[str] | None = None) -> int:
     if not tables:
         raise SystemExit("name the table(s) to run (or 'all'), or pass --report")
     seeds = tuple(protocol.seeds if args.seeds is None else args.seeds)
+    if args.plan:
+        print(plan(store, tables, protocol, seeds))
+        return 0
     bad = [s for s in seeds if s not in protocol.seeds]
     if bad:
         LOGGER.warning("seeds %s are not the protocol's %s: their rows are extra", bad, list(protocol.seeds))

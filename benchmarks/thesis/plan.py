@@ -1,0 +1,65 @@
+"""``--plan``: what each table still lacks and about how much CPU time it needs, before running anything.
+
+The rates are those measured on the 2-core machine with one torch thread (benchmarks/thesis/README.md,
+"Expected run times"); they exclude making datasets.
+"""
+
+from __future__ import annotations
+
+from .hvac import table_units
+from .lunar import lunar_runs
+from .protocols import FinetuneConfig, Protocol
+from .store import ResultStore
+from .tables import HVAC_TABLES
+
+LUNAR_STEPS_PER_S = 170.0  # TD4-BC / TD3-BC gradient steps/s, 256-256 nets, batch 256
+HVAC_STEPS_PER_S = 120.0  # TD4-BC on HVAC, with masks (107-131 measured)
+LUNAR_EVAL_ENV_STEPS_PER_S = 4000.0  # greedy LunarLander evaluation
+LUNAR_MEAN_EPISODE_STEPS = 500  # between a landing (~250) and a hovering untrained lander (1,000)
+HVAC_GREEDY_YEAR_S = 4.6
+HVAC_FINETUNE_YEAR_S = 150.0
+FQI_BASELINE_YEAR_S = 600.0  # FQI keeps learning (refits) through 2017
+OPENING_DAYS_2017 = 361  # episodes of the test year
+
+
+def lunar_run_seconds(protocol: Protocol) -> float:
+    """Estimated CPU seconds of one LunarLander run."""
+    n_evals = protocol.lunar_steps // protocol.eval_freq
+    episode = min(LUNAR_MEAN_EPISODE_STEPS, protocol.eval_max_episode_steps or LUNAR_MEAN_EPISODE_STEPS)
+    evaluation = n_evals * protocol.n_eval_episodes * episode / LUNAR_EVAL_ENV_STEPS_PER_S
+    return protocol.lunar_steps / LUNAR_STEPS_PER_S + evaluation
+
+
+def year_fraction(protocol: Protocol) -> float:
+    """Share of the 2017 opening days a test run covers."""
+    n = protocol.hvac_eval_episodes
+    return 1.0 if n is None else min(1.0, n / OPENING_DAYS_2017)
+
+
+def plan(store: ResultStore, tables: list[str], protocol: Protocol, seeds: tuple[int, ...]) -> str:
+    """One line per table: runs left and estimated CPU time (tables run in this order share their runs)."""
+    done = set(store.done())
+    lines, total = [], 0.0
+    for table in tables:
+        if table in HVAC_TABLES:
+            units = [u for u in table_units(table, protocol, seeds) if (u[0], u[2]) not in done]
+            pipelines = {(u[1], u[2]) for u in units if u[3] == "offline"}
+            seconds = len(pipelines) * max(protocol.hvac_steps) / HVAC_STEPS_PER_S
+            year = year_fraction(protocol)
+            seconds += sum(HVAC_GREEDY_YEAR_S * year for u in units if u[3] == "offline")
+            online = [u for u in units if isinstance(u[3], FinetuneConfig) or u[3] == "online"]
+            seconds += len(online) * HVAC_FINETUNE_YEAR_S * year
+            base_s = FQI_BASELINE_YEAR_S if HVAC_TABLES[table][0] == "fqi" else HVAC_GREEDY_YEAR_S
+            seconds += sum(base_s * year for u in units if u[3] == "baseline")
+            left = len(units)
+            done |= {(u[0], u[2]) for u in units}
+        else:
+            todo = [(r.run_id, s) for r in lunar_runs(table) for s in seeds if (r.run_id, s) not in done]
+            todo = list(dict.fromkeys(todo))
+            seconds = len(todo) * lunar_run_seconds(protocol)
+            left = len(todo)
+            done |= set(todo)
+        total += seconds
+        lines.append(f"Table {table}: {left} rows to do, ~{seconds / 3600:.2f} CPU-hours")
+    lines.append(f"all: ~{total / 3600:.2f} CPU-hours (one torch thread per process; datasets not included)")
+    return "\n".join(lines)
