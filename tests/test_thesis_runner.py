@@ -273,3 +273,17 @@ def test_protocols_keep_the_design_and_change_only_sizes():
         from benchmarks.thesis.protocols import get_protocol
 
         get_protocol("fast")
+
+
+def test_plan_counts_what_is_left_and_shares_runs_between_tables(smoke, tmp_path):
+    from benchmarks.thesis.plan import plan
+    from benchmarks.thesis.protocols import QUICK
+
+    text = plan(ResultStore(tmp_path, "quick"), ["6.1", "6.2", "6.3", "6.7"], QUICK, QUICK.seeds)
+    assert "Table 6.1: 135 rows to do" in text  # 9 configs x 3 datasets x 5 seeds
+    assert "Table 6.2: 45 rows to do" in text  # its p-freq 2 rows are 6.1's alpha 5 rows
+    assert "Table 6.3: 15 rows to do" in text  # its TD4-BC row is 6.2's p-freq 3, lr 3e-4 row
+    # 6.7 per zone: 5 PI-CONST baselines + 5 seeds x (offline base + FT + FTC + TD4 online)
+    assert "Table 6.7: 50 rows to do" in text
+    done = plan(ResultStore(smoke["results"], "smoke"), ["6.3", "6.7"], SMOKE, SMOKE.seeds)
+    assert "Table 6.3: 0 rows to do" in done and "Table 6.7: 0 rows to do" in done
