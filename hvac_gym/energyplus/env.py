@@ -1,0 +1,309 @@
+"""``HVACSupermarketEplus-v0``: HVACSupermarket-v0 with EnergyPlus as the building engine.
+
+Same observation (:data:`hvac_gym.env.OBSERVATION_NAMES`), actions and masks (:func:`hvac_gym.action_mask`),
+reward, calendar, prices and ``info`` keys as the RC backend (:class:`hvac_gym.env.HVACSupermarketEnv`, whose
+episode logic this class inherits); the building is the DOE reference supermarket simulated by EnergyPlus
+(:mod:`hvac_gym.energyplus.idf`, :mod:`hvac_gym.energyplus.runner`). See ``docs/energyplus.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import shutil
+import tempfile
+import weakref
+
+
+from .. import calendar as cal
+from ..env import (
+    N_ACTIONS,
+    OBS_INDEX,
+    OCCUPANCY_BY_HOUR,
+    START_SLOT,
+    VENT_SUMMER,
+    VENT_WINTER,
+    HVACSupermarketEnv,
+)
+from ..params import RHO_AIR, ZONES
+from ..physics import COOL, HEAT, MIXED_AIR_LOW_LIMIT, OFF, VENT_ECO
+from ..weather import SLOTS_PER_DAY
+from .epw import write_epw
+from .idf import build_idf, set_run_period
+from .runner import HIGH_COOL_SETPOINT, LOW_HEAT_SETPOINT, Command, Energy, EnergyPlusError, EnergyPlusRunner
+
+PI_CONST_WINTER, PI_CONST_SUMMER = 17.0, 25.0  # C, the PI-CONST rule used for warm-up days (as the RC backend)
+WARMUP_DAYS = 2  # days simulated under PI-CONST before a jump target (as the RC backend)
+
+
+def _cleanup(resources: dict) -> None:
+    """Close the runner and remove the temporary folder (also called by the garbage collector)."""
+    runner = resources.pop("runner", None)
+    if runner is not None:
+        runner.close()
+    root = resources.pop("root", None)
+    if root is not None:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+class HVACSupermarketEplusEnv(HVACSupermarketEnv):
+    """HVACSupermarket-v0 on EnergyPlus (arguments as :class:`hvac_gym.env.HVACSupermarketEnv`, plus ``tmp_dir``).
+
+    One EnergyPlus run covers the period from the first episode day (after a two-day PI-CONST warm-up) to
+    ``end_date``; ``reset()`` continues it to the next opening day (the night is simulated by EnergyPlus on
+    the building's own schedules and its energy is in the reset ``info``), a jump or a ``seed`` starts a new
+    run. ``close()`` (or garbage collection) stops the run and removes its temporary folder.
+
+    :param tmp_dir: parent of the temporary folder (default: the system temp dir).
+    """
+
+    def __init__(self, *args, tmp_dir: str | None = None, **kwargs):
+        super().__init__(*args, **kwargs)
+        if tmp_dir is not None and not os.path.isdir(tmp_dir):
+            raise ValueError(f"tmp_dir {tmp_dir!r} is not a directory")
+        self._tmp_parent = tmp_dir
+        d = self.data
+        self._period_end = d.dates[self.episode_days[-1]]
+        self._idf = build_idf(
+            self.zone,
+            self.year,
+            d.weather.t_out,
+            d.weather.rh_out,
+            d.dates[self.episode_days[0]],
+            self._period_end,
+            OCCUPANCY_BY_HOUR,
+            self.params.building.lights_closed,
+            self.params.building.night_setback_heat,
+        )
+        a = self.params.ahu
+        # minimum outdoor-air fraction of the Sales unit, as in the RC backend (1.5 L/(s m2) of the supply)
+        self._x_min = min(1.0, a.oa_per_area * self.params.building.sales_area * RHO_AIR / a.supply_flow)
+        self._res: dict = {}
+        self._finalizer = weakref.finalize(self, _cleanup, self._res)
+        self._runner: EnergyPlusRunner | None = None
+        self._n_runs = 0
+        self._last = None
+        self._night = Energy()
+
+    # ------------------------------------------------------------------ runs
+    def _root(self) -> str:
+        root = self._res.get("root")
+        if root is None or not os.path.isdir(root):
+            root = tempfile.mkdtemp(prefix="hvac_gym_eplus_", dir=self._tmp_parent)
+            self._res["root"] = root
+            write_epw(self.data.weather, os.path.join(root, "weather.epw"))
+        return root
+
+    def _stop_run(self) -> None:
+        runner = self._res.pop("runner", None)
+        self._runner = None
+        if runner is not None:
+            runner.close()
+
+    def _new_run(self, day: int) -> None:
+        """Start EnergyPlus ``WARMUP_DAYS`` before day-of-year ``day``; the agent controls from ``day`` on."""
+        self._stop_run()
+        root = self._root()
+        d = self.data
+        first = max(0, day - WARMUP_DAYS)
+        set_run_period(self._idf, d.dates[first], self._period_end)
+        self._n_runs += 1
+        work = os.path.join(root, f"run{self._n_runs}")
+        os.makedirs(work)
+        idf_path = os.path.join(work, "in.idf")
+        self._idf.write(idf_path)
+        agent = set()
+        for e in self.episode_days:
+            if e >= day:
+                s0 = e * SLOTS_PER_DAY + START_SLOT
+                agent.update(range(s0, s0 + cal.episode_steps(d.dates[e])))
+        free = {}
+        for e in range(first, day):
+            if e in self._opening_set:
+                s0 = e * SLOTS_PER_DAY + START_SLOT
+                cmd = self._pi_const(d.winter[e])
+                free.update(dict.fromkeys(range(s0, s0 + cal.episode_steps(d.dates[e])), cmd))
+        agent_slots = frozenset(agent)
+        runner = EnergyPlusRunner(
+            idf_path, os.path.join(root, "weather.epw"), work, agent_slots.__contains__, free.get
+        )
+        self._res["runner"] = runner
+        self._runner = runner
+        self._run_first_day = day
+        self._sim_slot = None
+
+    @staticmethod
+    def _pi_const(winter: bool) -> Command:
+        if winter:
+            return Command(PI_CONST_WINTER, HIGH_COOL_SETPOINT, True)
+        return Command(LOW_HEAT_SETPOINT, PI_CONST_SUMMER, True)
+
+    def _command(self, mode: int, sp: float) -> Command:
+        if mode == HEAT:
+            return Command(sp, HIGH_COOL_SETPOINT, True)
+        if mode == COOL:
+            return Command(LOW_HEAT_SETPOINT, sp, True)
+        if mode == OFF:
+            return Command(LOW_HEAT_SETPOINT, HIGH_COOL_SETPOINT, False)
+        frac = None
+        if mode == VENT_ECO:
+            t_a = self._last.t_zones[0]
+            t_out = self.data.t_out[self._slot]
+            if t_out < t_a:  # economizer to the mixed-air low limit, as the RC backend
+                x = (MIXED_AIR_LOW_LIMIT - t_a) / (t_out - t_a)
+                frac = min(1.0, max(self._x_min, x))
+        return Command(LOW_HEAT_SETPOINT, HIGH_COOL_SETPOINT, True, frac)
+
+    # ------------------------------------------------------------------ base-class hooks
+    def _record_sensors(self, s) -> None:
+        tz = s.t_zones
+        self._hist.append((tuple(tz[1:]), s.rh_sales, s.t_send, tz[0]))
+        self._last = s
+
+    def _start_day(self, pos: int, cold: bool) -> None:
+        day = self.episode_days[pos]
+        target = day * SLOTS_PER_DAY + START_SLOT
+        r = self._runner
+        if cold or r is None or not r.alive or self._sim_slot is None or self._sim_slot > target:
+            self._new_run(day)
+        night = Energy()
+        while True:
+            msg = self._runner.receive()
+            kind = msg[0]
+            if kind == "done":
+                self._stop_run()
+                raise EnergyPlusError(f"the EnergyPlus run ended before {self.data.dates[day]}")
+            e = msg[2]
+            for f in dataclasses.fields(Energy):
+                setattr(night, f.name, getattr(night, f.name) + getattr(e, f.name))
+            if kind == "end":
+                continue
+            hist = msg[1]
+            slot = hist[-1].slot
+            if slot == target:
+                break
+            if slot > target:  # pragma: no cover - guarded by the run start above
+                raise EnergyPlusError(f"EnergyPlus is at slot {slot}, past the requested start {target}")
+            # the rest of an unfinished day: the PI-CONST rule
+            self._runner.send(self._pi_const(self.data.winter[slot // SLOTS_PER_DAY]))
+        self._hist.clear()
+        for s in hist:
+            self._record_sensors(s)
+        while len(self._hist) < len(hist) or len(self._hist) < self._hist.maxlen:
+            self._hist.appendleft(self._hist[0])
+        self._night = night
+        self._pos = pos
+        self._day = day
+        self._date = self.data.dates[day]
+        self._date_iso = self._date.isoformat()
+        self._weekday = self._date.weekday() + 1
+        self._winter = self.data.winter[day]
+        self._n_steps = cal.episode_steps(self._date)
+        self._t = 0
+        self._slot = target
+        self._sim_slot = target
+        self._sched_today = self._sched[cal.closing_hour(self._date)]
+        self._band = self._bands[1 if self._winter else 0]
+
+    def _t_in(self) -> dict:
+        return dict(zip(ZONES, self._last.t_zones, strict=True))
+
+    # ------------------------------------------------------------------ API
+    def reset(self, *, seed=None, options=None):
+        obs, info = super().reset(seed=seed, options=options)
+        n = self._night
+        info.update(
+            night_electric_kwh=n.sales_electric,
+            night_gas_kwh=n.sales_gas,
+            night_building_electric_kwh=n.building_electric,
+            night_building_gas_kwh=n.building_gas,
+        )
+        return obs, info
+
+    def step(self, action):
+        if self._day is None:
+            raise RuntimeError("call reset() before step()")
+        if self._t >= self._n_steps:
+            raise RuntimeError("the episode is over (truncated); call reset()")
+        try:
+            a = int(action)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"action must be an int in [0, {N_ACTIONS - 1}], got {action!r}") from exc
+        if not 0 <= a < N_ACTIONS:
+            raise ValueError(f"action must be in [0, {N_ACTIONS - 1}], got {a}")
+        feasible = self._mask_now()[a]
+        applied = a if feasible else (VENT_WINTER if self._winter else VENT_SUMMER)
+        mode, sp = self._setpoint_actions[applied]
+        r = self._runner
+        r.send(self._command(mode, sp))
+        msg = r.receive()
+        if msg[0] != "end":
+            raise EnergyPlusError(f"unexpected EnergyPlus message {msg[0]!r} after an action")
+        s, e = msg[1], msg[2]
+        self._record_sensors(s)
+        d = self.data
+        i = self._slot
+        pe, pg = d.elec[i], d.gas[i]
+        el_s, gas_s = e.sales_electric, e.sales_gas
+        cost_sales = el_s * pe + gas_s * pg
+        cost_building = e.building_electric * pe + e.building_gas * pg
+        cost = cost_building if self._building_cost else cost_sales
+        t_in = s.t_zones[0]
+        lo, hi = self._band
+        pen_k = (lo - t_in if t_in < lo else 0.0) + (t_in - hi if t_in > hi else 0.0)
+        comfort = math.exp(pen_k) if (t_in < lo or t_in > hi) else 0.0
+        reward = -self._lam * cost - comfort
+        if not feasible:
+            reward -= self._infeasible_penalty
+        self._t += 1
+        self._slot = i + 1
+        self._sim_slot = i + 1
+        truncated = self._t >= self._n_steps
+        if not truncated:
+            nxt = r.receive()  # the worker now waits for the next action
+            if nxt[0] != "start":
+                raise EnergyPlusError(f"unexpected EnergyPlus message {nxt[0]!r} inside an episode")
+        obs = self._fill_obs()
+        info = {
+            "action_requested": a,
+            "action_applied": applied,
+            "action_feasible": feasible,
+            "setpoint": sp if mode in (HEAT, COOL) else None,
+            "electric_kwh": el_s,
+            "gas_kwh": gas_s,
+            "building_electric_kwh": e.building_electric,
+            "building_gas_kwh": e.building_gas,
+            "cost_eur": cost,
+            "sales_cost_eur": cost_sales,
+            "building_cost_eur": cost_building,
+            "comfort_violation_kh": pen_k * cal.STEP_HOURS,
+            "comfort_penalty": comfort,
+            "T_in": self._t_in(),
+            "T_send": s.t_send,
+            "rh_sales": obs[OBS_INDEX["rh_sales"]].item(),
+            "T_out": d.t_out[i + 1] if i + 1 < len(d.t_out) else d.t_out[i],
+            "timestep": self._t,
+            "winter": self._winter,
+            "date": self._date_iso,
+            "action_mask": self.action_masks(),
+        }
+        return obs, reward, False, truncated, info
+
+    def render(self):
+        if self.render_mode == "ansi" and self._last is not None:
+            s = self._last
+            return (
+                f"{self.current_date} step {self._t}/{self._n_steps} T_sales={s.t_zones[0]:.2f}C "
+                f"T_send={s.t_send:.1f}C RH={s.rh_sales:.0f}% (EnergyPlus)"
+            )
+        return None
+
+    def close(self) -> None:
+        """Stop EnergyPlus and remove the temporary folder (the env can be reset again afterwards)."""
+        _cleanup(self._res)
+        self._runner = None
+        self._sim_slot = None
+        super().close()
+
+
