@@ -17,6 +17,8 @@ ENV_ID = "HVACSupermarket-v0"
 
 if ENV_ID not in registry:
     register(id=ENV_ID, entry_point="hvac_gym.env:HVACSupermarketEnv")
+if "HVACSupermarketEplus-v0" not in registry:  # EnergyPlus backend (docs/energyplus.md), imported on make
+    register(id="HVACSupermarketEplus-v0", entry_point="hvac_gym.energyplus.env:HVACSupermarketEplusEnv")
 
 
 def __getattr__(name):

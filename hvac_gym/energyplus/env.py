@@ -15,7 +15,6 @@ import shutil
 import tempfile
 import weakref
 
-
 from .. import calendar as cal
 from ..env import (
     N_ACTIONS,
@@ -30,7 +29,7 @@ from ..params import RHO_AIR, ZONES
 from ..physics import COOL, HEAT, MIXED_AIR_LOW_LIMIT, OFF, VENT_ECO
 from ..weather import SLOTS_PER_DAY
 from .epw import write_epw
-from .idf import build_idf, set_run_period
+from .idf import build_idf, sales_air_loop, set_run_period
 from .runner import HIGH_COOL_SETPOINT, LOW_HEAT_SETPOINT, Command, Energy, EnergyPlusError, EnergyPlusRunner
 
 PI_CONST_WINTER, PI_CONST_SUMMER = 17.0, 25.0  # C, the PI-CONST rule used for warm-up days (as the RC backend)
@@ -76,6 +75,7 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
             self.params.building.lights_closed,
             self.params.building.night_setback_heat,
         )
+        self._sales_loop = sales_air_loop(self._idf)
         a = self.params.ahu
         # minimum outdoor-air fraction of the Sales unit, as in the RC backend (1.5 L/(s m2) of the supply)
         self._x_min = min(1.0, a.oa_per_area * self.params.building.sales_area * RHO_AIR / a.supply_flow)
@@ -85,6 +85,7 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
         self._n_runs = 0
         self._last = None
         self._night = Energy()
+        self._awaiting = False  # the worker waits for the action of slot self._slot
 
     # ------------------------------------------------------------------ runs
     def _root(self) -> str:
@@ -126,10 +127,11 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
                 free.update(dict.fromkeys(range(s0, s0 + cal.episode_steps(d.dates[e])), cmd))
         agent_slots = frozenset(agent)
         runner = EnergyPlusRunner(
-            idf_path, os.path.join(root, "weather.epw"), work, agent_slots.__contains__, free.get
+            idf_path, os.path.join(root, "weather.epw"), work, agent_slots.__contains__, free.get, self._sales_loop
         )
         self._res["runner"] = runner
         self._runner = runner
+        self._awaiting = False
         self._run_first_day = day
         self._sim_slot = None
 
@@ -168,6 +170,9 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
         if cold or r is None or not r.alive or self._sim_slot is None or self._sim_slot > target:
             self._new_run(day)
         night = Energy()
+        if self._awaiting:  # reset in the middle of a day: the rest of it runs under the PI-CONST rule
+            self._runner.send(self._pi_const(self._winter))
+            self._awaiting = False
         while True:
             msg = self._runner.receive()
             kind = msg[0]
@@ -182,6 +187,7 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
             hist = msg[1]
             slot = hist[-1].slot
             if slot == target:
+                self._awaiting = True
                 break
             if slot > target:  # pragma: no cover - guarded by the run start above
                 raise EnergyPlusError(f"EnergyPlus is at slot {slot}, past the requested start {target}")
@@ -237,6 +243,7 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
         mode, sp = self._setpoint_actions[applied]
         r = self._runner
         r.send(self._command(mode, sp))
+        self._awaiting = False
         msg = r.receive()
         if msg[0] != "end":
             raise EnergyPlusError(f"unexpected EnergyPlus message {msg[0]!r} after an action")
@@ -264,6 +271,7 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
             nxt = r.receive()  # the worker now waits for the next action
             if nxt[0] != "start":
                 raise EnergyPlusError(f"unexpected EnergyPlus message {nxt[0]!r} inside an episode")
+            self._awaiting = True
         obs = self._fill_obs()
         info = {
             "action_requested": a,
@@ -303,7 +311,6 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
         """Stop EnergyPlus and remove the temporary folder (the env can be reset again afterwards)."""
         _cleanup(self._res)
         self._runner = None
+        self._awaiting = False
         self._sim_slot = None
         super().close()
-
-

@@ -17,8 +17,9 @@ and modified in code (never hand-edited):
 * the occupancy, lighting, plug, HVAC-operation, minimum-outdoor-air and thermostat schedules follow the
   Italian opening hours of :mod:`hvac_gym.calendar` (staff from 07:30, open 08:00-20:00, 19:00 on 24 and
   31 December) with the RC backend's occupancy profile;
-* the Sales unit (air loop ``PSZ-AC:6``) gets its own availability and minimum-outdoor-air schedules so
-  that the agent can actuate them without touching the other five units;
+* the Sales unit (the air loop whose supply splitter feeds the Sales terminal: ``PSZ-AC:4`` in the DOE file,
+  :func:`sales_air_loop`) gets its own availability and minimum-outdoor-air schedules, so that the agent can
+  actuate them without touching the other five units, and an integrated dry-bulb economizer;
 * reports, tariffs and tables are removed and ``OutputControl:Files`` switches output files off (speed).
 """
 
@@ -33,7 +34,6 @@ from .. import calendar as cal
 from ..weather import SITES, SLOTS_PER_DAY
 
 SHIPPED_IDF = "RefBldgSuperMarketNew2004_Chicago.idf"
-SALES_LOOP = "PSZ-AC:6"  # the air loop serving the Sales zone in the DOE reference supermarket
 SALES_AVAIL_SCHED = "Sales_HVACOperationSchd"
 SALES_MIN_OA_SCHED = "Sales_MinOA_Sched"
 TIME_ZONE = 1.0  # h, CET without daylight saving (hvac_gym.weather.TZ)
@@ -127,7 +127,9 @@ class IDF:
 
     def text(self) -> str:
         """The document as IDF text."""
-        return "".join(f"{o[0]},\n  " + ",\n  ".join(o[1:]) + ";\n\n" if len(o) > 1 else f"{o[0]};\n\n" for o in self.objects)
+        return "".join(
+            f"{o[0]},\n  " + ",\n  ".join(o[1:]) + ";\n\n" if len(o) > 1 else f"{o[0]};\n\n" for o in self.objects
+        )
 
     def write(self, path: str) -> None:
         """:param path: file to write (overwritten)."""
@@ -212,6 +214,17 @@ def _wet_bulb(t, rh):
         + 0.00391838 * rh**1.5 * np.arctan(0.023101 * rh)
         - 4.686035
     )
+
+
+def sales_air_loop(idf: IDF) -> str:
+    """Name of the air loop serving the Sales zone (the one whose zone splitter feeds a Sales node).
+
+    :param idf: the document.
+    """
+    for sp in idf.find("AirLoopHVAC:ZoneSplitter"):
+        if any(f.lower().startswith("sales ") for f in sp[3:]):
+            return sp[1].rsplit(" Supply Air Splitter", 1)[0]
+    raise KeyError("no AirLoopHVAC:ZoneSplitter feeds the Sales zone")
 
 
 def slab_ground_temperatures(shipped: list[float], monthly_t_out: list[float]) -> list[float]:
@@ -363,20 +376,34 @@ def build_idf(
         "MinOA_Sched": ("Fraction", 1.0, 1.0, 0.0, 1.0, 1.0),
         SALES_AVAIL_SCHED: ("On/Off", 1.0, 1.0, 0.0, 1.0, 1.0),
         SALES_MIN_OA_SCHED: ("Fraction", 1.0, 1.0, 0.0, 1.0, 1.0),
-        "HTGSETP_SCH": ("Temperature", HEAT_OCCUPIED, HEAT_OCCUPIED, night_setback_heat, night_setback_heat, HEAT_OCCUPIED),
+        "HTGSETP_SCH": (
+            "Temperature",
+            HEAT_OCCUPIED,
+            HEAT_OCCUPIED,
+            night_setback_heat,
+            night_setback_heat,
+            HEAT_OCCUPIED,
+        ),
         "CLGSETP_SCH": ("Temperature", COOL_OCCUPIED, COOL_OCCUPIED, COOL_SETBACK, COOL_OCCUPIED, COOL_SETBACK),
         "INFIL_HALF_ON_SCH": ("Fraction", INFIL_FANS_ON, INFIL_FANS_ON, INFIL_FANS_OFF, INFIL_FANS_ON, INFIL_FANS_ON),
     }
     for name, (limits, open_v, staffed_v, closed_v, sdd, wdd) in scheds.items():
         idf.remove("Schedule:Compact", name)
         idf.add("Schedule:Compact", *_compact(name, limits, open_v, staffed_v, closed_v, sdd, wdd))
-    _set_field(idf.get("Fan:ConstantVolume", f"{SALES_LOOP}_Fan"), 2, SALES_AVAIL_SCHED)
-    oa = idf.get("Controller:OutdoorAir", f"{SALES_LOOP}_OA_Controller")
+    loop = sales_air_loop(idf)
+    _set_field(idf.get("Fan:ConstantVolume", f"{loop}_Fan"), 2, SALES_AVAIL_SCHED)
+    oa = idf.get("Controller:OutdoorAir", f"{loop}_OA_Controller")
     _set_field(oa, 17, SALES_MIN_OA_SCHED)  # Minimum Outdoor Air Schedule Name
     # Integrated dry-bulb economizer on the Sales unit, as the RC backend's cooling set points have.
     _set_field(oa, 8, "DifferentialDryBulb")
     # Reports and tariffs off (the env reads everything through the API).
-    for prefix in ("Output:", "UtilityCost:", "OutputControl:Table", "OutputControl:Files", "EnvironmentalImpactFactors"):
+    for prefix in (
+        "Output:",
+        "UtilityCost:",
+        "OutputControl:Table",
+        "OutputControl:Files",
+        "EnvironmentalImpactFactors",
+    ):
         idf.remove_prefix(prefix)
     idf.add("OutputControl:Files", *(["No"] * 8))  # CSV, MTR, ESO, EIO, Tabular, SQLite, JSON, AUDIT
     # EnergyPlus skips the simulation when nothing is reported: one run-period meter keeps it running.
@@ -417,5 +444,3 @@ def monthly_means(values: np.ndarray, year: int) -> list[float]:
     :param year: the calendar year of the series.
     """
     return [float(np.mean(m)) for m in _monthly_split(np.asarray(values, dtype=float), year)]
-
-

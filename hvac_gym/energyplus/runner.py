@@ -25,21 +25,20 @@ import queue
 import shutil
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 logger = logging.getLogger("hvac_gym")
 
 ZONE_NAMES = ("SALES", "BAKERY", "DELI", "DRYSTORAGE", "OFFICE", "PRODUCE")  # hvac_gym.params.ZONES order
-SALES_SUPPLY_NODE = "PSZ-AC:6 Supply Equipment Outlet Node"
-N_UNITS = 6  # PSZ-AC:1..6, one packaged unit per zone; PSZ-AC:6 serves Sales
+UNITS = tuple(f"PSZ-AC:{u}" for u in range(1, 7))  # one packaged single-zone unit per zone (DOE model)
 KIND_RUN_PERIOD_WEATHER = 3  # pyenergyplus DataExchange.kind_of_sim() of the weather-file run period
 SLOTS_PER_DAY = 96
 J_PER_KWH = 3.6e6
 LOW_HEAT_SETPOINT = 5.0  # C, heating set point that never calls for heat (coil off)
 HIGH_COOL_SETPOINT = 50.0  # C, cooling set point that never calls for cooling (coil off)
 HISTORY = 5  # slots of sensor history sent with a "start" message (t-4 ... t)
-GET_TIMEOUT = 600.0  # s, longest wait for EnergyPlus before the environment reports it as hung
+GET_TIMEOUT = 300.0  # s, longest wait for EnergyPlus before the environment reports it as hung
 AVAIL_FORCE_OFF = 1.0  # AirLoopHVAC "Availability Status" actuator: 1 = ForceOff (EnergyPlus EMS guide)
 
 _API = None
@@ -109,6 +108,7 @@ class EnergyPlusRunner:
     :param workdir: a fresh directory owned by the runner (deleted by :meth:`close`).
     :param is_agent_slot: ``f(slot) -> bool``, whether the agent controls the absolute slot.
     :param free_command: ``f(slot) -> Command | None`` for the other slots (``None``: own schedules).
+    :param sales_loop: name of the Sales air loop (:func:`hvac_gym.energyplus.idf.sales_air_loop`).
     """
 
     def __init__(
@@ -118,7 +118,13 @@ class EnergyPlusRunner:
         workdir: str,
         is_agent_slot: Callable[[int], bool],
         free_command: Callable[[int], Command | None],
+        sales_loop: str,
     ):
+        if sales_loop not in UNITS:
+            raise ValueError(f"sales_loop must be one of {UNITS}, got {sales_loop!r}")
+        self.sales_loop = sales_loop
+        self._sales_unit = UNITS.index(sales_loop)
+        self._supply_node = f"{sales_loop} Supply Equipment Outlet Node"
         self.idf_path = idf_path
         self.epw_path = epw_path
         self.workdir = workdir
@@ -143,13 +149,13 @@ class EnergyPlusRunner:
         for z in ZONE_NAMES:
             ex.request_variable(self._state, "Zone Mean Air Temperature", z)
         ex.request_variable(self._state, "Zone Air Relative Humidity", "SALES")
-        ex.request_variable(self._state, "System Node Temperature", SALES_SUPPLY_NODE)
-        ex.request_variable(self._state, "System Node Mass Flow Rate", SALES_SUPPLY_NODE)
+        ex.request_variable(self._state, "System Node Temperature", self._supply_node)
+        ex.request_variable(self._state, "System Node Mass Flow Rate", self._supply_node)
         ex.request_variable(self._state, "Site Outdoor Air Drybulb Temperature", "Environment")
-        for u in range(1, N_UNITS + 1):
-            ex.request_variable(self._state, "Heating Coil NaturalGas Energy", f"PSZ-AC:{u}_HeatC")
-            ex.request_variable(self._state, "Cooling Coil Electricity Energy", f"PSZ-AC:{u}_CoolC DXCoil")
-            ex.request_variable(self._state, "Fan Electricity Energy", f"PSZ-AC:{u}_Fan")
+        for u in UNITS:
+            ex.request_variable(self._state, "Heating Coil NaturalGas Energy", f"{u}_HeatC")
+            ex.request_variable(self._state, "Cooling Coil Electricity Energy", f"{u}_CoolC DXCoil")
+            ex.request_variable(self._state, "Fan Electricity Energy", f"{u}_Fan")
         from pyenergyplus import runtime as _rt
 
         n0 = len(_rt.all_callbacks)
@@ -162,9 +168,7 @@ class EnergyPlusRunner:
     # ------------------------------------------------------------------ worker side
     def _run(self) -> None:
         try:
-            rc = self._api.runtime.run_energyplus(
-                self._state, ["-d", self.workdir, "-w", self.epw_path, self.idf_path]
-            )
+            rc = self._api.runtime.run_energyplus(self._state, ["-d", self.workdir, "-w", self.epw_path, self.idf_path])
         except BaseException as exc:  # noqa: BLE001 - forwarded to the environment
             self._obs_q.put(("error", exc))
             return
@@ -178,21 +182,22 @@ class EnergyPlusRunner:
         h = {
             "t": [ex.get_variable_handle(state, "Zone Mean Air Temperature", z) for z in ZONE_NAMES],
             "rh": ex.get_variable_handle(state, "Zone Air Relative Humidity", "SALES"),
-            "t_send": ex.get_variable_handle(state, "System Node Temperature", SALES_SUPPLY_NODE),
-            "flow": ex.get_variable_handle(state, "System Node Mass Flow Rate", SALES_SUPPLY_NODE),
+            "t_send": ex.get_variable_handle(state, "System Node Temperature", self._supply_node),
+            "flow": ex.get_variable_handle(state, "System Node Mass Flow Rate", self._supply_node),
             "t_out": ex.get_variable_handle(state, "Site Outdoor Air Drybulb Temperature", "Environment"),
-            "gas": [ex.get_variable_handle(state, "Heating Coil NaturalGas Energy", f"PSZ-AC:{u}_HeatC") for u in range(1, 7)],
+            "gas": [ex.get_variable_handle(state, "Heating Coil NaturalGas Energy", f"{u}_HeatC") for u in UNITS],
             "cool": [
-                ex.get_variable_handle(state, "Cooling Coil Electricity Energy", f"PSZ-AC:{u}_CoolC DXCoil")
-                for u in range(1, 7)
+                ex.get_variable_handle(state, "Cooling Coil Electricity Energy", f"{u}_CoolC DXCoil") for u in UNITS
             ],
-            "fan": [ex.get_variable_handle(state, "Fan Electricity Energy", f"PSZ-AC:{u}_Fan") for u in range(1, 7)],
+            "fan": [ex.get_variable_handle(state, "Fan Electricity Energy", f"{u}_Fan") for u in UNITS],
             "heat_sp": ex.get_actuator_handle(state, "Zone Temperature Control", "Heating Setpoint", "SALES"),
             "cool_sp": ex.get_actuator_handle(state, "Zone Temperature Control", "Cooling Setpoint", "SALES"),
             "avail": ex.get_actuator_handle(state, "Schedule:Compact", "Schedule Value", "Sales_HVACOperationSchd"),
             "min_oa": ex.get_actuator_handle(state, "Schedule:Compact", "Schedule Value", "Sales_MinOA_Sched"),
-            "loop": ex.get_actuator_handle(state, "AirLoopHVAC", "Availability Status", "PSZ-AC:6"),
-            "oa_flow": ex.get_actuator_handle(state, "Outdoor Air Controller", "Air Mass Flow Rate", "PSZ-AC:6_OA_Controller"),
+            "loop": ex.get_actuator_handle(state, "AirLoopHVAC", "Availability Status", self.sales_loop),
+            "oa_flow": ex.get_actuator_handle(
+                state, "Outdoor Air Controller", "Air Mass Flow Rate", f"{self.sales_loop}_OA_Controller"
+            ),
         }
         missing = [k for k, v in h.items() if (min(v) if isinstance(v, list) else v) < 0]
         if missing:
@@ -213,8 +218,9 @@ class EnergyPlusRunner:
         gas = [gv(state, x) for x in h["gas"]]
         el = [gv(state, a) + gv(state, b) for a, b in zip(h["cool"], h["fan"], strict=True)]
         e = self._energy
-        e.sales_gas += gas[5] / J_PER_KWH
-        e.sales_electric += el[5] / J_PER_KWH
+        k = self._sales_unit
+        e.sales_gas += gas[k] / J_PER_KWH
+        e.sales_electric += el[k] / J_PER_KWH
         e.building_gas += sum(gas) / J_PER_KWH
         e.building_electric += sum(el) / J_PER_KWH
 
@@ -228,7 +234,9 @@ class EnergyPlusRunner:
             if not self._running(state):
                 return
             ex = self._api.exchange
-            slot = (ex.day_of_year(state) - 1) * SLOTS_PER_DAY + ex.hour(state) * 4 + ex.zone_time_step_number(state) - 1
+            slot = (
+                (ex.day_of_year(state) - 1) * SLOTS_PER_DAY + ex.hour(state) * 4 + ex.zone_time_step_number(state) - 1
+            )
             h = self._handles
             gv = ex.get_variable_value
             s = Sensors(
