@@ -19,9 +19,8 @@ import time
 import numpy as np
 
 from hvac_gym import action_mask
+from hvac_gym.controllers import PIConstController
 from hvac_gym.energyplus import HVACSupermarketEplusEnv
-
-PI_CONST_WINTER_ACTION, PI_CONST_SUMMER_ACTION = 4, 10  # 17.0 C / 25.0 C set points (hvac_gym.env.ACTION_NAMES)
 
 
 def main() -> None:
@@ -35,6 +34,7 @@ def main() -> None:
     env = HVACSupermarketEplusEnv(zone=args.zone, year=args.year)
     days = len(env.episode_days) if args.days is None else min(args.days, len(env.episode_days))
     rng = np.random.default_rng(0)
+    pi_const = PIConstController()
     load0 = os.getloadavg()[0]
     cpu0 = time.process_time()
     t0 = time.perf_counter()
@@ -49,7 +49,7 @@ def main() -> None:
             if args.policy == "random":
                 a = int(rng.choice(np.flatnonzero(action_mask(obs))))
             else:
-                a = PI_CONST_WINTER_ACTION if obs[0] > 0.5 else PI_CONST_SUMMER_ACTION
+                a = pi_const(obs)
             obs, r, term, trunc, _ = env.step(a)
             ret += r
             steps += 1

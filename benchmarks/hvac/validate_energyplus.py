@@ -1,0 +1,228 @@
+"""Validation of the fast RC model against EnergyPlus (issue 12, section 2, first cut).
+
+For 2017, zones E and B, PI-CONST and three constant-set-point policies, both engines run the same
+opening-hours year with the same weather, prices and actions. EnergyPlus is the reference ("measured"
+in ASHRAE Guideline 14 terms). Compared:
+
+* hourly Sales temperature during the controlled hours (means of the four 15-minute values);
+* daily gas and electricity of the Sales unit during the controlled hours (the RC backend does not
+  report the night);
+* the mean episode return of each policy on each engine.
+
+Statistics (ASHRAE Guideline 14-2014, clause 5.2.11, with p = 1):
+``CV(RMSE) = sqrt(sum((m - s)^2) / (n - 1)) / mean(m)`` and ``NMBE = sum(m - s) / ((n - 1) * mean(m))`` in %,
+``m`` = EnergyPlus, ``s`` = RC. Hourly calibration targets: CV(RMSE) <= 30 %, |NMBE| <= 10 %.
+
+Usage::
+
+    python benchmarks/hvac/validate_energyplus.py [--zones E B] [--days N]
+
+Writes ``benchmarks/hvac/results/validation_energyplus.{json,md}`` and ``validation_energyplus_<zone>.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+from hvac_gym.controllers import PIConstController
+from hvac_gym.energyplus import HVACSupermarketEplusEnv
+from hvac_gym.env import ACTION_NAMES, I_SEASON, HVACSupermarketEnv
+
+YEAR = 2017
+CV_TARGET, NMBE_TARGET = 30.0, 10.0  # %, ASHRAE Guideline 14 hourly calibration criteria
+
+
+class ConstantSetpoint:
+    """Constant seasonal set points all day (no turn-off windows).
+
+    :param winter_action: action index 0..6 used in the heating season.
+    :param summer_action: action index 8..12 used otherwise.
+    """
+
+    def __init__(self, winter_action: int, summer_action: int):
+        self.winter_action = winter_action
+        self.summer_action = summer_action
+
+    def __call__(self, obs) -> int:
+        return self.winter_action if obs[I_SEASON] > 0.5 else self.summer_action
+
+
+POLICIES = {
+    "PI-CONST": PIConstController(),
+    "const 15.0/24.0": ConstantSetpoint(0, 8),
+    "const 16.5/25.0": ConstantSetpoint(3, 10),
+    "const 18.0/26.0": ConstantSetpoint(6, 12),
+}
+
+
+def run_year(env, policy, days: int | None) -> dict:
+    """Roll ``policy`` through the opening days; per-step Sales temperature, energy and reward."""
+    n_days = len(env.episode_days) if days is None else min(days, len(env.episode_days))
+    t_in, gas, el, rew, day_idx = [], [], [], [], []
+    obs, _ = env.reset(seed=0)
+    for k in range(n_days):
+        if k:
+            obs, _ = env.reset()
+        done = False
+        while not done:
+            obs, r, term, trunc, info = env.step(policy(obs))
+            t_in.append(info["T_in"]["Sales"])
+            gas.append(info["gas_kwh"])
+            el.append(info["electric_kwh"])
+            rew.append(r)
+            day_idx.append(k)
+            done = term or trunc
+    return {
+        "t_in": np.array(t_in),
+        "gas": np.array(gas),
+        "el": np.array(el),
+        "reward": np.array(rew),
+        "day": np.array(day_idx),
+    }
+
+
+def g14(measured: np.ndarray, simulated: np.ndarray) -> dict:
+    """CV(RMSE) and NMBE in % (ASHRAE Guideline 14, p = 1) of ``simulated`` against ``measured``."""
+    m = np.asarray(measured, dtype=float)
+    s = np.asarray(simulated, dtype=float)
+    n = len(m)
+    mean = m.mean()
+    if n < 2 or abs(mean) < 1e-12:
+        return {"cv_rmse": float("nan"), "nmbe": float("nan"), "n": n, "mean_measured": float(mean)}
+    cv = 100.0 * np.sqrt(((m - s) ** 2).sum() / (n - 1)) / mean
+    nmbe = 100.0 * (m - s).sum() / ((n - 1) * mean)
+    return {"cv_rmse": float(cv), "nmbe": float(nmbe), "n": n, "mean_measured": float(mean)}
+
+
+def hourly(x: np.ndarray, day: np.ndarray) -> np.ndarray:
+    """Means of consecutive groups of four 15-minute values inside each day (a partial last group kept)."""
+    out = []
+    for d in np.unique(day):
+        v = x[day == d]
+        out.extend(v[i : i + 4].mean() for i in range(0, len(v), 4))
+    return np.array(out)
+
+
+def daily(x: np.ndarray, day: np.ndarray) -> np.ndarray:
+    return np.array([x[day == d].sum() for d in np.unique(day)])
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--zones", nargs="+", default=["E", "B"])
+    p.add_argument("--days", type=int, default=None, help="only the first N opening days (quick check)")
+    p.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    args = p.parse_args()
+    os.makedirs(args.out, exist_ok=True)
+    results = {}
+    traces = {}
+    for zone in args.zones:
+        for name, pol in POLICIES.items():
+            t0 = time.perf_counter()
+            rc_env = HVACSupermarketEnv(zone=zone, year=YEAR)
+            rc = run_year(rc_env, pol, args.days)
+            t_rc = time.perf_counter() - t0
+            ep_env = HVACSupermarketEplusEnv(zone=zone, year=YEAR)
+            t0 = time.perf_counter()
+            ep = run_year(ep_env, pol, args.days)
+            t_ep = time.perf_counter() - t0
+            ep_env.close()
+            n_days = int(ep["day"].max()) + 1
+            res = {
+                "hourly_t_sales": g14(hourly(ep["t_in"], ep["day"]), hourly(rc["t_in"], rc["day"])),
+                "daily_gas": g14(daily(ep["gas"], ep["day"]), daily(rc["gas"], rc["day"])),
+                "daily_electricity": g14(daily(ep["el"], ep["day"]), daily(rc["el"], rc["day"])),
+                "return_rc": float(rc["reward"].sum() / n_days),
+                "return_energyplus": float(ep["reward"].sum() / n_days),
+                "gas_kwh_rc": float(rc["gas"].sum()),
+                "gas_kwh_energyplus": float(ep["gas"].sum()),
+                "electricity_kwh_rc": float(rc["el"].sum()),
+                "electricity_kwh_energyplus": float(ep["el"].sum()),
+                "days": n_days,
+                "wall_s_rc": round(t_rc, 1),
+                "wall_s_energyplus": round(t_ep, 1),
+            }
+            results[f"{zone} {name}"] = res
+            traces[(zone, name)] = (rc, ep)
+            print(
+                f"{zone} {name}: " + json.dumps({k: v for k, v in res.items() if not isinstance(v, dict)}), flush=True
+            )
+            print(
+                "   T hourly", res["hourly_t_sales"], "\n   gas", res["daily_gas"], "\n   el", res["daily_electricity"]
+            )
+    with open(os.path.join(args.out, "validation_energyplus.json"), "w") as f:
+        json.dump(
+            {"year": YEAR, "policies": {k: str(v.__dict__) for k, v in POLICIES.items()}, "results": results},
+            f,
+            indent=1,
+        )
+    _write_md(results, os.path.join(args.out, "validation_energyplus.md"))
+    _plot(traces, args.out)
+
+
+def _fmt(st: dict) -> str:
+    return f"{st['cv_rmse']:.1f} / {st['nmbe']:+.1f}"
+
+
+def _write_md(results: dict, path: str) -> None:
+    lines = [
+        f"# RC model vs EnergyPlus, {YEAR} (EnergyPlus = reference)",
+        "",
+        "CV(RMSE) / NMBE in % (ASHRAE Guideline 14, p = 1; hourly targets <= 30 % / within +-10 %).",
+        "Energy: Sales unit, controlled hours only. Return: mean episode return.",
+        "",
+        "| zone, policy | hourly T_sales | daily gas | daily electricity | return RC | return E+ |"
+        " gas kWh RC / E+ | electricity kWh RC / E+ |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for k, r in results.items():
+        lines.append(
+            f"| {k} | {_fmt(r['hourly_t_sales'])} | {_fmt(r['daily_gas'])} | {_fmt(r['daily_electricity'])} | "
+            f"{r['return_rc']:.2f} | {r['return_energyplus']:.2f} | "
+            f"{r['gas_kwh_rc']:.0f} / {r['gas_kwh_energyplus']:.0f} | "
+            f"{r['electricity_kwh_rc']:.0f} / {r['electricity_kwh_energyplus']:.0f} |"
+        )
+    lines += ["", "Policies: " + ", ".join(f"{k}" for k in POLICIES), f"Actions: {ACTION_NAMES}"]
+    with open(path, "w") as f:
+        f.write("\n".join(lines) + "\n")
+
+
+def _plot(traces: dict, out: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for zone in sorted({z for z, _ in traces}):
+        rc, ep = traces[(zone, "PI-CONST")]
+        fig, axes = plt.subplots(3, 1, figsize=(11, 9))
+        for ax, (lo, hi), title in zip(axes[:2], ((5, 12), (190, 197)), ("winter week", "summer week"), strict=True):
+            sel_rc = (rc["day"] >= lo) & (rc["day"] < hi)
+            sel_ep = (ep["day"] >= lo) & (ep["day"] < hi)
+            ax.plot(rc["t_in"][sel_rc], label="RC")
+            ax.plot(ep["t_in"][sel_ep], label="EnergyPlus")
+            ax.set_title(f"zone {zone}, PI-CONST, Sales temperature, opening days {lo}-{hi - 1} ({title})")
+            ax.set_ylabel("C")
+            ax.set_xlabel("15-minute step of the opening hours")
+            ax.legend()
+        ax = axes[2]
+        ax.plot(daily(rc["gas"], rc["day"]), label="gas RC")
+        ax.plot(daily(ep["gas"], ep["day"]), label="gas EnergyPlus")
+        ax.plot(daily(rc["el"], rc["day"]), label="electricity RC")
+        ax.plot(daily(ep["el"], ep["day"]), label="electricity EnergyPlus")
+        ax.set_title(f"zone {zone}, PI-CONST, daily Sales-unit energy (controlled hours)")
+        ax.set_ylabel("kWh")
+        ax.set_xlabel("opening day")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(os.path.join(out, f"validation_energyplus_{zone}.png"), dpi=90)
+        plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
