@@ -205,3 +205,42 @@ def test_subproc_vec_env():
         assert infos[0]["setpoint"] == 17.0 and infos[1]["setpoint"] == 18.0
     finally:
         venv.close()
+
+
+def test_reset_mid_day_jump_and_random_day():
+    env = HVACSupermarketEplusEnv(zone="E", year=2017, start_date="2017-01-09", end_date="2017-01-12")
+    try:
+        env.reset(seed=0)
+        for _ in range(3):
+            env.step(4)
+        _, info = env.reset()  # mid-day: the rest of the day runs under PI-CONST
+        assert info["date"] == "2017-01-10"
+        _, _, _, _, i = env.step(14)
+        assert i["timestep"] == 1 and i["date"] == "2017-01-10"
+        obs, info = env.reset(options={"day": "2017-01-12"})  # a jump starts a new run
+        assert info["date"] == "2017-01-12" and obs[OBS_INDEX["weekday"]] == 4
+        _, info = env.reset(options={"random_day": True})
+        assert info["date"] in {f"2017-01-{d}" for d in (9, 10, 11, 12)}
+        env.step(4)
+    finally:
+        env.close()
+
+
+def test_user_weather_table():
+    import pvlib
+    import pyenergyplus
+
+    epw = os.path.join(
+        os.path.dirname(pyenergyplus.__file__), "data", "weather", "USA_IL_Chicago-OHare.Intl.AP.725300_TMY3.epw"
+    )
+    df, _ = pvlib.iotools.read_epw(epw, coerce_year=2017)
+    table = df[["temp_air", "relative_humidity", "ghi"]].tz_localize(None)
+    env = HVACSupermarketEplusEnv(zone="E", year=2017, weather=table, start_date="2017-01-09", end_date="2017-01-09")
+    try:
+        env.reset(seed=0)
+        assert env.data.weather.source == "file:DataFrame"
+        np.testing.assert_allclose(env.data.weather.t_out[::4][:48], table["temp_air"].to_numpy()[:48], atol=1.0)
+        _, _, _, _, info = env.step(4)
+        assert np.isfinite(info["T_in"]["Sales"]) and info["gas_kwh"] > 0.0  # Chicago in January: heating
+    finally:
+        env.close()
