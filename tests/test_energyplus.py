@@ -175,7 +175,10 @@ def test_two_envs_in_one_process_are_independent_and_deterministic():
 
 
 def test_close_and_garbage_collection_leave_no_thread_or_folder(tmp_path):
+    from pyenergyplus import runtime
+
     before = _workers()
+    n_callbacks = len(runtime.all_callbacks)
     env = HVACSupermarketEplusEnv(zone="E", year=2017, tmp_dir=str(tmp_path), **DAYS)
     env.reset(seed=0)
     env.step(4)
@@ -187,6 +190,26 @@ def test_close_and_garbage_collection_leave_no_thread_or_folder(tmp_path):
     del env
     gc.collect()
     assert _workers() == before and os.listdir(tmp_path) == []
+    assert len(runtime.all_callbacks) == n_callbacks  # the runs' callbacks left pyenergyplus's registry
+
+
+def test_failed_run_raises_with_the_err_file(tmp_path):
+    from hvac_gym.energyplus.runner import EnergyPlusError, EnergyPlusRunner
+
+    idf = tmp_path / "bad.idf"
+    idf.write_text("Version,25.2;\nZone,OnlyAZone,notanumber;\n")
+    work = tmp_path / "run"
+    work.mkdir()
+    epw = tmp_path / "w.epw"
+    write_epw(synthetic_weather("E", 2017), str(epw))
+    r = EnergyPlusRunner(str(idf), str(epw), str(work), lambda s: False, lambda s: None, "PSZ-AC:4")
+    try:
+        with pytest.raises(EnergyPlusError, match="exited with code 1.*Severe.*notanumber"):
+            while True:
+                r.receive()
+    finally:
+        r.close()
+    assert not work.exists() and _workers() == 0
 
 
 def test_subproc_vec_env():

@@ -39,6 +39,7 @@ LOW_HEAT_SETPOINT = 5.0  # C, heating set point that never calls for heat (coil 
 HIGH_COOL_SETPOINT = 50.0  # C, cooling set point that never calls for cooling (coil off)
 HISTORY = 5  # slots of sensor history sent with a "start" message (t-4 ... t)
 GET_TIMEOUT = 300.0  # s, longest wait for EnergyPlus before the environment reports it as hung
+MESSAGE_LINES = 40  # last console lines of EnergyPlus kept for error messages
 AVAIL_FORCE_OFF = 1.0  # AirLoopHVAC "Availability Status" actuator: 1 = ForceOff (EnergyPlus EMS guide)
 
 _API = None
@@ -140,6 +141,7 @@ class EnergyPlusRunner:
         self._prev_agent = False
         self._overridden = False
         self._callbacks: list = []
+        self._messages = collections.deque(maxlen=MESSAGE_LINES)
         self.returncode: int | None = None
         api = energyplus_api()
         self._api = api
@@ -161,6 +163,7 @@ class EnergyPlusRunner:
         n0 = len(_rt.all_callbacks)
         api.runtime.callback_begin_zone_timestep_after_init_heat_balance(self._state, self._on_zone_timestep)
         api.runtime.callback_end_system_timestep_after_hvac_reporting(self._state, self._on_system_timestep)
+        api.runtime.callback_message(self._state, self._on_message)
         self._callbacks = list(_rt.all_callbacks[n0:])
         self._thread = threading.Thread(target=self._run, name="energyplus-worker", daemon=True)
         self._thread.start()
@@ -174,6 +177,9 @@ class EnergyPlusRunner:
             return
         self.returncode = rc
         self._obs_q.put(("done", rc))
+
+    def _on_message(self, msg) -> None:
+        self._messages.append(msg.decode("latin-1", "replace") if isinstance(msg, bytes) else str(msg))
 
     def _init_handles(self, state) -> bool:
         ex = self._api.exchange
@@ -333,9 +339,10 @@ class EnergyPlusRunner:
         path = os.path.join(self.workdir, "eplusout.err")
         try:
             with open(path, encoding="latin-1") as f:
-                lines = [ln.rstrip() for ln in f if "** Severe" in ln or "**  Fatal" in ln or "** Fatal" in ln]
-        except OSError:
-            return ""
+                lines = [ln.strip() for ln in f if "** Severe" in ln or "Fatal" in ln]
+        except OSError:  # EnergyPlus stopped before writing it: its console messages instead
+            lines = [m.strip() for m in self._messages if "error" in m.lower() or "fatal" in m.lower()]
+            lines = lines or [m.strip() for m in list(self._messages)[-3:]]
         return (": " + " | ".join(lines[:10])) if lines else ""
 
     @property
