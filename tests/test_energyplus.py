@@ -125,6 +125,9 @@ def test_heating_setpoint_is_tracked_and_reward_matches_its_terms():
         # an infeasible action (summer set point in winter) falls back to ventilation
         _, _, _, _, i2 = env.step(10)
         assert not i2["action_feasible"] and i2["action_applied"] == 7
+        # only ventilation: fan on, no coil (supply air = mixed air, below Sales in January)
+        _, _, _, _, i3 = env.step(7)
+        assert i3["gas_kwh"] == 0.0 and i3["electric_kwh"] > 0.0 and i3["T_send"] < i3["T_in"]["Sales"] - 2.0
     finally:
         env.close()
 

@@ -138,16 +138,17 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
     @staticmethod
     def _pi_const(winter: bool) -> Command:
         if winter:
-            return Command(PI_CONST_WINTER, HIGH_COOL_SETPOINT, True)
-        return Command(LOW_HEAT_SETPOINT, PI_CONST_SUMMER, True)
+            return Command(PI_CONST_WINTER, HIGH_COOL_SETPOINT, True, cool_coil=False)
+        return Command(LOW_HEAT_SETPOINT, PI_CONST_SUMMER, True, heat_coil=False)
 
     def _command(self, mode: int, sp: float) -> Command:
+        # as the RC backend: heating coil only for winter set points, DX coil only for summer set points
         if mode == HEAT:
-            return Command(sp, HIGH_COOL_SETPOINT, True)
+            return Command(sp, HIGH_COOL_SETPOINT, True, cool_coil=False)
         if mode == COOL:
-            return Command(LOW_HEAT_SETPOINT, sp, True)
+            return Command(LOW_HEAT_SETPOINT, sp, True, heat_coil=False)
         if mode == OFF:
-            return Command(LOW_HEAT_SETPOINT, HIGH_COOL_SETPOINT, False)
+            return Command(LOW_HEAT_SETPOINT, HIGH_COOL_SETPOINT, False, heat_coil=False, cool_coil=False)
         frac = None
         if mode == VENT_ECO:
             t_a = self._last.t_zones[0]
@@ -155,7 +156,7 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
             if t_out < t_a:  # economizer to the mixed-air low limit, as the RC backend
                 x = (MIXED_AIR_LOW_LIMIT - t_a) / (t_out - t_a)
                 frac = min(1.0, max(self._x_min, x))
-        return Command(LOW_HEAT_SETPOINT, HIGH_COOL_SETPOINT, True, frac)
+        return Command(LOW_HEAT_SETPOINT, HIGH_COOL_SETPOINT, True, frac, heat_coil=False, cool_coil=False)
 
     # ------------------------------------------------------------------ base-class hooks
     def _record_sensors(self, s) -> None:

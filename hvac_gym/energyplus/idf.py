@@ -36,6 +36,8 @@ from ..weather import SITES, SLOTS_PER_DAY
 SHIPPED_IDF = "RefBldgSuperMarketNew2004_Chicago.idf"
 SALES_AVAIL_SCHED = "Sales_HVACOperationSchd"
 SALES_MIN_OA_SCHED = "Sales_MinOA_Sched"
+SALES_HEAT_COIL_SCHED = "Sales_HeatC_Sched"  # availability of the Sales gas coil (actuated)
+SALES_COOL_COIL_SCHED = "Sales_CoolC_Sched"  # availability of the Sales DX coil system (actuated)
 TIME_ZONE = 1.0  # h, CET without daylight saving (hvac_gym.weather.TZ)
 
 # Values of the DOE reference supermarket schedules that are kept (fractions / C): plugs 0.9 while open
@@ -392,6 +394,14 @@ def build_idf(
         idf.add("Schedule:Compact", *_compact(name, limits, open_v, staffed_v, closed_v, sdd, wdd))
     loop = sales_air_loop(idf)
     _set_field(idf.get("Fan:ConstantVolume", f"{loop}_Fan"), 2, SALES_AVAIL_SCHED)
+    # Own (always-on) availability schedules of the Sales coils, so that an action can switch a coil off.
+    for name, (cls_name, coil) in {
+        SALES_HEAT_COIL_SCHED: ("Coil:Heating:Fuel", f"{loop}_HeatC"),
+        SALES_COOL_COIL_SCHED: ("CoilSystem:Cooling:DX", f"{loop}_CoolC"),
+    }.items():
+        idf.remove("Schedule:Compact", name)
+        idf.add("Schedule:Compact", name, "On/Off", "Through: 12/31", "For: AllDays", "Until: 24:00", 1)
+        _set_field(idf.get(cls_name, coil), 2, name)
     oa = idf.get("Controller:OutdoorAir", f"{loop}_OA_Controller")
     _set_field(oa, 17, SALES_MIN_OA_SCHED)  # Minimum Outdoor Air Schedule Name
     # Integrated dry-bulb economizer on the Sales unit, as the RC backend's cooling set points have.

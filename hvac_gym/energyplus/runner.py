@@ -67,12 +67,16 @@ class Command:
     :param cool_sp: C, Sales cooling set point.
     :param fan_on: supply fan and minimum outdoor air on (False = unit off, outdoor-air damper closed).
     :param oa_fraction: outdoor-air fraction of the supply flow to force (economizer), ``None`` = minimum.
+    :param heat_coil: whether the gas heating coil may run.
+    :param cool_coil: whether the DX cooling coil may run.
     """
 
     heat_sp: float
     cool_sp: float
     fan_on: bool = True
     oa_fraction: float | None = None
+    heat_coil: bool = True
+    cool_coil: bool = True
 
 
 @dataclass
@@ -200,6 +204,8 @@ class EnergyPlusRunner:
             "cool_sp": ex.get_actuator_handle(state, "Zone Temperature Control", "Cooling Setpoint", "SALES"),
             "avail": ex.get_actuator_handle(state, "Schedule:Compact", "Schedule Value", "Sales_HVACOperationSchd"),
             "min_oa": ex.get_actuator_handle(state, "Schedule:Compact", "Schedule Value", "Sales_MinOA_Sched"),
+            "heat_coil": ex.get_actuator_handle(state, "Schedule:Compact", "Schedule Value", "Sales_HeatC_Sched"),
+            "cool_coil": ex.get_actuator_handle(state, "Schedule:Compact", "Schedule Value", "Sales_CoolC_Sched"),
             "loop": ex.get_actuator_handle(state, "AirLoopHVAC", "Availability Status", self.sales_loop),
             "oa_flow": ex.get_actuator_handle(
                 state, "Outdoor Air Controller", "Air Mass Flow Rate", f"{self.sales_loop}_OA_Controller"
@@ -292,6 +298,8 @@ class EnergyPlusRunner:
         on = 1.0 if cmd.fan_on else 0.0
         sa(state, h["avail"], on)
         sa(state, h["min_oa"], on)
+        sa(state, h["heat_coil"], 1.0 if cmd.heat_coil else 0.0)
+        sa(state, h["cool_coil"], 1.0 if cmd.cool_coil else 0.0)
         if cmd.fan_on:
             ex.reset_actuator(state, h["loop"])
         else:
@@ -306,7 +314,7 @@ class EnergyPlusRunner:
         if not self._overridden:
             return
         ex = self._api.exchange
-        for k in ("heat_sp", "cool_sp", "avail", "min_oa", "loop", "oa_flow"):
+        for k in ("heat_sp", "cool_sp", "avail", "min_oa", "heat_coil", "cool_coil", "loop", "oa_flow"):
             ex.reset_actuator(state, self._handles[k])
         self._overridden = False
 
