@@ -1,0 +1,185 @@
+"""Stacked networks and a stacked Adam: M independent copies of one MLP trained as one graph.
+
+Every ``nn.Linear`` of M networks of the same shape becomes one weight tensor (M, out, in) and one bias
+(M, out); a layer is one ``torch.baddbmm`` over all members, ``x`` (M, B, in) -> (M, B, out). Because the
+members share no tensor, the gradient of ``sum_m loss_m`` with respect to member m's slice is exactly the
+gradient of ``loss_m`` alone, so M independent learners train in one backward pass.
+
+:class:`StackedAdam` is ``torch.optim.Adam`` (L2 ``weight_decay``, no amsgrad) applied to those tensors with
+a per-member learning rate (M,): the same update, elementwise, as M separate Adam optimisers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import torch as th
+from torch import nn
+
+
+def mlp_forward(
+    x: th.Tensor, weights: Sequence[th.Tensor], biases: Sequence[th.Tensor], activations: Sequence[Any]
+) -> th.Tensor:
+    """Runs stacked MLP layers: ``x`` (M, B, in) -> (M, B, out).
+
+    :param x: member-major input (M, B, in)
+    :param weights: per layer, weights (M, out, in) in ``nn.Linear``'s layout
+    :param biases: per layer, biases (M, out)
+    :param activations: per layer, a tuple of elementwise modules applied after it (e.g. ``(nn.ReLU(),)``)
+    """
+    for weight, bias, acts in zip(weights, biases, activations):
+        x = th.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
+        for act in acts:
+            x = act(x)
+    return x
+
+
+class StackedMLP:
+    """M copies of an ``nn.Sequential`` of ``nn.Linear`` layers and parameter-free elementwise activations
+    (ReLU, Tanh, ...), their parameters stacked along a leading member dimension.
+
+    :param modules: the M networks (same architecture); their current weights are copied
+    :param requires_grad: whether the stacked parameters are trained (False for target networks)
+    :param compile_fn: optional wrapper of :func:`mlp_forward` (``torch.compile``)
+    """
+
+    def __init__(
+        self,
+        modules: Sequence[nn.Sequential],
+        requires_grad: bool = True,
+        compile_fn: Callable[[Callable], Callable] | None = None,
+    ) -> None:
+        if not modules:
+            raise ValueError("StackedMLP needs at least one network")
+        self.activations: list[tuple[nn.Module, ...]] = []
+        layers = [self.linear_layers(m, self.activations if i == 0 else None) for i, m in enumerate(modules)]
+        if len({len(layer) for layer in layers}) != 1:
+            raise ValueError("the networks to stack differ in depth")
+        with th.no_grad():
+            self.weights = [th.stack([net[i].weight for net in layers]).clone() for i in range(len(layers[0]))]
+            self.biases = [th.stack([net[i].bias for net in layers]).clone() for i in range(len(layers[0]))]
+        for p in self.parameters():
+            p.requires_grad_(requires_grad)
+        self._forward = mlp_forward if compile_fn is None else compile_fn(mlp_forward)
+
+    @staticmethod
+    def linear_layers(module: nn.Sequential, activations: list | None = None) -> list[nn.Linear]:
+        """The ``nn.Linear`` layers of ``module`` in order; fills ``activations`` with the modules after each."""
+        linears: list[nn.Linear] = []
+        pending: list[nn.Module] = []
+        for child in module:
+            if isinstance(child, nn.Linear):
+                if linears and activations is not None:
+                    activations.append(tuple(pending))
+                elif not linears and pending:
+                    raise ValueError(f"{type(module).__name__} starts with {pending[0]} before any nn.Linear")
+                if child.bias is None:
+                    raise ValueError("stacked networks need nn.Linear layers with a bias")
+                linears.append(child)
+                pending = []
+            elif any(True for _ in child.parameters()):
+                raise ValueError(f"cannot stack a network with a {type(child).__name__} layer that has parameters")
+            else:
+                pending.append(child)
+        if activations is not None:
+            activations.append(tuple(pending))
+        return linears
+
+    @property
+    def n_members(self) -> int:
+        return int(self.weights[0].shape[0])
+
+    def parameters(self) -> list[th.Tensor]:
+        """Weights and biases, layer by layer: ``[W_0, b_0, W_1, b_1, ...]``."""
+        return [t for pair in zip(self.weights, self.biases) for t in pair]
+
+    def set_parameters(self, tensors: Sequence[th.Tensor]) -> None:
+        """Replaces the stacked tensors (the order of :meth:`parameters`)."""
+        self.weights = list(tensors[0::2])
+        self.biases = list(tensors[1::2])
+
+    def __call__(self, x: th.Tensor, members: slice | None = None) -> th.Tensor:
+        """Forward pass of all members, or of ``members`` only (a slice: views, no copy): (M, B, in) -> (M, B, out)."""
+        if members is None:
+            return self._forward(x, self.weights, self.biases, self.activations)
+        return self._forward(
+            x, [w[members] for w in self.weights], [b[members] for b in self.biases], self.activations
+        )
+
+    def write_member(self, member: int, module: nn.Sequential) -> None:
+        """Copies member ``member``'s weights into ``module`` (same architecture)."""
+        with th.no_grad():
+            for layer, weight, bias in zip(self.linear_layers(module), self.weights, self.biases):
+                layer.weight.copy_(weight[member])
+                layer.bias.copy_(bias[member])
+
+    def select(self, members: th.Tensor) -> None:
+        """Keeps only ``members`` (an index tensor), e.g. when runs stop early."""
+        with th.no_grad():
+            self.set_parameters([p[members].clone().requires_grad_(p.requires_grad) for p in self.parameters()])
+
+
+class StackedAdam:
+    """``torch.optim.Adam`` on stacked tensors with one learning rate per member.
+
+    :param params: stacked tensors (M, ...), e.g. :meth:`StackedMLP.parameters`
+    :param betas: Adam's (beta1, beta2)
+    :param eps: Adam's eps
+    :param weight_decay: L2 penalty added to the gradient (``torch.optim.Adam``'s, not AdamW's)
+    """
+
+    def __init__(
+        self,
+        params: Sequence[th.Tensor],
+        betas: tuple[float, float] = (0.9, 0.999),
+        eps: float = 1e-8,
+        weight_decay: float = 0.0,
+    ) -> None:
+        self.params = list(params)
+        self.beta1, self.beta2 = float(betas[0]), float(betas[1])
+        self.eps = float(eps)
+        self.weight_decay = float(weight_decay)
+        self.exp_avgs = [th.zeros_like(p, memory_format=th.preserve_format).detach() for p in self.params]
+        self.exp_avg_sqs = [th.zeros_like(p, memory_format=th.preserve_format).detach() for p in self.params]
+        self.n_steps = 0
+
+    def step(self, grads: Sequence[th.Tensor], lr: th.Tensor) -> None:
+        """One Adam step of every member.
+
+        :param grads: gradients, one per parameter (same shapes)
+        :param lr: learning rates (M,), one per member
+        """
+        self.n_steps += 1
+        grads = [g.detach() for g in grads]
+        if self.weight_decay:
+            grads = th._foreach_add(grads, [p.detach() for p in self.params], alpha=self.weight_decay)
+        th._foreach_lerp_(self.exp_avgs, grads, 1.0 - self.beta1)
+        th._foreach_mul_(self.exp_avg_sqs, self.beta2)
+        th._foreach_addcmul_(self.exp_avg_sqs, grads, grads, 1.0 - self.beta2)
+        bias_correction1 = 1.0 - self.beta1**self.n_steps
+        bias_correction2_sqrt = (1.0 - self.beta2**self.n_steps) ** 0.5
+        denom = th._foreach_sqrt(self.exp_avg_sqs)
+        th._foreach_div_(denom, bias_correction2_sqrt)
+        th._foreach_add_(denom, self.eps)
+        updates = th._foreach_div(self.exp_avgs, denom)
+        neg_step = lr * (-1.0 / bias_correction1)  # -lr / (1 - beta1^t), per member
+        th._foreach_mul_(updates, [neg_step.view((-1,) + (1,) * (p.dim() - 1)) for p in self.params])
+        with th.no_grad():
+            th._foreach_add_(self.params, updates)
+
+    def set_params(self, params: Sequence[th.Tensor]) -> None:
+        self.params = list(params)
+
+    def select(self, members: th.Tensor) -> None:
+        """Keeps only the moment estimates of ``members``."""
+        self.exp_avgs = [m[members].clone() for m in self.exp_avgs]
+        self.exp_avg_sqs = [v[members].clone() for v in self.exp_avg_sqs]
+
+    def member_state(self, member: int, param_index: int) -> dict[str, th.Tensor]:
+        """``torch.optim.Adam``'s state of one member's slice of parameter ``param_index``."""
+        return {
+            "step": th.tensor(float(self.n_steps), dtype=th.float32),
+            "exp_avg": self.exp_avgs[param_index][member].clone(),
+            "exp_avg_sq": self.exp_avg_sqs[param_index][member].clone(),
+        }

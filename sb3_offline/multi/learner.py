@@ -1,0 +1,447 @@
+"""K independent TD3-BC / TD4-BC learners updated as one graph (see :mod:`sb3_offline.multi.batched`).
+
+:class:`BatchedLearner` takes K ordinary models (built with the same dataset and network shape), stacks
+their networks, and runs the single-run update of :meth:`TD3BC.train` / :meth:`TD4BC.train` on all of
+them at once. Each learner keeps its own
+
+* initial weights (those of its model, i.e. of its seed),
+* mini-batch indices and target-policy noise, drawn from its own ``torch.Generator`` that starts from the
+  global RNG state its model left right after construction: exactly the draws the single run with that
+  seed would make in ``learn_offline``,
+* Adam moments and target networks, ``alpha`` and learning rate.
+
+``write_back`` copies weights, targets, Adam states and counters into the models, which then save, load,
+predict and fine-tune like single-run models.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from torch import nn
+
+from sb3_offline.common.offline_algorithm import OfflineAlgorithm
+from sb3_offline.multi.batched import StackedAdam, StackedMLP
+from sb3_offline.td3bc import TD3BC
+from sb3_offline.td4bc import TD4BC
+from sb3_offline.td4bc.policies import MASKED_LOGIT
+
+#: the floor of ``mean |Q|`` in ``lambda = alpha / mean |Q|``, as in the single-run ``train`` methods
+LAMBDA_EPS = 1e-8
+
+#: names of the per-run statistics of a critic step and of an actor step (those of the single-run logger)
+CRITIC_STATS = ("critic_loss", "q_mean")
+ACTOR_STATS = ("actor_loss", "rl_loss", "bc_loss", "q_pi_mean", "lambda")
+
+
+def generator_from_global(device: th.device) -> th.Generator:
+    """A generator holding the current global RNG state of ``device`` (what the next single-run draw would use)."""
+    if device.type == "cuda":
+        generator = th.Generator(device=device)
+        generator.set_state(th.cuda.get_rng_state(device))
+    elif device.type == "cpu":
+        generator = th.Generator()
+        generator.set_state(th.get_rng_state())
+    else:  # other backends: a generator seeded from the global CPU stream (reproducible, not the single run's)
+        generator = th.Generator(device=device)
+        generator.manual_seed(int(th.randint(0, 2**62, (1,)).item()))
+    return generator
+
+
+def heads(model: OfflineAlgorithm) -> tuple[nn.Sequential, nn.Sequential, list[nn.Sequential], list[nn.Sequential]]:
+    """The MLPs one update trains: (actor, actor target, critics, critic targets), on normalised states."""
+    if isinstance(model, TD4BC):
+        actor, actor_target = model.actor.logits_net, model.actor_target.logits_net
+    elif isinstance(model, TD3BC):
+        actor, actor_target = model.actor.mu, model.actor_target.mu
+    else:
+        raise TypeError(f"batched training supports TD3BC and TD4BC, got {type(model).__name__}")
+    return actor, actor_target, list(model.critic.q_networks), list(model.critic_target.q_networks)
+
+
+def _adam_settings(model: OfflineAlgorithm) -> dict[str, Any]:
+    settings = {}
+    for optimizer in (model.actor.optimizer, model.critic.optimizer):
+        if type(optimizer) is not th.optim.Adam:
+            raise ValueError(f"batched training implements torch.optim.Adam only, got {type(optimizer).__name__}")
+        group = optimizer.param_groups[0]
+        if group.get("amsgrad") or group.get("maximize"):
+            raise ValueError("batched training does not implement Adam's amsgrad / maximize options")
+        settings = dict(betas=tuple(group["betas"]), eps=group["eps"], weight_decay=group["weight_decay"])
+    return settings
+
+
+class BatchedLearner:
+    """The stacked update of K models of one algorithm.
+
+    :param models: K ``TD3BC`` or ``TD4BC`` models with the same dataset, spaces, network shape,
+        ``batch_size``, ``policy_delay``, ``gamma``, ``tau`` and ``use_bc``; each one's ``alpha`` and
+        ``learning_rate`` are used
+    :param generators: one ``torch.Generator`` per model for its mini-batches and noise
+    :param compile_train: run the stacked networks through ``torch.compile``
+    :param compile_kwargs: arguments for ``torch.compile``
+    """
+
+    def __init__(
+        self,
+        models: Sequence[OfflineAlgorithm],
+        generators: Sequence[th.Generator],
+        compile_train: bool = False,
+        compile_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        if not models:
+            raise ValueError("BatchedLearner needs at least one model")
+        if len(generators) != len(models):
+            raise ValueError(f"{len(models)} models but {len(generators)} generators")
+        first = models[0]
+        self.algo = type(first)
+        for i, model in enumerate(models):
+            if type(model) is not self.algo:
+                raise TypeError(f"model {i} is a {type(model).__name__}, model 0 a {self.algo.__name__}")
+            for name in ("batch_size", "policy_delay", "gamma", "tau", "use_bc", "device"):
+                if getattr(model, name) != getattr(first, name):
+                    raise ValueError(
+                        f"model {i}: {name}={getattr(model, name)!r} differs from model 0's "
+                        f"{getattr(first, name)!r}; it must be shared within one batch"
+                    )
+        self.models = list(models)
+        self.discrete = self.algo is TD4BC
+        self.device = first.device
+        self.batch_size, self.policy_delay = int(first.batch_size), int(first.policy_delay)
+        self.gamma, self.tau, self.use_bc = float(first.gamma), float(first.tau), bool(first.use_bc)
+        if self.discrete:
+            self.target_policy = first.target_policy
+        else:
+            self.target_policy_noise = float(first.target_policy_noise)
+            self.target_noise_clip = float(first.target_noise_clip)
+        buffer = first.replay_buffer
+        self.data = {name: values for name, values in buffer.fields().items()}
+        self.n_rows = len(buffer)
+        self.masks_used = bool(buffer.masks_used)
+        self.obs_mean, self.obs_std = first._obs_mean, first._obs_std
+        self.generators = list(generators)
+        #: run index (into ``models``) of every member still training, in member order
+        self.active = list(range(len(models)))
+        self.n_updates = int(first._n_updates)
+
+        compile_fn = None
+        if compile_train:
+            kwargs = dict(compile_kwargs or {})
+
+            def compile_fn(fn: Callable) -> Callable:
+                return th.compile(fn, **kwargs)
+
+        parts = [heads(m) for m in models]
+        self.n_critics = len(parts[0][2])
+        self.pi = StackedMLP([p[0] for p in parts], compile_fn=compile_fn)
+        self.pi_target = StackedMLP([p[1] for p in parts], requires_grad=False, compile_fn=compile_fn)
+        # critic members are critic-major: member c * K + k is critic c of run k
+        self.q = StackedMLP([p[2][c] for c in range(self.n_critics) for p in parts], compile_fn=compile_fn)
+        self.q_target = StackedMLP(
+            [p[3][c] for c in range(self.n_critics) for p in parts], requires_grad=False, compile_fn=compile_fn
+        )
+        adam = _adam_settings(first)
+        self.actor_adam = StackedAdam(self.pi.parameters(), **adam)
+        self.critic_adam = StackedAdam(self.q.parameters(), **adam)
+        self.alpha = th.tensor([float(m.alpha) for m in models], dtype=th.float32, device=self.device)
+        self._constant_lr = all(not callable(m.learning_rate) for m in models)
+        self._lr = self._learning_rates(1.0)
+        self._stat_sums = {
+            "critic": th.zeros(len(CRITIC_STATS), len(models), device=self.device),
+            "actor": th.zeros(len(ACTOR_STATS), len(models), device=self.device),
+        }
+        self._stat_counts = {"critic": 0, "actor": 0}
+
+    # ------------------------------------------------------------------ bookkeeping
+    @property
+    def n_active(self) -> int:
+        return len(self.active)
+
+    def _learning_rates(self, progress_remaining: float) -> th.Tensor:
+        """Each active run's learning rate (K_active,) from its model's schedule."""
+        rates = [float(self.models[k].lr_schedule(progress_remaining)) for k in self.active]
+        return th.tensor(rates, dtype=th.float32, device=self.device)
+
+    def _targets(self) -> list[th.Tensor]:
+        return self.pi_target.parameters() + self.q_target.parameters()
+
+    def _onlines(self) -> list[th.Tensor]:
+        return self.pi.parameters() + self.q.parameters()
+
+    def _critic_members(self, members: Sequence[int]) -> list[int]:
+        k = self.n_active
+        return [c * k + i for c in range(self.n_critics) for i in members]
+
+    def drop(self, runs: Sequence[int]) -> None:
+        """Stops training runs ``runs`` (run indices); call :meth:`write_back` for them first."""
+        keep = [i for i, k in enumerate(self.active) if k not in set(runs)]
+        if len(keep) == self.n_active:
+            return
+        idx = th.as_tensor(keep, dtype=th.long, device=self.device)
+        critic_idx = th.as_tensor(self._critic_members(keep), dtype=th.long, device=self.device)
+        for net, adam, members in ((self.pi, self.actor_adam, idx), (self.q, self.critic_adam, critic_idx)):
+            net.select(members)
+            adam.set_params(net.parameters())
+            adam.select(members)
+        self.pi_target.select(idx)
+        self.q_target.select(critic_idx)
+        self.alpha = self.alpha[idx]
+        self._stat_sums = {name: s[:, idx] for name, s in self._stat_sums.items()}
+        self.generators = [self.generators[i] for i in keep]
+        self.active = [self.active[i] for i in keep]
+        self._lr = self._lr[idx]
+
+    # ------------------------------------------------------------------ sampling
+    def sample(self) -> tuple[th.Tensor, th.Tensor | None]:
+        """Each active run's mini-batch indices (K, B) and target-policy noise (K, B, d) from its generator:
+        uniform(0, 1) for TD4-BC's Gumbel sampling (None with ``target_policy="expectation"``), N(0, 1) for
+        TD3-BC's smoothing, in the order and shapes of the single-run update."""
+        shape = (self.batch_size,)
+        kw = {"device": self.device}
+        idx = th.stack([th.randint(0, self.n_rows, shape, generator=g, **kw) for g in self.generators])
+        if self.discrete:
+            if self.target_policy != "sample":
+                return idx, None
+            n = int(self.models[0].action_space.n)
+            noise = th.stack([th.rand((self.batch_size, n), generator=g, **kw) for g in self.generators])
+        else:
+            dim = int(np.prod(self.models[0].action_space.shape))
+            noise = th.stack([th.randn((self.batch_size, dim), generator=g, **kw) for g in self.generators])
+        return idx, noise
+
+    def _normalize(self, obs: th.Tensor) -> th.Tensor:
+        return (obs - self.obs_mean) / self.obs_std
+
+    # ------------------------------------------------------------------ the update
+    def train_step(self, progress_remaining: float = 1.0) -> None:
+        """One gradient step of every active run, batches drawn by :meth:`sample`."""
+        idx, noise = self.sample()
+        self.update(idx, noise, progress_remaining)
+
+    def update(self, idx: th.Tensor, noise: th.Tensor | None, progress_remaining: float = 1.0) -> None:
+        """One gradient step of every active run on rows ``idx`` (K, B) with target noise ``noise``.
+
+        :param idx: buffer rows of each run's mini-batch (K_active, B)
+        :param noise: see :meth:`sample`
+        :param progress_remaining: SB3's progress (1 -> 0) for learning-rate schedules
+        """
+        if not self._constant_lr:
+            self._lr = self._learning_rates(progress_remaining)
+        self.n_updates += 1
+        d = self.data
+        obs, next_obs = self._normalize(d["observations"][idx]), self._normalize(d["next_observations"][idx])
+        actions, rewards, dones = d["actions"][idx], d["rewards"][idx], d["dones"][idx]
+        masks = d["action_masks"][idx] if self.discrete and self.masks_used else None
+        next_masks = d["next_action_masks"][idx] if self.discrete and self.masks_used else None
+        actor_step = self.n_updates % self.policy_delay == 0
+        if self.discrete:
+            critic_stats = self._td4bc_critic(obs, actions, rewards, next_obs, dones, next_masks, noise)
+            actor_stats = self._td4bc_actor(obs, actions, masks) if actor_step else None
+        else:
+            critic_stats = self._td3bc_critic(obs, actions, rewards, next_obs, dones, noise)
+            actor_stats = self._td3bc_actor(obs, actions) if actor_step else None
+        self._stat_sums["critic"] += critic_stats
+        self._stat_counts["critic"] += 1
+        if actor_stats is not None:
+            # theta'_i <- tau theta_i + (1 - tau) theta'_i ; phi' <- tau phi + (1 - tau) phi'
+            with th.no_grad():
+                th._foreach_lerp_(self._targets(), self._onlines(), self.tau)
+            self._stat_sums["actor"] += actor_stats
+            self._stat_counts["actor"] += 1
+
+    def _critic_step(self, current_q: th.Tensor, target_q: th.Tensor) -> th.Tensor:
+        """Critic update from ``Q_i(s, a)`` (C, K, B) and ``y`` (K, B); returns the stats (2, K)."""
+        mse = (current_q - target_q.unsqueeze(0)).square().mean(dim=2)  # (C, K): F.mse_loss of each critic
+        critic_loss = mse.sum(dim=0)  # sum_i mean (Q_i(s, a) - y)^2, per run
+        grads = th.autograd.grad(critic_loss.sum(), self.q.parameters())
+        self.critic_adam.step(grads, self._lr.repeat(self.n_critics))
+        return th.stack([critic_loss.detach(), current_q[0].detach().mean(dim=1)])
+
+    def _actor_step(self, q_pi: th.Tensor, bc_loss: th.Tensor) -> th.Tensor:
+        """Actor update from ``E_pi Q`` / ``Q_1(s, pi(s))`` (K, B) and the BC loss (K,); returns the stats (5, K)."""
+        scale = self.alpha if self.use_bc else th.ones_like(self.alpha)
+        lmbda = scale / q_pi.abs().mean(dim=1).detach().clamp_min(LAMBDA_EPS)
+        rl_loss = -lmbda * q_pi.mean(dim=1)
+        actor_loss = rl_loss + bc_loss if self.use_bc else rl_loss
+        grads = th.autograd.grad(actor_loss.sum(), self.pi.parameters())
+        self.actor_adam.step(grads, self._lr)
+        return th.stack([t.detach() for t in (actor_loss, rl_loss, bc_loss, q_pi.mean(dim=1), lmbda)])
+
+    def _td4bc_critic(
+        self,
+        obs: th.Tensor,
+        actions: th.Tensor,
+        rewards: th.Tensor,
+        next_obs: th.Tensor,
+        dones: th.Tensor,
+        next_masks: th.Tensor | None,
+        uniform: th.Tensor | None,
+    ) -> th.Tensor:
+        k, c = self.n_active, self.n_critics
+        with th.no_grad():
+            next_logits = self.pi_target(next_obs)
+            if next_masks is not None:
+                next_logits = next_logits.masked_fill(~next_masks, MASKED_LOGIT)
+            next_q = self.q_target(next_obs.repeat(c, 1, 1)).view(c, k, self.batch_size, -1).amin(dim=0)
+            if self.target_policy == "sample":
+                # a~ ~ softmax(logits) by the Gumbel-max trick, as in TD4BC._target_q
+                gumbel = -th.log(-th.log(uniform.clamp_min(1e-20)))
+                next_action = (next_logits + gumbel).argmax(dim=2, keepdim=True)
+                next_v = next_q.gather(2, next_action).squeeze(2)
+            else:
+                next_v = (th.softmax(next_logits, dim=2) * next_q).sum(dim=2)
+            target_q = rewards + (1.0 - dones) * self.gamma * next_v
+        q_all = self.q(obs.repeat(c, 1, 1))  # (C K, B, n)
+        current_q = q_all.gather(2, actions.repeat(c, 1).unsqueeze(2)).view(c, k, self.batch_size)
+        return self._critic_step(current_q, target_q)
+
+    def _td4bc_actor(self, obs: th.Tensor, actions: th.Tensor, masks: th.Tensor | None) -> th.Tensor:
+        k = self.n_active
+        logits = self.pi(obs)
+        if masks is not None:
+            logits = logits.masked_fill(~masks, MASKED_LOGIT)
+        probs = th.softmax(logits, dim=2)
+        with th.no_grad():
+            q1_all = self.q(obs, members=slice(0, k))
+        q_pi = (probs * q1_all).sum(dim=2)  # E_pi Q (K, B)
+        n = logits.shape[2]
+        bc_loss = F.cross_entropy(logits.reshape(-1, n), actions.reshape(-1), reduction="none").view(k, -1).mean(1)
+        return self._actor_step(q_pi, bc_loss)
+
+    def _td3bc_critic(
+        self,
+        obs: th.Tensor,
+        actions: th.Tensor,
+        rewards: th.Tensor,
+        next_obs: th.Tensor,
+        dones: th.Tensor,
+        normal: th.Tensor,
+    ) -> th.Tensor:
+        k, c = self.n_active, self.n_critics
+        with th.no_grad():
+            next_pi = self.pi_target(next_obs)
+            noise = (normal * self.target_policy_noise).clamp(-self.target_noise_clip, self.target_noise_clip)
+            next_action = (next_pi + noise).clamp(-1.0, 1.0)
+            next_sa = th.cat([next_obs, next_action], dim=2).repeat(c, 1, 1)
+            next_q = self.q_target(next_sa).view(c, k, self.batch_size).amin(dim=0)
+            target_q = rewards + (1.0 - dones) * self.gamma * next_q
+        current_q = self.q(th.cat([obs, actions], dim=2).repeat(c, 1, 1)).view(c, k, self.batch_size)
+        return self._critic_step(current_q, target_q)
+
+    def _td3bc_actor(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        k = self.n_active
+        pi = self.pi(obs)
+        q_pi = self.q(th.cat([obs, pi], dim=2), members=slice(0, k)).squeeze(2)  # Q_1(s, pi(s)) (K, B)
+        bc_loss = (pi - actions).square().mean(dim=(1, 2))  # F.mse_loss(pi, a) per run
+        return self._actor_step(q_pi, bc_loss)
+
+    # ------------------------------------------------------------------ statistics
+    def pop_stats(self) -> dict[int, dict[str, float]]:
+        """Means since the last call of every statistic, per active run: ``{run: {name: value}}``."""
+        out: dict[int, dict[str, float]] = {k: {} for k in self.active}
+        for group, names in (("critic", CRITIC_STATS), ("actor", ACTOR_STATS)):
+            count = self._stat_counts[group]
+            if count:
+                means = (self._stat_sums[group] / count).tolist()
+                for row, name in zip(means, names):
+                    for k, value in zip(self.active, row):
+                        out[k][name] = value
+            self._stat_sums[group].zero_()
+            self._stat_counts[group] = 0
+        return out
+
+    # ------------------------------------------------------------------ members -> models
+    def write_back(self, runs: Sequence[int] | None = None, num_timesteps: int | None = None) -> None:
+        """Copies the state of active runs ``runs`` (default: all active) into their models: weights, target
+        networks, Adam states (step counts and moments), ``_n_updates`` and ``num_timesteps``."""
+        runs = self.active if runs is None else list(runs)
+        k_active = self.n_active
+        for k in runs:
+            i = self.active.index(k)
+            model = self.models[k]
+            actor, actor_target, critics, critic_targets = heads(model)
+            self.pi.write_member(i, actor)
+            self.pi_target.write_member(i, actor_target)
+            self._write_adam(self.actor_adam, i, actor, model.actor.optimizer)
+            for c, (critic, critic_target) in enumerate(zip(critics, critic_targets)):
+                member = c * k_active + i
+                self.q.write_member(member, critic)
+                self.q_target.write_member(member, critic_target)
+                self._write_adam(self.critic_adam, member, critic, model.critic.optimizer)
+            lr = float(self._lr[i])
+            for optimizer in (model.actor.optimizer, model.critic.optimizer):
+                for group in optimizer.param_groups:
+                    group["lr"] = lr
+            model._n_updates = self.n_updates
+            if num_timesteps is not None:
+                model.num_timesteps = int(num_timesteps)
+
+    @staticmethod
+    def _write_adam(adam: StackedAdam, member: int, module: nn.Sequential, optimizer: th.optim.Optimizer) -> None:
+        if adam.n_steps == 0:
+            return
+        for j, layer in enumerate(StackedMLP.linear_layers(module)):
+            for offset, param in enumerate((layer.weight, layer.bias)):
+                state = adam.member_state(member, 2 * j + offset)
+                optimizer.state[param] = {name: value.to(param.device) for name, value in state.items()}
+                optimizer.state[param]["step"] = state["step"]  # Adam keeps the non-capturable step on the CPU
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to resume the batch exactly (tensors, ints and lists only: ``weights_only`` safe)."""
+        return {
+            "active": list(self.active),
+            "n_updates": self.n_updates,
+            "nets": {
+                name: [p.detach().clone() for p in net.parameters()]
+                for name, net in (("pi", self.pi), ("pi_target", self.pi_target), ("q", self.q), ("q_target", self.q_target))
+            },
+            "adam": {
+                name: {"n_steps": a.n_steps, "exp_avgs": list(a.exp_avgs), "exp_avg_sqs": list(a.exp_avg_sqs)}
+                for name, a in (("actor", self.actor_adam), ("critic", self.critic_adam))
+            },
+            "alpha": self.alpha.clone(),
+            "generators": [g.get_state() for g in self.generators],
+            "stat_sums": {name: s.clone() for name, s in self._stat_sums.items()},
+            "stat_counts": dict(self._stat_counts),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restores :meth:`state_dict` (on a learner built from the same K models)."""
+        all_runs = list(range(len(self.models)))
+        active = [int(k) for k in state["active"]]
+        if self.active != all_runs or not set(active) <= set(all_runs):
+            raise ValueError("load_state_dict needs a fresh learner over the same runs as the checkpoint")
+        self.drop([k for k in all_runs if k not in active])
+        for name, net in (("pi", self.pi), ("pi_target", self.pi_target), ("q", self.q), ("q_target", self.q_target)):
+            saved = state["nets"][name]
+            current = net.parameters()
+            if [tuple(t.shape) for t in saved] != [tuple(t.shape) for t in current]:
+                raise ValueError(f"checkpoint network {name!r} has shapes that differ from this batch's")
+            with th.no_grad():
+                for dst, src in zip(current, saved):
+                    dst.copy_(src)
+        for name, adam in (("actor", self.actor_adam), ("critic", self.critic_adam)):
+            saved = state["adam"][name]
+            adam.n_steps = int(saved["n_steps"])
+            adam.exp_avgs = [t.to(self.device).clone() for t in saved["exp_avgs"]]
+            adam.exp_avg_sqs = [t.to(self.device).clone() for t in saved["exp_avg_sqs"]]
+        self.alpha = state["alpha"].to(self.device)
+        for generator, g_state in zip(self.generators, state["generators"]):
+            generator.set_state(g_state)
+        self.n_updates = int(state["n_updates"])
+        self._stat_sums = {name: s.to(self.device).clone() for name, s in state["stat_sums"].items()}
+        self._stat_counts = {name: int(v) for name, v in state["stat_counts"].items()}
+        self._lr = self._learning_rates(1.0) if self._constant_lr else self._lr
+
+    # ------------------------------------------------------------------ acting
+    def actor_outputs(self, obs: th.Tensor) -> th.Tensor:
+        """The active runs' actor outputs on raw observations (K, N, obs_dim): logits (K, N, n) for TD4-BC,
+        scaled actions in [-1, 1] (K, N, act_dim) for TD3-BC."""
+        with th.no_grad():
+            return self.pi(self._normalize(obs.reshape(obs.shape[0], obs.shape[1], -1).float()))
+
