@@ -103,9 +103,7 @@ class StackedMLP:
         """Forward pass of all members, or of ``members`` only (a slice: views, no copy): (M, B, in) -> (M, B, out)."""
         if members is None:
             return self._forward(x, self.weights, self.biases, self.activations)
-        return self._forward(
-            x, [w[members] for w in self.weights], [b[members] for b in self.biases], self.activations
-        )
+        return self._forward(x, [w[members] for w in self.weights], [b[members] for b in self.biases], self.activations)
 
     def write_member(self, member: int, module: nn.Sequential) -> None:
         """Copies member ``member``'s weights into ``module`` (same architecture)."""

@@ -391,15 +391,15 @@ class BatchedLearner:
                 optimizer.state[param]["step"] = state["step"]  # Adam keeps the non-capturable step on the CPU
 
     # ------------------------------------------------------------------ checkpoints
+    def _nets(self) -> dict[str, StackedMLP]:
+        return {"pi": self.pi, "pi_target": self.pi_target, "q": self.q, "q_target": self.q_target}
+
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to resume the batch exactly (tensors, ints and lists only: ``weights_only`` safe)."""
         return {
             "active": list(self.active),
             "n_updates": self.n_updates,
-            "nets": {
-                name: [p.detach().clone() for p in net.parameters()]
-                for name, net in (("pi", self.pi), ("pi_target", self.pi_target), ("q", self.q), ("q_target", self.q_target))
-            },
+            "nets": {name: [p.detach().clone() for p in net.parameters()] for name, net in self._nets().items()},
             "adam": {
                 name: {"n_steps": a.n_steps, "exp_avgs": list(a.exp_avgs), "exp_avg_sqs": list(a.exp_avg_sqs)}
                 for name, a in (("actor", self.actor_adam), ("critic", self.critic_adam))
@@ -417,7 +417,7 @@ class BatchedLearner:
         if self.active != all_runs or not set(active) <= set(all_runs):
             raise ValueError("load_state_dict needs a fresh learner over the same runs as the checkpoint")
         self.drop([k for k in all_runs if k not in active])
-        for name, net in (("pi", self.pi), ("pi_target", self.pi_target), ("q", self.q), ("q_target", self.q_target)):
+        for name, net in self._nets().items():
             saved = state["nets"][name]
             current = net.parameters()
             if [tuple(t.shape) for t in saved] != [tuple(t.shape) for t in current]:
@@ -444,4 +444,3 @@ class BatchedLearner:
         scaled actions in [-1, 1] (K, N, act_dim) for TD3-BC."""
         with th.no_grad():
             return self.pi(self._normalize(obs.reshape(obs.shape[0], obs.shape[1], -1).float()))
-
