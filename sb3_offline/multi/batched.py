@@ -1,6 +1,6 @@
 """Stacked networks and a stacked Adam: M independent copies of one MLP trained as one graph.
 
-Every ``nn.Linear`` of M networks of the same shape becomes one weight tensor (M, out, in) and one bias
+Every ``nn.Linear`` of M networks of the same shape becomes one weight tensor (M, in, out) and one bias
 (M, out); a layer is one ``torch.baddbmm`` over all members, ``x`` (M, B, in) -> (M, B, out). Because the
 members share no tensor, the gradient of ``sum_m loss_m`` with respect to member m's slice is exactly the
 gradient of ``loss_m`` alone, so M independent learners train in one backward pass.
@@ -17,6 +17,9 @@ from typing import Any
 import torch as th
 from torch import nn
 
+#: devices with PyTorch's fused Adam kernel (``torch._fused_adam_``)
+FUSED_ADAM_DEVICES = ("cpu", "cuda")
+
 
 def mlp_forward(
     x: th.Tensor, weights: Sequence[th.Tensor], biases: Sequence[th.Tensor], activations: Sequence[Any]
@@ -24,12 +27,13 @@ def mlp_forward(
     """Runs stacked MLP layers: ``x`` (M, B, in) -> (M, B, out).
 
     :param x: member-major input (M, B, in)
-    :param weights: per layer, weights (M, out, in) in ``nn.Linear``'s layout
+    :param weights: per layer, weights (M, in, out): ``nn.Linear``'s weight transposed, so that neither the
+        forward nor the backward pass copies a transposed operand
     :param biases: per layer, biases (M, out)
     :param activations: per layer, a tuple of elementwise modules applied after it (e.g. ``(nn.ReLU(),)``)
     """
     for weight, bias, acts in zip(weights, biases, activations):
-        x = th.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
+        x = th.baddbmm(bias.unsqueeze(1), x, weight)
         for act in acts:
             x = act(x)
     return x
@@ -57,7 +61,9 @@ class StackedMLP:
         if len({len(layer) for layer in layers}) != 1:
             raise ValueError("the networks to stack differ in depth")
         with th.no_grad():
-            self.weights = [th.stack([net[i].weight for net in layers]).clone() for i in range(len(layers[0]))]
+            self.weights = [
+                th.stack([net[i].weight.t() for net in layers]).contiguous() for i in range(len(layers[0]))
+            ]
             self.biases = [th.stack([net[i].bias for net in layers]).clone() for i in range(len(layers[0]))]
         for p in self.parameters():
             p.requires_grad_(requires_grad)
@@ -109,7 +115,7 @@ class StackedMLP:
         """Copies member ``member``'s weights into ``module`` (same architecture)."""
         with th.no_grad():
             for layer, weight, bias in zip(self.linear_layers(module), self.weights, self.biases):
-                layer.weight.copy_(weight[member])
+                layer.weight.copy_(weight[member].t())
                 layer.bias.copy_(bias[member])
 
     def select(self, members: th.Tensor) -> None:
@@ -120,6 +126,11 @@ class StackedMLP:
 
 class StackedAdam:
     """``torch.optim.Adam`` on stacked tensors with one learning rate per member.
+
+    Uses PyTorch's fused Adam kernel (one pass over memory instead of about ten, which is what dominates
+    the step of many small networks on a CPU) where the device has it. With equal learning rates it updates
+    the parameters directly; otherwise the kernel writes the unit-rate step into a scratch buffer that is then
+    scaled per member.
 
     :param params: stacked tensors (M, ...), e.g. :meth:`StackedMLP.parameters`
     :param betas: Adam's (beta1, beta2)
@@ -138,18 +149,54 @@ class StackedAdam:
         self.beta1, self.beta2 = float(betas[0]), float(betas[1])
         self.eps = float(eps)
         self.weight_decay = float(weight_decay)
-        self.exp_avgs = [th.zeros_like(p, memory_format=th.preserve_format).detach() for p in self.params]
-        self.exp_avg_sqs = [th.zeros_like(p, memory_format=th.preserve_format).detach() for p in self.params]
+        self.exp_avgs = [th.zeros_like(p).detach() for p in self.params]
+        self.exp_avg_sqs = [th.zeros_like(p).detach() for p in self.params]
         self.n_steps = 0
+        self.fused = self.params[0].device.type in FUSED_ADAM_DEVICES
+        self._scratch: list[th.Tensor] | None = None
 
-    def step(self, grads: Sequence[th.Tensor], lr: th.Tensor) -> None:
+    def step(self, grads: Sequence[th.Tensor], lr: th.Tensor, lr_values: Sequence[float] | None = None) -> None:
         """One Adam step of every member.
 
         :param grads: gradients, one per parameter (same shapes)
         :param lr: learning rates (M,), one per member
+        :param lr_values: the same as floats (saves a device sync); when they are all equal the fused
+            kernel updates the parameters in place
         """
         self.n_steps += 1
         grads = [g.detach() for g in grads]
+        if lr_values is None:
+            lr_values = lr.tolist()
+        if self.fused:
+            self._fused_step(grads, lr, lr_values)
+        else:
+            self._foreach_step(grads, lr)
+
+    def _fused_step(self, grads: list[th.Tensor], lr: th.Tensor, lr_values: Sequence[float]) -> None:
+        steps = [th.tensor(float(self.n_steps), device=self.params[0].device) for _ in self.params]
+        common = dict(amsgrad=False, beta1=self.beta1, beta2=self.beta2, eps=self.eps, maximize=False)
+        with th.no_grad():
+            if len(set(lr_values)) == 1:
+                params = [p.detach() for p in self.params]
+                th._fused_adam_(
+                    params, grads, self.exp_avgs, self.exp_avg_sqs, [], steps,
+                    lr=float(lr_values[0]), weight_decay=self.weight_decay, **common,
+                )  # fmt: skip
+                return
+            if self.weight_decay:
+                grads = th._foreach_add(grads, [p.detach() for p in self.params], alpha=self.weight_decay)
+            if self._scratch is None or [s.shape for s in self._scratch] != [p.shape for p in self.params]:
+                self._scratch = [th.empty_like(p).detach() for p in self.params]
+            # scratch <- 0 - 1 * m_hat / (sqrt(v_hat) + eps), then p <- p + lr_m * scratch
+            th._foreach_zero_(self._scratch)
+            th._fused_adam_(
+                self._scratch, grads, self.exp_avgs, self.exp_avg_sqs, [], steps,
+                lr=1.0, weight_decay=0.0, **common,
+            )  # fmt: skip
+            for p, update in zip(self.params, self._scratch):
+                p.addcmul_(update, lr.view((-1,) + (1,) * (p.dim() - 1)))
+
+    def _foreach_step(self, grads: list[th.Tensor], lr: th.Tensor) -> None:
         if self.weight_decay:
             grads = th._foreach_add(grads, [p.detach() for p in self.params], alpha=self.weight_decay)
         th._foreach_lerp_(self.exp_avgs, grads, 1.0 - self.beta1)
@@ -168,16 +215,21 @@ class StackedAdam:
 
     def set_params(self, params: Sequence[th.Tensor]) -> None:
         self.params = list(params)
+        self._scratch = None
 
     def select(self, members: th.Tensor) -> None:
         """Keeps only the moment estimates of ``members``."""
         self.exp_avgs = [m[members].clone() for m in self.exp_avgs]
         self.exp_avg_sqs = [v[members].clone() for v in self.exp_avg_sqs]
 
-    def member_state(self, member: int, param_index: int) -> dict[str, th.Tensor]:
-        """``torch.optim.Adam``'s state of one member's slice of parameter ``param_index``."""
+    def member_state(self, member: int, param_index: int, transpose: bool = False) -> dict[str, th.Tensor]:
+        """``torch.optim.Adam``'s state of one member's slice of parameter ``param_index`` (``transpose``: of a
+        weight stored as (in, out), returned in ``nn.Linear``'s (out, in))."""
+        exp_avg, exp_avg_sq = self.exp_avgs[param_index][member], self.exp_avg_sqs[param_index][member]
+        if transpose:
+            exp_avg, exp_avg_sq = exp_avg.t(), exp_avg_sq.t()
         return {
             "step": th.tensor(float(self.n_steps), dtype=th.float32),
-            "exp_avg": self.exp_avgs[param_index][member].clone(),
-            "exp_avg_sq": self.exp_avg_sqs[param_index][member].clone(),
+            "exp_avg": exp_avg.contiguous().clone(),
+            "exp_avg_sq": exp_avg_sq.contiguous().clone(),
         }

@@ -163,8 +163,8 @@ class BatchedLearner:
 
     def _learning_rates(self, progress_remaining: float) -> th.Tensor:
         """Each active run's learning rate (K_active,) from its model's schedule."""
-        rates = [float(self.models[k].lr_schedule(progress_remaining)) for k in self.active]
-        return th.tensor(rates, dtype=th.float32, device=self.device)
+        self._lr_values = [float(self.models[k].lr_schedule(progress_remaining)) for k in self.active]
+        return th.tensor(self._lr_values, dtype=th.float32, device=self.device)
 
     def _targets(self) -> list[th.Tensor]:
         return self.pi_target.parameters() + self.q_target.parameters()
@@ -194,6 +194,7 @@ class BatchedLearner:
         self.generators = [self.generators[i] for i in keep]
         self.active = [self.active[i] for i in keep]
         self._lr = self._lr[idx]
+        self._lr_values = [self._lr_values[i] for i in keep]
 
     # ------------------------------------------------------------------ sampling
     def sample(self) -> tuple[th.Tensor, th.Tensor | None]:
@@ -258,7 +259,7 @@ class BatchedLearner:
         mse = (current_q - target_q.unsqueeze(0)).square().mean(dim=2)  # (C, K): F.mse_loss of each critic
         critic_loss = mse.sum(dim=0)  # sum_i mean (Q_i(s, a) - y)^2, per run
         grads = th.autograd.grad(critic_loss.sum(), self.q.parameters())
-        self.critic_adam.step(grads, self._lr.repeat(self.n_critics))
+        self.critic_adam.step(grads, self._lr.repeat(self.n_critics), self._lr_values * self.n_critics)
         return th.stack([critic_loss.detach(), current_q[0].detach().mean(dim=1)])
 
     def _actor_step(self, q_pi: th.Tensor, bc_loss: th.Tensor) -> th.Tensor:
@@ -268,7 +269,7 @@ class BatchedLearner:
         rl_loss = -lmbda * q_pi.mean(dim=1)
         actor_loss = rl_loss + bc_loss if self.use_bc else rl_loss
         grads = th.autograd.grad(actor_loss.sum(), self.pi.parameters())
-        self.actor_adam.step(grads, self._lr)
+        self.actor_adam.step(grads, self._lr, self._lr_values)
         return th.stack([t.detach() for t in (actor_loss, rl_loss, bc_loss, q_pi.mean(dim=1), lmbda)])
 
     def _td4bc_critic(
@@ -386,7 +387,7 @@ class BatchedLearner:
             return
         for j, layer in enumerate(StackedMLP.linear_layers(module)):
             for offset, param in enumerate((layer.weight, layer.bias)):
-                state = adam.member_state(member, 2 * j + offset)
+                state = adam.member_state(member, 2 * j + offset, transpose=offset == 0)
                 optimizer.state[param] = {name: value.to(param.device) for name, value in state.items()}
                 optimizer.state[param]["step"] = state["step"]  # Adam keeps the non-capturable step on the CPU
 
