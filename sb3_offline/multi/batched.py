@@ -33,9 +33,11 @@ def mlp_forward(
     :param activations: per layer, a tuple of elementwise modules applied after it (e.g. ``(nn.ReLU(),)``)
     """
     for weight, bias, acts in zip(weights, biases, activations):
-        x = th.baddbmm(bias.unsqueeze(1), x, weight)
+        # bmm then an in-place bias add: baddbmm's backward would copy the broadcast bias gradient
+        x = th.bmm(x, weight).add_(bias.unsqueeze(1))
         for act in acts:
-            x = act(x)
+            # in place on the fresh baddbmm output (which its backward does not need): no new allocation
+            x = x.relu_() if type(act) is nn.ReLU else act(x)
     return x
 
 
