@@ -7,14 +7,21 @@ torch (no SB3, no callbacks, no logger): the floors that the framework overhead 
     python benchmarks/speed.py                      # CPU, threads as torch chooses
     python benchmarks/speed.py --threads 1 --clock cpu   # CPU time: robust when the machine is busy
     python benchmarks/speed.py --device cuda --compile   # adds the compiled TD4BC path
+    python benchmarks/speed.py --many --threads 1 --clock cpu   # train_many: K seeds in one batch
 
 Runs are interleaved (every implementation once per repeat) and the median is reported. Writes
-benchmarks/results/speed_<device>.json and prints a table with ratios.
+speed_<device>.json (``--many``: many_seeds_<device>.json and .md) to a new run folder
+benchmarks/results/runs/<UTC timestamp>/ unless ``--out`` names the file, and prints a table with ratios.
+
+``--many`` times seed-steps/s (K x gradient steps / s) of ``sb3_offline.train_many`` for K = 1, 5, 10, 20
+(``--ks``) against K sequential ``load_dataset`` + ``learn_offline`` runs and the bare one-model loop, both
+algorithms, end to end (model construction included on both sides; one warm-up of each first).
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import platform
 import statistics
@@ -30,7 +37,8 @@ from gymnasium import spaces
 from stable_baselines3 import TD3
 from stable_baselines3.common.logger import configure
 
-from sb3_offline import TD3BC, TD4BC
+from sb3_offline import TD3BC, TD4BC, train_many
+from sb3_offline.datasets import as_dataset
 
 OBS_DIM, N_ACTIONS, ACT_DIM, N_ROWS, HIDDEN, BATCH, DELAY = 8, 4, 2, 100_000, 256, 256, 2
 
@@ -226,6 +234,115 @@ def bench_bare_td3bc(device: str):
     return run
 
 
+MANY_KWARGS = dict(policy_kwargs=dict(net_arch=[HIDDEN, HIDDEN]), batch_size=BATCH, policy_delay=DELAY)
+
+
+def bench_sequential(algo, dataset, device: str):
+    """K sequential single runs, each ``load_dataset`` + ``learn_offline(steps)``: ``run(k, steps)``."""
+
+    def run(k: int, steps: int) -> None:
+        for seed in range(k):
+            model = algo.load_dataset(dataset, seed=seed, device=device, **MANY_KWARGS)
+            model.set_logger(configure(None, []))
+            model.learn_offline(steps, log_interval=0)
+
+    return run
+
+
+def bench_train_many(algo, dataset, device: str):
+    """``train_many`` over K seeds: ``run(k, steps)``."""
+
+    def run(k: int, steps: int) -> None:
+        train_many(algo, dataset, list(range(k)), steps, device=device, log_interval=0, **MANY_KWARGS)
+
+    return run
+
+
+def _seed_steps_per_s(run, k: int, steps: int) -> float:
+    if th.cuda.is_available():
+        th.cuda.synchronize()
+    start = _clock()
+    run(k, steps)
+    if th.cuda.is_available():
+        th.cuda.synchronize()
+    return k * steps / (_clock() - start)
+
+
+def many_table(args: argparse.Namespace) -> dict:
+    """The train_many table: seed-steps/s for every K and algorithm, repeats interleaved."""
+    ks = [int(k) for k in args.ks.split(",")]
+    algos = {"TD4-BC": (TD4BC, bench_bare_td4bc), "TD3-BC": (TD3BC, bench_bare_td3bc)}
+    runners = {}
+    for name, (algo, bare) in algos.items():
+        dataset = as_dataset(_data(algo is TD4BC))  # parsed once: both sides pay only the model construction
+        runners[name] = dict(
+            bare=bare(args.device),
+            sequential=bench_sequential(algo, dataset, args.device),
+            many=bench_train_many(algo, dataset, args.device),
+        )
+    warm = max(args.steps // 10, 10)
+    for r in runners.values():
+        r["bare"](warm)
+        r["sequential"](1, warm)
+        r["many"](2, warm)
+    rates: dict[str, dict[str, list[float]]] = {
+        name: {"bare": [], **{f"{kind} K={k}": [] for k in ks for kind in ("sequential", "train_many")}}
+        for name in runners
+    }
+    for i in range(args.repeats):
+        for name, r in runners.items():
+            rates[name]["bare"].append(_time(r["bare"], args.steps))
+            for k in ks:
+                rates[name][f"sequential K={k}"].append(_seed_steps_per_s(r["sequential"], k, args.steps))
+                rates[name][f"train_many K={k}"].append(_seed_steps_per_s(r["many"], k, args.steps))
+            print(
+                f"  repeat {i + 1}/{args.repeats} {name}: "
+                + ", ".join(f"{n} {v[-1]:.0f}" for n, v in rates[name].items()),
+                flush=True,
+            )
+    medians = {name: {n: statistics.median(v) for n, v in r.items()} for name, r in rates.items()}
+    lines = [
+        f"device={args.device} torch={th.__version__} threads={th.get_num_threads()} clock={args.clock} "
+        f"steps={args.steps} repeats={args.repeats} (medians)",
+        f"obs_dim={OBS_DIM} net={HIDDEN}-{HIDDEN} batch={BATCH} policy_delay={DELAY} rows={N_ROWS}",
+        "",
+        "| algorithm | K | train_many seed-steps/s | K sequential learn_offline | bare one-model loop "
+        "| vs sequential | vs bare loop |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, m in medians.items():
+        for k in ks:
+            many, seq = m[f"train_many K={k}"], m[f"sequential K={k}"]
+            ratios = f"{many / seq:.2f}x | {many / m['bare']:.2f}x"
+            lines.append(f"| {name} | {k} | {many:.1f} | {seq:.1f} | {m['bare']:.1f} | {ratios} |")
+    table = "\n".join(lines)
+    print("\n" + table)
+    out = Path(args.out) if args.out else _run_folder() / f"many_seeds_{args.device}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    record = dict(
+        device=args.device,
+        threads=th.get_num_threads(),
+        clock=args.clock,
+        torch=th.__version__,
+        steps=args.steps,
+        repeats=args.repeats,
+        ks=ks,
+        seed_steps_per_s=medians,
+        seed_steps_per_s_all_repeats=rates,
+        command=" ".join(["python benchmarks/speed.py", *(sys.argv[1:] if args.argv is None else args.argv)]),
+    )
+    out.write_text(json.dumps(record, indent=2) + "\n")
+    out.with_suffix(".md").write_text(table + "\n")
+    print(f"\nwritten: {out} and {out.with_suffix('.md')}")
+    return record
+
+
+def _run_folder() -> Path:
+    """A new folder benchmarks/results/runs/<UTC timestamp>/ for this run's results."""
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
+    return Path(__file__).parent / "results" / "runs" / stamp
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", default="cpu")
@@ -233,7 +350,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--steps", type=int, default=2000, help="gradient steps per timed run")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--compile", action="store_true", help="also time TD4BC with compile_train=True")
-    parser.add_argument("--out", default=None, help="result JSON path")
+    parser.add_argument("--out", default=None, help="result JSON path (default: a new run folder)")
+    parser.add_argument("--many", action="store_true", help="the train_many table (K seeds in one batch) instead")
+    parser.add_argument("--ks", default="1,5,10,20", help="--many: the numbers of seeds K, comma-separated")
     parser.add_argument(
         "--clock",
         choices=sorted(CLOCK),
@@ -245,6 +364,9 @@ def main(argv: list[str] | None = None) -> dict:
     _clock = CLOCK[args.clock]
     if args.threads:
         th.set_num_threads(args.threads)
+    if args.many:
+        args.argv = argv
+        return many_table(args)
     runners = {
         "bare PyTorch TD4-BC loop": bench_bare_td4bc(args.device),
         "bare PyTorch TD3-BC loop": bench_bare_td3bc(args.device),
@@ -275,7 +397,7 @@ def main(argv: list[str] | None = None) -> dict:
         # TD4BC is measured against the bare TD4-BC loop, TD3BC and SB3's TD3 against the bare TD3-BC loop
         bare = results["bare PyTorch TD4-BC loop" if "TD4" in name else "bare PyTorch TD3-BC loop"]
         print(f"| {name:34s} | {rate:7.1f} | {rate / bare:15.2f}x | {rate / td3:9.2f}x |")
-    out = Path(args.out or Path(__file__).parent / "results" / f"speed_{args.device}.json")
+    out = Path(args.out) if args.out else _run_folder() / f"speed_{args.device}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     record = dict(
         device=args.device,
