@@ -337,3 +337,34 @@ def test_members_continue_training_like_single_runs():
     th.manual_seed(11)
     single.learn_offline(4, log_interval=0, reset_num_timesteps=True)
     _assert_close(result.models[0], single)
+
+
+def test_optuna_trials_scored_over_seeds_trained_in_one_batch(tmp_path):
+    import optuna
+
+    from sb3_offline.zoo.__main__ import main
+    from sb3_offline.zoo.multiseed import trial_seeds
+    from sb3_offline.zoo.storage import make_storage
+    from sb3_offline.zoo.testing import write_random_dataset, write_tiny_config
+
+    env_id = "CartPole-v1"
+    data = write_random_dataset(tmp_path / "cartpole.npz", env_id, n=500, seed=0)
+    conf = write_tiny_config(tmp_path / "tiny.yml", env_id, data)
+    base = ["train", "--algo", "td4bc", "--env", env_id, "--conf-file", str(conf), "-n", "40", "--seed", "3"]
+    base += ["--eval-episodes", "2", "--num-threads", "1", "--verbose", "0", "-f", str(tmp_path / "logs")]
+    base += ["-optimize", "--n-trials", "2", "--n-evaluations", "2", "--no-optim-plots", "--n-seeds", "3"]
+    for objective in ("online", "offline"):
+        storage = tmp_path / f"{objective}.log"
+        assert main([*base, "--objective", objective, "--storage", str(storage), "--study-name", objective]) == 0
+        trials = optuna.load_study(study_name=objective, storage=make_storage(str(storage))).trials
+        assert [t.state.name for t in trials] == ["COMPLETE", "COMPLETE"]
+        assert [t.user_attrs["seeds"] for t in trials] == [trial_seeds(3, t.number, 3) for t in trials]
+        for t in trials:
+            if objective == "online":
+                per_seed = t.user_attrs["mean_return_per_seed"]
+                assert len(per_seed) == 3 and t.value == pytest.approx(np.mean(per_seed))
+                assert len(t.intermediate_values) == 2  # every batched evaluation reported to the pruner
+            else:
+                errors = t.user_attrs["validation_td_error_per_seed"]
+                assert len(errors) == 3 and t.value == pytest.approx(-np.mean(errors))
+    assert trial_seeds(3, 1, 3) == [6, 7, 8]

@@ -29,6 +29,8 @@ USAGE = f"""usage: sb3-offline-zoo {{{",".join(SCRIPTS)}}} [options]
             --max-retry N                 times a failed trial is re-queued (default 3, -1 = unlimited)
             --conf-key KEY                read the YAML entry KEY instead of the --env one
                                           (e.g. HVACSupermarket-v0-B-pi-const in hyperparams/td4bc.yml)
+            --n-seeds N                   -optimize: score each trial by the mean over N seeds trained
+                                          in one batch (sb3_offline.train_many; default 1)
   enjoy   rl-zoo3's enjoy
 """
 
@@ -42,6 +44,7 @@ def _extra_parser() -> argparse.ArgumentParser:
     parser.add_argument("--grace-period", type=int, default=None)
     parser.add_argument("--max-retry", type=int, default=3)
     parser.add_argument("--conf-key", default=None)
+    parser.add_argument("--n-seeds", type=int, default=1)
     return parser
 
 
@@ -65,7 +68,10 @@ def train(argv: Sequence[str]) -> None:
         grace_period=extra.grace_period,
         max_retry=None if extra.max_retry is not None and extra.max_retry < 0 else extra.max_retry,
         conf_key=extra.conf_key,
+        n_seeds=extra.n_seeds,
     )
+    if extra.n_seeds < 1:
+        raise SystemExit(f"--n-seeds must be >= 1, got {extra.n_seeds}")
     if extra.sampler is not None and extra.sampler != "grid":
         rest += ["--sampler", extra.sampler]
     manager = functools.partial(OfflineExperimentManager, zoo_options=options)

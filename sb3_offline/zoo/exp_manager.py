@@ -33,6 +33,7 @@ from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
 from rl_zoo3.utils import ALGOS
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_offline.zoo.multiseed import multiseed_objective
 from sb3_offline.zoo.samplers import grid_sampler
 from sb3_offline.zoo.storage import make_storage
 
@@ -71,6 +72,8 @@ class ZooOptions:
     grid_seed: int = 0
     #: YAML entry to read instead of the one named after ``--env`` (e.g. ``HVACSupermarket-v0-B-fqi``).
     conf_key: str | None = None
+    #: seeds per trial, trained in one batch; the trial's value is the mean over them (see ``multiseed``).
+    n_seeds: int = 1
 
 
 def load_dataset(value: Any) -> Any:
@@ -199,6 +202,8 @@ class OfflineExperimentManager(ExperimentManager):
     def objective(self, trial: optuna.Trial) -> float:
         # which worker ran the trial: shows the distribution over machines in the report
         trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
+        if self.zoo_options.n_seeds > 1 and self.is_offline:
+            return multiseed_objective(self, trial, self.zoo_options.n_seeds)
         if self.zoo_options.objective == "offline":
             return self.offline_objective(trial)
         return super().objective(trial)
