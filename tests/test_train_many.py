@@ -245,12 +245,24 @@ def test_batched_evaluation_of_continuous_policies_in_env_bounds():
         assert "d4rl_score" not in curve
 
 
-def test_per_run_early_stopping_freezes_each_run_at_its_stop_step():
-    # rewards 0 everywhere: the greedy policies' returns rarely improve, so runs stop at different evaluations
+def test_per_run_early_stopping_freezes_each_run_at_its_stop_step(tmp_path):
+    # constant rewards: the greedy policies' returns rarely improve, so runs stop at different evaluations
     data = _cartpole_data()
     result = train_many(
-        TD4BC, data, SEEDS, 60, eval_env="CartPole-v1", eval_freq=10, n_eval_episodes=1, patience=0, **TINY
+        TD4BC,
+        data,
+        SEEDS,
+        60,
+        eval_env="CartPole-v1",
+        eval_freq=10,
+        n_eval_episodes=1,
+        patience=0,
+        best_model_save_path=tmp_path,
+        **TINY,
     )
+    for k in range(len(SEEDS)):
+        best = TD4BC.load(tmp_path / f"run_{k}" / "best_model.zip")
+        assert best.num_timesteps in result.evaluations[k]["steps"]
     stopped = [s for s in result.stop_steps if s is not None]
     assert stopped, "expected at least one run to stop early"
     for model, seed, stop in zip(result.models, SEEDS, result.stop_steps):

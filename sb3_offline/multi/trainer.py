@@ -290,7 +290,9 @@ def train_many(
                         no_improvement[run] = 0
                         if best_model_save_path is not None:
                             learner.write_back([run], num_timesteps=step)
-                            models[run].save(Path(best_model_save_path) / f"run_{run}" / "best_model")
+                            folder = Path(best_model_save_path) / f"run_{run}"
+                            folder.mkdir(parents=True, exist_ok=True)
+                            models[run].save(folder / "best_model")
                     elif n_evals > min_evals:
                         no_improvement[run] += 1
                     if patience is not None and n_evals > min_evals and no_improvement[run] > patience:
