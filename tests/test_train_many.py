@@ -292,6 +292,7 @@ def test_checkpoint_resume_is_exact(tmp_path):
     kwargs = dict(
         eval_env="CartPole-v1", eval_freq=10, n_eval_episodes=1, patience=0, log_interval=10, alpha=[2.0, 5.0], **TINY
     )
+    kwargs["chunk_size"] = 1  # two chunks: the checkpoint holds both
     data = _cartpole_data()
     full = train_many(TD4BC, data, [3, 4], 40, checkpoint_freq=20, checkpoint_path=tmp_path, **kwargs)
     assert (tmp_path / "batch_20_steps.pt").is_file()
@@ -380,3 +381,22 @@ def test_optuna_trials_scored_over_seeds_trained_in_one_batch(tmp_path):
                 errors = t.user_attrs["validation_td_error_per_seed"]
                 assert len(errors) == 3 and t.value == pytest.approx(-np.mean(errors))
     assert trial_seeds(3, 1, 3) == [6, 7, 8]
+
+
+def test_chunking_changes_nothing_but_the_speed():
+    data = _cartpole_data()
+    kwargs = dict(eval_env="CartPole-v1", eval_freq=10, n_eval_episodes=2, patience=0, log_interval=10, **TINY)
+    whole = train_many(TD4BC, data, [0, 1, 2, 3], 40, chunk_size=4, **kwargs)
+    for chunk_size in (1, 3):  # chunks 1+1+1+1 and 2+2
+        chunked = train_many(TD4BC, data, [0, 1, 2, 3], 40, chunk_size=chunk_size, **kwargs)
+        for a, b in zip(whole.models, chunked.models):
+            _assert_close(a, b, atol=1e-6)
+        assert chunked.evaluations == whole.evaluations and chunked.stop_steps == whole.stop_steps
+        assert chunked.logs[0]["step"] == whole.logs[0]["step"]
+
+
+def test_default_chunks_fit_a_cpu_cache():
+    from sb3_offline.multi.learner import CPU_CHUNK_BYTES, default_chunk_size
+
+    models = [TD4BC.load_dataset(random_discrete_data(), seed=s, batch_size=256) for s in range(3)]  # 256-256
+    assert default_chunk_size(models) == CPU_CHUNK_BYTES // (256 * 256 * 4) == 4

@@ -6,7 +6,15 @@ returns K ordinary models plus per-run training logs and evaluation curves. See 
 
 from sb3_offline.multi.batched import StackedAdam, StackedMLP
 from sb3_offline.multi.evaluation import BatchedEvaluator
-from sb3_offline.multi.learner import BatchedLearner
+from sb3_offline.multi.learner import BatchedLearner, LearnerGroup
 from sb3_offline.multi.trainer import TrainManyResult, train_many
 
-__all__ = ["BatchedEvaluator", "BatchedLearner", "StackedAdam", "StackedMLP", "TrainManyResult", "train_many"]
+__all__ = [
+    "BatchedEvaluator",
+    "BatchedLearner",
+    "LearnerGroup",
+    "StackedAdam",
+    "StackedMLP",
+    "TrainManyResult",
+    "train_many",
+]

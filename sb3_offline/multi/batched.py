@@ -63,9 +63,7 @@ class StackedMLP:
         if len({len(layer) for layer in layers}) != 1:
             raise ValueError("the networks to stack differ in depth")
         with th.no_grad():
-            self.weights = [
-                th.stack([net[i].weight.t() for net in layers]).contiguous() for i in range(len(layers[0]))
-            ]
+            self.weights = [th.stack([net[i].weight.t() for net in layers]).contiguous() for i in range(len(layers[0]))]
             self.biases = [th.stack([net[i].bias for net in layers]).clone() for i in range(len(layers[0]))]
         for p in self.parameters():
             p.requires_grad_(requires_grad)

@@ -75,6 +75,20 @@ def _adam_settings(model: OfflineAlgorithm) -> dict[str, Any]:
     return settings
 
 
+def check_shared(models: Sequence[OfflineAlgorithm]) -> None:
+    """Raises unless the models are of one algorithm and share what one batch shares."""
+    first = models[0]
+    for i, model in enumerate(models):
+        if type(model) is not type(first):
+            raise TypeError(f"model {i} is a {type(model).__name__}, model 0 a {type(first).__name__}")
+        for name in ("batch_size", "policy_delay", "gamma", "tau", "use_bc", "device"):
+            if getattr(model, name) != getattr(first, name):
+                raise ValueError(
+                    f"model {i}: {name}={getattr(model, name)!r} differs from model 0's "
+                    f"{getattr(first, name)!r}; it must be shared within one batch"
+                )
+
+
 class BatchedLearner:
     """The stacked update of K models of one algorithm.
 
@@ -97,17 +111,9 @@ class BatchedLearner:
             raise ValueError("BatchedLearner needs at least one model")
         if len(generators) != len(models):
             raise ValueError(f"{len(models)} models but {len(generators)} generators")
+        check_shared(models)
         first = models[0]
         self.algo = type(first)
-        for i, model in enumerate(models):
-            if type(model) is not self.algo:
-                raise TypeError(f"model {i} is a {type(model).__name__}, model 0 a {self.algo.__name__}")
-            for name in ("batch_size", "policy_delay", "gamma", "tau", "use_bc", "device"):
-                if getattr(model, name) != getattr(first, name):
-                    raise ValueError(
-                        f"model {i}: {name}={getattr(model, name)!r} differs from model 0's "
-                        f"{getattr(first, name)!r}; it must be shared within one batch"
-                    )
         self.models = list(models)
         self.discrete = self.algo is TD4BC
         self.device = first.device
@@ -445,3 +451,105 @@ class BatchedLearner:
         scaled actions in [-1, 1] (K, N, act_dim) for TD3-BC."""
         with th.no_grad():
             return self.pi(self._normalize(obs.reshape(obs.shape[0], obs.shape[1], -1).float()))
+
+
+#: bytes of one stacked activation tensor (members x batch x widest layer, float32) that a CPU chunk may
+#: fill: about one core's L2 cache (1-2 MiB on current x86 server CPUs). Measured on the 2-core CI machine
+#: (256-256 nets, batch 256, i.e. 4 runs per chunk): 1.2-1.35x the seed-steps/s of one 10- or 20-run graph,
+#: whose activations spill to the L3 cache / memory.
+CPU_CHUNK_BYTES = 1 << 20
+
+
+def default_chunk_size(models: Sequence[OfflineAlgorithm]) -> int:
+    """Runs per stacked graph: all of them on accelerators (where one graph amortises the launches); on a
+    CPU as many as keep one activation tensor within :data:`CPU_CHUNK_BYTES`."""
+    first = models[0]
+    if first.device.type != "cpu":
+        return len(models)
+    actor, _, critics, _ = heads(first)
+    widest = max(layer.out_features for net in (actor, *critics) for layer in StackedMLP.linear_layers(net))
+    return max(1, CPU_CHUNK_BYTES // (int(first.batch_size) * widest * 4))
+
+
+class LearnerGroup:
+    """K runs as consecutive chunks, each a :class:`BatchedLearner`, stepped one after the other. Every run
+    draws from its own generator, so the chunking changes nothing in the results (only the speed).
+
+    :param models: the K models (see :class:`BatchedLearner`)
+    :param generators: one per model
+    :param chunk_size: most runs per chunk (chunks are made as equal as possible)
+    :param kwargs: passed to every :class:`BatchedLearner`
+    """
+
+    def __init__(
+        self,
+        models: Sequence[OfflineAlgorithm],
+        generators: Sequence[th.Generator],
+        chunk_size: int,
+        **kwargs: Any,
+    ) -> None:
+        if chunk_size < 1:
+            raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
+        k = len(models)
+        n_chunks = -(-k // int(chunk_size))
+        sizes = [k // n_chunks + (1 if i < k % n_chunks else 0) for i in range(n_chunks)]
+        self.offsets = [sum(sizes[:i]) for i in range(n_chunks)]
+        self.learners = [
+            BatchedLearner(models[o : o + s], generators[o : o + s], **kwargs) for o, s in zip(self.offsets, sizes)
+        ]
+        check_shared(models)
+        self.models = list(models)
+        self.device = self.learners[0].device
+
+    @property
+    def sizes(self) -> list[int]:
+        return [len(learner.models) for learner in self.learners]
+
+    @property
+    def active(self) -> list[int]:
+        return [o + k for o, learner in zip(self.offsets, self.learners) for k in learner.active]
+
+    @property
+    def n_active(self) -> int:
+        return sum(learner.n_active for learner in self.learners)
+
+    @property
+    def has_stats(self) -> bool:
+        """Whether statistics were accumulated since the last :meth:`pop_stats`."""
+        return any(learner._stat_counts["critic"] for learner in self.learners)
+
+    def _local(self, runs: Sequence[int]) -> list[list[int]]:
+        return [[r - o for r in runs if o <= r < o + len(lr.models)] for o, lr in zip(self.offsets, self.learners)]
+
+    def train_step(self, progress_remaining: float = 1.0) -> None:
+        for learner in self.learners:
+            if learner.n_active:
+                learner.train_step(progress_remaining)
+
+    def pop_stats(self) -> dict[int, dict[str, float]]:
+        return {o + k: v for o, lr in zip(self.offsets, self.learners) for k, v in lr.pop_stats().items()}
+
+    def write_back(self, runs: Sequence[int] | None = None, num_timesteps: int | None = None) -> None:
+        runs = self.active if runs is None else list(runs)
+        for learner, local in zip(self.learners, self._local(runs)):
+            if local:
+                learner.write_back(local, num_timesteps=num_timesteps)
+
+    def drop(self, runs: Sequence[int]) -> None:
+        for learner, local in zip(self.learners, self._local(runs)):
+            if local:
+                learner.drop(local)
+
+    def actor_outputs(self, obs: th.Tensor) -> th.Tensor:
+        """As :meth:`BatchedLearner.actor_outputs`, ``obs`` (K_active, N, obs_dim) in :attr:`active` order."""
+        parts = obs.split([learner.n_active for learner in self.learners])
+        return th.cat([lr.actor_outputs(x) for lr, x in zip(self.learners, parts) if lr.n_active])
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"sizes": self.sizes, "chunks": [learner.state_dict() for learner in self.learners]}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if list(state["sizes"]) != self.sizes:
+            raise ValueError(f"checkpoint chunks {state['sizes']} differ from this batch's {self.sizes} (chunk_size)")
+        for learner, chunk in zip(self.learners, state["chunks"]):
+            learner.load_state_dict(chunk)

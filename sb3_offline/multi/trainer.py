@@ -17,7 +17,13 @@ from sb3_offline.common.offline_algorithm import DEFAULT_OFFLINE_LOG_INTERVAL, O
 from sb3_offline.common.progress import ProgressLog
 from sb3_offline.datasets import OfflineDataset, as_dataset
 from sb3_offline.multi.evaluation import BatchedEvaluator, EnvSource
-from sb3_offline.multi.learner import ACTOR_STATS, CRITIC_STATS, BatchedLearner, generator_from_global
+from sb3_offline.multi.learner import (
+    ACTOR_STATS,
+    CRITIC_STATS,
+    LearnerGroup,
+    default_chunk_size,
+    generator_from_global,
+)
 from sb3_offline.td3bc import TD3BC
 from sb3_offline.td4bc import TD4BC
 
@@ -134,6 +140,7 @@ def train_many(
     progress_bar: bool = False,
     compile_train: bool = False,
     compile_kwargs: dict[str, Any] | None = None,
+    chunk_size: int | None = None,
     **hyperparams: Any,
 ) -> TrainManyResult:
     """Trains K = ``len(seeds)`` independent offline runs on one dataset as one batched graph.
@@ -168,6 +175,9 @@ def train_many(
     :param progress_bar: a bar over gradient steps (plain log lines when stderr is not a terminal)
     :param compile_train: run the stacked networks through ``torch.compile`` (and build the models with it)
     :param compile_kwargs: arguments for ``torch.compile``
+    :param chunk_size: most runs per stacked graph; the chunks are stepped one after the other and give the
+        same results. None: all runs on accelerators, on a CPU as many as keep an activation tensor within
+        about one core's L2 cache (4 at 256-wide layers and batch 256)
     :param hyperparams: any other ``load_dataset`` argument, shared by all runs (``batch_size``,
         ``policy_delay``, ``policy_kwargs``, ``target_policy``, ``action_mask_fn``, ``device``, ``env``, ...)
     :return: a :class:`TrainManyResult`
@@ -202,7 +212,8 @@ def train_many(
         models.append(model)
         # the RNG state this model leaves: what its own learn_offline would draw its batches from
         generators.append(generator_from_global(model.device))
-    learner = BatchedLearner(models, generators, compile_train=compile_train, compile_kwargs=compile_kwargs)
+    chunk = default_chunk_size(models) if chunk_size is None else int(chunk_size)
+    learner = LearnerGroup(models, generators, chunk, compile_train=compile_train, compile_kwargs=compile_kwargs)
     config = _config(algo_class, seeds, models)
 
     logs: list[dict[str, list[float]]] = [{"step": [], **{n: [] for n in CRITIC_STATS + ACTOR_STATS}} for _ in seeds]
@@ -308,7 +319,7 @@ def train_many(
             progress.close()
         if evaluator is not None:
             evaluator.close()
-    if learner._stat_counts["critic"]:
+    if learner.has_stats:
         record_logs()
     learner.write_back(num_timesteps=step)
     for model in models:
