@@ -17,10 +17,12 @@ from sb3_offline.multi.evaluation import policy_actions
 from sb3_offline.multi.learner import generator_from_global
 from tests._toy import masked_env_data, parity_mask, random_continuous_data, random_discrete_data
 
-TINY = dict(policy_kwargs=dict(net_arch=[16, 16]), batch_size=32)
+# a large tau and learning rates: the weights and targets move far in a few steps, so that a wrong detail of
+# the update (a constant, a mixed-up member) shows far above the 1e-5 tolerance
+TINY = dict(policy_kwargs=dict(net_arch=[16, 16]), batch_size=32, tau=0.3)
 SEEDS = [0, 1, 2]
 ALPHAS = [1.0, 2.5, 5.0]
-RATES = [1e-3, 3e-4, 1e-4]
+RATES = [3e-2, 1e-2, 3e-3]
 CASES = {
     "td4bc": (TD4BC, random_discrete_data, {}),
     "td4bc-masked": (TD4BC, masked_env_data, {}),
