@@ -31,6 +31,7 @@ from stable_baselines3.common.utils import safe_mean
 from sb3_offline.common.buffers import TensorReplayBuffer
 from sb3_offline.common.callbacks import GradientStepProgressBar, offline_progress_bars
 from sb3_offline.common.policies import get_normalization, set_normalization
+from sb3_offline.common.threads import ThreadsArg, set_num_threads
 
 SelfOffline = TypeVar("SelfOffline", bound="OfflineAlgorithm")
 
@@ -367,9 +368,12 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         tb_log_name: str | None = None,
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
+        num_threads: ThreadsArg = "auto",
     ) -> SelfOffline:
         """Offline training (``total_timesteps`` gradient steps) when the model holds a dataset, otherwise
-        SB3's online off-policy training. ``log_interval`` counts gradient steps offline, episodes online."""
+        SB3's online off-policy training. ``log_interval`` counts gradient steps offline, episodes online.
+        ``num_threads``: torch CPU threads, see :func:`sb3_offline.common.threads.set_num_threads`."""
+        set_num_threads(num_threads, self.policy, self.batch_size)
         if self.has_offline_data:
             return self.learn_offline(
                 total_timesteps,
@@ -378,6 +382,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
                 tb_log_name=tb_log_name or type(self).__name__,
                 reset_num_timesteps=reset_num_timesteps,
                 progress_bar=progress_bar,
+                num_threads=None,
             )
         if self.env is None:
             raise ValueError(f"{type(self).__name__}.learn() needs an env when the model holds no dataset.")
@@ -429,6 +434,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         n_eval_episodes: int = 10,
         tb_log_name: str | None = None,
         reset_num_timesteps: bool = True,
+        num_threads: ThreadsArg = "auto",
     ) -> SelfOffline:
         """Gradient steps on the frozen buffer only, no environment interaction.
 
@@ -436,8 +442,12 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         :param callback: SB3 callback(s); ``on_step`` is called once per gradient step
         :param log_interval: gradient steps between logger dumps (0 or None: never)
         :param eval_env: if given, an ``EvalCallback`` on it every ``eval_freq`` steps (deterministic policy)
+        :param num_threads: torch CPU threads: ``"auto"`` (at most the idle cores; ``OMP_NUM_THREADS`` or a
+            user's ``torch.set_num_threads`` wins), a number, or ``None`` (leave torch alone); see
+            :func:`sb3_offline.common.threads.set_num_threads`
         :return: self
         """
+        set_num_threads(num_threads, self.policy, self.batch_size)
         if not self.has_offline_data:
             raise ValueError(f"{type(self).__name__}.learn_offline() needs a model built with a dataset.")
         if eval_env is not None:
