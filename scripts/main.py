@@ -11,38 +11,161 @@ For each climate zone (E = Bergamo, B = Catania):
 
 PI-CONST data holds only three of the fifteen actions, "almost pathological for offline RL" (thesis
 §5.2.3): the offline policy is expected to lose to its behaviour policy (Table 6.6) and fine-tuning to
-recover most of the gap. The models, a JSON of the results and the action heatmaps go to ``runs/main/``.
+recover most of the gap. The models, a JSON of the results, the action heatmaps and ``main.log`` (plain
+progress lines: what runs, how far it is, rate and ETA) go to ``runs/main/``; the progress lines also go to
+stderr when it is not a terminal (a pipe, a file, CI), where progress bars would stay silent.
 
     python scripts/main.py                    # defaults: both zones, 10,000 gradient steps, fine-tuning
     python scripts/main.py --zones E --steps 5000 --no-finetune
+    python scripts/main.py --zones E --steps 200 --days 3 --out /tmp/quick   # a smoke run, seconds
+
+``--threads`` (default ``auto``: never more torch threads than idle cores, see
+``sb3_offline.common.threads``) keeps the job fast on a busy machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import json
+import logging
+import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 
 import hvac_gym
+from hvac_gym.calendar import day_dates, episode_steps
+from hvac_gym.controllers import PIConstController
 from hvac_gym.datasets import generate_dataset
+from hvac_gym.env import HVACSupermarketEnv
 from hvac_gym.evaluation import evaluate_year, plot_action_heatmaps
 from sb3_offline import TD4BC
+from sb3_offline.common.progress import LOGGER_NAME, ProgressLog
+from sb3_offline.common.threads import add_threads_argument, set_num_threads
 
 # Thesis Tables 6.4 / 6.6 (mean return over 2017: 12 months, last 6 months), the reference points.
 THESIS = {
     ("E", "PI-CONST"): (-328.63, -200.05),
     ("B", "PI-CONST"): (-118.44, -133.37),
 }
+#: loggers whose lines reach main.log (and stderr when it is not a terminal): progress, simulator, this job
+LOGGERS: tuple[str, ...] = (LOGGER_NAME, "hvac_gym", "sb3_offline.main")
+log = logging.getLogger("sb3_offline.main")
 
 
-def run_zone(zone: str, steps: int, seed: int, out: Path, finetune: bool = True) -> dict:
+def setup_logging(out: Path, stderr: Any = None) -> Path:
+    """Send the job's log lines to ``out/main.log`` and, when ``stderr`` is not a terminal, to ``stderr``.
+
+    :param out: the run folder
+    :param stderr: the stream to test and write (default ``sys.stderr``)
+    :return: the log file
+    """
+    stderr = sys.stderr if stderr is None else stderr
+    path = out / "main.log"
+    formatter = logging.Formatter("[%(asctime)s] %(message)s", "%Y-%m-%d %H:%M:%S")
+    handlers: list[logging.Handler] = [logging.FileHandler(path, encoding="utf-8")]
+    if not (hasattr(stderr, "isatty") and stderr.isatty()):
+        handlers.append(logging.StreamHandler(stderr))
+    for handler in handlers:
+        handler.setFormatter(formatter)
+    for name in LOGGERS:
+        logger = logging.getLogger(name)
+        for old in [h for h in logger.handlers if getattr(h, "_sb3_offline_main", False)]:
+            logger.removeHandler(old)
+            old.close()
+        for handler in handlers:
+            handler._sb3_offline_main = True  # type: ignore[attr-defined]
+            logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
+        logger.propagate = False  # no duplicates through a root handler
+    return path
+
+
+class ProgressCallback(BaseCallback):
+    """Counts callback steps (gradient steps offline, env steps while fine-tuning) into a :class:`ProgressLog`."""
+
+    def __init__(self, progress: ProgressLog) -> None:
+        super().__init__()
+        self.progress = progress
+
+    def _on_step(self) -> bool:
+        self.progress.update()
+        return True
+
+
+class _CountingModel:
+    """The model as ``evaluate_year`` sees it, with every ``predict`` (one env step) counted."""
+
+    def __init__(self, model: TD4BC, progress: ProgressLog) -> None:
+        self.model, self.progress = model, progress
+
+    def predict(self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = False,
+                action_masks: Any = None) -> Any:  # fmt: skip
+        self.progress.update()
+        return self.model.predict(obs, state, episode_start, deterministic, action_masks=action_masks)
+
+
+class _CountingController:
+    """A callable controller (obs -> action) with every call counted."""
+
+    def __init__(self, controller: Any, progress: ProgressLog) -> None:
+        self.controller, self.progress = controller, progress
+
+    def __call__(self, obs: Any) -> Any:
+        self.progress.update()
+        return self.controller(obs)
+
+
+class _FinetuneWithProgress:
+    """The model as ``evaluate_year(finetune=...)`` sees it: ``finetune`` also counts env steps."""
+
+    def __init__(self, model: TD4BC, progress: ProgressLog) -> None:
+        self.model, self.progress = model, progress
+
+    def finetune(self, env: Any, total_timesteps: int, callback: Any = None, **kwargs: Any) -> TD4BC:
+        callbacks = [ProgressCallback(self.progress)] + ([] if callback is None else [callback])
+        return self.model.finetune(env, total_timesteps, callback=callbacks, **kwargs)
+
+
+def year_steps(zone: str, year: int, n_episodes: int | None) -> int:
+    """Env steps of the first ``n_episodes`` opening days of ``year`` (all of them for ``None``)."""
+    env = HVACSupermarketEnv(zone=zone, year=year)
+    days = env.episode_days if n_episodes is None else env.episode_days[:n_episodes]
+    dates = day_dates(year)
+    return sum(episode_steps(dates[d]) for d in days)
+
+
+def run_zone(
+    zone: str,
+    steps: int,
+    seed: int,
+    out: Path,
+    finetune: bool = True,
+    days: int | None = None,
+    cache_dir: str | None = None,
+    interval_s: float = 30.0,
+    threads: Any = "auto",
+) -> dict:
+    """Dataset, offline training, evaluation (and fine-tuning) of one zone; returns its results.
+
+    :param days: limit the 2016 dataset to January 1..``days`` and the evaluations to the first ``days``
+        opening days of 2017 (smoke runs); ``None``: whole years
+    :param interval_s: seconds between two progress lines
+    """
     t0 = time.perf_counter()
-    print(f"\n=== zone {zone}: PI-CONST dataset of 2016 ===", flush=True)
-    dataset = generate_dataset(zone, "pi-const", year=2016, seed=seed)
-    print(f"{len(dataset)} transitions, {dataset.n_episodes} episodes ({time.perf_counter() - t0:.1f} s)", flush=True)
+    env_kwargs = {} if days is None else {"end_date": (dt.date(2016, 1, 1) + dt.timedelta(days=days - 1)).isoformat()}
+    n_eval = None if days is None else days
+    period = "2016" if days is None else f"2016 up to {env_kwargs['end_date']}"
+    log.info("zone %s: PI-CONST dataset of %s (loaded from the cache, or generated: ~1 min per year)", zone, period)
+    print(f"\n=== zone {zone}: PI-CONST dataset of {period} ===", flush=True)
+    dataset = generate_dataset(zone, "pi-const", year=2016, seed=seed, cache_dir=cache_dir, **env_kwargs)
+    summary = f"{len(dataset)} transitions, {dataset.n_episodes} episodes ({time.perf_counter() - t0:.1f} s)"
+    log.info("zone %s: dataset ready, %s", zone, summary)
+    print(summary, flush=True)
 
     print(f"=== zone {zone}: TD4-BC offline, {steps} gradient steps ===", flush=True)
     t1 = time.perf_counter()
@@ -54,19 +177,29 @@ def run_zone(zone: str, steps: int, seed: int, out: Path, finetune: bool = True)
         action_mask_fn=hvac_gym.action_mask,
         seed=seed,
     )
-    model.learn_offline(steps, progress_bar=True)
+    tty = sys.stderr.isatty()
+    with ProgressLog(steps, f"zone {zone}: TD4-BC offline training", "steps", interval_s) as progress:
+        model.learn_offline(steps, callback=ProgressCallback(progress), progress_bar=tty, num_threads=threads)
+    log.info("zone %s: trained with %d torch thread(s)", zone, th.get_num_threads())
     train_s = time.perf_counter() - t1
     model.save(out / f"td4bc_hvac_{zone}")
 
     print(f"=== zone {zone}: evaluation on 2017 ===", flush=True)
-    td4bc = evaluate_year(model, zone, year=2017, seed=seed)
-    baseline = evaluate_year("pi-const", zone, year=2017, seed=seed)
+    total = year_steps(zone, 2017, n_eval)
+    with ProgressLog(total, f"zone {zone}: TD4-BC through 2017", "steps", interval_s) as progress:
+        td4bc = evaluate_year(_CountingModel(model, progress), zone, year=2017, seed=seed, n_episodes=n_eval)
+    with ProgressLog(total, f"zone {zone}: PI-CONST through 2017", "steps", interval_s) as progress:
+        pi_const = _CountingController(PIConstController(), progress)
+        baseline = evaluate_year(pi_const, zone, year=2017, seed=seed, n_episodes=n_eval)
     plot_action_heatmaps(td4bc, out / f"heatmap_td4bc_{zone}.png", title=f"TD4-BC, zone {zone}, 2017")
     rows = [("PI-CONST", baseline), ("TD4-BC", td4bc)]
     if finetune:
         print(f"=== zone {zone}: TD4-BC-FTC, fine-tuning while running through 2017 ===", flush=True)
-        ftc_kwargs = dict(conservative=True, eps_start=0.02, eps_end=0.02, progress_bar=True)
-        ftc = evaluate_year(model, zone, year=2017, seed=seed, finetune=ftc_kwargs)
+        ftc_kwargs = dict(conservative=True, eps_start=0.02, eps_end=0.02, progress_bar=tty)
+        with ProgressLog(total, f"zone {zone}: TD4-BC-FTC fine-tuning through 2017", "steps", interval_s) as p:
+            ftc = evaluate_year(
+                _FinetuneWithProgress(model, p), zone, year=2017, seed=seed, finetune=ftc_kwargs, n_episodes=n_eval
+            )
         model.save(out / f"td4bc_ftc_hvac_{zone}")
         rows.append(("TD4-BC-FTC", ftc))
     thesis_12m, thesis_6m = THESIS[(zone, "PI-CONST")]
@@ -76,11 +209,13 @@ def run_zone(zone: str, steps: int, seed: int, out: Path, finetune: bool = True)
         cost, comfort = res.kpis["cost_eur"], res.kpis["comfort_violation_kh"]
         print(f"| {name} | {res.mean_12m:.2f} | {res.mean_6m:.2f} | {cost:.0f} | {comfort:.0f} |")
     print(f"| PI-CONST (thesis) | {thesis_12m:.2f} | {thesis_6m:.2f} | | |", flush=True)
+    log.info("zone %s: done in %.1f s", zone, time.perf_counter() - t0)
     return {
         "zone": zone,
         "dataset_transitions": len(dataset),
         "gradient_steps": steps,
         "train_seconds": round(train_s, 1),
+        "torch_threads": th.get_num_threads(),
         **{name: {"mean_12m": r.mean_12m, "mean_6m": r.mean_6m, "kpis": r.kpis} for name, r in rows},
         "thesis_pi_const": {"mean_12m": thesis_12m, "mean_6m": thesis_6m},
         "seconds": round(time.perf_counter() - t0, 1),
@@ -94,12 +229,25 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--no-finetune", action="store_true", help="skip the TD4-BC-FTC fine-tuning year")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="runs/main")
+    parser.add_argument(
+        "--days", type=int, default=None, help="smoke run: dataset of Jan 1..N 2016, evaluation on N days of 2017"
+    )
+    parser.add_argument("--cache-dir", default=None, help="dataset cache (default: the hvac_gym cache)")
+    parser.add_argument("--log-interval", type=float, default=30.0, help="seconds between two progress lines")
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
+    if args.days is not None and args.days < 1:
+        parser.error(f"--days must be >= 1, got {args.days}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    log_file = setup_logging(out)
+    set_num_threads(args.threads)
     print(f"torch {th.__version__}, {th.get_num_threads()} CPU threads; results in {out}/", flush=True)
-    results = [run_zone(zone, args.steps, args.seed, out, finetune=not args.no_finetune) for zone in args.zones]
+    log.info("main job: zones %s, %d gradient steps, log in %s", " ".join(args.zones), args.steps, log_file)
+    kwargs = dict(days=args.days, cache_dir=args.cache_dir, interval_s=args.log_interval, threads=args.threads)
+    results = [run_zone(z, args.steps, args.seed, out, not args.no_finetune, **kwargs) for z in args.zones]
     (out / "results.json").write_text(json.dumps(results, indent=2, default=float) + "\n")
+    log.info("main job: done, results in %s", out / "results.json")
     print(f"\nwrote {out / 'results.json'}")
 
 
