@@ -119,9 +119,11 @@ def test_hvac_yaml_env_kwargs_are_accepted_by_the_environment() -> None:
 
     import hvac_gym  # noqa: F401 - registers HVACSupermarket-v0
 
-    for entry in (v for k, v in _yaml_entries("td4bc.yml").items() if k.startswith("HVAC")):
+    for key, entry in ((k, v) for k, v in _yaml_entries("td4bc.yml").items() if k.startswith("HVAC")):
         env = gym.make("HVACSupermarket-v0", **entry["env_kwargs"])
-        assert env.action_space.n == 15
+        # the entry's zone and year reach the simulator (a swallowed or misspelled kwarg would leave E/2017)
+        assert (env.unwrapped.zone, env.unwrapped.year) == (entry["env_kwargs"]["zone"], entry["env_kwargs"]["year"])
+        assert env.unwrapped.zone == ("B" if "-B-" in key else "E")  # the entry's name says which zone
         env.close()
 
 
@@ -155,10 +157,22 @@ def test_continuous_sampler_proposes_only_valid_values(sampler: optuna.samplers.
         assert ALPHA_RANGE[0] <= p["alpha"] <= ALPHA_RANGE[1]
         assert LEARNING_RATE_RANGE[0] <= p["learning_rate"] <= LEARNING_RATE_RANGE[1]
         assert isinstance(p["policy_delay"], int) and POLICY_DELAY_RANGE[0] <= p["policy_delay"] <= 4
-    # the extremes are accepted by the constructor
+    # the proposals explore the ranges rather than sitting on one value: both ends of each range are reached
+    alphas, rates = [p["alpha"] for p in proposals], [p["learning_rate"] for p in proposals]
+    assert min(alphas) < 3.0 and max(alphas) > 8.0
+    assert min(rates) < 1e-5 and max(rates) > 1e-4
+    assert {p["policy_delay"] for p in proposals} == set(range(POLICY_DELAY_RANGE[0], POLICY_DELAY_RANGE[1] + 1))
+    # the extremes are accepted by the constructor and reach the model unchanged
     for extreme in (min, max):
         kwargs = {k: extreme(p[k] for p in proposals) for k in proposals[0]}
-        TD4BC(observation_space=_lunar_obs_space(), action_space=_lunar_act_space(), device="cpu", **kwargs)
+        model = TD4BC(observation_space=_lunar_obs_space(), action_space=_lunar_act_space(), device="cpu", **kwargs)
+        assert (model.alpha, model.learning_rate, model.policy_delay) == (
+            kwargs["alpha"],
+            kwargs["learning_rate"],
+            kwargs["policy_delay"],
+        )
+        for optimizer in (model.actor.optimizer, model.critic.optimizer):
+            assert optimizer.param_groups[0]["lr"] == pytest.approx(kwargs["learning_rate"])
 
 
 def _lunar_obs_space():  # noqa: ANN202 - gymnasium space
@@ -173,7 +187,9 @@ def _lunar_act_space():  # noqa: ANN202
     return gym.make(ENV).action_space
 
 
-def test_cli_train_writes_rl_zoo_run_directory_and_enjoy_loads_it(lunar_dataset: Path, tmp_path: Path) -> None:
+def test_cli_train_writes_rl_zoo_run_directory_and_enjoy_loads_it(
+    lunar_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     # the YAML's dataset does not exist: the command line's -params override must win
     conf = write_tiny_config(tmp_path / "tiny.yml", ENV, tmp_path / "missing.npz", alpha=5.0, policy_delay=3)
     logs = tmp_path / "logs"
@@ -189,9 +205,16 @@ def test_cli_train_writes_rl_zoo_run_directory_and_enjoy_loads_it(lunar_dataset:
     config = yaml.load((run / ENV / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
     assert dict(config)["dataset"] == str(lunar_dataset)
     model = TD4BC.load(run / f"{ENV}.zip", device="cpu")
-    assert model.num_timesteps == 200 and model.alpha == 5.0
+    assert model.num_timesteps == 200 and model.alpha == 5.0 and model.policy_delay == 3
+    # trained from the -params dataset: its statistics normalise the observations, 200 critic updates were made
+    observations = np.load(lunar_dataset)["observations"]
+    mean, _ = model.observation_normalization
+    np.testing.assert_allclose(mean, observations.mean(axis=0), rtol=1e-4, atol=1e-5)
+    assert model._n_updates == 200
+    capsys.readouterr()
     assert main(["enjoy", "--algo", "td4bc", "--env", ENV, "-f", str(logs), "--exp-id", "1"]
                 + ["--no-render", "-n", "50", "--load-best", "--verbose", "0"]) == 0  # fmt: skip
+    assert f"Loading {run / 'best_model.zip'}" in capsys.readouterr().out  # the file train wrote
 
 
 def test_cli_train_td3bc_on_continuous_lunarlander(tmp_path: Path) -> None:
@@ -348,3 +371,159 @@ def test_worker_launcher_script_is_valid_bash_and_prints_usage() -> None:
     assert subprocess.run(["bash", "-n", str(script)], check=False).returncode == 0
     usage = subprocess.run(["bash", str(script)], capture_output=True, text=True, check=False)
     assert usage.returncode == 2 and "STORAGE" in usage.stdout and "--sampler grid" in usage.stdout
+
+
+# --- bad input: clear errors before anything is created ------------------------------------------------------
+
+
+def _journal_with_trials(path: Path, n: int = 2) -> None:
+    study = optuna.create_study(storage=make_storage(str(path)), study_name="j", direction="maximize")
+    study.optimize(lambda t: t.suggest_float("x", 0, 1), n_trials=n)
+
+
+def test_torn_journal_tail_is_cut_off_and_the_study_stays_usable(tmp_path: Path) -> None:
+    path = tmp_path / "study.log"
+    _journal_with_trials(path)
+    intact = path.read_bytes()
+    with open(path, "ab") as f:  # a worker killed in the middle of an append
+        f.write(b'{"op_code": 5, "worker_id": "abc", "trial_id": 2, "par')
+    with pytest.warns(UserWarning, match=r"cut off a torn last line of \d+ bytes"):
+        storage = make_storage(str(path))
+    assert path.read_bytes() == intact
+    study = optuna.load_study(study_name="j", storage=storage)
+    study.optimize(lambda t: t.suggest_float("x", 0, 1), n_trials=1)  # the next worker appends ...
+    trials = optuna.load_study(study_name="j", storage=make_storage(str(path))).trials  # ... and it still loads
+    assert [t.state.name for t in trials] == ["COMPLETE"] * 3
+
+
+def test_journal_record_without_newline_is_completed(tmp_path: Path) -> None:
+    path = tmp_path / "study.log"
+    _journal_with_trials(path, n=1)
+    path.write_bytes(path.read_bytes().rstrip(b"\n"))
+    with pytest.warns(UserWarning, match="completed the last journal record"):
+        storage = make_storage(str(path))
+    assert len(optuna.load_study(study_name="j", storage=storage).trials) == 1
+
+
+def test_garbage_journal_is_refused_with_file_and_line(tmp_path: Path) -> None:
+    from sb3_offline.zoo.storage import JournalError, check_journal
+
+    path = tmp_path / "study.log"
+    _journal_with_trials(path, n=1)
+    lines = path.read_bytes().split(b"\n")
+    path.write_bytes(b"\n".join([lines[0], b"\x89PNG garbage", *lines[1:]]))
+    with pytest.raises(JournalError, match=r"study\.log: line 2 of \d+ is not a JSON record"):
+        make_storage(str(path))
+    path.write_bytes(b"not a journal at all\n")
+    with pytest.raises(JournalError, match="line 1 of 1"):
+        make_storage(str(path))
+    path.write_bytes(b'{"op_code": 0}\n{"op_')
+    with pytest.raises(JournalError, match="no newline"):
+        check_journal(path, repair=False)
+
+
+def _train_argv(conf: Path | None, logs: Path, *extra: str) -> list[str]:
+    argv = ["train", "--algo", "td4bc", "--env", ENV, "-n", "10", *FAST, "-f", str(logs), "--eval-freq", "-1"]
+    return argv + ([] if conf is None else ["--conf-file", str(conf)]) + list(extra)
+
+
+def test_yaml_entry_that_is_not_a_mapping_is_refused(tmp_path: Path) -> None:
+    conf = tmp_path / "bad.yml"
+    conf.write_text(f"{ENV}: [n_timesteps, 10]\n")
+    with pytest.raises(
+        ValueError, match=rf"bad\.yml, entry '{ENV}': expected a mapping of hyperparameters .*, got list"
+    ):
+        main(_train_argv(conf, tmp_path / "logs"))
+    conf.write_text("- just a list\n")
+    with pytest.raises(ValueError, match="expected a mapping of entries"):
+        main(_train_argv(conf, tmp_path / "logs"))
+    assert not (tmp_path / "logs").exists()
+
+
+def test_missing_yaml_entry_lists_the_entries(tmp_path: Path) -> None:
+    with pytest.raises(
+        ValueError, match=r"no entry 'HVACSupermarket-v0-B-pi-cnst'; closest: HVACSupermarket-v0-B-pi-const"
+    ):
+        main(_train_argv(HYPERPARAMS / "td4bc.yml", tmp_path / "logs", "--conf-key", "HVACSupermarket-v0-B-pi-cnst"))
+    with pytest.raises(FileNotFoundError, match=r"--conf-file .*nope\.yml: no such file.*package's own"):
+        main(_train_argv(tmp_path / "nope.yml", tmp_path / "logs"))
+    assert not (tmp_path / "logs").exists()
+
+
+def test_mistyped_dataset_id_names_the_registered_ids_before_creating_the_run(tmp_path: Path) -> None:
+    typo = "lunarlander-discrete-medum-v0"
+    with pytest.raises(
+        ValueError, match=rf"dataset '{typo}' .*unknown dataset id; closest: lunarlander-discrete-medium-v0"
+    ):
+        main(_train_argv(None, tmp_path / "logs", "-params", f"dataset:'{typo}'"))
+    assert not (tmp_path / "logs").exists()
+
+
+def test_missing_dataset_path_fails_before_creating_the_run(tmp_path: Path) -> None:
+    missing = tmp_path / "data" / "missing.npz"
+    conf = write_tiny_config(tmp_path / "tiny.yml", ENV, missing)
+    with pytest.raises(
+        FileNotFoundError, match=r"missing\.npz' \(hyperparameter 'dataset' of LunarLander-v3 in .*tiny\.yml"
+    ):
+        main(_train_argv(conf, tmp_path / "logs"))
+    assert not (tmp_path / "logs").exists()
+
+
+def test_without_conf_file_the_package_hyperparams_are_used(
+    lunar_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from sb3_offline.zoo.exp_manager import PACKAGE_HYPERPARAMS
+
+    argv = _train_argv(None, tmp_path / "logs", "-params", f"dataset:'{lunar_dataset}'", "batch_size:32")
+    assert main([*argv, "policy_kwargs:dict(net_arch=[16])"]) == 0
+    assert f"Loading hyperparameters from: {PACKAGE_HYPERPARAMS / 'td4bc.yml'}" in capsys.readouterr().out
+    config = yaml.load(
+        (tmp_path / "logs" / "td4bc" / f"{ENV}_1" / ENV / "config.yml").read_text(), Loader=yaml.UnsafeLoader
+    )
+    assert dict(config)["alpha"] == _yaml_entries("td4bc.yml")[ENV]["alpha"]
+    # the YAMLs ship inside the package; hyperparams/ at the top of the repository points to the same files
+    assert (PACKAGE_HYPERPARAMS / "td4bc.yml").read_text() == (HYPERPARAMS / "td4bc.yml").read_text()
+
+
+def test_zoo_entry_point_help_runs_after_a_plain_install(tmp_path: Path) -> None:
+    import configparser
+    import subprocess
+    import sys
+
+    cfg = configparser.ConfigParser()
+    cfg.read(REPO / "setup.cfg")
+    requires = [line.split(">")[0].split("=")[0].strip() for line in cfg["options"]["install_requires"].splitlines()]
+    assert {"rl-zoo3", "optuna"} <= set(requires)  # not only in an extra: the plain install has them
+    (script,) = [
+        line for line in cfg["options.entry_points"]["console_scripts"].splitlines() if "sb3-offline-zoo" in line
+    ]
+    module, function = script.split("=")[1].strip().split(":")
+    code = f"import sys; from {module} import {function}; sys.exit({function}(sys.argv[1:]))"
+    env = {"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1"}
+    for args, expected in ((["--help"], "--objective"), (["train", "--help"], "--conf-file")):
+        done = subprocess.run(
+            [sys.executable, "-c", code, *args],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=120,
+            cwd=tmp_path,
+            check=False,
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        assert expected in done.stdout
+
+
+def test_rl_zoo_save_replay_buffer_then_resume_with_i(lunar_dataset: Path, tmp_path: Path) -> None:
+    # needs TensorReplayBuffer's save/load working with SB3's save_replay_buffer/load_replay_buffer (issue 14)
+    conf = write_tiny_config(tmp_path / "tiny.yml", ENV, lunar_dataset)
+    logs = tmp_path / "logs"
+    assert main(_train_argv(conf, logs, "--save-replay-buffer")) == 0
+    run = logs / "td4bc" / f"{ENV}_1"
+    assert (run / "replay_buffer.pkl").is_file()
+    assert main(_train_argv(conf, logs, "-i", str(run / f"{ENV}.zip"))) == 0
+    resumed = TD4BC.load(logs / "td4bc" / f"{ENV}_2" / f"{ENV}.zip", device="cpu")
+    assert resumed.num_timesteps == 20  # 10 + 10 gradient steps
+    before = TD4BC.load(run / f"{ENV}.zip", device="cpu")
+    before.load_replay_buffer(run / "replay_buffer.pkl")
+    assert before.replay_buffer.size() == 2000  # every dataset row came back

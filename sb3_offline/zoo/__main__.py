@@ -12,6 +12,7 @@ import sys
 from collections.abc import Sequence
 from unittest import mock
 
+from sb3_offline.common.threads import set_num_threads
 from sb3_offline.zoo import register
 
 SCRIPTS: tuple[str, ...] = ("train", "enjoy", "plot_train", "plot_from_file", "all_plots")
@@ -29,6 +30,9 @@ USAGE = f"""usage: sb3-offline-zoo {{{",".join(SCRIPTS)}}} [options]
             --max-retry N                 times a failed trial is re-queued (default 3, -1 = unlimited)
             --conf-key KEY                read the YAML entry KEY instead of the --env one
                                           (e.g. HVACSupermarket-v0-B-pi-const in hyperparams/td4bc.yml)
+            --threads {{auto,N}}            torch CPU threads (default auto: at most the idle cores;
+                                          rl-zoo3's --num-threads or OMP_NUM_THREADS win when given)
+          without --conf-file, td3bc/td4bc read the package's own hyperparams/<algo>.yml
   enjoy   rl-zoo3's enjoy
 """
 
@@ -42,6 +46,7 @@ def _extra_parser() -> argparse.ArgumentParser:
     parser.add_argument("--grace-period", type=int, default=None)
     parser.add_argument("--max-retry", type=int, default=3)
     parser.add_argument("--conf-key", default=None)
+    parser.add_argument("--threads", default="auto")
     return parser
 
 
@@ -71,6 +76,7 @@ def train(argv: Sequence[str]) -> None:
     manager = functools.partial(OfflineExperimentManager, zoo_options=options)
     threads = th.get_num_threads()  # --num-threads changes a process-wide setting; restored afterwards
     try:
+        set_num_threads(extra.threads)
         with (
             mock.patch.object(sys, "argv", ["sb3-offline-zoo train", *rest]),
             mock.patch.object(rl_zoo3.train, "ExperimentManager", manager),

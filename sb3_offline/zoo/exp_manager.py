@@ -9,11 +9,16 @@ What changes with respect to rl-zoo3, for ``td3bc`` and ``td4bc`` only:
   apply running statistics of the *evaluation* environment on top of them;
 * ``--sampler grid`` enumerates the thesis grid; ``--objective offline`` scores a trial by the
   critics' TD error on held-out transitions instead of an online evaluation;
-* RDB storages (PostgreSQL, ...) get a heartbeat and retry of trials whose worker died.
+* RDB storages (PostgreSQL, ...) get a heartbeat and retry of trials whose worker died;
+* without ``--conf-file`` the package's own ``sb3_offline/zoo/hyperparams/<algo>.yml`` is read;
+* bad input fails before the run folder is created, with a message naming the file and entry: a missing
+  configuration file or entry (the entries that exist are listed), an entry that is not a mapping, a
+  ``dataset`` that is neither an existing path nor a registered id nor a local Minari dataset.
 """
 
 from __future__ import annotations
 
+import difflib
 import os
 import pickle as pkl
 import socket
@@ -21,10 +26,12 @@ import sys
 import time
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import optuna
+import yaml
 from huggingface_sb3 import EnvironmentName
 from optuna.study import MaxTrialsCallback
 from optuna.trial import TrialState
@@ -40,6 +47,12 @@ from sb3_offline.zoo.storage import make_storage
 OFFLINE_ALGOS: tuple[str, ...] = ("td3bc", "td4bc")
 
 OBJECTIVES: tuple[str, ...] = ("online", "offline")
+
+#: the YAMLs shipped with the package (package data), read when ``--conf-file`` is not given
+PACKAGE_HYPERPARAMS = Path(__file__).resolve().parent / "hyperparams"
+
+#: file suffixes that mark a ``dataset`` value as a path to a data file (see ``sb3_offline.datasets.io``)
+DATA_SUFFIXES: tuple[str, ...] = (".npz", ".h5", ".hdf5", ".csv", ".parquet", ".pkl", ".pickle")
 
 NORMALIZE_ERROR = (
     "hyperparameter 'normalize: {value!r}' asks rl-zoo3 to wrap the environment in VecNormalize, which is "
@@ -71,6 +84,54 @@ class ZooOptions:
     grid_seed: int = 0
     #: YAML entry to read instead of the one named after ``--env`` (e.g. ``HVACSupermarket-v0-B-fqi``).
     conf_key: str | None = None
+
+
+def _closest(name: str, choices: list[str], n: int = 3) -> str:
+    """``"; closest: a, b"`` for the ``n`` choices most similar to ``name`` (empty when none is close)."""
+    close = difflib.get_close_matches(name, choices, n=n, cutoff=0.5)
+    return f"; closest: {', '.join(close)}" if close else ""
+
+
+def _minari_root() -> Path:
+    """Minari's local dataset folder (``MINARI_DATASETS_PATH`` or ``~/.minari/datasets``), not created."""
+    root = os.environ.get("MINARI_DATASETS_PATH")
+    return Path(root) if root else Path.home() / ".minari" / "datasets"
+
+
+def check_dataset_reference(value: Any, where: str) -> None:
+    """Fail early (before rl-zoo3 creates a run folder) on a ``dataset`` hyperparameter that cannot be found.
+
+    Accepted without loading anything: an existing file or folder, a registered dataset id
+    (``sb3_offline.datasets.registry``, generated on first use), a Minari dataset already downloaded, and
+    values that are not strings (a dict of arrays, an ``OfflineDataset``).
+
+    :param value: the hyperparameter's value
+    :param where: where it comes from, for the message (e.g. ``"hyperparams/td4bc.yml, entry LunarLander-v3"``)
+    :raises FileNotFoundError: for a path to a data file that does not exist
+    :raises ValueError: for a string that is none of the above (the closest registered ids are suggested)
+    """
+    if not isinstance(value, str | os.PathLike):
+        return
+    name = os.fspath(value)
+    if Path(name).expanduser().exists():
+        return
+    from sb3_offline.datasets import registry
+
+    registered = registry.list_datasets()
+    if name in registered:
+        return
+    if Path(name).suffix.lower() in DATA_SUFFIXES or name.startswith((".", "/", "~")):  # a path, not an id
+        raise FileNotFoundError(
+            f"dataset {name!r} ({where}): no such file (relative paths start from {os.getcwd()}). "
+            "Give an existing file, or -params dataset:\"'path/to/data.npz'\" on the command line."
+        )
+    if (_minari_root() / name).is_dir():
+        return
+    raise ValueError(
+        f"dataset {name!r} ({where}): unknown dataset id{_closest(name, registered)}. It is not a file, not a "
+        f"registered id (registered: {', '.join(registered)}) and not a Minari dataset in {_minari_root()} "
+        f"(download one first: minari download {name})."
+    )
 
 
 def load_dataset(value: Any) -> Any:
@@ -138,6 +199,9 @@ class OfflineExperimentManager(ExperimentManager):
 
     def __init__(self, *args: Any, zoo_options: ZooOptions | None = None, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
+        if self.is_offline and not kwargs.get("config"):
+            # rl-zoo3's default would be its own hyperparams/ folder in site-packages, which has no offline entries
+            self.config = str(PACKAGE_HYPERPARAMS / f"{self.algo}.yml")
         self.zoo_options = zoo_options or ZooOptions()
         if self.zoo_options.objective not in OBJECTIVES:
             raise ValueError(f"--objective must be one of {OBJECTIVES}, not {self.zoo_options.objective!r}")
@@ -154,8 +218,52 @@ class OfflineExperimentManager(ExperimentManager):
 
     # --- hyperparameters ---------------------------------------------------------------------------------
 
+    def check_config(self) -> None:
+        """Clear errors for a YAML configuration rl-zoo3 would choke on: the file is missing, is not a
+        mapping of entries, has no entry for the key looked up (the existing ones are listed), or the entry
+        is not a mapping of hyperparameters. Python configurations (``.py``, modules) are left to rl-zoo3.
+
+        :raises FileNotFoundError: no such configuration file
+        :raises ValueError: a malformed file or entry
+        """
+        config = str(self.config)
+        if not config.endswith((".yml", ".yaml")):
+            return
+        path = Path(config)
+        if not path.is_file():
+            shipped = ", ".join(str(p) for p in sorted(PACKAGE_HYPERPARAMS.glob("*.yml")))
+            raise FileNotFoundError(
+                f"--conf-file {config}: no such file (relative paths start from {os.getcwd()}). Without "
+                f"--conf-file, {self.algo} reads the package's own {PACKAGE_HYPERPARAMS / (self.algo + '.yml')}"
+                f"{' (shipped: ' + shipped + ')' if shipped else ''}."
+            )
+        try:
+            entries = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as error:
+            raise ValueError(f"--conf-file {config}: not valid YAML ({error})") from error
+        if not isinstance(entries, dict):
+            raise ValueError(
+                f"--conf-file {config}: expected a mapping of entries (env id -> hyperparameters), "
+                f"got {type(entries).__name__}"
+            )
+        key = self.zoo_options.conf_key or self.env_name.gym_id
+        if key not in entries and "default" not in entries and not self._is_atari:
+            names = [str(k) for k in entries]
+            raise ValueError(
+                f"--conf-file {config}: no entry {key!r}{_closest(key, names)}. Entries: {', '.join(names)}"
+                + ("" if self.zoo_options.conf_key else " (pick one with --conf-key KEY)")
+            )
+        entry = entries.get(key, entries.get("default"))
+        if entry is not None and not isinstance(entry, dict):
+            raise ValueError(
+                f"--conf-file {config}, entry {key!r}: expected a mapping of hyperparameters (key: value lines), "
+                f"got {type(entry).__name__} {entry!r:.80}"
+            )
+
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
-        """rl-zoo3's reader; with ``--conf-key KEY`` the YAML entry ``KEY`` is read instead of ``--env``'s."""
+        """rl-zoo3's reader after :meth:`check_config`; with ``--conf-key KEY`` the YAML entry ``KEY`` is read
+        instead of ``--env``'s."""
+        self.check_config()
         key = self.zoo_options.conf_key
         if key is None:
             return super().read_hyperparameters()
@@ -181,6 +289,9 @@ class OfflineExperimentManager(ExperimentManager):
                 f"{self.config} have no 'dataset' key. Add one to the YAML entry or pass it on the command "
                 "line: -params dataset:\"'path/to/data.npz'\" (a path or a registered dataset id)."
             )
+        if self.is_offline and hyperparams.get("dataset") is not None:
+            where = f"hyperparameter 'dataset' of {self.zoo_options.conf_key or self.env_name.gym_id} in {self.config}"
+            check_dataset_reference(hyperparams["dataset"], where + " or -params")
         processed = super()._preprocess_hyperparams(hyperparams)
         if self._eval_env_kwargs_args is None:
             # rl-zoo3 binds eval_env_kwargs to the *command-line* env_kwargs before the YAML's are read, so a

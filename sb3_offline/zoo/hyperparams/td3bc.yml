@@ -1,0 +1,22 @@
+# TD3+BC (Fujimoto & Gu 2021) for rl-zoo3: python -m sb3_offline.zoo train --algo td3bc --env LunarLanderContinuous-v3 \
+#     --conf-file hyperparams/td3bc.yml --eval-freq 5000 --eval-episodes 10 --seed 0
+# Sources: [T] thesis §6.1.1 ("all the hyperparameters were set following the original TD3-BC paper"),
+#          [P] Fujimoto & Gu 2021, Table/Appendix C; [S] product brief SPEC.md §2-3.
+# Do NOT add `normalize:` (rl-zoo3's VecNormalize): observations are normalised with the frozen dataset's
+# mean/std by the algorithm itself (normalize_observations); the CLI refuses a VecNormalize request.
+# Other datasets: -params dataset:"'lunarlander-continuous-random-v0'" (or a path to an .npz / .hdf5).
+
+LunarLanderContinuous-v3:
+  n_timesteps: !!float 1e6                   # [T] §6.1.1: trained for 1 million gradient steps
+  policy: MlpPolicy                          # [P] deterministic actor + twin critics
+  dataset: lunarlander-continuous-medium-v0  # [S] §3 / [T] §5.1.3: medium dataset (random, expert: -params)
+  alpha: 2.5                                 # [T] §6.1.1 / [P]: RL-BC balance, lambda = alpha / mean|Q|
+  learning_rate: !!float 3e-4                # [P] Adam 3e-4 for actor and critics
+  batch_size: 256                            # [P] mini-batch 256
+  tau: 0.005                                 # [P] Polyak coefficient
+  gamma: 0.99                                # [P] discount
+  policy_delay: 2                            # [P] actor/target update every 2 critic updates
+  target_policy_noise: 0.2                   # [P] target policy smoothing noise N(0, 0.2)
+  target_noise_clip: 0.5                     # [P] noise clipped to [-0.5, 0.5]
+  normalize_observations: true               # [P] states normalised with dataset mean/std (+1e-3)
+  policy_kwargs: "dict(net_arch=[256, 256])" # [P] 256-256 ReLU MLPs for actor and critics

@@ -1,0 +1,61 @@
+# TD4-BC (the thesis's discrete TD3+BC) for rl-zoo3:
+#   python -m sb3_offline.zoo train --algo td4bc --env LunarLander-v3 --conf-file hyperparams/td4bc.yml \
+#       --eval-freq 5000 --eval-episodes 10 --seed 0
+#   python -m sb3_offline.zoo train --algo td4bc --env HVACSupermarket-v0 --gym-packages hvac_gym \
+#       --conf-file hyperparams/td4bc.yml [--conf-key HVACSupermarket-v0-B-pi-const] -n 50000 --eval-freq 5000
+# The bare HVACSupermarket-v0 entry is zone E with the FQI dataset; the other zone/dataset pairs are the
+# entries HVACSupermarket-v0-{E,B}-{fqi,pi-const}, selected with --conf-key (rl-zoo3 keys entries by env id).
+# Sources: [T61] thesis Table 6.1 (grid alpha x lr; best alpha 5, lr 3e-4), [T62] Table 6.2 (p-freq 3 best,
+#          lr 3e-4 kept for its lower variance), [T] thesis text, [P] TD3-BC paper defaults the thesis keeps
+#          ("all other hyperparameters are set following the TD3-BC paper settings", §6.1.2), [S] SPEC.md.
+# Do NOT add `normalize:` (VecNormalize): the algorithm normalises observations with the dataset's mean/std.
+
+LunarLander-v3:
+  n_timesteps: !!float 1e6                 # [T] §6.1.2: same protocol as TD3-BC, 1M gradient steps
+  policy: MlpPolicy                        # [T] §4.3: categorical actor (logits) + twin critics Q(s, .)
+  dataset: lunarlander-discrete-medium-v0  # [S] §3 / [T] §5.1.3: medium dataset (random, expert: -params)
+  alpha: 5.0                               # [T61] best alpha over the three datasets (total 206.25)
+  learning_rate: !!float 3e-4              # [T61] / [T62] best lr, half the seed std of lr 3e-5
+  policy_delay: 3                          # [T62] p-freq 3 beats 2 on all datasets (total 213.80)
+  target_policy: sample                    # [T] §4.3: a' ~ softmax(pi'(s')) in the critic target
+  batch_size: 256                          # [P] mini-batch 256
+  tau: 0.005                               # [P] Polyak coefficient
+  gamma: 0.99                              # [P] discount
+  normalize_observations: true             # [P] states normalised with dataset mean/std (+1e-3)
+  policy_kwargs: "dict(net_arch=[256, 256])"  # [P] 256-256 ReLU MLPs
+
+# HVAC (§6.2): the LunarLander-tuned values are kept "for the rest of the experiments" (§6.1.2); the number
+# of gradient steps is the best of Table 6.4 (50k; 10k/25k/75k/150k via -n).
+HVACSupermarket-v0: &hvac                  # zone E (Bergamo), FQI dataset of 2016, evaluated on 2017
+  n_timesteps: 50000                       # [T] Table 6.4: 50 x 10^3 steps best on both zones
+  policy: MlpPolicy                        # [T] §4.3
+  dataset: hvac-E-fqi-2016-v0              # [T] §5.2.3: FQI agent trained online during 2016 (~18,092 transitions)
+  env_kwargs: {zone: E, year: 2017}       # [T] §6.2: test year 2017, climate zone E
+  alpha: 5.0                               # [T61] kept from LunarLander tuning
+  learning_rate: !!float 3e-4              # [T61] / [T62]
+  policy_delay: 3                          # [T62]
+  target_policy: sample                    # [T] §4.3
+  action_mask_fn: hvac_gym.action_mask     # [T] Table 5.7 feasibility from the observation (also right for
+                                           #   rl-zoo3's separate evaluation env, whose state the model never sees)
+  batch_size: 256                          # [P]
+  tau: 0.005                               # [P]
+  gamma: 0.99                              # [P]
+  normalize_observations: true             # [P]
+  policy_kwargs: "dict(net_arch=[256, 256])"  # [P]
+
+HVACSupermarket-v0-E-fqi:                  # the same as HVACSupermarket-v0, by its explicit name
+  <<: *hvac
+
+HVACSupermarket-v0-E-pi-const:             # zone E, PI-CONST rule-based dataset (3 distinct actions, §5.2.3)
+  <<: *hvac
+  dataset: hvac-E-pi-const-2016-v0         # [T] §5.2.3: PI-CONST controller during 2016
+
+HVACSupermarket-v0-B-fqi:                  # zone B (Catania), FQI dataset
+  <<: *hvac
+  dataset: hvac-B-fqi-2016-v0              # [T] §5.2.3
+  env_kwargs: {zone: B, year: 2017}       # [T] §6.2: climate zone B, test year 2017
+
+HVACSupermarket-v0-B-pi-const:             # zone B, PI-CONST dataset
+  <<: *hvac
+  dataset: hvac-B-pi-const-2016-v0         # [T] §5.2.3
+  env_kwargs: {zone: B, year: 2017}       # [T] §6.2
