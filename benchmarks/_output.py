@@ -16,8 +16,12 @@ RESULTS = Path(__file__).resolve().parent / "results"
 RUNS = RESULTS / "runs"
 
 
-def run_folder(root: Path = RUNS) -> Path:
-    """A new folder ``root/<UTC time>[-k]`` (created; ``-k`` added when two runs start in the same second)."""
+def run_folder(root: Path | None = None) -> Path:
+    """A new folder ``root/<UTC time>[-k]`` (created; ``-k`` added when two runs start in the same second).
+
+    :param root: where run folders go (default :data:`RUNS`)
+    """
+    root = RUNS if root is None else root
     stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
     for k in range(1000):
         folder = root / (stamp if k == 0 else f"{stamp}-{k}")

@@ -1,17 +1,28 @@
-"""scripts/main.py: the main job's progress reaches logs when its output is not a terminal."""
+"""scripts/ and benchmarks/: the main job's progress reaches logs when its output is not a terminal; benchmark
+runs never overwrite the committed results unless told to."""
 
 from __future__ import annotations
 
+import datetime as dt
+import importlib.util
 import io
+import json
 import logging
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "scripts"))
+sys.path.insert(0, str(REPO / "benchmarks"))
 
+import _output  # noqa: E402  (benchmarks/_output.py)
 import main as main_job  # noqa: E402  (scripts/main.py)
 
 
@@ -61,3 +72,40 @@ def test_setup_logging_adds_stderr_only_when_not_a_terminal(tmp_path: Path) -> N
                     handler.close()
             logging.getLogger(name).propagate, _ = saved[name]
             logging.getLogger(name).setLevel(saved[name][1])
+
+
+def _load_script(path: Path, name: str) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_benchmarks_write_a_run_folder_unless_out_names_one(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    calibrate = _load_script(REPO / "benchmarks" / "hvac" / "calibrate.py", "calibrate_under_test")
+    tracked = REPO / "benchmarks" / "hvac" / "results" / "calibration.json"
+    before = tracked.read_bytes()
+
+    class _Result:  # what evaluate_year returns, with the fields calibrate reads
+        mean_12m, mean_6m = -300.0, -200.0
+        returns = np.array([-1.0, -2.0])
+        episode_dates = [dt.date(2017, 1, 2), dt.date(2017, 7, 3)]
+        kpis = {"cost_eur": 1.0}
+        action_counts = {"winter": np.zeros((15, 50), int)}
+
+    monkeypatch.setattr(calibrate, "evaluate_year", lambda *a, **k: _Result())
+    monkeypatch.setattr(calibrate, "plot_action_heatmaps", lambda res, path, title: Path(path).write_text("png"))
+    monkeypatch.setattr(_output, "RUNS", tmp_path / "runs")
+    assert calibrate.main(["--zones", "E"]) == 0
+    (run,) = (tmp_path / "runs").iterdir()  # one new run folder, named after the UTC time
+    assert re.fullmatch(r"\d{8}T\d{6}Z", run.name)
+    assert json.loads((run / "calibration.json").read_text())["pi-const-E"]["mean_12m"] == -300.0
+    assert (run / "calibration.md").is_file() and (run / "heatmap-pi-const-E-2017.png").is_file()
+    assert tracked.read_bytes() == before  # the committed figures are untouched
+    # --out names the folder explicitly: written there (the way to update committed results)
+    assert calibrate.main(["--zones", "E", "--out", str(tmp_path / "mine")]) == 0
+    assert (tmp_path / "mine" / "calibration.json").is_file()
+    assert len(list((tmp_path / "runs").iterdir())) == 1
+    # a second run in the same second gets its own folder
+    assert _output.run_folder(tmp_path / "same") != _output.run_folder(tmp_path / "same")
+    assert _output.output_path(tmp_path / "f.json", "x.json") == tmp_path / "f.json"

@@ -4,8 +4,10 @@
     python benchmarks/hvac/calibrate.py --fqi           # + FQI (trains online through 2016, then
                                                         #   keeps learning through 2017; minutes)
 
-Writes ``benchmarks/hvac/results/calibration.json`` and ``calibration.md`` (monthly breakdown too)
-and the action heatmaps ``heatmap-<controller>-<zone>-2017.png``.
+Writes ``calibration.json`` and ``calibration.md`` (monthly breakdown too) and the action heatmaps
+``heatmap-<controller>-<zone>-2017.png`` to a new ``benchmarks/results/runs/<UTC time>/`` folder (git-ignored),
+or to ``--out DIR``; ``--out benchmarks/hvac/results`` updates the committed figures (an existing
+``calibration.json`` there is updated, not replaced).
 """
 
 from __future__ import annotations
@@ -19,6 +21,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from _output import output_folder  # noqa: E402
 
 from hvac_gym.evaluation import evaluate_year, plot_action_heatmaps  # noqa: E402
 
@@ -38,10 +43,10 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--fqi", action="store_true", help="also run the FQI baseline (slow)")
     p.add_argument("--zones", nargs="+", default=["E", "B"])
-    p.add_argument("--out", default=str(RESULTS))
+    p.add_argument("--out", default=None, help=f"output folder (default: a new run folder; committed: {RESULTS})")
     args = p.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(args.out)
+    print(f"results in {out}/", flush=True)
     path = out / "calibration.json"
     report = json.loads(path.read_text()) if path.exists() else {}
     controllers = ["pi-const"] + (["fqi"] if args.fqi else [])

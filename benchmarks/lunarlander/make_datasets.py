@@ -17,13 +17,18 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import sys
 import time
 from pathlib import Path
 
 import torch
 
-from sb3_offline.datasets import lunarlander
-from sb3_offline.datasets.registry import cache_dir
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from _output import output_folder  # noqa: E402
+
+from sb3_offline.datasets import lunarlander  # noqa: E402
+from sb3_offline.datasets.registry import cache_dir  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,7 +48,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-train-minutes", type=float, default=None, help="wall-clock cap on agent training")
     p.add_argument("--n-envs", type=int, default=16, help="parallel envs while collecting")
     p.add_argument("--out", type=Path, default=None, help="output directory (default: the registry cache)")
-    p.add_argument("--results", type=Path, default=Path(__file__).parent / "results")
+    p.add_argument(
+        "--results",
+        type=Path,
+        default=None,
+        help="where the summaries are copied (default: a new run folder; committed: benchmarks/lunarlander/results)",
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--retrain", action="store_true", help="retrain agents even if saved ones exist")
     p.add_argument("--no-progress", action="store_true")
@@ -77,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
         summary = out / f"lunarlander-{variant}-summary.json"
-        args.results.mkdir(parents=True, exist_ok=True)
+        args.results = output_folder(args.results)
         suffix = "-quick" if args.quick else ""
         shutil.copy(summary, args.results / f"lunarlander-{variant}{suffix}-summary.json")
         print(f"[make_datasets] {variant} done in {time.time() - t0:.0f} s", flush=True)

@@ -1,0 +1,31 @@
+# Mutation benchmark (benchmarks/mutation/run.py): which code is mutated and which tests may kill it.
+# One entry per module. mutmut 3 records which tests call each function (per-test coverage) and runs only
+# those on a mutant, but it first runs the whole selection once: keep `tests` narrow (files or node ids) so
+# a module takes minutes, not hours, on 2 cores.
+#   file:      the source file mutated (relative to the repository root)
+#   functions: optional, only mutants of these functions (``name`` or ``Class.method``; default: all)
+#   tests:     pytest node ids / files / -k expressions given to mutmut as the test selection
+td4bc:
+  file: sb3_offline/td4bc/td4bc.py
+  tests: [tests/test_algorithms.py, tests/test_hvac_td4bc.py]
+td3bc:
+  file: sb3_offline/td3bc/td3bc.py
+  tests: [tests/test_algorithms.py]
+offline_algorithm:
+  file: sb3_offline/common/offline_algorithm.py
+  tests: [tests/test_algorithms.py, tests/test_threads.py]
+buffers:
+  file: sb3_offline/common/buffers.py
+  tests: [tests/test_algorithms.py]
+datasets_core:
+  file: sb3_offline/datasets/core.py
+  tests: [tests/test_datasets_core.py, tests/test_datasets_properties.py, tests/test_datasets_formats.py]
+datasets_registry:
+  file: sb3_offline/datasets/registry.py
+  tests: [tests/test_datasets_core.py, tests/test_datasets_collect.py]
+hvac_reward_masks_actions:
+  file: hvac_gym/env.py
+  # the reward (computed in step), the feasibility masks and the handling of the requested action
+  functions: [action_mask, _mask_key, _mask_list, HVACSupermarketEnv.action_masks, HVACSupermarketEnv._mask_now,
+              HVACSupermarketEnv.step]
+  tests: [tests/test_hvac_env.py]
