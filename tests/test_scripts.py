@@ -109,3 +109,41 @@ def test_benchmarks_write_a_run_folder_unless_out_names_one(tmp_path: Path, monk
     # a second run in the same second gets its own folder
     assert _output.run_folder(tmp_path / "same") != _output.run_folder(tmp_path / "same")
     assert _output.output_path(tmp_path / "f.json", "x.json") == tmp_path / "f.json"
+
+
+def test_mutation_benchmark_scores_and_excuses(tmp_path: Path) -> None:
+    mutation = _load_script(REPO / "benchmarks" / "mutation" / "run.py", "mutation_under_test")
+    listed = "\n".join(
+        [
+            "    m.x_f__mutmut_1: killed",
+            "    m.x_f__mutmut_2: survived",
+            "    m.xǁCǁg__mutmut_1: timeout",
+            "    m.xǁCǁg__mutmut_2: no tests",
+            "    m.x_h__mutmut_1: survived",
+            "    m.x_h__mutmut_2: not checked",
+            "some other line",
+        ]
+    )
+    results = mutation.parse_results(listed)
+    assert len(results) == 6 and results["m.xǁCǁg__mutmut_1"] == "timeout"
+    scored = mutation.score(results, {"m.x_h__mutmut_1": "same behaviour", "m.x_gone__mutmut_1": "stale"})
+    # 6 mutants, 1 equivalent, 1 not checked: 4 scored, 2 killed (killed + timeout)
+    assert (scored["mutants"], scored["scored"], scored["killed"]) == (6, 4, 2)
+    assert scored["score"] == 0.5
+    assert scored["survivors"] == {"m.x_f__mutmut_2": "survived", "m.xǁCǁg__mutmut_2": "no tests"}
+    assert scored["equivalent"] == ["m.x_h__mutmut_1"] and scored["not_checked"] == ["m.x_h__mutmut_2"]
+    assert scored["stale_excuses"] == ["m.x_gone__mutmut_1"]
+    # the configured modules exist, and function filters become mutmut name globs
+    modules = mutation.load_modules()
+    assert {"td3bc", "td4bc", "buffers", "offline_algorithm", "datasets_core", "datasets_registry"} <= set(modules)
+    patterns = mutation.mutant_patterns({"file": "hvac_gym/env.py", "functions": ["action_mask", "Env.step"]})
+    assert patterns == ["hvac_gym.env.x_action_mask__mutmut_*", "hvac_gym.env.xǁEnvǁstep__mutmut_*"]
+    excuses = tmp_path / "equivalent.yml"
+    excuses.write_text("td3bc:\n  m.x_f__mutmut_1: ''\n")
+    with pytest.raises(ValueError, match="without a reason"):
+        mutation.load_equivalent(excuses)
+    # the work folder's setup.cfg narrows the repository's [mutmut] section to one module
+    mutation.write_work_config(tmp_path, {"file": "sb3_offline/td3bc/td3bc.py", "tests": ["tests/a.py", "-k", "x"]})
+    text = (tmp_path / "setup.cfg").read_text()
+    assert "only_mutate = sb3_offline/td3bc/td3bc.py" in text and "\ttests/a.py\n\t-k\n\tx" in text
+    assert "source_paths" in text and "install_requires" in text

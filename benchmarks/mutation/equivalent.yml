@@ -5,4 +5,4 @@
 #
 # module key (from modules.yml):
 #   mutant name: reason
-buffers: {}
+td3bc: {}

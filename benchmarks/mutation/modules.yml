@@ -4,19 +4,21 @@
 # a module takes minutes, not hours, on 2 cores.
 #   file:      the source file mutated (relative to the repository root)
 #   functions: optional, only mutants of these functions (``name`` or ``Class.method``; default: all)
-#   tests:     pytest node ids / files / -k expressions given to mutmut as the test selection
+#   tests:     pytest arguments given to mutmut as the test selection: files, node ids, "-k", "EXPR"
+# test_compiled_training_path_matches_eager is left out where it would run: it compares the compiled and the
+# eager path of the *same* (mutated) code, so it cannot kill a mutant, and it costs ~11 s per run.
 td4bc:
   file: sb3_offline/td4bc/td4bc.py
-  tests: [tests/test_algorithms.py, tests/test_hvac_td4bc.py]
+  tests: [tests/test_algorithms.py, tests/test_hvac_td4bc.py, -k, "not compiled and not td3bc and not TD3BC"]
 td3bc:
   file: sb3_offline/td3bc/td3bc.py
-  tests: [tests/test_algorithms.py]
+  tests: [tests/test_algorithms.py, -k, "(td3 or TD3) and not compiled"]
 offline_algorithm:
   file: sb3_offline/common/offline_algorithm.py
-  tests: [tests/test_algorithms.py, tests/test_threads.py]
+  tests: [tests/test_algorithms.py, tests/test_threads.py, -k, "not compiled"]
 buffers:
   file: sb3_offline/common/buffers.py
-  tests: [tests/test_algorithms.py]
+  tests: [tests/test_algorithms.py, -k, "not compiled"]
 datasets_core:
   file: sb3_offline/datasets/core.py
   tests: [tests/test_datasets_core.py, tests/test_datasets_properties.py, tests/test_datasets_formats.py]
