@@ -21,12 +21,11 @@ import sys
 import time
 from pathlib import Path
 
-import torch
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from _output import output_folder  # noqa: E402
 
+from sb3_offline.common.threads import add_threads_argument, set_num_threads  # noqa: E402
 from sb3_offline.datasets import lunarlander  # noqa: E402
 from sb3_offline.datasets.registry import cache_dir  # noqa: E402
 
@@ -54,12 +53,13 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="where the summaries are copied (default: a new run folder; committed: benchmarks/lunarlander/results)",
     )
-    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    # the behaviour agents' nets are small: one thread is as fast (sb3_offline.common.threads.SMALL_MATMUL_MACS)
+    add_threads_argument(p, default="1")
     p.add_argument("--retrain", action="store_true", help="retrain agents even if saved ones exist")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
 
-    torch.set_num_threads(args.threads)
+    set_num_threads(args.threads)
     out = args.out or cache_dir(quick=args.quick)
     n = args.n_transitions or (2_000 if args.quick else lunarlander.DEFAULT_N_TRANSITIONS)
     variants = lunarlander.VARIANTS if args.variant == "both" else (args.variant,)
