@@ -181,6 +181,6 @@ def add_threads_argument(parser: object, default: str = "auto") -> None:
     parser.add_argument(  # type: ignore[attr-defined]
         "--threads",
         default=default,
-        help="torch CPU threads: 'auto' (default: at most the idle cores, see sb3_offline.common.threads; "
-        "OMP_NUM_THREADS wins if set) or a number",
+        help=f"torch CPU threads (default {default}): 'auto' = at most the idle cores (see "
+        "sb3_offline.common.threads; OMP_NUM_THREADS wins if set), or a number",
     )
