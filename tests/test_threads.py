@@ -77,6 +77,7 @@ def test_explicit_choices_win(default_two: None) -> None:
     assert choose_num_threads("auto", BIG, cores=2, load=9.0, own=0.0, environ=NO_ENV, current=3) is None
     assert choose_num_threads(3, BIG, cores=2, load=9.0) == 3
     assert choose_num_threads("2", cores=2, load=9.0) == 2
+    assert choose_num_threads(np.int64(2)) == 2
     assert choose_num_threads(None) is None
 
 

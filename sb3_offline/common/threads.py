@@ -17,6 +17,7 @@ call made by the user before training, leaves torch's setting alone; an integer 
 from __future__ import annotations
 
 import math
+import numbers
 import os
 import time
 from collections.abc import Mapping
@@ -130,9 +131,10 @@ def choose_num_threads(
         return None
     if isinstance(requested, str) and requested.strip().isdigit():
         requested = int(requested)
-    if isinstance(requested, bool) or not isinstance(requested, int | str):
+    if isinstance(requested, bool) or not isinstance(requested, numbers.Integral | str):
         raise ValueError(f"num_threads must be 'auto', a positive integer or None, got {requested!r}")
-    if isinstance(requested, int):
+    if isinstance(requested, numbers.Integral):
+        requested = int(requested)
         if requested < 1:
             raise ValueError(f"num_threads must be >= 1, got {requested}")
         return requested
