@@ -12,6 +12,7 @@ import sys
 from collections.abc import Sequence
 from unittest import mock
 
+from sb3_offline.common.threads import set_num_threads
 from sb3_offline.zoo import register
 
 SCRIPTS: tuple[str, ...] = ("train", "enjoy", "plot_train", "plot_from_file", "all_plots")
@@ -31,6 +32,9 @@ USAGE = f"""usage: sb3-offline-zoo {{{",".join(SCRIPTS)}}} [options]
                                           (e.g. HVACSupermarket-v0-B-pi-const in hyperparams/td4bc.yml)
             --n-seeds N                   -optimize: score each trial by the mean over N seeds trained
                                           in one batch (sb3_offline.train_many; default 1)
+            --threads {{auto,N}}            torch CPU threads (default auto: at most the idle cores;
+                                          rl-zoo3's --num-threads or OMP_NUM_THREADS win when given)
+          without --conf-file, td3bc/td4bc read the package's own hyperparams/<algo>.yml
   enjoy   rl-zoo3's enjoy
 """
 
@@ -45,6 +49,7 @@ def _extra_parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-retry", type=int, default=3)
     parser.add_argument("--conf-key", default=None)
     parser.add_argument("--n-seeds", type=int, default=1)
+    parser.add_argument("--threads", default="auto")
     return parser
 
 
@@ -77,6 +82,7 @@ def train(argv: Sequence[str]) -> None:
     manager = functools.partial(OfflineExperimentManager, zoo_options=options)
     threads = th.get_num_threads()  # --num-threads changes a process-wide setting; restored afterwards
     try:
+        set_num_threads(extra.threads)
         with (
             mock.patch.object(sys, "argv", ["sb3-offline-zoo train", *rest]),
             mock.patch.object(rl_zoo3.train, "ExperimentManager", manager),
