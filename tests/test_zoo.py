@@ -524,6 +524,7 @@ def test_rl_zoo_save_replay_buffer_then_resume_with_i(lunar_dataset: Path, tmp_p
     assert main(_train_argv(conf, logs, "-i", str(run / f"{ENV}.zip"))) == 0
     resumed = TD4BC.load(logs / "td4bc" / f"{ENV}_2" / f"{ENV}.zip", device="cpu")
     assert resumed._n_updates == 20  # trained on: 10 + 10 gradient steps
+    assert resumed.num_timesteps == 20  # -i continues the step count instead of restarting it (issue 8)
     before = TD4BC.load(run / f"{ENV}.zip", device="cpu")
     before.load_replay_buffer(run / "replay_buffer.pkl")
-    assert before.replay_buffer.size() == 2000  # every dataset row came back
+    assert len(before.replay_buffer) == 2000  # every dataset row came back
