@@ -26,7 +26,7 @@ def __getattr__(name):
 
         return getattr(controllers, name)
     if name == "generate_dataset":
-        from .datasets import generate_dataset
+        from .offline.datasets import generate_dataset
 
         return generate_dataset
     if name in ("evaluate_year", "YearResult", "plot_action_heatmaps"):

@@ -24,12 +24,16 @@ import inspect
 from dataclasses import dataclass, field
 
 import numpy as np
+from matplotlib.figure import Figure
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.monitor import Monitor
 
 from sb3_offline.common.progress import ProgressLog
 
 from .calendar import day_dates, episode_steps
 from .controllers import FQIController, PIConstController
-from .env import N_ACTIONS, HVACSupermarketEnv
+from .env import ACTION_NAMES, N_ACTIONS, HVACSupermarketEnv
+from .offline.datasets import load_fqi_agent
 
 N_TIMESTEPS = 50  # time-steps of a full opening day (07:30-20:00)
 
@@ -118,8 +122,6 @@ def evaluate_year(
         if name == "pi-const":
             policy = PIConstController()
         elif name == "fqi":
-            from .datasets import load_fqi_agent
-
             policy = load_fqi_agent(zone, 2016, seed, cache_dir, **env_kwargs)
         else:
             raise ValueError(f"unknown policy name {policy!r}: expected 'pi-const' or 'fqi'")
@@ -169,9 +171,6 @@ def evaluate_year(
 
 
 def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int, n_episodes=None) -> YearResult:
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.monitor import Monitor
-
     if not hasattr(model, "finetune"):
         raise TypeError("finetune=... needs a model with a .finetune(env, total_timesteps, ...) method")
     days = env.episode_days if n_episodes is None else env.episode_days[:n_episodes]
@@ -211,15 +210,10 @@ def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int
 
 
 def plot_action_heatmaps(result: YearResult, path=None, title: str | None = None):
-    """Thesis-style heatmaps (action x time-step of the day, winter | summer); returns the figure."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .env import ACTION_NAMES
-
-    fig, axes = plt.subplots(1, 2, figsize=(14, 5), sharey=True)
+    """Thesis-style heatmaps (action x time-step of the day, winter | summer); returns the figure (a plain
+    :class:`matplotlib.figure.Figure`: no pyplot state, no backend switch)."""
+    fig = Figure(figsize=(14, 5))
+    axes = fig.subplots(1, 2, sharey=True)
     for ax, season in zip(axes, ("winter", "summer"), strict=True):
         c = result.action_counts[season]
         im = ax.imshow(c, aspect="auto", origin="lower", cmap="viridis", extent=(0.5, N_TIMESTEPS + 0.5, -0.5, 14.5))

@@ -69,16 +69,9 @@ KNOWN_VIOLATIONS: set[tuple[str, str, str]] = {
     ("hvac_gym.controllers", "sklearn.ensemble", "function"),
     # --- still to fix in this refactor (issue 10) ---
     ("hvac_gym", "hvac_gym.controllers", "function"),
-    ("hvac_gym", "hvac_gym.datasets", "function"),
+    ("hvac_gym", "hvac_gym.offline.datasets", "function"),
     ("hvac_gym", "hvac_gym.evaluation", "function"),
-    ("hvac_gym.datasets", "hvac_gym.env", "function"),
     ("hvac_gym.env", "scipy.signal", "function"),
-    ("hvac_gym.evaluation", "hvac_gym.datasets", "function"),
-    ("hvac_gym.evaluation", "hvac_gym.env", "function"),
-    ("hvac_gym.evaluation", "matplotlib", "function"),
-    ("hvac_gym.evaluation", "matplotlib.pyplot", "function"),
-    ("hvac_gym.evaluation", "stable_baselines3.common.callbacks", "function"),
-    ("hvac_gym.evaluation", "stable_baselines3.common.monitor", "function"),
     ("hvac_gym.prices", "hvac_gym.calendar", "function"),
     ("sb3_offline.common.offline_algorithm", "sb3_offline.datasets", "function"),
     ("sb3_offline.datasets", "sb3_offline.datasets.collect", "function"),
@@ -92,10 +85,6 @@ KNOWN_VIOLATIONS: set[tuple[str, str, str]] = {
     ("sb3_offline.datasets.io", "pandas", "function"),
     ("sb3_offline.datasets.io", "sb3_offline.datasets.registry", "function"),
     ("sb3_offline.datasets.io", "sb3_offline.datasets.tabular", "function"),
-    ("sb3_offline.datasets.plots", "matplotlib", "function"),
-    ("sb3_offline.datasets.plots", "matplotlib.pyplot", "function"),
-    ("sb3_offline.datasets.registry", "hvac_gym.datasets", "function"),
-    ("sb3_offline.datasets.registry", "hvac_gym.datasets", "library->env"),
     ("sb3_offline.datasets.registry", "sb3_offline.datasets.lunarlander", "function"),
     ("sb3_offline.datasets.tabular", "pandas", "function"),
 }
@@ -103,7 +92,6 @@ KNOWN_VIOLATIONS: set[tuple[str, str, str]] = {
 #: import cycles still to break (sorted module lists); shrink, never grow
 KNOWN_CYCLES: list[list[str]] = [
     [
-        "hvac_gym.datasets",
         "sb3_offline.datasets.collect",
         "sb3_offline.datasets.core",
         "sb3_offline.datasets.formats",

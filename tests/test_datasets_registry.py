@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hvac_gym.offline import registry as hvac_registry
 from sb3_offline.datasets import DatasetError, OfflineDataset, as_dataset, registry
 from sb3_offline.datasets.cache import checksum_path, sha256_file, verify_checksum, write_checksum
 
@@ -103,14 +104,14 @@ def _hvac_files(root: Path) -> list[Path]:
 def test_hvac_id_uses_one_verified_cache(tmp_path, monkeypatch):
     """The registry's HVAC file is hvac_gym's own cached file (one copy); a tampered or corrupt copy is
     regenerated from the simulator, never re-checksummed as good, and regenerate=True always works."""
-    from hvac_gym.datasets import dataset_path, generate_dataset
+    from hvac_gym.offline.datasets import dataset_path, generate_dataset
 
     monkeypatch.setenv("SB3_OFFLINE_CACHE", str(tmp_path))
     name = "hvac-E-pi-const-short-v0"
     registry.register_dataset(
         name,
-        registry._hvac_generator("E", "pi-const", 2016, **SHORT),
-        filename=registry._hvac_filename("E", "pi-const", 2016, **SHORT),
+        hvac_registry.hvac_generator("E", "pi-const", 2016, **SHORT),
+        filename=hvac_registry.hvac_filename("E", "pi-const", 2016, **SHORT),
         overwrite=True,
     )
     ds = registry.load_registered(name)
@@ -141,7 +142,7 @@ def test_hvac_id_uses_one_verified_cache(tmp_path, monkeypatch):
 
 def test_generate_dataset_verifies_its_cache(tmp_path):
     """hvac_gym's own cache is verified: a tampered file is regenerated (not returned), regenerate=True works."""
-    from hvac_gym.datasets import dataset_path, generate_dataset
+    from hvac_gym.offline.datasets import dataset_path, generate_dataset
 
     ds = generate_dataset("B", "pi-const", 2016, cache_dir=str(tmp_path), **SHORT)
     path = dataset_path("B", "pi-const", 2016, 0, str(tmp_path), **SHORT)

@@ -6,6 +6,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from sb3_offline.datasets.core import OfflineDataset
 
@@ -93,21 +94,11 @@ def plot_action_heatmap(
 
     ``normalize``: ``"column"`` (share of each action at each time step, as the thesis figures),
     ``"all"`` (share of the panel's transitions) or None (raw counts). Saved to ``path`` when given.
-    Returns the matplotlib Figure (the Agg backend is used when no display backend is set up).
+    Returns a plain :class:`matplotlib.figure.Figure` (no pyplot state, no backend switch: it saves anywhere).
     """
-    import matplotlib
-
-    if matplotlib.get_backend().lower() not in (
-        "agg",
-        "pdf",
-        "svg",
-        "module://matplotlib_inline.backend_inline",
-    ):
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     panels, rows, times = action_coverage(ds, time_step, condition, action_dim, action_bins)
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), squeeze=False)
+    fig = Figure(figsize=(5.5 * len(panels), 4))
+    axes = fig.subplots(1, len(panels), squeeze=False)
     for ax, (label, counts) in zip(axes[0], panels.items(), strict=True):
         data = counts.astype(np.float64)
         if normalize == "column":

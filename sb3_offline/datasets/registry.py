@@ -2,7 +2,7 @@
 
 The cache directory is ``$SB3_OFFLINE_CACHE`` or ``~/.cache/sb3_offline``. Each id maps to one file
 in it (``<cache>/<id>.npz`` unless registered with another ``filename``; the HVAC ids use
-``<cache>/hvac/...``, the very file :func:`hvac_gym.datasets.generate_dataset` caches) plus its
+``<cache>/hvac/...``, the very file :func:`hvac_gym.offline.datasets.generate_dataset` caches) plus its
 ``.sha256`` sidecar; with ``SB3_OFFLINE_QUICK=1`` (or ``quick=True``) tiny smoke-test versions live
 in ``<cache>/quick/`` instead.
 
@@ -12,6 +12,10 @@ in ``<cache>/quick/`` instead.
   replacing any stale sidecar (a stale one used to make every later call regenerate).
 * Generation runs under an inter-process file lock (``<file>.lock``, :mod:`filelock`): several
   processes asking for the same id at once generate it once; the others wait and then load it.
+* Packages add their own ids: a ``register()`` function that calls :func:`register_dataset`, named as an
+  entry point of the group ``sb3_offline.datasets`` (``hvac_gym.offline.registry:register`` adds the
+  ``hvac-*`` ids). Entry points are loaded the first time ids are listed or looked up; the registry itself
+  imports no environment package.
 * An id that is not registered raises :class:`DatasetError` with the closest registered ids
   (and nothing is created on disk).
 """
@@ -19,10 +23,11 @@ in ``<cache>/quick/`` instead.
 from __future__ import annotations
 
 import difflib
+import importlib.metadata
 import os
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +50,7 @@ __all__ = [
     "cache_dir",
     "dataset_path",
     "list_datasets",
+    "load_plugins",
     "load_registered",
     "register_dataset",
     "sha256_file",
@@ -85,7 +91,6 @@ class DatasetSpec:
     :param id: the dataset id
     :param generator: ``generator(cache_dir, quick)`` writing ``<cache_dir>/<filename>``
     :param description: one line
-    :param kwargs: free-form extra information
     :param filename: the file inside the cache directory (default ``<id>.npz``)
     :param group: ids generated together (one generator call writes them all) share a group and so a lock
     """
@@ -93,7 +98,6 @@ class DatasetSpec:
     id: str
     generator: Generator
     description: str = ""
-    kwargs: dict[str, Any] = field(default_factory=dict)
     filename: str | Callable[[], str] | None = None
     group: str | None = None
 
@@ -106,6 +110,24 @@ class DatasetSpec:
 
 
 _REGISTRY: dict[str, DatasetSpec] = {}
+
+#: entry-point group of the packages that register dataset ids (each entry point: a function of no arguments)
+ENTRY_POINT_GROUP = "sb3_offline.datasets"
+_plugins_loaded = False
+
+
+def load_plugins() -> None:
+    """Call every ``sb3_offline.datasets`` entry point once (later calls do nothing). A plugin that fails to
+    load is skipped with a warning naming it (its ids are then missing, the others still work)."""
+    global _plugins_loaded
+    if _plugins_loaded:
+        return
+    _plugins_loaded = True
+    for entry in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            entry.load()()
+        except Exception as exc:  # a broken optional plugin must not break the other ids
+            warnings.warn(f"dataset plugin {entry.name!r} ({entry.value}) failed to load: {exc}", stacklevel=2)
 
 
 def register_dataset(
@@ -132,6 +154,7 @@ def register_dataset(
 
 def list_datasets() -> list[str]:
     """Registered dataset ids, sorted."""
+    load_plugins()
     return sorted(_REGISTRY)
 
 
@@ -172,6 +195,7 @@ def dataset_path(dataset_id: str, quick: bool | None = None) -> Path:
     :param dataset_id: a registered id
     :param quick: the quick version (default: ``SB3_OFFLINE_QUICK``)
     """
+    load_plugins()
     if dataset_id not in _REGISTRY:
         raise unknown_id_error(dataset_id)
     quick = quick_mode() if quick is None else quick
@@ -201,6 +225,7 @@ def load_registered(dataset_id: str, quick: bool | None = None, regenerate: bool
     :param regenerate: generate afresh even when a verified copy is cached
     :param kw: ``observation_space`` / ``action_space`` for the loader
     """
+    load_plugins()
     if dataset_id not in _REGISTRY:
         raise unknown_id_error(dataset_id)
     spec = _REGISTRY[dataset_id]
@@ -254,40 +279,6 @@ def _lunarlander_generator(variant: str) -> Generator:
     return gen
 
 
-def _hvac_module() -> Any:
-    """``hvac_gym.datasets``, imported only when an HVAC id is used (sb3_offline does not need the simulator)."""
-    try:
-        import hvac_gym.datasets as hvac_datasets
-    except ImportError as exc:
-        raise DatasetError("hvac", "<generator>", "hvac_gym.datasets to be importable", str(exc)) from exc
-    return hvac_datasets
-
-
-def _hvac_filename(zone: str, controller: str, year: int, **env_kwargs: Any) -> Callable[[], str]:
-    """The HVAC id's file relative to the cache: the one ``hvac_gym.datasets.generate_dataset`` caches, so that
-    the registry and direct calls share one verified copy."""
-
-    def filename() -> str:
-        return "hvac/" + _hvac_module().dataset_path(zone, controller, year, 0, cache_dir=".", **env_kwargs).name
-
-    return filename
-
-
-def _hvac_generator(zone: str, controller: str, year: int, **env_kwargs: Any) -> Generator:
-    def gen(directory: Path, quick: bool) -> None:
-        _hvac_module().generate_dataset(
-            zone=zone,
-            controller=controller,
-            year=year,
-            seed=0,
-            cache_dir=str(directory / "hvac"),
-            regenerate=True,
-            **env_kwargs,
-        )
-
-    return gen
-
-
 for _variant in ("discrete", "continuous"):
     for _quality in ("random", "medium", "expert"):
         register_dataset(
@@ -296,12 +287,3 @@ for _variant in ("discrete", "continuous"):
             f"LunarLander-v3 ({_variant}) {_quality} dataset, thesis §5.1.3",
             group=f"lunarlander-{_variant}",
         )
-for _zone in ("E", "B"):
-    for _ctrl in ("pi-const", "fqi"):
-        for _year in (2016, 2017):
-            register_dataset(
-                f"hvac-{_zone}-{_ctrl}-{_year}-v0",
-                _hvac_generator(_zone, _ctrl, _year),
-                f"HVACSupermarket-v0 zone {_zone}, {_ctrl} controller, year {_year}",
-                filename=_hvac_filename(_zone, _ctrl, _year),
-            )
