@@ -73,35 +73,15 @@ KNOWN_VIOLATIONS: set[tuple[str, str, str]] = {
     ("hvac_gym", "hvac_gym.evaluation", "function"),
     ("hvac_gym.env", "scipy.signal", "function"),
     ("hvac_gym.prices", "hvac_gym.calendar", "function"),
-    ("sb3_offline.common.offline_algorithm", "sb3_offline.datasets", "function"),
     ("sb3_offline.datasets", "sb3_offline.datasets.collect", "function"),
     ("sb3_offline.datasets", "sb3_offline.datasets.formats", "function"),
     ("sb3_offline.datasets", "sb3_offline.datasets.plots", "function"),
     ("sb3_offline.datasets.collect", "tqdm.auto", "function"),
-    ("sb3_offline.datasets.core", "sb3_offline.datasets.io", "function"),
     ("sb3_offline.datasets.formats", "stable_baselines3.common.buffers", "function"),
     ("sb3_offline.datasets.formats", "stable_baselines3.common.save_util", "function"),
-    ("sb3_offline.datasets.io", "h5py", "function"),
-    ("sb3_offline.datasets.io", "pandas", "function"),
-    ("sb3_offline.datasets.io", "sb3_offline.datasets.registry", "function"),
-    ("sb3_offline.datasets.io", "sb3_offline.datasets.tabular", "function"),
     ("sb3_offline.datasets.registry", "sb3_offline.datasets.lunarlander", "function"),
     ("sb3_offline.datasets.tabular", "pandas", "function"),
 }
-
-#: import cycles still to break (sorted module lists); shrink, never grow
-KNOWN_CYCLES: list[list[str]] = [
-    [
-        "sb3_offline.datasets.collect",
-        "sb3_offline.datasets.core",
-        "sb3_offline.datasets.formats",
-        "sb3_offline.datasets.headers",
-        "sb3_offline.datasets.io",
-        "sb3_offline.datasets.lunarlander",
-        "sb3_offline.datasets.registry",
-        "sb3_offline.datasets.tabular",
-    ]
-]
 
 
 @dataclass(frozen=True)
@@ -259,7 +239,7 @@ def test_one_way_rules_hold_except_known_violations():
 
 def test_no_import_cycles():
     modules, edges = build_graph()
-    assert _cycles(modules, edges) == KNOWN_CYCLES
+    assert _cycles(modules, edges) == []
 
 
 def test_cycle_finder_finds_a_planted_cycle():

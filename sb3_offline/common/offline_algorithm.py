@@ -44,6 +44,7 @@ from sb3_offline.common.policies import (
     get_normalization,
     set_normalization,
 )
+from sb3_offline.datasets.loading import as_dataset
 
 SelfOffline = TypeVar("SelfOffline", bound="OfflineAlgorithm")
 
@@ -161,8 +162,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
 
         self._check_action_space(self.action_space if env is not None else action_space)
         if dataset is not None:
-            from sb3_offline.datasets import as_dataset
-
             self._dataset = as_dataset(
                 dataset,
                 observation_space=self.observation_space if env is not None else observation_space,
@@ -476,8 +475,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
     def attach_dataset(self, dataset: Any, update_normalization: bool = False) -> None:
         """Puts ``dataset`` in the (empty) buffer as offline data, e.g. after ``load``. The normalisation
         statistics are recomputed from it only with ``update_normalization``."""
-        from sb3_offline.datasets import as_dataset
-
         if len(self.replay_buffer) > 0:
             raise ValueError("attach_dataset needs an empty buffer; this model's buffer already holds data.")
         self._dataset = as_dataset(dataset, observation_space=self.observation_space, action_space=self.action_space)
@@ -883,8 +880,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
     def validation_td_error(self, dataset: Any, batch_size: int = 4096) -> float:
         """Mean squared TD error ``(Q_1(s, a) - y)^2`` of the critic on held-out transitions (an offline
         model-selection signal that needs no environment). ``dataset``: anything ``load_dataset`` accepts."""
-        from sb3_offline.datasets import as_dataset
-
         data = as_dataset(dataset, observation_space=self.observation_space, action_space=self.action_space)
         held_out = TensorReplayBuffer.from_dataset(
             data, self.observation_space, self.action_space, device=self.device, action_mask_fn=self._dataset_mask_fn()

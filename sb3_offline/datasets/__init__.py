@@ -13,15 +13,9 @@ locked cache): :mod:`.registry`. Heatmaps: :mod:`.plots`. LunarLander datasets o
 :mod:`.lunarlander`. User guide: ``docs/datasets.md``.
 """
 
-from sb3_offline.datasets.core import (
-    DatasetError,
-    OfflineDataset,
-    as_dataset,
-    d4rl_score,
-    space_from_json,
-    space_to_json,
-)
-from sb3_offline.datasets.io import load, load_hdf5, load_npz, save, save_hdf5, save_npz
+from sb3_offline.datasets.core import DatasetError, OfflineDataset, d4rl_score, space_from_json, space_to_json
+from sb3_offline.datasets.io import load_hdf5, load_npz, save_hdf5, save_npz
+from sb3_offline.datasets.loading import as_dataset, load, save
 from sb3_offline.datasets.registry import list_datasets, load_registered, register_dataset
 from sb3_offline.datasets.tabular import from_dataframe, from_table, load_table, save_table, to_dataframe
 

@@ -23,7 +23,7 @@ import difflib
 import json
 import math
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -73,6 +73,11 @@ def check_keys(source: str, keys: Any, known: tuple[str, ...], what: str = "key"
             UserWarning,
             stacklevel=3,
         )
+
+
+#: ``save(ds, path)`` and ``load(path, **kw)`` by file suffix, installed by :mod:`sb3_offline.datasets.loading`
+#: (imported with the package): this module knows no file format, the formats know this module
+FILE_IO: dict[str, Callable[..., Any]] = {}
 
 
 class DatasetError(ValueError):
@@ -837,20 +842,16 @@ class OfflineDataset:
             next_action_masks=cat("next_action_masks") if has_next else None,
         )
 
-    # ---------------------------------------------------------------- I/O (see io.py)
+    # ---------------------------------------------------------------- I/O (see loading.py)
     def save(self, path: Any) -> None:
         """Save atomically (temporary file + ``os.replace``); format by extension:
         ``.npz`` (default), ``.h5``/``.hdf5`` (D4RL layout), ``.csv``, ``.parquet``."""
-        from sb3_offline.datasets import io
-
-        io.save(self, path)
+        FILE_IO["save"](self, path)
 
     @classmethod
     def load(cls, path: Any, **kw: Any) -> OfflineDataset:
-        """Load a file saved by :meth:`save` (or a D4RL HDF5 / tabular log); see :func:`io.load`."""
-        from sb3_offline.datasets import io
-
-        return io.load(path, **kw)
+        """Load a file saved by :meth:`save` (or a D4RL HDF5 / tabular log); see :func:`.loading.load`."""
+        return FILE_IO["load"](path, **kw)
 
     @classmethod
     def from_dict(
@@ -905,51 +906,3 @@ def d4rl_score(score: float | np.ndarray, random_score: float, expert_score: flo
         raise ValueError("expert_score and random_score must differ")
     out = 100.0 * (np.asarray(score, dtype=np.float64) - random_score) / (expert_score - random_score)
     return float(out) if np.ndim(out) == 0 else out
-
-
-def as_dataset(
-    data: Any,
-    observation_space: spaces.Space | None = None,
-    action_space: spaces.Space | None = None,
-    *,
-    allow_pickle: bool = False,
-) -> OfflineDataset:
-    """Turn ``data`` into a validated :class:`OfflineDataset`.
-
-    ``data`` may be an :class:`OfflineDataset`, a D4RL-style dict of arrays, a path
-    (``.npz``, ``.h5``/``.hdf5``, ``.csv``, ``.parquet``; an SB3 replay-buffer ``.pkl`` only with
-    ``allow_pickle=True`` because unpickling can run arbitrary code), a pandas DataFrame in the
-    default column layout, a Minari dataset id or directory, or a registered dataset id
-    (see :mod:`sb3_offline.datasets.registry`). When spaces are given (usually the env's), the
-    data is validated against them and they become the dataset's spaces.
-    """
-    from sb3_offline.datasets import io
-
-    if isinstance(data, OfflineDataset):
-        ds = data
-    elif isinstance(data, Mapping):
-        ds = OfflineDataset.from_dict(data, observation_space=observation_space, action_space=action_space)
-    else:
-        ds = io.load_any(
-            data, allow_pickle=allow_pickle, observation_space=observation_space, action_space=action_space
-        )
-    obs_differs = observation_space is not None and observation_space != ds.observation_space
-    act_differs = action_space is not None and action_space != ds.action_space
-    if obs_differs or act_differs:
-        # Rebuild with the env's spaces (coerces the actions and validates against them).
-        ds = OfflineDataset(
-            ds.observations,
-            ds.actions,
-            ds.rewards,
-            ds.next_observations,
-            ds.terminals,
-            ds.timeouts,
-            action_masks=ds.action_masks,
-            infos=ds.infos,
-            metadata=ds.metadata,
-            observation_space=observation_space if observation_space is not None else ds.observation_space,
-            action_space=action_space if action_space is not None else ds.action_space,
-            source=ds.source,
-            next_action_masks=ds.next_action_masks,
-        )
-    return ds

@@ -1,4 +1,4 @@
-"""Reading and writing offline datasets: ``.npz``, D4RL-style HDF5, CSV/parquet/DataFrame logs.
+"""Reading and writing offline datasets as ``.npz`` and D4RL-style HDF5 (dispatch by suffix: :mod:`.loading`).
 
 Every loader raises only :class:`~sb3_offline.datasets.core.DatasetError` for bad data, reads the
 whole file into memory before building the dataset (so a failing file leaves nothing half-loaded),
@@ -12,13 +12,11 @@ import contextlib
 import json
 import os
 from collections.abc import Iterator, Mapping
-from pathlib import Path
 from typing import Any
 
+import h5py
 import numpy as np
-from gymnasium import spaces
 
-from sb3_offline.datasets import formats
 from sb3_offline.datasets.cache import clean_interrupted, dataset_write
 from sb3_offline.datasets.core import ARRAY_KEYS, KNOWN_EXTRA_KEYS, DatasetError, OfflineDataset, check_keys
 from sb3_offline.datasets.headers import HEADER_KEY, decode_header, from_parts
@@ -86,8 +84,6 @@ def load_npz(path: str | os.PathLike, **kw: Any) -> OfflineDataset:
 
 def save_hdf5(ds: OfflineDataset, path: str | os.PathLike, compression: str | None = None) -> None:
     """Write ``ds`` in the D4RL HDF5 layout (root datasets, ``infos/`` and ``metadata/`` groups)."""
-    import h5py
-
     with dataset_write(path) as tmp:
         with h5py.File(tmp, "w") as f:
             for k, v in ds.to_dict().items():
@@ -113,8 +109,6 @@ def _h5_scalar(v: Any) -> Any:
 
 def load_hdf5(path: str | os.PathLike, **kw: Any) -> OfflineDataset:
     """Read a D4RL-style HDF5 file (ours, or D4RL's own: ``metadata/*`` entries become metadata)."""
-    import h5py
-
     source = str(path)
     clean_interrupted(path)
     try:
@@ -158,99 +152,3 @@ def _json_safe(meta: Mapping) -> dict:
         except (TypeError, ValueError):
             out[k] = str(v)
     return out
-
-
-# --------------------------------------------------------------------------------------------
-# Dispatch
-# --------------------------------------------------------------------------------------------
-
-_SAVERS = {".npz": save_npz, ".h5": save_hdf5, ".hdf5": save_hdf5}
-
-
-def _suffix(path: str | os.PathLike) -> str:
-    name = str(path).lower()
-    for ext in (".parquet", ".hdf5", ".h5", ".npz", ".csv", ".pkl", ".pickle"):
-        if name.endswith(ext):
-            return ext
-    return Path(name).suffix
-
-
-def save(ds: OfflineDataset, path: str | os.PathLike) -> None:
-    """Save by extension: ``.npz`` (also when there is no extension), ``.h5``/``.hdf5``,
-    ``.csv`` (plus a ``.meta.json`` sidecar), ``.parquet``."""
-    ext = _suffix(path)
-    if ext in _SAVERS:
-        _SAVERS[ext](ds, path)
-    elif ext in (".csv", ".parquet"):
-        from sb3_offline.datasets import tabular
-
-        tabular.save_table(ds, path)
-    elif ext == "":
-        save_npz(ds, path)
-    else:
-        raise ValueError(f"unknown dataset extension {ext!r} for {path}; use .npz, .h5, .hdf5, .csv or .parquet")
-
-
-def load(path: str | os.PathLike, allow_pickle: bool = False, **kw: Any) -> OfflineDataset:
-    """Load a dataset file by extension (see :func:`save`; ``.pkl`` needs ``allow_pickle=True``)."""
-    ext = _suffix(path)
-    if not Path(path).exists():
-        raise DatasetError(str(path), "<file>", "an existing file or directory", "no such path")
-    if ext == ".npz":
-        return load_npz(path, **kw)
-    if ext in (".h5", ".hdf5"):
-        return load_hdf5(path, **kw)
-    if ext in (".csv", ".parquet"):
-        from sb3_offline.datasets import tabular
-
-        return tabular.load_table(path, **kw)
-    if ext in (".pkl", ".pickle"):
-        if not allow_pickle:
-            raise DatasetError(
-                str(path),
-                "<file>",
-                "allow_pickle=True to read a pickled SB3 replay buffer (unpickling runs arbitrary code)",
-                "allow_pickle=False",
-            )
-        return formats.load_replay_buffer(path, **kw)
-    raise DatasetError(str(path), "<file>", "a .npz, .h5, .hdf5, .csv, .parquet or .pkl file", f"extension {ext!r}")
-
-
-def load_any(
-    data: Any,
-    allow_pickle: bool = False,
-    observation_space: spaces.Space | None = None,
-    action_space: spaces.Space | None = None,
-) -> OfflineDataset:
-    """Load a path, a DataFrame, a Minari dataset (id or directory) or a registered dataset id."""
-    kw = {"observation_space": observation_space, "action_space": action_space}
-    if isinstance(data, str | os.PathLike):
-        p = Path(data)
-        if p.is_file():
-            return load(p, allow_pickle=allow_pickle, **kw)
-        if p.is_dir():
-            return formats.load_minari(p, **kw)
-        name = str(data)
-        from sb3_offline.datasets import registry  # (registry imports this module)
-
-        if name in registry.list_datasets():
-            return registry.load_registered(name, **kw)
-        if _suffix(name) in (".npz", ".h5", ".hdf5", ".csv", ".parquet", ".pkl", ".pickle"):
-            raise DatasetError(name, "<file>", "an existing file", "no such file")
-        if formats.minari_dataset_exists(name):  # only local Minari datasets: never downloads, creates nothing
-            return formats.load_minari(name, **kw)
-        raise registry.unknown_id_error(name)
-    try:
-        import pandas as pd
-    except ImportError:  # pragma: no cover
-        pd = None
-    if pd is not None and isinstance(data, pd.DataFrame):
-        from sb3_offline.datasets import tabular
-
-        return tabular.from_dataframe(data, **kw)
-    raise DatasetError(
-        f"<{type(data).__name__}>",
-        "<root>",
-        "an OfflineDataset, a dict of arrays, a path, a DataFrame or a dataset id",
-        type(data).__name__,
-    )
