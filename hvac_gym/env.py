@@ -70,6 +70,7 @@ import numbers
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from scipy.signal import lfilter
 
 from . import calendar as cal
 from .params import (
@@ -518,8 +519,6 @@ class HVACSupermarketEnv(gym.Env):
 
     # ------------------------------------------------------------------ helpers
     def _draw_forecast_error(self) -> None:
-        from scipy.signal import lfilter
-
         n = len(self.data.t_out)
         e = self.np_random.standard_normal(n)
         phi = FORECAST_ERROR_PHI

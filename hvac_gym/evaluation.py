@@ -24,7 +24,6 @@ import inspect
 from dataclasses import dataclass, field
 
 import numpy as np
-from matplotlib.figure import Figure
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
 
@@ -212,6 +211,8 @@ def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int
 def plot_action_heatmaps(result: YearResult, path=None, title: str | None = None):
     """Thesis-style heatmaps (action x time-step of the day, winter | summer); returns the figure (a plain
     :class:`matplotlib.figure.Figure`: no pyplot state, no backend switch)."""
+    from matplotlib.figure import Figure  # plotting only: kept out of ``import hvac_gym.evaluation``
+
     fig = Figure(figsize=(14, 5))
     axes = fig.subplots(1, 2, sharey=True)
     for ax, season in zip(axes, ("winter", "summer"), strict=True):

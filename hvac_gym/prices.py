@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .calendar import day_dates
+from .calendar import day_dates, italian_holidays
 from .weather import SLOTS_PER_DAY
 
 # PUN monthly means, EUR/MWh (GME monthly reports, rounded); rescaled below so the yearly means
@@ -125,8 +125,6 @@ def _price_arrays(key, year: int):
     n = len(dates)
     elec = np.empty(n * SLOTS_PER_DAY)
     gas_arr = np.empty(n * SLOTS_PER_DAY)
-    from .calendar import italian_holidays
-
     hol = italian_holidays(year)
     hours = np.arange(SLOTS_PER_DAY) * 0.25
     for d, date in enumerate(dates):

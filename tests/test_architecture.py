@@ -52,6 +52,8 @@ OPTIONAL = frozenset(
         "sqlalchemy",
         "psycopg2",
         "tensorboard",
+        # plotting only (a heavy import, ~0.5-1 s): kept out of ``import sb3_offline`` / ``import hvac_gym``
+        "matplotlib",
     }
 )
 
@@ -71,14 +73,6 @@ KNOWN_VIOLATIONS: set[tuple[str, str, str]] = {
     ("hvac_gym", "hvac_gym.controllers", "function"),
     ("hvac_gym", "hvac_gym.offline.datasets", "function"),
     ("hvac_gym", "hvac_gym.evaluation", "function"),
-    ("hvac_gym.env", "scipy.signal", "function"),
-    ("hvac_gym.prices", "hvac_gym.calendar", "function"),
-    ("sb3_offline.datasets", "sb3_offline.datasets.collect", "function"),
-    ("sb3_offline.datasets", "sb3_offline.datasets.formats", "function"),
-    ("sb3_offline.datasets", "sb3_offline.datasets.plots", "function"),
-    ("sb3_offline.datasets.collect", "tqdm.auto", "function"),
-    ("sb3_offline.datasets.formats", "stable_baselines3.common.buffers", "function"),
-    ("sb3_offline.datasets.formats", "stable_baselines3.common.save_util", "function"),
     ("sb3_offline.datasets.registry", "sb3_offline.datasets.lunarlander", "function"),
     ("sb3_offline.datasets.tabular", "pandas", "function"),
 }

@@ -20,6 +20,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+from tqdm.auto import tqdm
 
 from sb3_offline.common.progress import ProgressLog
 from sb3_offline.datasets.core import DatasetError, OfflineDataset
@@ -211,8 +212,6 @@ def _collect(
 
     bar = None
     if progress_bar and sys.stderr.isatty():
-        from tqdm.auto import tqdm
-
         bar = tqdm(total=n_transitions, desc="collect", unit="tr", mininterval=2.0)
     name = policy if isinstance(policy, str) else type(policy).__name__
     log = ProgressLog(

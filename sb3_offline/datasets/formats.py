@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.save_util import load_from_pkl
 
 from sb3_offline.common.atomic import TMP_MARKER
 from sb3_offline.datasets.cache import writer_alive
@@ -235,15 +237,11 @@ def load_replay_buffer(
     full buffer is undone). With ``optimize_memory_usage`` the newest transition of each env has no
     stored next observation and is dropped.
     """
-    from stable_baselines3.common.buffers import ReplayBuffer
-
     source = str(path) if isinstance(path, str | os.PathLike) else "<ReplayBuffer>"
     try:
         if isinstance(path, ReplayBuffer):
             buf = path
         else:
-            from stable_baselines3.common.save_util import load_from_pkl
-
             buf = load_from_pkl(path)
     except Exception as exc:  # noqa: BLE001
         raise DatasetError(source, "<file>", "a pickled SB3 ReplayBuffer", f"{type(exc).__name__}: {exc}") from exc

@@ -6,7 +6,6 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from sb3_offline.datasets.core import OfflineDataset
 
@@ -96,6 +95,8 @@ def plot_action_heatmap(
     ``"all"`` (share of the panel's transitions) or None (raw counts). Saved to ``path`` when given.
     Returns a plain :class:`matplotlib.figure.Figure` (no pyplot state, no backend switch: it saves anywhere).
     """
+    from matplotlib.figure import Figure  # plotting only: kept out of ``import sb3_offline``
+
     panels, rows, times = action_coverage(ds, time_step, condition, action_dim, action_bins)
     fig = Figure(figsize=(5.5 * len(panels), 4))
     axes = fig.subplots(1, len(panels), squeeze=False)
