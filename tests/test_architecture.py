@@ -73,7 +73,6 @@ KNOWN_VIOLATIONS: set[tuple[str, str, str]] = {
     ("hvac_gym", "hvac_gym.controllers", "function"),
     ("hvac_gym", "hvac_gym.offline.datasets", "function"),
     ("hvac_gym", "hvac_gym.evaluation", "function"),
-    ("sb3_offline.datasets.registry", "sb3_offline.datasets.lunarlander", "function"),
     ("sb3_offline.datasets.tabular", "pandas", "function"),
 }
 

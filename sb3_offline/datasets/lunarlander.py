@@ -19,7 +19,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch as th
 import torch.nn.functional as F
@@ -34,6 +33,7 @@ from sb3_offline.common.progress import ProgressLog
 from sb3_offline.datasets.cache import write_checksum
 from sb3_offline.datasets.collect import collect_dataset
 from sb3_offline.datasets.core import OfflineDataset, d4rl_score
+from sb3_offline.datasets.registry import Generator, register_dataset
 
 ENV_ID = "LunarLander-v3"
 VARIANTS = ("discrete", "continuous")
@@ -430,11 +430,35 @@ def _make_datasets(
     return datasets
 
 
-def quick_mode() -> bool:
-    """True when the environment variable ``SB3_OFFLINE_QUICK`` is set to a true value."""
-    return os.environ.get("SB3_OFFLINE_QUICK", "").lower() in ("1", "true", "yes", "on")
+#: environment variable overriding the transitions per dataset of a registry generation (smoke tests)
+N_ENV = "SB3_OFFLINE_LUNAR_N"
+#: transitions per dataset of the quick (smoke-test) versions
+QUICK_N_TRANSITIONS = 2_000
 
 
-def gym_env(variant: str, **kw: Any) -> gym.Env:
-    """The matching ``LunarLander-v3`` env (``continuous=True`` for the continuous variant)."""
-    return gym.make(ENV_ID, continuous=variant == "continuous", **kw)
+def registry_generator(variant: str) -> Generator:
+    """``generator(cache_dir, quick)`` writing the three datasets of ``variant`` (one registry group).
+
+    :param variant: "discrete" or "continuous"
+    """
+
+    def gen(directory: Path, quick: bool) -> None:
+        n = int(os.environ.get(N_ENV, 0)) or (QUICK_N_TRANSITIONS if quick else DEFAULT_N_TRANSITIONS)
+        verbose = 0 if quick else 1
+        make_datasets(variant, directory, n_transitions=n, quick=quick, progress_bar=not quick, verbose=verbose)
+
+    return gen
+
+
+def register() -> None:
+    """Register the ``lunarlander-<variant>-<quality>-v0`` ids (the ``sb3_offline.datasets`` entry point
+    ``lunarlander`` of ``setup.cfg``); calling it again is harmless."""
+    for variant in VARIANTS:
+        for quality in QUALITIES:
+            register_dataset(
+                dataset_id(variant, quality),
+                registry_generator(variant),
+                f"{ENV_ID} ({variant}) {quality} dataset, thesis §5.1.3",
+                overwrite=True,
+                group=f"lunarlander-{variant}",
+            )

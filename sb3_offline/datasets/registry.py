@@ -255,35 +255,3 @@ def load_registered(dataset_id: str, quick: bool | None = None, regenerate: bool
         ds = load_npz(path, **kw)  # refuse to checksum a file that does not load
         write_checksum(path)
     return ds
-
-
-# --------------------------------------------------------------------------------------------
-# Built-in ids
-# --------------------------------------------------------------------------------------------
-
-
-def _lunarlander_generator(variant: str) -> Generator:
-    def gen(directory: Path, quick: bool) -> None:
-        from sb3_offline.datasets import lunarlander
-
-        n = int(os.environ.get("SB3_OFFLINE_LUNAR_N", 0)) or (2_000 if quick else lunarlander.DEFAULT_N_TRANSITIONS)
-        lunarlander.make_datasets(
-            variant,
-            directory,
-            n_transitions=n,
-            quick=quick,
-            progress_bar=not quick,
-            verbose=0 if quick else 1,
-        )
-
-    return gen
-
-
-for _variant in ("discrete", "continuous"):
-    for _quality in ("random", "medium", "expert"):
-        register_dataset(
-            f"lunarlander-{_variant}-{_quality}-v0",
-            _lunarlander_generator(_variant),
-            f"LunarLander-v3 ({_variant}) {_quality} dataset, thesis §5.1.3",
-            group=f"lunarlander-{_variant}",
-        )
