@@ -85,6 +85,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
     """
 
     replay_buffer: TensorReplayBuffer  # type: ignore[assignment]
+    #: the behaviour-cloning term is on: set by each subclass (its own ``use_bc`` argument); ``finetune``
+    #: switches it off while it runs in naive mode (``conservative=False``)
+    use_bc: bool
 
     def __init__(
         self,
@@ -100,9 +103,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         train_freq: int | tuple[int, str] = 1,
         gradient_steps: int = 1,
         action_noise: Any = None,
-        policy_delay: int = 2,
-        alpha: float = 2.5,
-        use_bc: bool = True,
         normalize_observations: bool = True,
         normalization_eps: float = 1e-3,
         evict_offline: bool = False,
@@ -123,7 +123,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             policy,
             env,  # type: ignore[arg-type]
             learning_rate,
-            buffer_size=0,  # replaced: see self.buffer_size below
+            buffer_size=buffer_size,  # type: ignore[arg-type]  # None: no cap (our _setup_model reads it)
             learning_starts=learning_starts,
             batch_size=batch_size,
             tau=tau,
@@ -140,10 +140,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             sde_support=False,
             supported_action_spaces=supported_action_spaces,
         )
-        self.buffer_size = buffer_size  # type: ignore[assignment]
-        self.policy_delay = policy_delay
-        self.alpha = alpha
-        self.use_bc = use_bc
         self.normalize_observations = normalize_observations
         self.normalization_eps = normalization_eps
         self.evict_offline = evict_offline
@@ -863,10 +859,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
 
     def _excluded_save_params(self) -> list[str]:
         aliases = ["actor", "actor_target", "critic", "critic_target", "_obs_mean", "_obs_std"]
-        aliases += ["pi_net", "pi_target_net", "q_nets", "q_target_nets"]  # re-created from the policy
         internal = ["_dataset", "_stat_sums", "_stat_counts", "_online_params", "_target_params", "_np_random"]
         internal += ["_finetune_overrides"]  # replaced by the values it holds (see save)
-        return super()._excluded_save_params() + aliases + internal + ["_last_action_masks"]
+        return super()._excluded_save_params() + aliases + internal
 
     # ------------------------------------------------------------------ offline diagnostics
     def _target_q(self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: Any) -> th.Tensor:

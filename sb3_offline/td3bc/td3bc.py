@@ -87,6 +87,9 @@ class TD3BC(OfflineAlgorithm):
             raise ValueError(f"policy_delay must be >= 1, got {policy_delay}")
         self.target_policy_noise = target_policy_noise
         self.target_noise_clip = target_noise_clip
+        self.policy_delay = policy_delay
+        self.alpha = alpha
+        self.use_bc = use_bc
         super().__init__(
             policy,
             env,
@@ -100,9 +103,6 @@ class TD3BC(OfflineAlgorithm):
             train_freq=train_freq,
             gradient_steps=gradient_steps,
             action_noise=action_noise,
-            policy_delay=policy_delay,
-            alpha=alpha,
-            use_bc=use_bc,
             normalize_observations=normalize_observations,
             normalization_eps=normalization_eps,
             evict_offline=evict_offline,
@@ -125,6 +125,10 @@ class TD3BC(OfflineAlgorithm):
         if self.action_noise is None and self.env is not None and not self.has_offline_data:
             dim = int(np.prod(self.action_space.shape))
             self.action_noise = NormalActionNoise(np.zeros(dim), 0.1 * np.ones(dim))  # TD3's default std 0.1
+
+    def _excluded_save_params(self) -> list[str]:
+        heads = ["pi_net", "pi_target_net", "q_nets", "q_target_nets"]  # re-created from the policy
+        return super()._excluded_save_params() + heads
 
     def _create_heads(self) -> None:
         """The networks on normalised states: ``pi_net`` s -> tanh action (B, act_dim), ``q_nets[i]``

@@ -121,6 +121,9 @@ class TD4BC(OfflineAlgorithm):
         self.exploration_final_eps = exploration_final_eps
         self.exploration_fraction = exploration_fraction
         self._last_action_masks: np.ndarray | None = None
+        self.policy_delay = policy_delay
+        self.alpha = alpha
+        self.use_bc = use_bc
         super().__init__(
             policy,
             env,
@@ -133,9 +136,6 @@ class TD4BC(OfflineAlgorithm):
             gamma=gamma,
             train_freq=train_freq,
             gradient_steps=gradient_steps,
-            policy_delay=policy_delay,
-            alpha=alpha,
-            use_bc=use_bc,
             normalize_observations=normalize_observations,
             normalization_eps=normalization_eps,
             evict_offline=evict_offline,
@@ -152,6 +152,10 @@ class TD4BC(OfflineAlgorithm):
             supported_action_spaces=(spaces.Discrete,),
             _init_setup_model=_init_setup_model,
         )
+
+    def _excluded_save_params(self) -> list[str]:
+        heads = ["pi_net", "pi_target_net", "q_nets", "q_target_nets"]  # re-created from the policy
+        return super()._excluded_save_params() + heads + ["_last_action_masks"]
 
     def _create_heads(self) -> None:
         """The networks on normalised states: ``pi_net`` s -> logits (B, n), ``q_nets[i]`` s -> Q_i(s, .) (B, n)."""
