@@ -492,8 +492,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         self.replay_buffer.add_dataset(dataset, action_mask_fn=self._dataset_mask_fn())
 
     def _dataset_mask_fn(self) -> Any:
-        """The masks function used on dataset observations (TD4BC's ``action_mask_fn``), or None."""
-        return self._masks_from_fn if getattr(self, "action_mask_fn", None) is not None else None
+        """``fn(observations (N, obs_dim)) -> bool masks (N, n)`` for dataset rows without stored masks; None
+        (the default) when the algorithm has no action masks."""
+        return None
 
     def _set_normalization_from(self, dataset: Any) -> None:
         obs = np.asarray(dataset.observations).reshape(len(dataset), -1)
@@ -509,11 +510,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         more than a small network's whole update, and ``predict`` switches it off again when needed."""
         if not self.policy.training:
             self.policy.set_training_mode(True)
-
-    # ------------------------------------------------------------------ masks (overridden by TD4BC)
-    def _masks_from_fn(self, observations: np.ndarray) -> np.ndarray | None:
-        """Masks (N, n) from the model's ``action_mask_fn`` for raw observations (N, obs_dim); None without one."""
-        return None
 
     # ------------------------------------------------------------------ acting
     def _check_observation(self, observation: Any) -> None:

@@ -22,6 +22,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from tqdm.auto import tqdm
 
+from sb3_offline.common.masks import env_action_masks
 from sb3_offline.common.progress import ProgressLog
 from sb3_offline.datasets.core import DatasetError, OfflineDataset
 
@@ -43,20 +44,10 @@ class _NextMaskRecorder(gym.Wrapper):
     def step(self, action: Any) -> tuple:
         obs, reward, terminated, truncated, info = self.env.step(action)
         info = dict(info)
-        try:
-            info[NEXT_MASK_KEY] = np.asarray(self.env.get_wrapper_attr("action_masks")(), dtype=bool)
-        except AttributeError:
-            pass
+        masks = env_action_masks(self.env)
+        if masks is not None:
+            info[NEXT_MASK_KEY] = masks
         return obs, reward, terminated, truncated, info
-
-
-def _env_masks(venv: VecEnv) -> np.ndarray | None:
-    """Action masks ``(n_envs, n)`` when the env exposes ``action_masks()`` (sb3-contrib style)."""
-    try:
-        masks = venv.env_method("action_masks")
-    except AttributeError:
-        return None
-    return np.stack([np.asarray(m, dtype=bool) for m in masks])
 
 
 def _random_actions(space: spaces.Space, n: int, rng: np.random.Generator, masks: np.ndarray | None) -> np.ndarray:
@@ -161,7 +152,7 @@ def collect_dataset(
 
 def _masks_now(venv: VecEnv, obs: np.ndarray, action_mask_fn: Callable | None) -> np.ndarray | None:
     """Masks ``(n_envs, n)`` of the current observations: the env's own, else ``action_mask_fn``'s."""
-    masks = _env_masks(venv)
+    masks = env_action_masks(venv)
     if masks is None and action_mask_fn is not None:
         masks = np.stack([np.asarray(action_mask_fn(o), dtype=bool) for o in obs])
     return masks

@@ -13,14 +13,10 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from sb3_offline.common.policies import MASKED_LOGIT, NormalizedFlattenExtractor
+from sb3_offline.common.masks import apply_mask
+from sb3_offline.common.policies import NormalizedFlattenExtractor
 
-
-def apply_mask(values: th.Tensor, mask: th.Tensor | None, fill: float = MASKED_LOGIT) -> th.Tensor:
-    """``values`` (B, n) with the entries where ``mask`` (B, n) is False replaced by ``fill``."""
-    if mask is None:
-        return values
-    return values.masked_fill(~mask, fill)
+__all__ = ["CategoricalActor", "DiscreteTwinCritic", "MlpPolicy", "TD4BCPolicy", "apply_mask"]
 
 
 class CategoricalActor(BasePolicy):
@@ -145,7 +141,6 @@ class TD4BCPolicy(BasePolicy):
         self.actor_arch, self.critic_arch = get_actor_critic_arch(self.net_arch)
         self.activation_fn = activation_fn
         self.n_critics = n_critics
-        self._action_masks: th.Tensor | None = None
         self._build(lr_schedule)
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -199,10 +194,13 @@ class TD4BCPolicy(BasePolicy):
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         return self._predict(obs, deterministic=deterministic)
 
-    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+    def _predict(
+        self, observation: PyTorchObs, deterministic: bool = False, action_masks: th.Tensor | None = None
+    ) -> th.Tensor:
+        """Actions (B,) for observations; ``action_masks`` bool (B, n) or (n,): forbidden actions never chosen."""
         logits = self.actor(observation)
-        if self._action_masks is not None:
-            logits = apply_mask(logits, self._action_masks.reshape(logits.shape))
+        if action_masks is not None:
+            logits = apply_mask(logits, action_masks.reshape(logits.shape))
         if deterministic:
             return logits.argmax(dim=1)
         return th.distributions.Categorical(logits=logits).sample()
@@ -216,14 +214,21 @@ class TD4BCPolicy(BasePolicy):
         action_masks: np.ndarray | None = None,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """SB3 ``predict`` plus ``action_masks`` (bool, shape (n,) or (n_envs, n)): masked actions are never
-        returned, greedy (``deterministic``) or sampled."""
-        self._action_masks = (
-            None if action_masks is None else th.as_tensor(np.asarray(action_masks, dtype=bool), device=self.device)
-        )
-        try:
-            return super().predict(observation, state, episode_start, deterministic)
-        finally:
-            self._action_masks = None
+        returned, greedy (``deterministic``) or sampled. As sb3-contrib's maskable policies, the masks are an
+        argument all the way down (no state is set on the policy)."""
+        self.set_training_mode(False)
+        if isinstance(observation, tuple) and len(observation) == 2 and isinstance(observation[1], dict):
+            raise ValueError(
+                "predict() got a tuple (obs, info): pass the observation only (gymnasium's reset() returns both)"
+            )
+        obs_tensor, vectorized_env = self.obs_to_tensor(observation)
+        masks = None if action_masks is None else th.as_tensor(np.asarray(action_masks, dtype=bool), device=self.device)
+        with th.no_grad():
+            actions = self._predict(obs_tensor, deterministic=deterministic, action_masks=masks)
+        out = actions.cpu().numpy().reshape((-1, *self.action_space.shape))
+        if not vectorized_env:
+            out = out.squeeze(axis=0)
+        return out, state
 
     def set_training_mode(self, mode: bool) -> None:
         self.actor.set_training_mode(mode)

@@ -15,8 +15,9 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_offline.common.masks import apply_mask, check_feasible, env_action_masks, masks_from_fn
 from sb3_offline.common.offline_algorithm import OfflineAlgorithm
-from sb3_offline.td4bc.policies import MlpPolicy, TD4BCPolicy, apply_mask
+from sb3_offline.td4bc.policies import MlpPolicy, TD4BCPolicy
 
 SelfTD4BC = TypeVar("SelfTD4BC", bound="TD4BC")
 
@@ -225,26 +226,21 @@ class TD4BC(OfflineAlgorithm):
     def _q1(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         return self.q_nets[0](obs).gather(1, actions.long()[:, None]).squeeze(1)
 
-    # ------------------------------------------------------------------ masks
+    # ------------------------------------------------------------------ masks (see common/masks.py)
     def _masks_from_fn(self, observations: np.ndarray) -> np.ndarray | None:
-        """``action_mask_fn`` applied to raw observations (N, obs_dim) -> bool (N, n)."""
+        """``action_mask_fn`` applied to raw observations (N, obs_dim) -> bool (N, n); None without one."""
         if self.action_mask_fn is None:
             return None
-        obs = np.asarray(observations)
-        n = int(self.action_space.n)
-        masks = np.asarray(self.action_mask_fn(obs), dtype=bool)
-        if masks.shape != (len(obs), n):  # a function written for one observation
-            masks = np.stack([np.asarray(self.action_mask_fn(o), dtype=bool).reshape(n) for o in obs])
-        if not masks.any(axis=1).all():
-            bad = int(np.flatnonzero(~masks.any(axis=1))[0])
-            raise ValueError(f"action_mask_fn forbids every action for observation index {bad}: {obs[bad]}")
-        return masks
+        return masks_from_fn(self.action_mask_fn, observations, int(self.action_space.n))
+
+    def _dataset_mask_fn(self) -> Any:
+        return self._masks_from_fn if self.action_mask_fn is not None else None
 
     def _current_masks(self, observation: np.ndarray, env: VecEnv | None = None) -> np.ndarray | None:
         """Masks for raw observations: ``action_mask_fn`` first, else the env's ``action_masks()``."""
         masks = self._masks_from_fn(np.asarray(observation).reshape(-1, spaces.flatdim(self.observation_space)))
-        if masks is None and env is not None and env.has_attr("action_masks"):
-            masks = np.stack(env.env_method("action_masks")).astype(bool)
+        if masks is None:
+            masks = env_action_masks(env)
         return masks
 
     def predict(
@@ -264,8 +260,7 @@ class TD4BC(OfflineAlgorithm):
             action_masks = masks if obs.ndim > 1 else masks[0]
         if action_masks is not None:
             action_masks = np.asarray(action_masks, dtype=bool)
-            if not action_masks.reshape(-1, int(self.action_space.n)).any(axis=1).all():
-                raise ValueError("action_masks forbid every action for at least one observation")
+            check_feasible(action_masks.reshape(-1, int(self.action_space.n)))
         return self.policy.predict(observation, state, episode_start, deterministic, action_masks=action_masks)
 
     # ------------------------------------------------------------------ online acting
