@@ -19,6 +19,7 @@ from __future__ import annotations
 import datetime as dt
 import functools
 
+import numpy as np
 from dateutil.easter import easter
 
 from .weather import SITES
@@ -75,3 +76,28 @@ def is_winter(zone: str, date: dt.date) -> bool:
     md = (date.month, date.day)
     # seasons wrap around the new year: winter if on/after the start or on/before the end
     return md >= (m0, d0) or md <= (m1, d1)
+
+
+def parse_date(value, year: int, what: str) -> dt.date:
+    """A date of ``year`` from a ``date`` / ``datetime``, an ISO string or a day-of-year int (0 = 1 January).
+
+    :param value: the date
+    :param year: the simulated year it must lie in
+    :param what: the argument's name, for messages
+    """
+    if isinstance(value, dt.datetime):
+        value = value.date()
+    if isinstance(value, dt.date):
+        d = value
+    elif isinstance(value, str):
+        try:
+            d = dt.date.fromisoformat(value)
+        except ValueError as exc:
+            raise ValueError(f"{what} must be an ISO date 'YYYY-MM-DD', got {value!r}") from exc
+    elif isinstance(value, int | np.integer) and not isinstance(value, bool):
+        d = dt.date(year, 1, 1) + dt.timedelta(days=int(value))
+    else:
+        raise TypeError(f"{what} must be a date, an ISO string or a day-of-year int, got {type(value).__name__}")
+    if d.year != year:
+        raise ValueError(f"{what} {d.isoformat()} is outside the simulated year {year}")
+    return d

@@ -65,7 +65,6 @@ from __future__ import annotations
 import collections
 import datetime as dt
 import math
-import numbers
 
 import gymnasium as gym
 import numpy as np
@@ -91,306 +90,58 @@ from .physics import (
     VENT,
     VENT_ECO,
     SupermarketModel,
-    humidity_ratio,
     relative_humidity,
 )
-from .prices import PriceTables, price_arrays
+from .prices import PriceTables
+from .schema import (
+    _FC_HI,
+    _FC_LO,
+    _MASK_ARRAYS,
+    _MASKS,
+    _OBS_HIGH,
+    _OBS_LOW,
+    ACTION_NAMES,
+    I_FORECAST,
+    I_SEASON,
+    I_STEPS_LEFT,
+    I_TIMESTEP,
+    N_ACTIONS,
+    OBS_DIM,
+    OBS_INDEX,
+    OBSERVATION_NAMES,
+    PASSIVE_ZONES,
+    SUMMER_SETPOINTS,
+    TURN_OFF,
+    VENT_SUMMER,
+    VENT_WINTER,
+    WINTER_SETPOINTS,
+    InvalidActionError,
+    SimulationError,
+    _mask_key,
+    _state_in_bounds,
+    action_mask,
+    check_observation,
+    comfort_penalty,
+    step_reward,
+    validate_action,
+)
 from .weather import (
     SITES,
     SLOTS_PER_DAY,
     STEP_SECONDS,
     YEARS,
-    Weather,
-    check_weather,
     check_zone_year,
-    load_weather,
-    synthetic_weather,
+)
+from .yeardata import (
+    OCCUPANCY_BY_HOUR,
+    PRICE_RANGE,
+    _schedules,
+    _year_data,
 )
 
-N_ACTIONS = 15
-WINTER_SETPOINTS = (15.0, 15.5, 16.0, 16.5, 17.0, 17.5, 18.0)
-SUMMER_SETPOINTS = (24.0, 24.5, 25.0, 25.5, 26.0)
-ACTION_NAMES = (
-    *(f"winter setpoint {t:.1f} C" for t in WINTER_SETPOINTS),
-    "only ventilation (winter)",
-    *(f"summer setpoint {t:.1f} C" for t in SUMMER_SETPOINTS),
-    "only ventilation (summer)",
-    "turn off",
-)
-VENT_WINTER, VENT_SUMMER, TURN_OFF = 7, 13, 14
-PASSIVE_ZONES = ZONES[1:]
-OBSERVATION_NAMES = (
-    "season",
-    "weekday",
-    "timestep",
-    "elec_price",
-    "elec_price_lag4",
-    "solar",
-    "solar_lag4",
-    "gas_price",
-    "gas_price_lag4",
-    "t_out",
-    "t_out_forecast4",
-    *(n for z in PASSIVE_ZONES for n in (f"t_in_{z.lower()}", f"t_in_{z.lower()}_lag4")),
-    "rh_sales",
-    "rh_sales_lag4",
-    "t_send_sales",
-    "t_send_sales_lag4",
-    "t_in_sales",
-    "t_in_sales_lag4",
-    "steps_left",
-)
-OBS_INDEX = {n: i for i, n in enumerate(OBSERVATION_NAMES)}
-OBS_DIM = len(OBSERVATION_NAMES)
-I_SEASON, I_TIMESTEP, I_STEPS_LEFT = OBS_INDEX["season"], OBS_INDEX["timestep"], OBS_INDEX["steps_left"]
-
-# Occupancy of Sales while open, fraction of the peak per opening hour 08..19 (shape of the DOE
-# reference supermarket occupancy schedule: morning rise, lunchtime and evening peaks).
-OCCUPANCY_BY_HOUR = (0.3, 0.5, 0.7, 0.8, 0.7, 0.6, 0.6, 0.7, 0.8, 0.9, 0.8, 0.5)
 FORECAST_ERROR_PHI = 0.9  # -, lag-1 autocorrelation of the forecast error per 15 minutes
 START_SLOT = int(round((cal.OPEN_HOUR - cal.START_BEFORE_OPEN) * 4))  # 07:30 -> slot 30
 LAG = 4
-_OBS_LOW = np.array([0, 1, 1, 0, 0, 0, 0, 0, 0, -60, -60, *([-60] * 10), 0, 0, -60, -60, -60, -60, 0], dtype=np.float32)
-_OBS_HIGH = np.array(
-    [1, 7, 51, 10, 10, 1500, 1500, 10, 10, 70, 70, *([80] * 10), 100, 100, 80, 80, 80, 80, 50],
-    dtype=np.float32,
-)
-
-
-def action_mask(obs) -> np.ndarray:
-    """Feasibility mask (bool, shape ``(15,)``) of thesis Table 5.7 computed from an observation.
-
-    Accepts one observation (shape ``(28,)``) or a batch (``(N, 28)``, returns ``(N, 15)``).
-    """
-    o = np.asarray(obs)
-    if o.ndim == 2:
-        return np.stack([action_mask(x) for x in o])
-    if o.shape != (OBS_DIM,):
-        raise ValueError(f"action_mask expects an observation of shape ({OBS_DIM},), got {o.shape}")
-    return np.array(_mask_list(o[I_SEASON] > 0.5, float(o[I_TIMESTEP]), float(o[I_STEPS_LEFT])), dtype=bool)
-
-
-_MASKS = {
-    (w, off): tuple([w] * 7 + [True] + [not w] * 5 + [True] + [off]) for w in (False, True) for off in (False, True)
-}
-_MASK_ARRAYS = {k: np.array(v, dtype=bool) for k, v in _MASKS.items()}
-
-
-def _mask_key(winter: bool, timestep: float, steps_left: float) -> tuple:
-    return bool(winter), timestep <= cal.OFF_WINDOW_STEPS or steps_left <= cal.OFF_WINDOW_STEPS
-
-
-def _mask_list(winter: bool, timestep: float, steps_left: float) -> tuple:
-    return _MASKS[_mask_key(winter, timestep, steps_left)]
-
-
-class InvalidActionError(ValueError, TypeError):
-    """An action that is not an integral action index in ``[0, 15)`` (both a ``ValueError`` and a
-    ``TypeError``, so either ``except`` catches it)."""
-
-
-def _action_error(action) -> InvalidActionError:
-    return InvalidActionError(
-        f"action must be an int in [0, {N_ACTIONS - 1}] (a Python int, a numpy integer or a 1-element integer "
-        f"array), got {type(action).__name__} {action!r}"
-    )
-
-
-def validate_action(action) -> int:
-    """The action index of ``action``, checked: only integral actions in ``[0, 15)`` are accepted.
-
-    Accepted: Python ``int`` (not ``bool``), numpy integer scalars, 0-d or 1-element numpy arrays of an
-    integer dtype. Rejected with :class:`InvalidActionError`: floats (even ``3.0``), strings, bools,
-    arrays of another dtype or size, anything else, and out-of-range indices.
-
-    :param action: the action given to ``step``
-    :return: the action index as a Python ``int``
-    """
-    if type(action) is int:  # fast path of the common case
-        a = action
-    elif isinstance(action, bool | np.bool_):
-        raise _action_error(action)
-    elif isinstance(action, numbers.Integral):
-        a = int(action)
-    elif isinstance(action, np.ndarray) and action.size == 1 and np.issubdtype(action.dtype, np.integer):
-        a = int(action.reshape(-1)[0])
-    else:
-        raise _action_error(action)
-    if not 0 <= a < N_ACTIONS:
-        raise InvalidActionError(f"action must be in [0, {N_ACTIONS - 1}], got {a}")
-    return a
-
-
-def comfort_penalty(t_in: float, band: tuple[float, float]) -> tuple[float, float]:
-    """Comfort term of the reward (thesis section 5.2.1) for the Sales temperature ``t_in``.
-
-    :param t_in: C, Sales air temperature at the end of the step
-    :param band: C, (low, high) comfort band of the season
-    :return: ``(p, penalty)``: ``p = max(low - t_in, 0) + max(t_in - high, 0)`` in K and the penalty
-        ``0`` inside the band (edges included), ``exp(p)`` outside
-    """
-    lo, hi = band
-    pen_k = (lo - t_in if t_in < lo else 0.0) + (t_in - hi if t_in > hi else 0.0)
-    comfort = math.exp(pen_k) if (t_in < lo or t_in > hi) else 0.0
-    return pen_k, comfort
-
-
-def step_reward(
-    cost: float,
-    t_in: float,
-    band: tuple[float, float],
-    lam: float,
-    feasible: bool = True,
-    infeasible_penalty: float = 0.0,
-) -> tuple[float, float, float]:
-    """Reward of one step: ``-lam * cost - comfort_penalty(t_in, band) - (infeasible_penalty if not feasible)``.
-
-    :param cost: EUR, energy cost of the step counted in the reward
-    :param t_in: C, Sales temperature at the end of the step
-    :param band: C, (low, high) comfort band of the season
-    :param lam: -, weight of the cost (thesis lambda = 2)
-    :param feasible: whether the requested action was feasible
-    :param infeasible_penalty: >= 0, subtracted when the action was infeasible
-    :return: ``(reward, p, comfort_penalty)``, ``p`` in K outside the band
-    """
-    pen_k, comfort = comfort_penalty(t_in, band)
-    reward = -lam * cost - comfort
-    if not feasible:
-        reward -= infeasible_penalty
-    return reward, pen_k, comfort
-
-
-_T_LO, _T_HI = float(_OBS_LOW[OBS_INDEX["t_in_sales"]]), float(_OBS_HIGH[OBS_INDEX["t_in_sales"]])
-_RH_LO, _RH_HI = float(_OBS_LOW[OBS_INDEX["rh_sales"]]), float(_OBS_HIGH[OBS_INDEX["rh_sales"]])
-I_FORECAST = OBS_INDEX["t_out_forecast4"]
-_FC_LO, _FC_HI = float(_OBS_LOW[I_FORECAST]), float(_OBS_HIGH[I_FORECAST])
-
-
-def _state_in_bounds(h: tuple) -> bool:
-    """Fast check of one history entry ``(T passive zones, RH Sales, T_send, T_Sales)`` (False for NaN)."""
-    tz, rh, t_send, t_a = h
-    for t in tz:
-        if not _T_LO <= t <= _T_HI:
-            return False
-    return _RH_LO <= rh <= _RH_HI and _T_LO <= t_send <= _T_HI and _T_LO <= t_a <= _T_HI
-
-
-class SimulationError(RuntimeError):
-    """The simulation left its physical range (an observation outside ``observation_space``)."""
-
-
-def check_observation(obs: np.ndarray, where: str = "") -> None:
-    """Raise :class:`SimulationError` naming the feature(s) if ``obs`` leaves the observation bounds
-    (or is NaN): a physics blow-up or an input outside its validated range must never pass unnoticed.
-
-    :param obs: observation, shape ``(28,)``
-    :param where: context for the message (date and step)
-    """
-    ok = (obs >= _OBS_LOW) & (obs <= _OBS_HIGH)
-    if not ok.all():
-        bad = np.flatnonzero(~ok)
-        items = ", ".join(
-            f"{OBSERVATION_NAMES[k]}={float(obs[k])!r} (bounds [{_OBS_LOW[k]:g}, {_OBS_HIGH[k]:g}])" for k in bad[:5]
-        )
-        raise SimulationError(f"observation out of its physical range{' ' + where if where else ''}: {items}")
-
-
-def _schedules(close_hour: float):
-    """Per-slot (occupancy, lights, zones_open) lists for a day closing at ``close_hour``."""
-    occ, lights, zopen = [], [], []
-    for s in range(SLOTS_PER_DAY):
-        h = s / 4.0
-        is_open = cal.OPEN_HOUR <= h < close_hour
-        occ.append(OCCUPANCY_BY_HOUR[min(int(h - cal.OPEN_HOUR), len(OCCUPANCY_BY_HOUR) - 1)] if is_open else 0.0)
-        staffed = cal.OPEN_HOUR - cal.START_BEFORE_OPEN <= h < close_hour
-        lights.append(1.0 if staffed else None)
-        zopen.append(staffed)
-    return occ, lights, zopen
-
-
-class _YearData:
-    """Per-year exogenous inputs as Python lists (fast scalar indexing in the step)."""
-
-    def __init__(self, zone: str, year: int, weather, prices: PriceTables, params: SimParams):
-        if weather is None:
-            w = synthetic_weather(zone, year)
-        elif isinstance(weather, Weather):
-            w = check_weather(weather, year)
-        else:
-            w = load_weather(weather, zone, year)
-        self.weather = w
-        self.t_out = w.t_out.tolist()
-        self.rh_out = w.rh_out.tolist()
-        self.ghi = w.ghi.tolist()
-        self.poa = w.poa_south.tolist()
-        self.w_out = [humidity_ratio(t, rh) for t, rh in zip(self.t_out, self.rh_out, strict=True)]
-        elec, gas = price_arrays(prices, year)
-        for what, arr in (("electricity", elec), ("gas", gas)):
-            if not (np.isfinite(arr).all() and PRICE_RANGE[0] <= arr.min() and arr.max() <= PRICE_RANGE[1]):
-                raise ValueError(
-                    f"prices: the {what} price of {year} must stay in [{PRICE_RANGE[0]:g}, {PRICE_RANGE[1]:g}] "
-                    f"EUR/kWh, got values in [{np.nanmin(arr):g}, {np.nanmax(arr):g}]"
-                )
-        self.elec = elec.tolist()
-        self.gas = gas.tolist()
-        self.t_ground = _ground_temperature(w.t_out, params)
-        self.dates = cal.day_dates(year)
-        self.n_days = len(self.dates)
-        if w.n_days != self.n_days:
-            raise ValueError(f"weather for {year} has {w.n_days} days, expected {self.n_days}")
-        self.opening = cal.opening_days(year)
-        self.winter = [cal.is_winter(zone, d) for d in self.dates]
-
-
-_YEAR_CACHE: dict = {}
-
-
-def _ground_temperature(t_out: np.ndarray, params: SimParams) -> list:
-    """Daily ground temperature under the slab (Kusuda-Achenbach), C, one value per day."""
-    b = params.building
-    daily = t_out.reshape(-1, SLOTS_PER_DAY).mean(axis=1)
-    n = len(daily)
-    w = 2.0 * np.pi / n
-    t = np.arange(n)
-    mean = daily.mean()
-    c, s = (daily * np.cos(w * t)).mean() * 2.0, (daily * np.sin(w * t)).mean() * 2.0
-    damp_len = math.sqrt(b.soil_diffusivity * n / math.pi)  # m, damping depth
-    damp = math.exp(-b.ground_depth / damp_len)
-    lag = b.ground_depth / damp_len  # rad
-    ground = mean + b.ground_temp_offset + damp * (c * np.cos(w * t - lag) + s * np.sin(w * t - lag))
-    return ground.tolist()
-
-
-def _year_data(zone, year, weather, prices: PriceTables, params: SimParams) -> _YearData:
-    if weather is not None:
-        return _YearData(zone, year, weather, prices, params)
-    b = params.building
-    key = (zone, year, prices.key(), b.ground_depth, b.soil_diffusivity, b.ground_temp_offset)
-    yd = _YEAR_CACHE.get(key)
-    if yd is None:
-        if len(_YEAR_CACHE) > 8:
-            _YEAR_CACHE.clear()
-        yd = _YEAR_CACHE[key] = _YearData(zone, year, None, prices, params)
-    return yd
-
-
-def _parse_date(value, year: int, what: str) -> dt.date:
-    if isinstance(value, dt.datetime):
-        value = value.date()
-    if isinstance(value, dt.date):
-        d = value
-    elif isinstance(value, str):
-        try:
-            d = dt.date.fromisoformat(value)
-        except ValueError as exc:
-            raise ValueError(f"{what} must be an ISO date 'YYYY-MM-DD', got {value!r}") from exc
-    elif isinstance(value, int | np.integer) and not isinstance(value, bool):
-        d = dt.date(year, 1, 1) + dt.timedelta(days=int(value))
-    else:
-        raise TypeError(f"{what} must be a date, an ISO string or a day-of-year int, got {type(value).__name__}")
-    if d.year != year:
-        raise ValueError(f"{what} {d.isoformat()} is outside the simulated year {year}")
-    return d
 
 
 #: The environment's own keyword arguments (everything else is a simulator parameter override).
@@ -408,8 +159,6 @@ ENV_ARGUMENTS = (
 #: K, accepted standard deviation of the t+4 forecast error (beyond ~5 K the "forecast" carries no
 #: information, and the forecast feature could leave its observation bounds at weather extremes).
 FORECAST_ERROR_STD_RANGE = Range(0.0, 5.0)
-#: EUR/kWh, accepted energy prices (the observation bounds of the price features).
-PRICE_RANGE = (0.0, float(_OBS_HIGH[3]))
 
 
 class HVACSupermarketEnv(gym.Env):
@@ -483,8 +232,8 @@ class HVACSupermarketEnv(gym.Env):
         self.render_mode = render_mode
         self.forecast_error_std = float(forecast_error_std)
         self.data = _year_data(zone, year, weather, prices_t, sp)
-        d0 = _parse_date(start_date, year, "start_date") if start_date is not None else dt.date(year, 1, 1)
-        d1 = _parse_date(end_date, year, "end_date") if end_date is not None else dt.date(year, 12, 31)
+        d0 = cal.parse_date(start_date, year, "start_date") if start_date is not None else dt.date(year, 1, 1)
+        d1 = cal.parse_date(end_date, year, "end_date") if end_date is not None else dt.date(year, 12, 31)
         if d1 < d0:
             raise ValueError(f"end_date {d1} is before start_date {d0}")
         lo, hi = (d0 - dt.date(year, 1, 1)).days, (d1 - dt.date(year, 1, 1)).days
@@ -672,7 +421,7 @@ class HVACSupermarketEnv(gym.Env):
             self._draw_forecast_error()
         cold = False
         if "day" in options and options["day"] is not None:
-            d = _parse_date(options["day"], self.year, "options['day']")
+            d = cal.parse_date(options["day"], self.year, "options['day']")
             doy = (d - dt.date(self.year, 1, 1)).days
             if doy not in self.episode_days:
                 raise ValueError(f"options['day'] {d} is not an opening day of the configured period")
@@ -776,3 +525,38 @@ class HVACSupermarketEnv(gym.Env):
     @property
     def site(self):
         return SITES[self.zone]
+
+
+#: the public names (the schema and year-data names are re-exported from :mod:`.schema` / :mod:`.yeardata`)
+__all__ = [
+    "ACTION_NAMES",
+    "ENV_ARGUMENTS",
+    "FORECAST_ERROR_PHI",
+    "FORECAST_ERROR_STD_RANGE",
+    "HVACSupermarketEnv",
+    "I_FORECAST",
+    "I_SEASON",
+    "I_STEPS_LEFT",
+    "I_TIMESTEP",
+    "InvalidActionError",
+    "LAG",
+    "N_ACTIONS",
+    "OBSERVATION_NAMES",
+    "OBS_DIM",
+    "OBS_INDEX",
+    "OCCUPANCY_BY_HOUR",
+    "PASSIVE_ZONES",
+    "PRICE_RANGE",
+    "START_SLOT",
+    "SUMMER_SETPOINTS",
+    "SimulationError",
+    "TURN_OFF",
+    "VENT_SUMMER",
+    "VENT_WINTER",
+    "WINTER_SETPOINTS",
+    "action_mask",
+    "check_observation",
+    "comfort_penalty",
+    "step_reward",
+    "validate_action",
+]

@@ -31,7 +31,7 @@ from sb3_offline.common.progress import ProgressLog
 
 from .calendar import day_dates, episode_steps
 from .controllers import FQIController, PIConstController
-from .env import ACTION_NAMES, N_ACTIONS, HVACSupermarketEnv
+from .env import ACTION_NAMES, I_SEASON, I_TIMESTEP, N_ACTIONS, HVACSupermarketEnv
 from .offline.datasets import load_fqi_agent
 
 N_TIMESTEPS = 50  # time-steps of a full opening day (07:30-20:00)
@@ -146,12 +146,12 @@ def evaluate_year(
             progress.update()
             obs, info = env.reset()
         mask = info["action_mask"]
-        winter = bool(obs[0] > 0.5)
+        winter = bool(obs[I_SEASON] > 0.5)
         dates.append(env.current_date)
         ret, done = 0.0, False
         while not done:
             a = act(obs, mask) if learn else pred(obs, mask)
-            ts = int(round(float(obs[2])))
+            ts = int(round(float(obs[I_TIMESTEP])))
             nobs, r, term, trunc, info = env.step(a)
             _count(counts, winter, ts, info["action_requested"])
             for k in kpi:

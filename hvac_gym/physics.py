@@ -65,12 +65,6 @@ def relative_humidity(t: float, w: float) -> float:
     return 0.0 if rh < 0.0 else (100.0 if rh > 100.0 else rh)
 
 
-def cop(params: SimParams, t_out: float) -> float:
-    a = params.ahu
-    c = a.cop_rated * (1.0 + a.cop_slope * (a.cop_rated_tout - t_out))
-    return a.cop_min if c < a.cop_min else (a.cop_max if c > a.cop_max else c)
-
-
 class SupermarketModel:
     """State and dynamics of the six zones and the Sales AHU. All quantities are Python floats."""
 
@@ -138,13 +132,6 @@ class SupermarketModel:
         self.integ = 0.0
         self.mode = OFF
         self.t_send = float(t_init)
-
-    def get_state(self):
-        return (self.t_a, self.t_m, self.w, tuple(self.t_z), self.integ, self.mode, self.t_send)
-
-    def set_state(self, s) -> None:
-        self.t_a, self.t_m, self.w, tz, self.integ, self.mode, self.t_send = s
-        self.t_z = list(tz)
 
     # ------------------------------------------------------------------ dynamics
     def _zone_table(self, dt: float):

@@ -34,7 +34,6 @@ SIMULATOR = (
     "hvac_gym.env",
     "hvac_gym.schema",
     "hvac_gym.yeardata",
-    "hvac_gym.dates",
 )
 
 #: top-level packages that may be imported inside a function body: optional extras (setup.cfg) whose

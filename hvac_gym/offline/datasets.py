@@ -197,9 +197,7 @@ def fqi_agent_path(zone: str, year: int = 2016, seed: int = 0, cache_dir=None, *
     return dataset_path(zone, "fqi", year, seed, cache_dir, **env_kwargs).with_suffix(".agent.pkl")
 
 
-def train_fqi(
-    zone: str, year: int = 2016, seed: int = 0, cache_dir=None, fqi_kwargs=None, verbose: int = 0, **env_kwargs
-):
+def train_fqi(zone: str, year: int = 2016, seed: int = 0, fqi_kwargs=None, verbose: int = 0, **env_kwargs):
     """Train FQI online through ``year`` (returns ``(agent, rollout dict, env)``)."""
     env = HVACSupermarketEnv(zone=zone, year=year, **env_kwargs)
     agent = FQIController(seed=seed, **(fqi_kwargs or {}))
@@ -277,7 +275,7 @@ def _generate_locked(path: Path, zone, c, year, seed, cache_dir, verbose, regene
             return ds
     t0 = time.perf_counter()
     if c == "fqi":
-        agent, data, env = train_fqi(zone, year, seed, cache_dir, verbose=verbose, **env_kwargs)
+        agent, data, env = train_fqi(zone, year, seed, verbose=verbose, **env_kwargs)
     else:
         env = HVACSupermarketEnv(zone=zone, year=year, **env_kwargs)
         agent = PIConstController()
