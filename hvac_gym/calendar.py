@@ -101,3 +101,15 @@ def parse_date(value, year: int, what: str) -> dt.date:
     if d.year != year:
         raise ValueError(f"{what} {d.isoformat()} is outside the simulated year {year}")
     return d
+
+
+def half_year_means(returns, dates) -> tuple[float, float]:
+    """(mean over all episodes, mean over the episodes from 1 July on): the thesis's 12m / 6m returns (NaN
+    where there is no such episode).
+
+    :param returns: one return per episode
+    :param dates: the date of each episode
+    """
+    r = np.asarray(returns, dtype=float)
+    second = np.array([d.month >= 7 for d in dates], dtype=bool)
+    return (float(r.mean()) if len(r) else float("nan")), (float(r[second].mean()) if second.any() else float("nan"))

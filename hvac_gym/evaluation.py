@@ -29,7 +29,7 @@ from stable_baselines3.common.monitor import Monitor
 
 from sb3_offline.common.progress import ProgressLog
 
-from .calendar import day_dates, episode_steps
+from .calendar import day_dates, episode_steps, half_year_means
 from .controllers import FQIController, PIConstController
 from .env import ACTION_NAMES, I_SEASON, I_TIMESTEP, N_ACTIONS, HVACSupermarketEnv
 from .offline.datasets import load_fqi_agent
@@ -90,14 +90,14 @@ def _count(counts, winter: bool, timestep: int, action: int) -> None:
 
 def _result(zone, year, returns, dates, counts, kpis) -> YearResult:
     r = np.asarray(returns, dtype=float)
-    second = np.array([d.month >= 7 for d in dates], dtype=bool)
+    mean_12m, mean_6m = half_year_means(r, dates)
     return YearResult(
         zone=zone,
         year=year,
         returns=r,
         episode_dates=list(dates),
-        mean_12m=float(r.mean()) if len(r) else float("nan"),
-        mean_6m=float(r[second].mean()) if second.any() else float("nan"),
+        mean_12m=mean_12m,
+        mean_6m=mean_6m,
         action_counts=counts,
         kpis=kpis,
     )

@@ -24,6 +24,9 @@ CP_AIR = 1005.0  # J/(kg K), specific heat of dry air at 20 C (ASHRAE Fundamenta
 RHO_AIR = 1.2  # kg/m3, air density at 20 C, sea level (ASHRAE Fundamentals ch. 1)
 H_FG = 2.45e6  # J/kg, latent heat of vaporisation of water at ~20 C (ASHRAE Fundamentals ch. 1)
 P_ATM = 101325.0  # Pa, standard atmosphere
+#: Magnus form of the saturation vapour pressure over water, ``A exp(B t / (t + C))`` in Pa with t in C
+#: (Alduchov & Eskridge 1996): one set of coefficients for the simulator (physics) and the weather checks
+MAGNUS_A, MAGNUS_B, MAGNUS_C = 610.94, 17.625, 243.04
 
 ZONES = ("Sales", "Bakery", "Deli", "DryStorage", "Office", "Produce")
 """The six thermal zones of the DOE reference supermarket; index 0 (Sales) is agent-controlled."""

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 
-from .params import CP_AIR, H_FG, P_ATM, RHO_AIR, SimParams
+from .params import CP_AIR, H_FG, MAGNUS_A, MAGNUS_B, MAGNUS_C, P_ATM, RHO_AIR, SimParams
 
 HEAT, COOL, VENT, VENT_ECO, OFF, NIGHT = 0, 1, 2, 3, 4, 5
 MIXED_AIR_LOW_LIMIT = 12.8  # C, DOE reference buildings economizer mixed-air low limit (55 F)
@@ -46,7 +46,7 @@ J_PER_KWH = 3.6e6
 
 def p_sat(t: float) -> float:
     """Saturation vapour pressure over water, Pa (Magnus, Alduchov & Eskridge 1996)."""
-    return 610.94 * math.exp(17.625 * t / (t + 243.04))
+    return MAGNUS_A * math.exp(MAGNUS_B * t / (t + MAGNUS_C))
 
 
 def w_sat(t: float) -> float:

@@ -40,6 +40,8 @@ import numpy as np
 import pandas as pd
 import pvlib
 
+from .params import MAGNUS_A, MAGNUS_B, MAGNUS_C
+
 logger = logging.getLogger("hvac_gym.weather")
 
 SLOTS_PER_DAY = 96  # 15-minute resolution
@@ -271,7 +273,8 @@ def _ro(a: np.ndarray) -> np.ndarray:
 
 def saturation_pressure_np(t):
     """Saturation vapour pressure over water, Pa (Magnus form, Alduchov & Eskridge 1996)."""
-    return 610.94 * np.exp(17.625 * np.asarray(t) / (np.asarray(t) + 243.04))
+    t = np.asarray(t)
+    return MAGNUS_A * np.exp(MAGNUS_B * t / (t + MAGNUS_C))
 
 
 REQUIRED_COLUMNS = ("temp_air", "relative_humidity", "ghi")

@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hvac_gym.calendar import half_year_means
 from hvac_gym.controllers import FQIController, PIConstController, make_controller
 from hvac_gym.env import ACTION_NAMES, I_SEASON, I_TIMESTEP, N_ACTIONS, OBS_DIM, OBSERVATION_NAMES, HVACSupermarketEnv
 from sb3_offline.common.atomic import atomic_write
@@ -51,13 +52,15 @@ from sb3_offline.datasets.cache import cache_lock, cache_root, verify_checksum, 
 from sb3_offline.datasets.core import DatasetError, OfflineDataset
 
 CONTROLLERS = ("pi-const", "fqi")
+#: the HVAC files' folder inside the sb3_offline cache (shared with the registry ids: one copy)
+CACHE_SUBDIR = "hvac"
 #: 3: ``next_action_masks`` stored, checksummed cache
 DATASET_VERSION = 3
 
 
 def default_cache_dir() -> Path:
     """``$SB3_OFFLINE_CACHE/hvac`` or ``~/.cache/sb3_offline/hvac`` (the registry's HVAC files live here too)."""
-    return cache_root() / "hvac"
+    return cache_root() / CACHE_SUBDIR
 
 
 def _check_controller(controller: str) -> str:
@@ -153,13 +156,6 @@ def rollout(
         "episode_returns": np.asarray(returns),
         "episode_dates": dates,
     }
-
-
-def half_year_means(returns, dates) -> tuple[float, float]:
-    """(mean over all episodes, mean over the episodes from 1 July on), the thesis's 12m / 6m."""
-    r = np.asarray(returns, dtype=float)
-    second = np.array([d.month >= 7 for d in dates], dtype=bool)
-    return float(r.mean()), float(r[second].mean()) if second.any() else float("nan")
 
 
 def _jsonable(v):

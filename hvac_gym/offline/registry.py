@@ -29,7 +29,8 @@ def hvac_filename(zone: str, controller: str, year: int, **env_kwargs: Any) -> C
     """
 
     def filename() -> str:
-        return "hvac/" + hvac_datasets.dataset_path(zone, controller, year, 0, cache_dir=".", **env_kwargs).name
+        name = hvac_datasets.dataset_path(zone, controller, year, 0, cache_dir=".", **env_kwargs).name
+        return f"{hvac_datasets.CACHE_SUBDIR}/{name}"
 
     return filename
 
@@ -49,7 +50,7 @@ def hvac_generator(zone: str, controller: str, year: int, **env_kwargs: Any) -> 
             controller=controller,
             year=year,
             seed=0,
-            cache_dir=str(directory / "hvac"),
+            cache_dir=str(directory / hvac_datasets.CACHE_SUBDIR),
             regenerate=True,
             **env_kwargs,
         )
