@@ -68,11 +68,16 @@ KNOWN_VIOLATIONS: set[tuple[str, str, str]] = {
     ("sb3_offline.zoo.exp_manager", "sb3_offline.datasets", "function"),
     # hvac_gym/controllers.py FQIController (FQI work in progress): scikit-learn imported lazily
     ("hvac_gym.controllers", "sklearn.ensemble", "function"),
-    # --- still to fix in this refactor (issue 10) ---
+}
+
+#: By design, not a debt: ``hvac_gym/__init__.py`` resolves the names of the bridge and the baselines
+#: (``generate_dataset``, ``evaluate_year``, ``FQIController``, ...) in a module ``__getattr__`` (PEP 562), so
+#: that ``import hvac_gym`` (the simulator, registering ``HVACSupermarket-v0``) imports neither sb3_offline
+#: nor scikit-learn, while ``from hvac_gym import generate_dataset`` keeps working.
+LAZY_BRIDGE_EXPORTS: set[tuple[str, str, str]] = {
     ("hvac_gym", "hvac_gym.controllers", "function"),
     ("hvac_gym", "hvac_gym.offline.datasets", "function"),
     ("hvac_gym", "hvac_gym.evaluation", "function"),
-    ("sb3_offline.datasets.tabular", "pandas", "function"),
 }
 
 
@@ -223,9 +228,9 @@ def test_graph_sees_relative_function_level_and_submodule_imports():
 
 def test_one_way_rules_hold_except_known_violations():
     found = _violations()
-    new = sorted(found - KNOWN_VIOLATIONS)
+    new = sorted(found - KNOWN_VIOLATIONS - LAZY_BRIDGE_EXPORTS)
     assert not new, "import rule broken (src, dst, kind):\n" + "\n".join(map(str, new))
-    gone = sorted(KNOWN_VIOLATIONS - found)
+    gone = sorted((KNOWN_VIOLATIONS | LAZY_BRIDGE_EXPORTS) - found)
     assert not gone, "fixed; remove from KNOWN_VIOLATIONS:\n" + "\n".join(map(str, gone))
 
 

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 from gymnasium import spaces
 
 from sb3_offline.common.atomic import fsync_file, temporary_path
@@ -52,8 +53,6 @@ def _sorted_prefix(columns: Sequence[str], prefix: str) -> list[str]:
 
 def to_dataframe(ds: OfflineDataset) -> Any:
     """The default column layout as a pandas DataFrame (observations flattened to ``obs_<i>``)."""
-    import pandas as pd
-
     n = len(ds)
     cols: dict[str, np.ndarray] = {}
     flat = ds.observations.reshape(n, -1)
@@ -178,8 +177,6 @@ def _csv_for_header(path: Path, header: dict | None) -> Path:
 
 
 def _read_table(path: str | os.PathLike) -> tuple[Any, dict | None]:
-    import pandas as pd
-
     source = str(path)
     header = None
     try:
@@ -254,8 +251,6 @@ def _col(df: Any, name: str, source: str) -> np.ndarray:
     if getattr(dtype, "kind", "O") in "Mm" or "datetime" in str(dtype) or "timedelta" in str(dtype):
         raise DatasetError(source, name, "numeric values", f"dtype {dtype} (dates/times are not numbers)")
     try:  # pandas nullable types (Int64, Float64, boolean): missing values become NaN
-        import pandas as pd
-
         if isinstance(dtype, pd.api.extensions.ExtensionDtype) and pd.api.types.is_numeric_dtype(dtype):
             return col.to_numpy(dtype=np.float64, na_value=np.nan)
     except (TypeError, ValueError) as exc:
@@ -371,8 +366,6 @@ def from_table(
         transition; its ``next_observations`` is a copy of its observation and is never bootstrapped).
     :returns: the dataset; ``infos`` columns are copied as ``infos[name]``.
     """
-    import pandas as pd
-
     if isinstance(table, str | os.PathLike):
         src = source or str(table)
         df, _ = _read_table(table)
