@@ -175,3 +175,30 @@ def test_d4rl_score():
     assert d4rl_score(50.0, 0.0, 200.0) == 25.0
     ds = as_dataset({**_episodic(), "metadata": {"ref_min_score": -100.0, "ref_max_score": 100.0}})
     assert ds.normalized_score(0.0) == 50.0
+
+
+def test_replace_derives_a_validated_dataset_keeping_the_other_fields():
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(6, 2))
+    masks = np.ones((6, 3), dtype=bool)
+    ds = OfflineDataset(
+        obs,
+        rng.integers(0, 3, 6),
+        rng.normal(size=6),
+        obs + 1,
+        np.arange(6) == 5,
+        action_masks=masks,
+        infos={"k": np.arange(6)},
+        metadata={"m": 1},
+        source="orig",
+    )
+    new = ds.replace(rewards=np.zeros(6), source="derived")
+    assert new.source == "derived" and (new.rewards == 0).all() and new.metadata == {"m": 1}
+    assert (new.observations == ds.observations).all() and (new.action_masks == masks).all()
+    assert (new.infos["k"] == np.arange(6)).all() and new.action_space == ds.action_space
+    with pytest.raises(DatasetError):  # validated like the constructor
+        ds.replace(rewards=np.zeros(5))
+    with pytest.raises(TypeError, match="unknown fields"):
+        ds.replace(reward=np.zeros(6))
+    half = ds.subset(slice(0, 3))
+    assert len(half) == 3 and half.action_masks.shape == (3, 3) and half.infos["k"].tolist() == [0, 1, 2]

@@ -35,6 +35,8 @@ OPTIONAL_KEYS = ("timeouts", "action_masks", "next_action_masks", "infos")
 ARRAY_KEYS = REQUIRED_KEYS + ("timeouts", "action_masks", "next_action_masks")
 #: keys of a D4RL-style dict that are not per-transition arrays but are understood
 KNOWN_EXTRA_KEYS = ("infos", "metadata")
+#: the constructor arguments of :class:`OfflineDataset`, each kept as the attribute of the same name
+CONSTRUCTOR_FIELDS = ARRAY_KEYS + KNOWN_EXTRA_KEYS + ("observation_space", "action_space", "source")
 #: prefixes of flattened D4RL keys (``infos/qpos``, ``metadata/algorithm``) that are understood
 KNOWN_PREFIXES = ("infos/", "metadata/")
 
@@ -708,24 +710,22 @@ class OfflineDataset:
         b = self.episode_bounds()
         return b[:, 1] - b[:, 0]
 
+    def replace(self, **changes: Any) -> OfflineDataset:
+        """A new, validated dataset with this one's constructor arguments except ``changes`` (as
+        :func:`dataclasses.replace`): the one way to derive a dataset.
+
+        :param changes: constructor arguments (``observations``, ..., ``observation_space``, ``source``)
+        """
+        unknown = sorted(set(changes) - set(CONSTRUCTOR_FIELDS))
+        if unknown:
+            raise TypeError(f"OfflineDataset.replace(): unknown fields {unknown}; fields: {list(CONSTRUCTOR_FIELDS)}")
+        return OfflineDataset(**{**{name: getattr(self, name) for name in CONSTRUCTOR_FIELDS}, **changes})
+
     def subset(self, index: Any, source: str | None = None) -> OfflineDataset:
         """A new dataset with the transitions selected by ``index`` (slice, int or bool array)."""
+        arrays = {name: None if getattr(self, name) is None else getattr(self, name)[index] for name in ARRAY_KEYS}
         infos = None if self.infos is None else {k: v[index] for k, v in self.infos.items()}
-        return OfflineDataset(
-            self.observations[index],
-            self.actions[index],
-            self.rewards[index],
-            self.next_observations[index],
-            self.terminals[index],
-            self.timeouts[index],
-            action_masks=None if self.action_masks is None else self.action_masks[index],
-            infos=infos,
-            metadata=self.metadata,
-            observation_space=self.observation_space,
-            action_space=self.action_space,
-            source=source or self.source,
-            next_action_masks=None if self.next_action_masks is None else self.next_action_masks[index],
-        )
+        return self.replace(**arrays, infos=infos, source=source or self.source)
 
     def split(self, val_fraction: float = 0.1, seed: int = 0) -> tuple[OfflineDataset, OfflineDataset]:
         """Split by whole episodes into ``(train, validation)``.

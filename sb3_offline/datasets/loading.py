@@ -128,20 +128,9 @@ def as_dataset(
     act_differs = action_space is not None and action_space != ds.action_space
     if obs_differs or act_differs:
         # Rebuild with the env's spaces (coerces the actions and validates against them).
-        ds = OfflineDataset(
-            ds.observations,
-            ds.actions,
-            ds.rewards,
-            ds.next_observations,
-            ds.terminals,
-            ds.timeouts,
-            action_masks=ds.action_masks,
-            infos=ds.infos,
-            metadata=ds.metadata,
+        ds = ds.replace(
             observation_space=observation_space if observation_space is not None else ds.observation_space,
             action_space=action_space if action_space is not None else ds.action_space,
-            source=ds.source,
-            next_action_masks=ds.next_action_masks,
         )
     return ds
 
