@@ -32,9 +32,9 @@ from sb3_offline.common.progress import ProgressLog
 from .calendar import day_dates, episode_steps, half_year_means
 from .controllers import FQIController, PIConstController
 from .env import ACTION_NAMES, I_SEASON, I_TIMESTEP, N_ACTIONS, HVACSupermarketEnv
-from .offline.datasets import load_fqi_agent
+from .offline.datasets import N_DAY_STEPS, load_fqi_agent, season_action_counts
 
-N_TIMESTEPS = 50  # time-steps of a full opening day (07:30-20:00)
+N_TIMESTEPS = N_DAY_STEPS  # time-steps of a full opening day (07:30-20:00)
 
 
 @dataclass
@@ -79,16 +79,10 @@ def policy_label(policy) -> str:
     return getattr(policy, "__name__", type(policy).__name__)
 
 
-def _new_counts() -> dict:
-    return {s: np.zeros((N_ACTIONS, N_TIMESTEPS), dtype=np.int64) for s in ("winter", "summer")}
-
-
-def _count(counts, winter: bool, timestep: int, action: int) -> None:
-    if 1 <= timestep <= N_TIMESTEPS:
-        counts["winter" if winter else "summer"][action, timestep - 1] += 1
-
-
-def _result(zone, year, returns, dates, counts, kpis) -> YearResult:
+def _result(zone, year, returns, dates, steps: list, kpis) -> YearResult:
+    """``steps``: ``(winter, time-step of the day, action requested)`` of every step, for the action counts."""
+    winter, timesteps, actions = (np.asarray(column) for column in zip(*steps)) if steps else ([], [], [])
+    counts = season_action_counts(winter, timesteps, actions)
     r = np.asarray(returns, dtype=float)
     mean_12m, mean_6m = half_year_means(r, dates)
     return YearResult(
@@ -134,7 +128,7 @@ def evaluate_year(
         act = policy.act
     else:
         pred = _predictor(policy)
-    counts = _new_counts()
+    steps: list = []  # (winter, time-step of the day, action requested) per step
     returns, dates = [], []
     kpi = {"electric_kwh": 0.0, "gas_kwh": 0.0, "cost_eur": 0.0, "comfort_violation_kh": 0.0}
     n_ep = len(env.episode_days) if n_episodes is None else min(n_episodes, len(env.episode_days))
@@ -153,7 +147,7 @@ def evaluate_year(
             a = act(obs, mask) if learn else pred(obs, mask)
             ts = int(round(float(obs[I_TIMESTEP])))
             nobs, r, term, trunc, info = env.step(a)
-            _count(counts, winter, ts, info["action_requested"])
+            steps.append((winter, ts, info["action_requested"]))
             for k in kpi:
                 kpi[k] += info[k]
             if learn:
@@ -166,7 +160,7 @@ def evaluate_year(
             policy.end_episode()
     progress.update()
     progress.close()
-    return _result(zone, year, returns, dates, counts, kpi)
+    return _result(zone, year, returns, dates, steps, kpi)
 
 
 def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int, n_episodes=None) -> YearResult:
@@ -174,7 +168,7 @@ def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int
         raise TypeError("finetune=... needs a model with a .finetune(env, total_timesteps, ...) method")
     days = env.episode_days if n_episodes is None else env.episode_days[:n_episodes]
     total = sum(episode_steps(day_dates(env.year)[d]) for d in days)
-    counts = _new_counts()
+    steps: list = []  # (winter, time-step of the day, action requested) per step
     kpi = {"electric_kwh": 0.0, "gas_kwh": 0.0, "cost_eur": 0.0, "comfort_violation_kh": 0.0}
     dates: list = []
     progress = ProgressLog(
@@ -186,7 +180,7 @@ def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int
             for info in self.locals.get("infos", []):
                 if "action_requested" not in info:
                     continue
-                _count(counts, info["winter"], info["timestep"], info["action_requested"])
+                steps.append((info["winter"], info["timestep"], info["action_requested"]))
                 for k in kpi:
                     kpi[k] += info[k]
                 date = dt.date.fromisoformat(info["date"])
@@ -205,7 +199,7 @@ def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int
         model.finetune(mon, total_timesteps=total, callback=_Recorder(), **kwargs)
     returns = list(mon.get_episode_rewards())
     dates = dates[: len(returns)]
-    return _result(env.zone, env.year, returns, dates, counts, kpi)
+    return _result(env.zone, env.year, returns, dates, steps, kpi)
 
 
 def plot_action_heatmaps(result: YearResult, path=None, title: str | None = None):

@@ -307,20 +307,36 @@ def _generate_locked(path: Path, zone, c, year, seed, cache_dir, verbose, regene
     return ds
 
 
+#: time-steps of a full opening day (07:30-20:00, 15 minutes each): the heatmaps' columns
+N_DAY_STEPS = 50
+
+
+def season_action_counts(winter, timesteps, actions) -> dict:
+    """Counts of each action at each time-step of the day (1..50), split by season (thesis Figs 5.2-5.5):
+    ``{"winter": (15, 50) int64, "summer": (15, 50) int64}``; steps outside 1..50 are not counted.
+
+    :param winter: bool per step (N,)
+    :param timesteps: the time-step of the day per step (N,), 1-based
+    :param actions: the action index per step (N,)
+    """
+    winter = np.asarray(winter, dtype=bool).reshape(-1)
+    ts = np.asarray(timesteps, dtype=np.int64).reshape(-1)
+    act = np.asarray(actions, dtype=np.int64).reshape(-1)
+    out = {}
+    for name, sel in (("winter", winter), ("summer", ~winter)):
+        c = np.zeros((N_ACTIONS, N_DAY_STEPS), dtype=np.int64)
+        ok = sel & (ts >= 1) & (ts <= N_DAY_STEPS)
+        np.add.at(c, (act[ok], ts[ok] - 1), 1)
+        out[name] = c
+    return out
+
+
 def dataset_action_counts(ds) -> dict:
     """Action counts per time-step of the day, split by season, of a dataset (thesis Figs 5.2-5.5):
     ``{"winter": (15, 50) array, "summer": (15, 50) array}``."""
     obs = np.asarray(ds.observations if hasattr(ds, "observations") else ds["observations"])
     act = np.asarray(ds.actions if hasattr(ds, "actions") else ds["actions"])
-    ts = np.rint(obs[:, I_TIMESTEP]).astype(int)
-    winter = obs[:, I_SEASON] > 0.5
-    out = {}
-    for name, sel in (("winter", winter), ("summer", ~winter)):
-        c = np.zeros((N_ACTIONS, 50), dtype=np.int64)
-        ok = sel & (ts >= 1) & (ts <= 50)
-        np.add.at(c, (act[ok], ts[ok] - 1), 1)
-        out[name] = c
-    return out
+    return season_action_counts(obs[:, I_SEASON] > 0.5, np.rint(obs[:, I_TIMESTEP]).astype(int), act)
 
 
 def main(argv=None) -> int:
@@ -362,6 +378,7 @@ __all__ = [
     "main",
     "make_controller",
     "rollout",
+    "season_action_counts",
     "train_fqi",
 ]
 
