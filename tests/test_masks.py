@@ -69,3 +69,14 @@ def test_td4bc_predict_masks_are_an_argument_not_policy_state():
     assert not hasattr(model.policy, "_action_masks")  # nothing staged on the policy
     again, _ = model.policy.predict(obs[0], deterministic=True)  # unmasked afterwards, single observation
     assert np.ndim(again) == 0
+
+
+def test_online_steps_store_the_env_masks_of_s_and_s_next():
+    env = gym.wrappers.TimeLimit(_MaskedEnv(0.0), max_episode_steps=7)  # action 2 always forbidden
+    model = TD4BC("MlpPolicy", env, policy_kwargs={"net_arch": [8]}, learning_starts=5, batch_size=4, seed=0)
+    model.learn(total_timesteps=20)
+    fields = model.replay_buffer.fields()
+    masks, next_masks = fields["action_masks"].numpy(), fields["next_action_masks"].numpy()
+    assert len(masks) == 20 and not masks[:, 2].any() and masks[:, :2].all()
+    ends = fields["dones"].numpy().astype(bool) | np.isin(np.arange(20) % 7, [6])  # s' after a reset: all True
+    assert not next_masks[~ends, 2].any() and (fields["actions"].numpy() != 2).all()

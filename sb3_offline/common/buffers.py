@@ -81,7 +81,6 @@ class TensorReplayBuffer:
         self.size = 0  # rows holding data
         self.n_offline = 0  # rows [0, n_offline) are the offline dataset
         self._next_online = 0  # ring position among online rows once max_size is reached
-        self._staged_masks: tuple[Any, Any] = (None, None)
         self.masks_used = False  # True once a stored mask forbids some action; until then batches carry None
         self._borrowed_rows = 0  # rows [0, _borrowed_rows) share memory with a dataset's arrays (see from_dataset)
         self._allocate(max(int(capacity), 1))
@@ -222,10 +221,6 @@ class TensorReplayBuffer:
             self.n_offline = self.size
 
     # ------------------------------------------------------------------ SB3 interface
-    def stage_masks(self, action_masks: np.ndarray | None, next_action_masks: np.ndarray | None) -> None:
-        """Masks for the next :meth:`add` call, which SB3's ``_store_transition`` makes without them."""
-        self._staged_masks = (action_masks, next_action_masks)
-
     def add(
         self,
         obs: np.ndarray,
@@ -238,10 +233,8 @@ class TensorReplayBuffer:
         next_action_masks: np.ndarray | None = None,
     ) -> None:
         """SB3 ``ReplayBuffer.add`` signature (one row per env); a ``TimeLimit.truncated`` episode end
-        is stored as not-done so that the target still bootstraps."""
-        if action_masks is None and next_action_masks is None:
-            action_masks, next_action_masks = self._staged_masks
-        self._staged_masks = (None, None)
+        is stored as not-done so that the target still bootstraps. ``action_masks`` / ``next_action_masks``:
+        bool (n_envs, n) masks of ``obs`` / ``next_obs`` (None: all actions allowed)."""
         done = np.asarray(done, dtype=bool).reshape(-1)
         truncated = np.array([bool(info.get("TimeLimit.truncated", False)) for info in infos], dtype=bool)
         self.extend(
@@ -448,7 +441,6 @@ class TensorReplayBuffer:
             self._data[name][first:size] = values.to(device=self.device, dtype=self._data[name].dtype)
         self.size, self.n_offline, self._next_online = size, n_offline, int(state["next_online"])
         self.masks_used = bool(state["masks_used"]) or (first > 0 and self.masks_used)
-        self._staged_masks = (None, None)
 
 
 def scale_box_actions(actions: np.ndarray, action_space: spaces.Box) -> np.ndarray:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import importlib
 from collections.abc import Callable
+from types import SimpleNamespace
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -313,5 +314,8 @@ class TD4BC(OfflineAlgorithm):
             next_masks = self._current_masks(new_obs, self.env)
             if next_masks is not None:
                 next_masks[np.asarray(dones, dtype=bool)] = True
-        replay_buffer.stage_masks(self._last_action_masks, next_masks)
-        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        # SB3's _store_transition calls replay_buffer.add(...) without masks: hand it an add with them bound
+        with_masks = SimpleNamespace(
+            add=functools.partial(replay_buffer.add, action_masks=self._last_action_masks, next_action_masks=next_masks)
+        )
+        super()._store_transition(with_masks, buffer_action, new_obs, reward, dones, infos)
