@@ -1,4 +1,4 @@
-"""The offline dataset object, its validation, and the one exception type loaders raise.
+"""The offline dataset object (validation and coercion: :mod:`.validation`; space JSON: :mod:`.space_json`).
 
 A dataset is a flat table of ``N`` transitions in the D4RL layout:
 
@@ -19,15 +19,26 @@ field                  shape                       dtype
 
 from __future__ import annotations
 
-import difflib
-import json
-import math
 import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+
+from sb3_offline.datasets.space_json import space_from_json, space_to_json
+from sb3_offline.datasets.validation import (
+    KNOWN_PREFIXES,
+    DatasetError,
+    _as_numeric,
+    _check_finite,
+    _f32,
+    _first_bad,
+    _json_check,
+    _to_bool,
+    _to_masks,
+    check_keys,
+)
 
 REQUIRED_KEYS = ("observations", "actions", "rewards", "next_observations", "terminals")
 OPTIONAL_KEYS = ("timeouts", "action_masks", "next_action_masks", "infos")
@@ -37,8 +48,6 @@ ARRAY_KEYS = REQUIRED_KEYS + ("timeouts", "action_masks", "next_action_masks")
 KNOWN_EXTRA_KEYS = ("infos", "metadata")
 #: the constructor arguments of :class:`OfflineDataset`, each kept as the attribute of the same name
 CONSTRUCTOR_FIELDS = ARRAY_KEYS + KNOWN_EXTRA_KEYS + ("observation_space", "action_space", "source")
-#: prefixes of flattened D4RL keys (``infos/qpos``, ``metadata/algorithm``) that are understood
-KNOWN_PREFIXES = ("infos/", "metadata/")
 
 #: a feature whose standard deviation exceeds this is reported: no observation of the shipped envs
 #: (HVACSupermarket-v0, LunarLander-v3) comes near it, and beyond it float32 squares of normalised
@@ -52,216 +61,9 @@ MAX_FREE_N_ACTIONS = 64
 UNSEEN_ACTIONS_FACTOR = 4
 
 
-def check_keys(source: str, keys: Any, known: tuple[str, ...], what: str = "key") -> None:
-    """Refuse misspelled keys, warn about other unknown ones.
-
-    A key close to a known one (``timeout`` for ``timeouts``) raises :class:`DatasetError` naming the
-    intended key; any other unknown key (not under ``infos/`` or ``metadata/``) is ignored with a
-    ``UserWarning`` that lists them all.
-
-    :param source: file or object name used in messages
-    :param keys: the keys found
-    :param known: the keys that are understood
-    :param what: "key", "HDF5 group/dataset", ... for messages
-    """
-    unknown = [str(k) for k in keys if str(k) not in known and not str(k).startswith(KNOWN_PREFIXES)]
-    for k in unknown:
-        close = difflib.get_close_matches(k, known, n=1, cutoff=0.8)
-        if close:
-            raise DatasetError(source, k, f"a known {what} (did you mean '{close[0]}'?)", f"unknown {what} '{k}'")
-    if unknown:
-        warnings.warn(
-            f"{source}: ignoring unknown {what}s {sorted(unknown)} (understood: {list(known)})",
-            UserWarning,
-            stacklevel=3,
-        )
-
-
 #: ``save(ds, path)`` and ``load(path, **kw)`` by file suffix, installed by :mod:`sb3_offline.datasets.loading`
 #: (imported with the package): this module knows no file format, the formats know this module
 FILE_IO: dict[str, Callable[..., Any]] = {}
-
-
-class DatasetError(ValueError):
-    """The one exception raised for bad offline data, on every loading and validation path.
-
-    The message names the source (a file path, ``"<dict>"`` or ``"<memory>"``), the field, the
-    first bad index (``-`` when not applicable), what was expected and what was found. The same
-    pieces are available as attributes ``source``, ``field``, ``index``, ``expected``, ``got``.
-    """
-
-    def __init__(
-        self,
-        source: str,
-        field: str,
-        expected: str,
-        got: str,
-        index: int | tuple | None = None,
-    ) -> None:
-        self.source = str(source)
-        self.field = str(field)
-        self.index = index
-        self.expected = str(expected)
-        self.got = str(got)
-        idx = "-" if index is None else str(index)
-        super().__init__(f"{self.source}: field '{self.field}', index {idx}: expected {self.expected}, got {self.got}")
-
-
-# --------------------------------------------------------------------------------------------
-# Spaces <-> JSON (never pickles)
-# --------------------------------------------------------------------------------------------
-
-
-def _float_list(a: np.ndarray) -> list:
-    """Nested list of floats with +-inf encoded as strings so the JSON is strict."""
-
-    def enc(x: float) -> float | str:
-        x = float(x)
-        if math.isinf(x):
-            return "inf" if x > 0 else "-inf"
-        if math.isnan(x):
-            return "nan"
-        return x
-
-    flat = [enc(x) for x in np.asarray(a, dtype=np.float64).ravel()]
-    return flat
-
-
-def _float_array(v: Any, shape: tuple[int, ...]) -> np.ndarray:
-    arr = np.array([float(x) for x in v], dtype=np.float64)
-    return arr.reshape(shape)
-
-
-def space_to_json(space: spaces.Space | None) -> dict | None:
-    """A JSON-serialisable description of a Discrete or Box space (``None`` passes through)."""
-    if space is None:
-        return None
-    if isinstance(space, spaces.Discrete):
-        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
-    if isinstance(space, spaces.Box):
-        return {
-            "type": "Box",
-            "shape": [int(s) for s in space.shape],
-            "dtype": np.dtype(space.dtype).name,
-            "low": _float_list(space.low),
-            "high": _float_list(space.high),
-        }
-    raise TypeError(f"unsupported space for serialisation: {space!r} (Discrete and Box are supported)")
-
-
-def space_from_json(desc: Mapping | None, source: str = "<memory>", field: str = "space") -> spaces.Space | None:
-    """Inverse of :func:`space_to_json`; raises :class:`DatasetError` for a malformed description."""
-    if desc is None:
-        return None
-    try:
-        kind = desc["type"]
-        if kind == "Discrete":
-            n = int(desc["n"])
-            if n <= 0:
-                raise ValueError("n must be positive")
-            return spaces.Discrete(n, start=int(desc.get("start", 0)))
-        if kind == "Box":
-            shape = tuple(int(s) for s in desc["shape"])
-            low = _float_array(desc["low"], shape)
-            high = _float_array(desc["high"], shape)
-            dtype = np.dtype(desc.get("dtype", "float32"))
-            if dtype.kind not in "fiu":
-                raise ValueError(f"dtype {dtype}")
-            if dtype.kind in "iu":
-                return spaces.Box(low=low.astype(dtype), high=high.astype(dtype), shape=shape, dtype=dtype)
-            return spaces.Box(low=low.astype(dtype), high=high.astype(dtype), shape=shape, dtype=dtype)
-        raise ValueError(f"unknown space type {kind!r}")
-    except DatasetError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - any malformed description is a data error
-        raise DatasetError(source, field, "a Discrete/Box space description", f"{desc!r:.200} ({exc})") from exc
-
-
-# --------------------------------------------------------------------------------------------
-# Helpers for checks
-# --------------------------------------------------------------------------------------------
-
-
-def _first_bad(mask: np.ndarray) -> int | tuple:
-    """Index (int for 1-D, tuple otherwise) of the first True entry of ``mask``."""
-    idx = np.argwhere(mask)[0]
-    return int(idx[0]) if idx.size == 1 else tuple(int(i) for i in idx)
-
-
-def _as_numeric(source: str, field: str, value: Any) -> np.ndarray:
-    try:
-        arr = np.asarray(value)
-    except Exception as exc:  # noqa: BLE001
-        raise DatasetError(source, field, "an array", f"{type(value).__name__} ({exc})") from exc
-    if arr.dtype.kind not in "biuf":
-        raise DatasetError(source, field, "a numeric or boolean array", f"dtype {arr.dtype}")
-    return arr
-
-
-def _f32(arr: np.ndarray) -> np.ndarray:
-    """Contiguous float32 copy; values beyond float32 range become inf (caught by the finite check)."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        return np.ascontiguousarray(arr, dtype=np.float32)
-
-
-#: rows per chunk of the finite check: its boolean temporaries stay small next to millions of rows
-_FINITE_CHUNK_ROWS = 65_536
-
-
-def _check_finite(source: str, field: str, arr: np.ndarray) -> None:
-    if arr.dtype.kind == "f":
-        for start in range(0, max(len(arr), 1) if arr.ndim else 1, _FINITE_CHUNK_ROWS):
-            part = arr[start : start + _FINITE_CHUNK_ROWS] if arr.ndim else arr
-            bad = ~np.isfinite(part)
-            if bad.any():
-                i = _first_bad(bad)
-                i = (i + start) if isinstance(i, int) else (i[0] + start, *i[1:])
-                raise DatasetError(source, field, "finite values", f"{arr[i].item()!r}", index=i)
-
-
-def _to_bool(source: str, field: str, value: Any, n: int) -> np.ndarray:
-    arr = _as_numeric(source, field, value)
-    if arr.ndim == 2 and arr.shape[1] == 1:
-        arr = arr[:, 0]
-    if arr.shape != (n,):
-        raise DatasetError(source, field, f"shape ({n},)", f"shape {arr.shape}")
-    if arr.dtype.kind != "b":
-        bad = ~((arr == 0) | (arr == 1))
-        if bad.any():
-            i = _first_bad(bad)
-            raise DatasetError(source, field, "boolean values (bool, or 0/1)", f"{arr[i]!r}", index=i)
-        arr = arr != 0
-    return np.ascontiguousarray(arr, dtype=bool)
-
-
-def _to_masks(source: str, field: str, value: Any, n: int) -> np.ndarray:
-    """Bool ``(n, n_actions)`` masks from bool or 0/1 values."""
-    masks = _as_numeric(source, field, value)
-    if masks.ndim != 2 or masks.shape[0] != n or masks.shape[1] == 0:
-        raise DatasetError(source, field, f"shape ({n}, n_actions)", f"shape {masks.shape}")
-    if masks.dtype.kind != "b":
-        bad = ~((masks == 0) | (masks == 1))
-        if bad.any():
-            i = _first_bad(bad)
-            raise DatasetError(source, field, "boolean values", f"{masks[i]!r}", index=i)
-        masks = masks != 0
-    return np.ascontiguousarray(masks, dtype=bool)
-
-
-def _json_check(source: str, metadata: Any) -> dict:
-    if metadata is None:
-        return {}
-    if not isinstance(metadata, Mapping):
-        raise DatasetError(source, "metadata", "a dict", type(metadata).__name__)
-    try:
-        return json.loads(json.dumps(dict(metadata), allow_nan=False))
-    except (TypeError, ValueError) as exc:
-        raise DatasetError(source, "metadata", "a JSON-serialisable dict", str(exc)) from exc
-
-
-# --------------------------------------------------------------------------------------------
-# The dataset
-# --------------------------------------------------------------------------------------------
 
 
 class OfflineDataset:
@@ -906,3 +708,20 @@ def d4rl_score(score: float | np.ndarray, random_score: float, expert_score: flo
         raise ValueError("expert_score and random_score must differ")
     out = 100.0 * (np.asarray(score, dtype=np.float64) - random_score) / (expert_score - random_score)
     return float(out) if np.ndim(out) == 0 else out
+
+
+__all__ = [
+    "ARRAY_KEYS",
+    "CONSTRUCTOR_FIELDS",
+    "FILE_IO",
+    "KNOWN_EXTRA_KEYS",
+    "KNOWN_PREFIXES",
+    "OPTIONAL_KEYS",
+    "REQUIRED_KEYS",
+    "DatasetError",
+    "OfflineDataset",
+    "check_keys",
+    "d4rl_score",
+    "space_from_json",
+    "space_to_json",
+]
