@@ -794,6 +794,17 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)  # type: ignore[arg-type]
         self._pending_step = None  # the step is now part of the buffer
 
+    def _acting_state(self) -> dict[str, Any]:
+        """What the algorithm computed when it chose the pending step's action and needs to store it (kept with
+        a pending step across a checkpoint); none by default."""
+        return {}
+
+    def _set_acting_state(self, state: dict[str, Any]) -> None:
+        """Restores :meth:`_acting_state` before a pending step is finished.
+
+        :param state: what :meth:`_acting_state` returned
+        """
+
     def _complete_pending_step(self) -> None:
         """Finishes the env step a checkpoint was saved in the middle of (SB3 runs the callbacks, and so
         ``CheckpointCallback``, after ``env.step`` and before storing the transition and training on it):
@@ -801,8 +812,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         step, self._pending_step = self._pending_step, None
         if step is None:
             return
-        if "last_action_masks" in step:
-            self._last_action_masks = step["last_action_masks"]
+        self._set_acting_state(step.get("acting_state", step))  # (older checkpoints kept it in the step itself)
         dones, infos = step["dones"], step["infos"]
         self._update_info_buffer(infos, dones)
         self._store_transition(
@@ -908,7 +918,6 @@ class _StepRecorder(BaseCallback):
         step = {key: self.locals[key] for key in ("buffer_actions", "new_obs", "rewards", "dones")}
         # only what storing the transition reads from infos: the rest may not pickle (env objects, handles)
         step["infos"] = [{k: v for k, v in info.items() if k in _STORED_INFO_KEYS} for info in self.locals["infos"]]
-        if getattr(self.model, "_last_action_masks", None) is not None:
-            step["last_action_masks"] = self.model._last_action_masks  # type: ignore[attr-defined]
+        step["acting_state"] = self.model._acting_state()  # type: ignore[attr-defined]
         self.model._pending_step = step  # type: ignore[attr-defined]
         return True

@@ -293,6 +293,13 @@ class TD4BC(OfflineAlgorithm):
             actions[i] = self._np_random.choice(np.flatnonzero(feasible[i]))
         return actions, actions
 
+    def _acting_state(self) -> dict[str, Any]:
+        return {} if self._last_action_masks is None else {"last_action_masks": self._last_action_masks}
+
+    def _set_acting_state(self, state: dict[str, Any]) -> None:
+        if "last_action_masks" in state:
+            self._last_action_masks = state["last_action_masks"]
+
     def _store_transition(
         self,
         replay_buffer: Any,
