@@ -104,7 +104,7 @@ def _hvac_files(root: Path) -> list[Path]:
 def test_hvac_id_uses_one_verified_cache(tmp_path, monkeypatch):
     """The registry's HVAC file is hvac_gym's own cached file (one copy); a tampered or corrupt copy is
     regenerated from the simulator, never re-checksummed as good, and regenerate=True always works."""
-    from hvac_gym.offline.datasets import dataset_path, generate_dataset
+    from hvac_gym.offline.datasets import cache_path, generate_dataset
 
     monkeypatch.setenv("SB3_OFFLINE_CACHE", str(tmp_path))
     name = "hvac-E-pi-const-short-v0"
@@ -115,7 +115,7 @@ def test_hvac_id_uses_one_verified_cache(tmp_path, monkeypatch):
         overwrite=True,
     )
     ds = registry.load_registered(name)
-    inner = dataset_path("E", "pi-const", 2016, 0, None, **SHORT)
+    inner = cache_path("E", "pi-const", 2016, 0, None, **SHORT)
     assert registry.dataset_path(name) == inner and _hvac_files(tmp_path) == [inner]  # one cache
     assert verify_checksum(inner)
     direct = generate_dataset("E", "pi-const", 2016, **SHORT)  # the direct API reads the same verified file
@@ -142,10 +142,10 @@ def test_hvac_id_uses_one_verified_cache(tmp_path, monkeypatch):
 
 def test_generate_dataset_verifies_its_cache(tmp_path):
     """hvac_gym's own cache is verified: a tampered file is regenerated (not returned), regenerate=True works."""
-    from hvac_gym.offline.datasets import dataset_path, generate_dataset
+    from hvac_gym.offline.datasets import cache_path, generate_dataset
 
     ds = generate_dataset("B", "pi-const", 2016, cache_dir=str(tmp_path), **SHORT)
-    path = dataset_path("B", "pi-const", 2016, 0, str(tmp_path), **SHORT)
+    path = cache_path("B", "pi-const", 2016, 0, str(tmp_path), **SHORT)
     assert verify_checksum(path)
     OfflineDataset.from_dict({**ds.to_dict(), "rewards": ds.rewards + 1.0}, metadata=ds.metadata).save(path)
     with pytest.warns(UserWarning, match="checksum"):

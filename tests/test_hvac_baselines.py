@@ -7,7 +7,7 @@ import pytest
 
 import hvac_gym
 from hvac_gym.controllers import FQIController, PIConstController
-from hvac_gym.datasets import dataset_action_counts, dataset_path, generate_dataset, main, rollout
+from hvac_gym.datasets import cache_path, dataset_action_counts, dataset_path, generate_dataset, main, rollout
 from hvac_gym.env import N_ACTIONS, HVACSupermarketEnv, action_mask
 from hvac_gym.evaluation import YearResult, evaluate_year, plot_action_heatmaps
 
@@ -49,7 +49,7 @@ def test_generate_dataset_format_and_cache(tmp_path):
     counts = dataset_action_counts(ds)
     assert counts["winter"].sum() == 6 * 50 and counts["summer"].sum() == 5 * 50  # heating ends 15 April
     assert set(np.flatnonzero(counts["winter"].sum(axis=1))) == {4, 14}
-    path = dataset_path("E", "pi-const", 2016, 0, str(tmp_path), **SHORT)
+    path = cache_path("E", "pi-const", 2016, 0, str(tmp_path), **SHORT)
     assert path.exists()
     again = generate_dataset("E", "pi-const", 2016, seed=0, cache_dir=str(tmp_path), **SHORT)
     np.testing.assert_array_equal(again.observations, ds.observations)
@@ -189,10 +189,10 @@ def test_evaluate_fqi_keeps_learning():
 def test_default_cache_is_reused_for_other_cache_dirs(tmp_path, monkeypatch):
     monkeypatch.setenv("SB3_OFFLINE_CACHE", str(tmp_path / "root"))
     ds = generate_dataset("B", "pi-const", 2016, **SHORT)
-    assert dataset_path("B", "pi-const", 2016, 0, None, **SHORT).parent == tmp_path / "root" / "hvac"
+    assert cache_path("B", "pi-const", 2016, 0, None, **SHORT).parent == tmp_path / "root" / "hvac"
     other = generate_dataset("B", "pi-const", 2016, cache_dir=str(tmp_path / "other"), **SHORT)
     np.testing.assert_array_equal(other.rewards, ds.rewards)
-    assert dataset_path("B", "pi-const", 2016, 0, str(tmp_path / "other"), **SHORT).exists()
+    assert cache_path("B", "pi-const", 2016, 0, str(tmp_path / "other"), **SHORT).exists()
 
 
 def test_long_steps_log_progress_lines_with_rate_and_eta(caplog, monkeypatch):
@@ -237,3 +237,9 @@ def test_simulator_modules_do_not_import_sb3_offline():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_old_dataset_path_name_warns_and_gives_the_cache_path(tmp_path):
+    with pytest.warns(DeprecationWarning, match="cache_path"):
+        old = dataset_path("E", "fqi", 2017, 1, str(tmp_path))
+    assert old == cache_path("E", "fqi", 2017, 1, str(tmp_path))

@@ -77,10 +77,31 @@ def _kwargs_tag(env_kwargs: dict) -> str:
     return "-" + hashlib.sha1(text.encode()).hexdigest()[:10]
 
 
-def dataset_path(zone: str, controller: str, year: int = 2016, seed: int = 0, cache_dir=None, **env_kwargs) -> Path:
+def cache_path(zone: str, controller: str, year: int = 2016, seed: int = 0, cache_dir=None, **env_kwargs) -> Path:
+    """The cached file of one HVAC dataset (nothing is created): ``<cache_dir>/hvac-<zone>-<controller>-<year>-
+    seed<seed>[-<hash of env_kwargs>]-v<DATASET_VERSION>.npz``. (A registry id's file: ``sb3_offline.datasets.
+    registry.dataset_path(id)``.)
+
+    :param zone: "E" or "B"
+    :param controller: "pi-const" or "fqi"
+    :param year: the simulated year
+    :param seed: the generation seed
+    :param cache_dir: the folder (default :func:`default_cache_dir`)
+    :param env_kwargs: extra ``HVACSupermarketEnv`` arguments (hashed into the name)
+    """
     c = _check_controller(controller)
     d = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     return d / f"hvac-{zone}-{c}-{year}-seed{seed}{_kwargs_tag(env_kwargs)}-v{DATASET_VERSION}.npz"
+
+
+def dataset_path(zone: str, controller: str, year: int = 2016, seed: int = 0, cache_dir=None, **env_kwargs) -> Path:
+    """Deprecated name of :func:`cache_path` (the registry has its own ``dataset_path(id)``)."""
+    warnings.warn(
+        "hvac_gym.datasets.dataset_path is deprecated: use cache_path (same arguments)",
+        DeprecationWarning,
+        stacklevel=2,
+    )
+    return cache_path(zone, controller, year, seed, cache_dir, **env_kwargs)
 
 
 def rollout(
@@ -190,7 +211,7 @@ def _wrap(data: dict, metadata: dict, env: HVACSupermarketEnv):
 
 
 def fqi_agent_path(zone: str, year: int = 2016, seed: int = 0, cache_dir=None, **env_kwargs) -> Path:
-    return dataset_path(zone, "fqi", year, seed, cache_dir, **env_kwargs).with_suffix(".agent.pkl")
+    return cache_path(zone, "fqi", year, seed, cache_dir, **env_kwargs).with_suffix(".agent.pkl")
 
 
 def train_fqi(zone: str, year: int = 2016, seed: int = 0, fqi_kwargs=None, verbose: int = 0, **env_kwargs):
@@ -249,7 +270,7 @@ def generate_dataset(
     :param env_kwargs: extra ``HVACSupermarketEnv`` arguments (part of the cached file's name)
     """
     c = _check_controller(controller)
-    path = dataset_path(zone, c, year, seed, cache_dir, **env_kwargs)
+    path = cache_path(zone, c, year, seed, cache_dir, **env_kwargs)
     with cache_lock(path):
         return _generate_locked(path, zone, c, year, seed, cache_dir, verbose, regenerate, **env_kwargs)
 
@@ -259,7 +280,7 @@ def _generate_locked(path: Path, zone, c, year, seed, cache_dir, verbose, regene
         ds = _load_verified(path)
         if ds is not None:
             return ds
-        default = dataset_path(zone, c, year, seed, None, **env_kwargs)
+        default = cache_path(zone, c, year, seed, None, **env_kwargs)
         ds = _load_verified(default) if cache_dir is not None and default != path else None
         if ds is not None:  # already generated (and verified) in the default cache: reuse it
             ds.save(path)
@@ -369,6 +390,7 @@ def main(argv=None) -> int:
 
 __all__ = [
     "CONTROLLERS",
+    "cache_path",
     "dataset_action_counts",
     "dataset_path",
     "default_cache_dir",

@@ -29,7 +29,7 @@ def hvac_filename(zone: str, controller: str, year: int, **env_kwargs: Any) -> C
     """
 
     def filename() -> str:
-        name = hvac_datasets.dataset_path(zone, controller, year, 0, cache_dir=".", **env_kwargs).name
+        name = hvac_datasets.cache_path(zone, controller, year, 0, cache_dir=".", **env_kwargs).name
         return f"{hvac_datasets.CACHE_SUBDIR}/{name}"
 
     return filename
