@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 
-from .params import CP_AIR, H_FG, P_ATM, RHO_AIR, SimParams
+from .params import CP_AIR, H_FG, MAGNUS_A, MAGNUS_B, MAGNUS_C, P_ATM, RHO_AIR, SimParams
 
 HEAT, COOL, VENT, VENT_ECO, OFF, NIGHT = 0, 1, 2, 3, 4, 5
 MIXED_AIR_LOW_LIMIT = 12.8  # C, DOE reference buildings economizer mixed-air low limit (55 F)
@@ -46,7 +46,7 @@ J_PER_KWH = 3.6e6
 
 def p_sat(t: float) -> float:
     """Saturation vapour pressure over water, Pa (Magnus, Alduchov & Eskridge 1996)."""
-    return 610.94 * math.exp(17.625 * t / (t + 243.04))
+    return MAGNUS_A * math.exp(MAGNUS_B * t / (t + MAGNUS_C))
 
 
 def w_sat(t: float) -> float:
@@ -63,12 +63,6 @@ def relative_humidity(t: float, w: float) -> float:
     p = w * P_ATM / (0.622 + w)
     rh = 100.0 * p / p_sat(t)
     return 0.0 if rh < 0.0 else (100.0 if rh > 100.0 else rh)
-
-
-def cop(params: SimParams, t_out: float) -> float:
-    a = params.ahu
-    c = a.cop_rated * (1.0 + a.cop_slope * (a.cop_rated_tout - t_out))
-    return a.cop_min if c < a.cop_min else (a.cop_max if c > a.cop_max else c)
 
 
 class SupermarketModel:
@@ -138,13 +132,6 @@ class SupermarketModel:
         self.integ = 0.0
         self.mode = OFF
         self.t_send = float(t_init)
-
-    def get_state(self):
-        return (self.t_a, self.t_m, self.w, tuple(self.t_z), self.integ, self.mode, self.t_send)
-
-    def set_state(self, s) -> None:
-        self.t_a, self.t_m, self.w, tz, self.integ, self.mode, self.t_send = s
-        self.t_z = list(tz)
 
     # ------------------------------------------------------------------ dynamics
     def _zone_table(self, dt: float):

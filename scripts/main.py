@@ -40,7 +40,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 import hvac_gym
 from hvac_gym.calendar import day_dates, episode_steps
 from hvac_gym.controllers import PIConstController
-from hvac_gym.datasets import generate_dataset
+from hvac_gym.offline.datasets import generate_dataset
 from hvac_gym.env import HVACSupermarketEnv
 from hvac_gym.evaluation import evaluate_year, plot_action_heatmaps
 from sb3_offline import TD4BC

@@ -20,7 +20,7 @@ import numpy as np
 
 import hvac_gym
 from hvac_gym.controllers import PIConstController
-from hvac_gym.datasets import dataset_path, generate_dataset, load_fqi_agent
+from hvac_gym.offline.datasets import cache_path, generate_dataset, load_fqi_agent
 from hvac_gym.evaluation import YearResult, evaluate_year
 from sb3_offline import TD4BC
 from sb3_offline.common.progress import ProgressLog
@@ -52,7 +52,7 @@ FQI_MINUTES = "6"
 @functools.lru_cache(maxsize=8)
 def _dataset(zone: str, data: str, kwargs_json: str) -> OfflineDataset:
     kwargs = json.loads(kwargs_json)
-    if data == "fqi" and not dataset_path(zone, data, HVAC_YEAR_TRAIN, DATASET_SEED, None, **kwargs).exists():
+    if data == "fqi" and not cache_path(zone, data, HVAC_YEAR_TRAIN, DATASET_SEED, None, **kwargs).exists():
         LOGGER.warning(
             "FQI dataset of zone %s is not in the cache: training FQI online through %d (about %s min per zone "
             "for the full year)",

@@ -45,6 +45,7 @@ from sb3_offline.common.policies import (
     set_normalization,
 )
 from sb3_offline.common.threads import ThreadsArg, set_num_threads
+from sb3_offline.datasets.loading import as_dataset
 
 SelfOffline = TypeVar("SelfOffline", bound="OfflineAlgorithm")
 
@@ -85,6 +86,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
     """
 
     replay_buffer: TensorReplayBuffer  # type: ignore[assignment]
+    #: the behaviour-cloning term is on: set by each subclass (its own ``use_bc`` argument); ``finetune``
+    #: switches it off while it runs in naive mode (``conservative=False``)
+    use_bc: bool
 
     def __init__(
         self,
@@ -100,9 +104,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         train_freq: int | tuple[int, str] = 1,
         gradient_steps: int = 1,
         action_noise: Any = None,
-        policy_delay: int = 2,
-        alpha: float = 2.5,
-        use_bc: bool = True,
         normalize_observations: bool = True,
         normalization_eps: float = 1e-3,
         evict_offline: bool = False,
@@ -123,7 +124,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             policy,
             env,  # type: ignore[arg-type]
             learning_rate,
-            buffer_size=0,  # replaced: see self.buffer_size below
+            buffer_size=buffer_size,  # type: ignore[arg-type]  # None: no cap (our _setup_model reads it)
             learning_starts=learning_starts,
             batch_size=batch_size,
             tau=tau,
@@ -140,10 +141,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             sde_support=False,
             supported_action_spaces=supported_action_spaces,
         )
-        self.buffer_size = buffer_size  # type: ignore[assignment]
-        self.policy_delay = policy_delay
-        self.alpha = alpha
-        self.use_bc = use_bc
         self.normalize_observations = normalize_observations
         self.normalization_eps = normalization_eps
         self.evict_offline = evict_offline
@@ -162,8 +159,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
 
         self._check_action_space(self.action_space if env is not None else action_space)
         if dataset is not None:
-            from sb3_offline.datasets import as_dataset
-
             self._dataset = as_dataset(
                 dataset,
                 observation_space=self.observation_space if env is not None else observation_space,
@@ -477,8 +472,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
     def attach_dataset(self, dataset: Any, update_normalization: bool = False) -> None:
         """Puts ``dataset`` in the (empty) buffer as offline data, e.g. after ``load``. The normalisation
         statistics are recomputed from it only with ``update_normalization``."""
-        from sb3_offline.datasets import as_dataset
-
         if len(self.replay_buffer) > 0:
             raise ValueError("attach_dataset needs an empty buffer; this model's buffer already holds data.")
         self._dataset = as_dataset(dataset, observation_space=self.observation_space, action_space=self.action_space)
@@ -500,8 +493,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         self.replay_buffer.add_dataset(dataset, action_mask_fn=self._dataset_mask_fn())
 
     def _dataset_mask_fn(self) -> Any:
-        """The masks function used on dataset observations (TD4BC's ``action_mask_fn``), or None."""
-        return self._masks_from_fn if getattr(self, "action_mask_fn", None) is not None else None
+        """``fn(observations (N, obs_dim)) -> bool masks (N, n)`` for dataset rows without stored masks; None
+        (the default) when the algorithm has no action masks."""
+        return None
 
     def _set_normalization_from(self, dataset: Any) -> None:
         obs = np.asarray(dataset.observations).reshape(len(dataset), -1)
@@ -517,11 +511,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         more than a small network's whole update, and ``predict`` switches it off again when needed."""
         if not self.policy.training:
             self.policy.set_training_mode(True)
-
-    # ------------------------------------------------------------------ masks (overridden by TD4BC)
-    def _masks_from_fn(self, observations: np.ndarray) -> np.ndarray | None:
-        """Masks (N, n) from the model's ``action_mask_fn`` for raw observations (N, obs_dim); None without one."""
-        return None
 
     # ------------------------------------------------------------------ acting
     def _check_observation(self, observation: Any) -> None:
@@ -815,6 +804,17 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)  # type: ignore[arg-type]
         self._pending_step = None  # the step is now part of the buffer
 
+    def _acting_state(self) -> dict[str, Any]:
+        """What the algorithm computed when it chose the pending step's action and needs to store it (kept with
+        a pending step across a checkpoint); none by default."""
+        return {}
+
+    def _set_acting_state(self, state: dict[str, Any]) -> None:
+        """Restores :meth:`_acting_state` before a pending step is finished.
+
+        :param state: what :meth:`_acting_state` returned
+        """
+
     def _complete_pending_step(self) -> None:
         """Finishes the env step a checkpoint was saved in the middle of (SB3 runs the callbacks, and so
         ``CheckpointCallback``, after ``env.step`` and before storing the transition and training on it):
@@ -822,8 +822,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         step, self._pending_step = self._pending_step, None
         if step is None:
             return
-        if "last_action_masks" in step:
-            self._last_action_masks = step["last_action_masks"]
+        self._set_acting_state(step.get("acting_state", step))  # (older checkpoints kept it in the step itself)
         dones, infos = step["dones"], step["infos"]
         self._update_info_buffer(infos, dones)
         self._store_transition(
@@ -876,10 +875,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
 
     def _excluded_save_params(self) -> list[str]:
         aliases = ["actor", "actor_target", "critic", "critic_target", "_obs_mean", "_obs_std"]
-        aliases += ["pi_net", "pi_target_net", "q_nets", "q_target_nets"]  # re-created from the policy
         internal = ["_dataset", "_stat_sums", "_stat_counts", "_online_params", "_target_params", "_np_random"]
         internal += ["_finetune_overrides"]  # replaced by the values it holds (see save)
-        return super()._excluded_save_params() + aliases + internal + ["_last_action_masks"]
+        return super()._excluded_save_params() + aliases + internal
 
     # ------------------------------------------------------------------ offline diagnostics
     def _target_q(self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: Any) -> th.Tensor:
@@ -893,8 +891,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
     def validation_td_error(self, dataset: Any, batch_size: int = 4096) -> float:
         """Mean squared TD error ``(Q_1(s, a) - y)^2`` of the critic on held-out transitions (an offline
         model-selection signal that needs no environment). ``dataset``: anything ``load_dataset`` accepts."""
-        from sb3_offline.datasets import as_dataset
-
         data = as_dataset(dataset, observation_space=self.observation_space, action_space=self.action_space)
         held_out = TensorReplayBuffer.from_dataset(
             data, self.observation_space, self.action_space, device=self.device, action_mask_fn=self._dataset_mask_fn()
@@ -932,7 +928,6 @@ class _StepRecorder(BaseCallback):
         step = {key: self.locals[key] for key in ("buffer_actions", "new_obs", "rewards", "dones")}
         # only what storing the transition reads from infos: the rest may not pickle (env objects, handles)
         step["infos"] = [{k: v for k, v in info.items() if k in _STORED_INFO_KEYS} for info in self.locals["infos"]]
-        if getattr(self.model, "_last_action_masks", None) is not None:
-            step["last_action_masks"] = self.model._last_action_masks  # type: ignore[attr-defined]
+        step["acting_state"] = self.model._acting_state()  # type: ignore[attr-defined]
         self.model._pending_step = step  # type: ignore[attr-defined]
         return True

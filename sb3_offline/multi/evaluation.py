@@ -18,8 +18,8 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_offline.common.offline_algorithm import OfflineAlgorithm
+from sb3_offline.common.policies import MASKED_LOGIT
 from sb3_offline.datasets import d4rl_score
-from sb3_offline.td4bc.policies import MASKED_LOGIT
 
 EnvSource = str | Callable[[], gym.Env] | Sequence[gym.Env] | DummyVecEnv
 

@@ -25,10 +25,10 @@ import torch.nn.functional as F
 from torch import nn
 
 from sb3_offline.common.offline_algorithm import OfflineAlgorithm
+from sb3_offline.common.policies import MASKED_LOGIT
 from sb3_offline.multi.batched import StackedAdam, StackedMLP
 from sb3_offline.td3bc import TD3BC
 from sb3_offline.td4bc import TD4BC
-from sb3_offline.td4bc.policies import MASKED_LOGIT
 
 #: the floor of ``mean |Q|`` in ``lambda = alpha / mean |Q|``, as in the single-run ``train`` methods
 LAMBDA_EPS = 1e-8

@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import importlib
 from collections.abc import Callable
+from types import SimpleNamespace
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -15,8 +16,9 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_offline.common.masks import apply_mask, check_feasible, env_action_masks, masks_from_fn
 from sb3_offline.common.offline_algorithm import OfflineAlgorithm
-from sb3_offline.td4bc.policies import MlpPolicy, TD4BCPolicy, apply_mask
+from sb3_offline.td4bc.policies import MlpPolicy, TD4BCPolicy
 
 SelfTD4BC = TypeVar("SelfTD4BC", bound="TD4BC")
 
@@ -121,6 +123,9 @@ class TD4BC(OfflineAlgorithm):
         self.exploration_final_eps = exploration_final_eps
         self.exploration_fraction = exploration_fraction
         self._last_action_masks: np.ndarray | None = None
+        self.policy_delay = policy_delay
+        self.alpha = alpha
+        self.use_bc = use_bc
         super().__init__(
             policy,
             env,
@@ -133,9 +138,6 @@ class TD4BC(OfflineAlgorithm):
             gamma=gamma,
             train_freq=train_freq,
             gradient_steps=gradient_steps,
-            policy_delay=policy_delay,
-            alpha=alpha,
-            use_bc=use_bc,
             normalize_observations=normalize_observations,
             normalization_eps=normalization_eps,
             evict_offline=evict_offline,
@@ -152,6 +154,10 @@ class TD4BC(OfflineAlgorithm):
             supported_action_spaces=(spaces.Discrete,),
             _init_setup_model=_init_setup_model,
         )
+
+    def _excluded_save_params(self) -> list[str]:
+        heads = ["pi_net", "pi_target_net", "q_nets", "q_target_nets"]  # re-created from the policy
+        return super()._excluded_save_params() + heads + ["_last_action_masks"]
 
     def _create_heads(self) -> None:
         """The networks on normalised states: ``pi_net`` s -> logits (B, n), ``q_nets[i]`` s -> Q_i(s, .) (B, n)."""
@@ -221,26 +227,21 @@ class TD4BC(OfflineAlgorithm):
     def _q1(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         return self.q_nets[0](obs).gather(1, actions.long()[:, None]).squeeze(1)
 
-    # ------------------------------------------------------------------ masks
+    # ------------------------------------------------------------------ masks (see common/masks.py)
     def _masks_from_fn(self, observations: np.ndarray) -> np.ndarray | None:
-        """``action_mask_fn`` applied to raw observations (N, obs_dim) -> bool (N, n)."""
+        """``action_mask_fn`` applied to raw observations (N, obs_dim) -> bool (N, n); None without one."""
         if self.action_mask_fn is None:
             return None
-        obs = np.asarray(observations)
-        n = int(self.action_space.n)
-        masks = np.asarray(self.action_mask_fn(obs), dtype=bool)
-        if masks.shape != (len(obs), n):  # a function written for one observation
-            masks = np.stack([np.asarray(self.action_mask_fn(o), dtype=bool).reshape(n) for o in obs])
-        if not masks.any(axis=1).all():
-            bad = int(np.flatnonzero(~masks.any(axis=1))[0])
-            raise ValueError(f"action_mask_fn forbids every action for observation index {bad}: {obs[bad]}")
-        return masks
+        return masks_from_fn(self.action_mask_fn, observations, int(self.action_space.n))
+
+    def _dataset_mask_fn(self) -> Any:
+        return self._masks_from_fn if self.action_mask_fn is not None else None
 
     def _current_masks(self, observation: np.ndarray, env: VecEnv | None = None) -> np.ndarray | None:
         """Masks for raw observations: ``action_mask_fn`` first, else the env's ``action_masks()``."""
         masks = self._masks_from_fn(np.asarray(observation).reshape(-1, spaces.flatdim(self.observation_space)))
-        if masks is None and env is not None and env.has_attr("action_masks"):
-            masks = np.stack(env.env_method("action_masks")).astype(bool)
+        if masks is None:
+            masks = env_action_masks(env)
         return masks
 
     def predict(
@@ -260,8 +261,7 @@ class TD4BC(OfflineAlgorithm):
             action_masks = masks if obs.ndim > 1 else masks[0]
         if action_masks is not None:
             action_masks = np.asarray(action_masks, dtype=bool)
-            if not action_masks.reshape(-1, int(self.action_space.n)).any(axis=1).all():
-                raise ValueError("action_masks forbid every action for at least one observation")
+            check_feasible(action_masks.reshape(-1, int(self.action_space.n)))
         return self.policy.predict(observation, state, episode_start, deterministic, action_masks=action_masks)
 
     # ------------------------------------------------------------------ online acting
@@ -293,6 +293,13 @@ class TD4BC(OfflineAlgorithm):
             actions[i] = self._np_random.choice(np.flatnonzero(feasible[i]))
         return actions, actions
 
+    def _acting_state(self) -> dict[str, Any]:
+        return {} if self._last_action_masks is None else {"last_action_masks": self._last_action_masks}
+
+    def _set_acting_state(self, state: dict[str, Any]) -> None:
+        if "last_action_masks" in state:
+            self._last_action_masks = state["last_action_masks"]
+
     def _store_transition(
         self,
         replay_buffer: Any,
@@ -314,5 +321,8 @@ class TD4BC(OfflineAlgorithm):
             next_masks = self._current_masks(new_obs, self.env)
             if next_masks is not None:
                 next_masks[np.asarray(dones, dtype=bool)] = True
-        replay_buffer.stage_masks(self._last_action_masks, next_masks)
-        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        # SB3's _store_transition calls replay_buffer.add(...) without masks: hand it an add with them bound
+        with_masks = SimpleNamespace(
+            add=functools.partial(replay_buffer.add, action_masks=self._last_action_masks, next_action_masks=next_masks)
+        )
+        super()._store_transition(with_masks, buffer_action, new_obs, reward, dones, infos)

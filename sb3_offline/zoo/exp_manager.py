@@ -40,6 +40,7 @@ from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
 from rl_zoo3.utils import ALGOS
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_offline.datasets import as_dataset, registry
 from sb3_offline.zoo.multiseed import multiseed_objective
 from sb3_offline.zoo.samplers import grid_sampler
 from sb3_offline.zoo.storage import make_storage
@@ -118,8 +119,6 @@ def check_dataset_reference(value: Any, where: str) -> None:
     name = os.fspath(value)
     if Path(name).expanduser().exists():
         return
-    from sb3_offline.datasets import registry
-
     registered = registry.list_datasets()
     if name in registered:
         return
@@ -138,15 +137,7 @@ def check_dataset_reference(value: Any, where: str) -> None:
 
 
 def load_dataset(value: Any) -> Any:
-    """Resolve a ``dataset`` hyperparameter once (path, registry id, ...) with ``sb3_offline.datasets``.
-
-    Returns ``value`` unchanged when the datasets module is unavailable; the algorithm then resolves
-    it itself.
-    """
-    try:
-        from sb3_offline.datasets import as_dataset
-    except ImportError:  # pragma: no cover - the datasets module is part of the package
-        return value
+    """Resolve a ``dataset`` hyperparameter once (path, registry id, ...) with ``sb3_offline.datasets``."""
     return as_dataset(value)
 
 
