@@ -1,1 +1,3 @@
-"""rl-zoo3 YAMLs of td3bc/td4bc shipped with the package (the default ``--conf-file``); a package so that setuptools ships them."""
+"""rl-zoo3 YAMLs of td3bc/td4bc shipped with the package (the default ``--conf-file``).
+
+A package, so that setuptools' ``find:`` ships them as package data."""
