@@ -56,11 +56,33 @@ class FQIController:
     the current Q estimate restricted to the feasible actions, stores every transition, and every
     ``refit_every`` episodes rebuilds Q by ``n_iterations`` FQI sweeps over all the data
     (``Q_k+1(s, a) <- r + gamma * max_a' feasible Q_k(s', a')``, zero bootstrap at the end of the
-    day), regressing with scikit-learn's :class:`~sklearn.ensemble.ExtraTreesRegressor`, one ensemble
-    per action (Ernst et al. 2005 section 4; with a single ensemble on ``[s, one-hot(a)]`` the trees
-    hardly ever split on the action indicators here and Q comes out flat in ``a``). Actions tried
-    fewer than ``2 * min_samples_leaf`` times get the mean target. Before the first fit the agent
-    behaves randomly (uniform over feasible actions).
+    day), regressing with scikit-learn's :class:`~sklearn.ensemble.ExtraTreesRegressor`.
+
+    With ``advantage=True`` (the default) each sweep regresses the targets ``y`` in two stages: one
+    ensemble ``V(s)`` on all transitions (the large part of the value that no action changes:
+    weather, occupancy, the comfort penalty of the season), then one ensemble per action on the
+    residuals ``y - V(s)`` of the transitions that took it, so ``Q(s, a) = V(s) + A_a(s)``. The
+    greedy choice then depends only on the residual ensembles, which see a target of small range;
+    without it (``advantage=False``) each per-action ensemble relearns the whole value and their
+    independent errors, larger than the gaps between actions, decide the argmax (docs/fqi.md).
+    One ensemble on ``[s, one-hot(a)]`` does not work either: its trees hardly ever split on the
+    action indicators here and Q comes out flat in ``a``. Actions tried fewer than
+    ``2 * min_samples_leaf`` times get a zero residual (``Q = V``) or, without the decomposition,
+    the mean target. Before the first fit the agent behaves randomly (uniform over feasible actions).
+
+    :param gamma: discount factor per 15-minute step
+    :param n_estimators: trees per ensemble
+    :param min_samples_leaf: minimum transitions per leaf
+    :param n_iterations: FQI sweeps of the first fit
+    :param refit_every: refit every this many episodes (days)
+    :param warm_iterations: sweeps of each later fit (warm-started from the current Q)
+    :param epsilon: exploration rate after the decay
+    :param epsilon_start: exploration rate at the first episode
+    :param epsilon_decay_episodes: episodes of the linear decay from ``epsilon_start`` to ``epsilon``
+    :param max_samples: fit on at most this many transitions (random subset), None for all
+    :param advantage: regress Q as a shared ``V(s)`` plus per-action residuals (see above)
+    :param seed: seeds exploration and the trees
+    :param n_jobs: scikit-learn jobs per ensemble
     """
 
     def __init__(
@@ -75,6 +97,7 @@ class FQIController:
         epsilon_start: float = 1.0,
         epsilon_decay_episodes: int = 60,
         max_samples: int | None = 40_000,
+        advantage: bool = True,
         seed: int = 0,
         n_jobs: int = 1,
     ):
@@ -88,15 +111,24 @@ class FQIController:
         self.epsilon_start = epsilon_start
         self.epsilon_decay_episodes = epsilon_decay_episodes
         self.max_samples = max_samples
+        self.advantage = advantage
         self.n_jobs = n_jobs
         self.rng = np.random.default_rng(seed)
         self.seed = seed
-        self.model = None
+        self.model = None  # per action: an ensemble (of Q, or of the residual Q - V) or None
+        self.value_model = None  # the shared V(s) ensemble (advantage=True)
         self.episodes = 0
         self._obs, self._act, self._rew, self._next, self._done, self._next_mask = [], [], [], [], [], []
         self._default_q = 0.0
 
     # ------------------------------------------------------------------ Q function
+    def state_values(self, obs) -> np.ndarray:
+        """The shared part ``V(s)`` of Q, shape (N,) for a batch (N, 15) (zeros without the decomposition)."""
+        o = np.ascontiguousarray(np.asarray(obs, dtype=np.float32).reshape(-1, OBS_DIM))
+        if getattr(self, "value_model", None) is None:
+            return np.zeros(len(o))
+        return self._predict(self.value_model, o)
+
     def q_values(self, obs) -> np.ndarray:
         """Q(s, .) for one observation (shape (15,)) or a batch (shape (N, 15))."""
         o = np.ascontiguousarray(np.asarray(obs, dtype=np.float32).reshape(-1, OBS_DIM))
@@ -105,6 +137,7 @@ class FQIController:
         if self.model is not None:
             for a, m in enumerate(self.model):
                 q[:, a] = self._default_q if m is None else self._predict(m, o)
+            q += self.state_values(o)[:, None]
         return q[0] if single else q
 
     @staticmethod
@@ -118,6 +151,7 @@ class FQIController:
         return acc / len(model.estimators_)
 
     def greedy(self, obs, mask=None) -> int:
+        """The feasible action of highest Q (``mask``: shape (15,) bool, default :func:`action_mask`)."""
         mask = action_mask(obs) if mask is None else np.asarray(mask, dtype=bool)
         q = self.q_values(obs)
         q = np.where(mask, q, -np.inf)
@@ -162,9 +196,10 @@ class FQIController:
             self.fit(self.warm_iterations if self.model is not None else self.n_iterations)
 
     def fit(self, n_iterations: int | None = None) -> None:
-        """Run FQI sweeps over all stored transitions (warm-started from the current Q)."""
-        from sklearn.ensemble import ExtraTreesRegressor
+        """Run FQI sweeps over all stored transitions (warm-started from the current Q).
 
+        :param n_iterations: sweeps to run (default ``self.n_iterations``)
+        """
         if not self._obs:
             return
         n_iterations = self.n_iterations if n_iterations is None else n_iterations
@@ -186,7 +221,8 @@ class FQIController:
             )
         progress = ProgressLog(
             n_iterations,
-            f"FQI fit ({len(obs)} transitions, {n_iterations} iteration(s), {N_ACTIONS} ensembles each)",
+            f"FQI fit ({len(obs)} transitions, {n_iterations} iteration(s), "
+            f"{N_ACTIONS + int(self.advantage)} ensembles each)",
             unit="iterations",
             logger=_fqi_logger(),
         )
@@ -196,24 +232,37 @@ class FQIController:
             else:
                 qn = np.where(nmask, self.q_values(nxt), -np.inf).max(axis=1)
                 target = rew + self.gamma * np.where(done, 0.0, qn)
+            if self.advantage:
+                value_model = self._ensemble()
+                value_model.fit(obs, target)
+                resid = target - self._predict(value_model, obs)
+            else:
+                value_model, resid = None, target
             models = []
             for a in range(N_ACTIONS):
                 sel = act == a
                 if sel.sum() < 2 * self.min_samples_leaf:
                     models.append(None)  # (almost) never tried: neutral value below
                     continue
-                m = ExtraTreesRegressor(
-                    n_estimators=self.n_estimators,
-                    min_samples_leaf=self.min_samples_leaf,
-                    random_state=int(self.rng.integers(2**31 - 1)),
-                    n_jobs=self.n_jobs,
-                )
-                m.fit(obs[sel], target[sel])
+                m = self._ensemble()
+                m.fit(obs[sel], resid[sel])
                 models.append(m)
-            self._default_q = float(np.mean(target))
-            self.model = models
+            # untried actions: Q = V(s) with the decomposition, else the mean target
+            self._default_q = 0.0 if self.advantage else float(np.mean(target))
+            self.model, self.value_model = models, value_model
             progress.update()
         progress.close()
+
+    def _ensemble(self):
+        """A fresh, seeded ExtraTrees regressor with this agent's settings."""
+        from sklearn.ensemble import ExtraTreesRegressor  # deferred: keeps ``import hvac_gym`` light
+
+        return ExtraTreesRegressor(
+            n_estimators=self.n_estimators,
+            min_samples_leaf=self.min_samples_leaf,
+            random_state=int(self.rng.integers(2**31 - 1)),
+            n_jobs=self.n_jobs,
+        )
 
     @property
     def n_transitions(self) -> int:

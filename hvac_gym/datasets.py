@@ -51,8 +51,8 @@ from .controllers import FQIController, PIConstController, make_controller
 from .env import ACTION_NAMES, N_ACTIONS, OBS_DIM, OBSERVATION_NAMES, HVACSupermarketEnv
 
 CONTROLLERS = ("pi-const", "fqi")
-#: 3: ``next_action_masks`` stored, checksummed cache
-DATASET_VERSION = 3
+#: 3: ``next_action_masks`` stored, checksummed cache; 4: FQI with the V(s) + residual decomposition
+DATASET_VERSION = 4
 
 
 def default_cache_dir() -> Path:

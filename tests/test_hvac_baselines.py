@@ -221,7 +221,7 @@ def test_long_steps_log_progress_lines_with_rate_and_eta(caplog, monkeypatch):
     with caplog.at_level(logging.INFO, logger="sb3_offline.progress"):
         rollout(env, agent, learn=True)
     fit = [r.getMessage() for r in caplog.records if r.name == "sb3_offline.progress.fqi"]
-    assert fit[0] == "FQI fit (50 transitions, 2 iteration(s), 15 ensembles each): started (2 iterations)"
+    assert fit[0] == "FQI fit (50 transitions, 2 iteration(s), 16 ensembles each): started (2 iterations)"
     assert any("1/2 iterations (50.0%)" in ln and "ETA" in ln for ln in fit) and "done, 2 iterations" in fit[-1]
 
 

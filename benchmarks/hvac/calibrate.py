@@ -20,6 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
+from hvac_gym.datasets import generate_dataset  # noqa: E402
 from hvac_gym.evaluation import evaluate_year, plot_action_heatmaps  # noqa: E402
 
 THESIS = {
@@ -43,7 +44,6 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "calibration.json"
-    report = json.loads(path.read_text()) if path.exists() else {}
     controllers = ["pi-const"] + (["fqi"] if args.fqi else [])
     for c in controllers:
         for z in args.zones:
@@ -51,7 +51,7 @@ def main(argv=None) -> int:
             res = evaluate_year(c, z, 2017, seed=0)
             plot_action_heatmaps(res, out / f"heatmap-{c}-{z}-2017.png", title=f"{c} zone {z}, 2017")
             m12_t, m6_t = THESIS[c][z]
-            report[f"{c}-{z}"] = {
+            entry = {
                 "controller": c,
                 "zone": z,
                 "mean_12m": res.mean_12m,
@@ -66,13 +66,20 @@ def main(argv=None) -> int:
                 "distinct_actions": int((sum(res.action_counts.values()).sum(axis=1) > 0).sum()),
                 "seconds": round(time.perf_counter() - t0, 1),
             }
-            r = report[f"{c}-{z}"]
+            if c == "fqi":  # the 2016 online-training returns (where FQI settings are chosen; cached)
+                meta = generate_dataset(z, "fqi", 2016, seed=0).metadata
+                entry["train_2016_12m"] = meta["behavior_return_12m"]
+                entry["train_2016_6m"] = meta["behavior_return_6m"]
+            # re-read before writing: runs of other zones in parallel processes keep their entries
+            report = json.loads(path.read_text()) if path.exists() else {}
+            report[f"{c}-{z}"] = r = entry
             print(
                 f"{c:8s} {z}: 12m {r['mean_12m']:8.2f} (thesis {m12_t:8.2f}, {100 * r['rel_err_12m']:+5.1f} %)  "
                 f"6m {r['mean_6m']:8.2f} (thesis {m6_t:8.2f}, {100 * r['rel_err_6m']:+5.1f} %)  [{r['seconds']} s]",
                 flush=True,
             )
             path.write_text(json.dumps(report, indent=1))
+    report = json.loads(path.read_text()) if path.exists() else {}
     lines = [
         "| controller | zone | 12m (ours) | 12m (thesis) | err | 6m (ours) | 6m (thesis) | err |",
         "|---|---|---|---|---|---|---|---|",
