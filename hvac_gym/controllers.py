@@ -123,14 +123,14 @@ class FQIController:
 
     # ------------------------------------------------------------------ Q function
     def state_values(self, obs) -> np.ndarray:
-        """The shared part ``V(s)`` of Q, shape (N,) for a batch (N, 15) (zeros without the decomposition)."""
+        """The shared part ``V(s)`` of Q, shape (N,) for a batch (N, OBS_DIM) (zeros without the decomposition)."""
         o = np.ascontiguousarray(np.asarray(obs, dtype=np.float32).reshape(-1, OBS_DIM))
         if getattr(self, "value_model", None) is None:
             return np.zeros(len(o))
         return self._predict(self.value_model, o)
 
     def q_values(self, obs) -> np.ndarray:
-        """Q(s, .) for one observation (shape (15,)) or a batch (shape (N, 15))."""
+        """Q(s, .): shape (15,) for one observation (OBS_DIM,), (N, 15) for a batch (N, OBS_DIM)."""
         o = np.ascontiguousarray(np.asarray(obs, dtype=np.float32).reshape(-1, OBS_DIM))
         single = np.asarray(obs).ndim == 1
         q = np.zeros((len(o), N_ACTIONS))

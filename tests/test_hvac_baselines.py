@@ -8,7 +8,7 @@ import pytest
 import hvac_gym
 from hvac_gym.controllers import FQIController, PIConstController
 from hvac_gym.datasets import dataset_action_counts, dataset_path, generate_dataset, main, rollout
-from hvac_gym.env import N_ACTIONS, HVACSupermarketEnv, action_mask
+from hvac_gym.env import N_ACTIONS, OBS_DIM, HVACSupermarketEnv, action_mask
 from hvac_gym.evaluation import YearResult, evaluate_year, plot_action_heatmaps
 
 SHORT = {"start_date": "2016-04-10", "end_date": "2016-04-20"}  # spans E's end of heating season
@@ -237,3 +237,60 @@ def test_simulator_modules_do_not_import_sb3_offline():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def _synthetic_bandit(n: int, seed: int):
+    """One-step transitions whose reward is a large action-independent part (range 100) plus a small
+    action effect: +1 for the best action ``best(s) = 3 if s_1 > 0 else 9``, 0 for the others."""
+    rng = np.random.default_rng(seed)
+    obs = np.zeros((n, OBS_DIM), dtype=np.float32)  # three informative features, the others constant
+    obs[:, :3] = rng.uniform(-1.0, 1.0, size=(n, 3))
+    act = rng.integers(0, N_ACTIONS, size=n)
+    best = np.where(obs[:, 1] > 0, 3, 9)
+    rew = -50.0 * obs[:, 0] + (act == best)
+    return obs, act, rew, best
+
+
+def _fqi_on(obs, act, rew, **kw) -> FQIController:
+    agent = FQIController(n_estimators=10, min_samples_leaf=5, seed=0, **kw)
+    for o, a, r in zip(obs, act, rew, strict=True):
+        agent.observe(o, a, r, o, True, np.ones(N_ACTIONS, dtype=bool))
+    agent.fit(1)
+    return agent
+
+
+def test_fqi_decomposition_q_is_v_plus_residual_and_recovers_the_best_action():
+    obs, act, rew, _ = _synthetic_bandit(3000, seed=0)
+    test_obs, _, _, best = _synthetic_bandit(400, seed=1)
+    adv = _fqi_on(obs, act, rew)
+    plain = _fqi_on(obs, act, rew, advantage=False)
+    assert adv.value_model is not None and plain.value_model is None
+    # Q(s, a) = V(s) + A_a(s): the shared ensemble plus the action's residual ensemble
+    v = adv.state_values(test_obs)
+    resid = np.stack([adv._predict(m, test_obs) for m in adv.model], axis=1)
+    np.testing.assert_allclose(adv.q_values(test_obs), v[:, None] + resid)
+    # the residuals are small (the action effect), the shared part carries the large uncontrollable value
+    assert np.abs(resid).max() < 0.05 * np.ptp(v)
+    # greedy = masked argmax of Q; the decomposition finds the best action, per-action regressions of the
+    # whole value mostly do not (their errors exceed the gap of 1 between actions)
+    full = np.ones((len(test_obs), N_ACTIONS), dtype=bool)
+    acc_adv = (adv.predict(test_obs, action_masks=full)[0] == best).mean()
+    acc_plain = (plain.predict(test_obs, action_masks=full)[0] == best).mean()
+    assert acc_adv > 0.9 and acc_plain < 0.5
+    only = np.zeros(N_ACTIONS, dtype=bool)
+    only[[0, 5]] = True  # neither best action allowed: the greedy pick stays in the mask
+    picks = [adv.greedy(o, only) for o in test_obs[:20]]
+    assert set(picks) <= {0, 5}
+    q = adv.q_values(test_obs[:20])
+    np.testing.assert_array_equal(picks, np.where(q[:, 0] >= q[:, 5], 0, 5))
+
+
+def test_fqi_decomposition_untried_action_gets_the_state_value():
+    obs, act, rew, _ = _synthetic_bandit(1500, seed=2)
+    act = np.where(act == 7, 6, act)  # action 7 never tried
+    adv = _fqi_on(obs, act, rew)
+    assert adv.model[7] is None
+    np.testing.assert_allclose(adv.q_values(obs[:50])[:, 7], adv.state_values(obs[:50]))
+    plain = _fqi_on(obs, act, rew, advantage=False)
+    np.testing.assert_allclose(plain.q_values(obs[:50])[:, 7], rew.mean(), rtol=1e-5)
+    np.testing.assert_array_equal(plain.state_values(obs[:50]), 0.0)

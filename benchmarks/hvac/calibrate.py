@@ -3,6 +3,8 @@
     python benchmarks/hvac/calibrate.py                 # PI-CONST, both zones (seconds)
     python benchmarks/hvac/calibrate.py --fqi           # + FQI (trains online through 2016, then
                                                         #   keeps learning through 2017; minutes)
+    python benchmarks/hvac/calibrate.py --fqi-frozen    # + FQI trained online through 2016, acting
+                                                        #   greedily through 2017 without learning
 
 Writes ``benchmarks/hvac/results/calibration.json`` and ``calibration.md`` (monthly breakdown too)
 and the action heatmaps ``heatmap-<controller>-<zone>-2017.png``.
@@ -38,19 +40,27 @@ def monthly(result) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--fqi", action="store_true", help="also run the FQI baseline (slow)")
+    p.add_argument(
+        "--fqi-frozen",
+        action="store_true",
+        help="also run the 2016-trained FQI agent greedily through 2017, without test-time learning (run 'fqi-frozen')",
+    )
     p.add_argument("--zones", nargs="+", default=["E", "B"])
     p.add_argument("--out", default=str(RESULTS))
     args = p.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "calibration.json"
-    controllers = ["pi-const"] + (["fqi"] if args.fqi else [])
+    controllers = ["pi-const"] + (["fqi"] if args.fqi else []) + (["fqi-frozen"] if args.fqi_frozen else [])
     for c in controllers:
         for z in args.zones:
             t0 = time.perf_counter()
-            res = evaluate_year(c, z, 2017, seed=0)
+            if c == "fqi-frozen":
+                res = evaluate_year("fqi", z, 2017, seed=0, fqi_online=False)
+            else:
+                res = evaluate_year(c, z, 2017, seed=0)
             plot_action_heatmaps(res, out / f"heatmap-{c}-{z}-2017.png", title=f"{c} zone {z}, 2017")
-            m12_t, m6_t = THESIS[c][z]
+            m12_t, m6_t = THESIS["fqi" if c == "fqi-frozen" else c][z]
             entry = {
                 "controller": c,
                 "zone": z,
@@ -66,7 +76,7 @@ def main(argv=None) -> int:
                 "distinct_actions": int((sum(res.action_counts.values()).sum(axis=1) > 0).sum()),
                 "seconds": round(time.perf_counter() - t0, 1),
             }
-            if c == "fqi":  # the 2016 online-training returns (where FQI settings are chosen; cached)
+            if c.startswith("fqi"):  # the 2016 online-training returns (where FQI settings are chosen; cached)
                 meta = generate_dataset(z, "fqi", 2016, seed=0).metadata
                 entry["train_2016_12m"] = meta["behavior_return_12m"]
                 entry["train_2016_6m"] = meta["behavior_return_6m"]
