@@ -54,8 +54,8 @@ from sb3_offline.datasets.core import DatasetError, OfflineDataset
 CONTROLLERS = ("pi-const", "fqi")
 #: the HVAC files' folder inside the sb3_offline cache (shared with the registry ids: one copy)
 CACHE_SUBDIR = "hvac"
-#: 3: ``next_action_masks`` stored, checksummed cache
-DATASET_VERSION = 3
+#: 3: ``next_action_masks`` stored, checksummed cache; 4: FQI with a shared V(s) + per-action residuals
+DATASET_VERSION = 4
 
 
 def default_cache_dir() -> Path:
