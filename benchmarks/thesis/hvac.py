@@ -20,8 +20,8 @@ import numpy as np
 
 import hvac_gym
 from hvac_gym.controllers import PIConstController
-from hvac_gym.offline.datasets import cache_path, generate_dataset, load_fqi_agent
 from hvac_gym.evaluation import YearResult, evaluate_year
+from hvac_gym.offline.datasets import cache_path, generate_dataset, load_fqi_agent
 from sb3_offline import TD4BC
 from sb3_offline.common.progress import ProgressLog
 from sb3_offline.datasets import OfflineDataset

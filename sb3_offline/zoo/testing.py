@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
+from sb3_offline.common.masks import env_action_masks
 from sb3_offline.datasets.core import ARRAY_KEYS
 
 COLUMNS: tuple[str, ...] = ARRAY_KEYS[:6]  # every array but action_masks
@@ -32,14 +33,14 @@ def write_random_dataset(
     actions, and the masks are saved as ``action_masks``.
     """
     env = gym.make(env_id, **(env_kwargs or {}))
-    masked = hasattr(env.unwrapped, "action_masks")
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
+    masked = env_action_masks(env) is not None
     columns: dict[str, list[Any]] = {k: [] for k in COLUMNS}
     masks: list[np.ndarray] = []
     for i in range(n):
         if masked:
-            mask = np.asarray(env.unwrapped.action_masks(), dtype=bool)  # type: ignore[attr-defined]
+            mask = env_action_masks(env)
             masks.append(mask)
             action = env.action_space.sample(mask=mask.astype(np.int8))
         else:
