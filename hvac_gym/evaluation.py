@@ -70,10 +70,12 @@ def _predictor(policy):
 
 def policy_label(policy) -> str:
     """Short name of a policy for progress lines: ``"PI-CONST"``, ``"FQI"``, the model class or function name
-    (of the wrapped model for a wrapper that keeps it as ``.model``)."""
-    inner = getattr(policy, "model", None)
-    if inner is not None and hasattr(inner, "predict"):
-        policy = inner
+    (of the wrapped policy for a wrapper that keeps it as ``.model`` or ``.controller``)."""
+    for attr in ("model", "controller"):
+        inner = getattr(policy, attr, None)
+        if inner is not None and (hasattr(inner, "predict") or callable(inner)):
+            policy = inner
+            break
     if isinstance(policy, PIConstController):
         return "PI-CONST"
     if isinstance(policy, FQIController):
