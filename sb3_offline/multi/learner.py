@@ -24,8 +24,8 @@ import torch as th
 import torch.nn.functional as F
 from torch import nn
 
+from sb3_offline.common.masks import apply_mask
 from sb3_offline.common.offline_algorithm import OfflineAlgorithm
-from sb3_offline.common.policies import MASKED_LOGIT
 from sb3_offline.multi.batched import StackedAdam, StackedMLP
 from sb3_offline.td3bc import TD3BC
 from sb3_offline.td4bc import TD4BC
@@ -290,9 +290,7 @@ class BatchedLearner:
     ) -> th.Tensor:
         k, c = self.n_active, self.n_critics
         with th.no_grad():
-            next_logits = self.pi_target(next_obs)
-            if next_masks is not None:
-                next_logits = next_logits.masked_fill(~next_masks, MASKED_LOGIT)
+            next_logits = apply_mask(self.pi_target(next_obs), next_masks)
             next_q = self.q_target(next_obs.repeat(c, 1, 1)).view(c, k, self.batch_size, -1).amin(dim=0)
             if self.target_policy == "sample":
                 # a~ ~ softmax(logits) by the Gumbel-max trick, as in TD4BC._target_q
@@ -308,9 +306,7 @@ class BatchedLearner:
 
     def _td4bc_actor(self, obs: th.Tensor, actions: th.Tensor, masks: th.Tensor | None) -> th.Tensor:
         k = self.n_active
-        logits = self.pi(obs)
-        if masks is not None:
-            logits = logits.masked_fill(~masks, MASKED_LOGIT)
+        logits = apply_mask(self.pi(obs), masks)
         probs = th.softmax(logits, dim=2)
         with th.no_grad():
             q1_all = self.q(obs, members=slice(0, k))
