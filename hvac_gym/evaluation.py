@@ -1,5 +1,11 @@
-"""Evaluation through a test year (thesis section 6.2): mean episode return over 12 months and over
-the last six months, per-episode returns, and per-time-step action counts for the heatmaps.
+"""Evaluation through a test year (thesis section 6.2) and the one episode loop of ``hvac_gym``.
+
+:func:`evaluate_year` reports the mean episode return over 12 months and over the last six months, the
+per-episode returns split into their energy and comfort parts, the year's KPIs (BOPTEST-style: thermal
+discomfort K h, energy by carrier kWh, cost EUR, peak power kW), per-time-step action counts for the
+heatmaps, and a "controllable" figure: the policy's return minus those of the best and of the worst
+constant policies (how much a controller gains over a fixed thermostat, and the spread of the return that
+control can move). ``backend="rc"`` (default) or ``"energyplus"`` picks the building engine.
 
 ``policy`` may be
 
@@ -8,12 +14,20 @@ the last six months, per-episode returns, and per-time-step action counts for th
 * an :class:`~hvac_gym.controllers.FQIController`, which by default keeps learning online while it
   acts (epsilon ``fqi_epsilon``, refits as in training): the thesis's FQI baseline "is let to act
   and simultaneously train during the testing episodes" (section 6.2.1),
-* the strings ``"pi-const"`` or ``"fqi"`` (the FQI agent trained online through 2016, from the
-  dataset cache).
+* a name: ``"pi-const"`` (the PI-CONST rule with :class:`~hvac_gym.controllers.PIConstController`'s default
+  actions), or a name registered with :func:`register_policy` (``import hvac_gym.offline.datasets`` registers
+  ``"fqi"``: the FQI agent trained online through 2016, from the dataset cache).
+
+A policy with ``act(obs, mask)``, ``observe(obs, action, reward, next_obs, done, next_mask)`` and
+``end_episode()`` (the learning protocol of :class:`~hvac_gym.controllers.FQIController`) keeps learning
+while it acts unless ``fqi_online=False``.
 
 With ``finetune={...}`` the SB3 model is fine-tuned online while it runs (TD4-BC-FT / FTC):
-``model.finetune(env, total_timesteps=<steps of the year>, **finetune, callback=...)`` on a
-``Monitor``-wrapped env; returns are those the agent obtained while fine-tuning.
+``model.finetune(env, total_timesteps=<steps of the year>, **finetune, callback=...)``; returns are those
+the agent obtained while fine-tuning.
+
+This module imports neither ``sb3_offline`` nor SB3 (nor torch, nor :mod:`hvac_gym.controllers`): progress
+goes to the stdlib logger ``"hvac_gym"``.
 """
 
 from __future__ import annotations
@@ -21,41 +35,233 @@ from __future__ import annotations
 import copy
 import datetime as dt
 import inspect
+import json
+import logging
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.monitor import Monitor
 
-from sb3_offline.common.progress import ProgressLog
+from .backends import check_backend, make_env
+from .calendar import OFF_WINDOW_STEPS, day_dates, episode_steps, half_year_means, is_winter
+from .env import (
+    ACTION_NAMES,
+    I_SEASON,
+    I_STEPS_LEFT,
+    I_TIMESTEP,
+    KPI_NAMES,
+    N_ACTIONS,
+    REFERENCE_SUMMER_ACTION,
+    REFERENCE_WINTER_ACTION,
+    TURN_OFF,
+    HVACSupermarketEnv,
+)
 
-from .calendar import day_dates, episode_steps, half_year_means
-from .controllers import FQIController, PIConstController
-from .env import ACTION_NAMES, I_SEASON, I_TIMESTEP, N_ACTIONS, HVACSupermarketEnv
-from .offline.datasets import N_DAY_STEPS, load_fqi_agent, season_action_counts
+logger = logging.getLogger("hvac_gym")
 
-N_TIMESTEPS = N_DAY_STEPS  # time-steps of a full opening day (07:30-20:00)
+#: time-steps of a full opening day (07:30-20:00, 15 minutes each): the heatmaps' columns
+N_DAY_STEPS = 50
+N_TIMESTEPS = N_DAY_STEPS
+#: KPIs that are a maximum over the steps (the others add up over episodes)
+PEAK_KPIS = tuple(k for k in KPI_NAMES if "peak" in k)
+#: the constant policies of the "controllable" figure: one winter action (set points 15-18 C or only
+#: ventilation) and one summer action (set points 24-26 C or only ventilation), held all day every day
+WINTER_CONSTANTS = tuple(range(0, 8))
+SUMMER_CONSTANTS = tuple(range(8, 14))
 
 
 @dataclass
 class YearResult:
+    """What :func:`evaluate_year` measured.
+
+    :param zone: ``"E"`` or ``"B"``
+    :param year: the test year
+    :param returns: per-episode returns, shape ``(n_episodes,)``
+    :param episode_dates: ``datetime.date`` per episode
+    :param mean_12m: mean episode return over the year
+    :param mean_6m: mean episode return over the last six months (NaN when not covered)
+    :param action_counts: ``"winter"`` / ``"summer"`` -> ``(15, 50)`` int array
+    :param kpis: the year's KPIs (:data:`hvac_gym.env.KPI_NAMES`: sums, peaks as maxima) plus
+        ``comfort_violation_kh`` (= ``discomfort_kh``)
+    :param returns_energy: per-episode energy part of the return (``-lambda * cost``)
+    :param returns_comfort: per-episode comfort part of the return (``-sum exp(p)``)
+    :param episode_kpis: per-episode KPI dicts
+    :param controllable: the policy against the constant policies (:func:`constant_policy_baselines`), or ``{}``
+    :param backend: ``"rc"`` or ``"energyplus"``
+    """
+
     zone: str
     year: int
-    returns: np.ndarray  # per-episode returns
-    episode_dates: list  # datetime.date per episode
+    returns: np.ndarray
+    episode_dates: list
     mean_12m: float
     mean_6m: float
-    action_counts: dict = field(default_factory=dict)  # "winter"/"summer" -> (15, 50) int array
-    kpis: dict = field(default_factory=dict)  # yearly totals (kWh, EUR, K h)
+    action_counts: dict = field(default_factory=dict)
+    kpis: dict = field(default_factory=dict)
+    returns_energy: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    returns_comfort: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    episode_kpis: list = field(default_factory=list)
+    controllable: dict = field(default_factory=dict)
+    backend: str = "rc"
+
+    @property
+    def mean_energy_12m(self) -> float:
+        """Mean energy part of the episode return over the year."""
+        return float(np.mean(self.returns_energy)) if len(self.returns_energy) else float("nan")
+
+    @property
+    def mean_comfort_12m(self) -> float:
+        """Mean comfort part of the episode return over the year."""
+        return float(np.mean(self.returns_comfort)) if len(self.returns_comfort) else float("nan")
 
     def summary(self) -> str:
         n = len(self.returns)
-        return f"zone {self.zone} {self.year}: 12m {self.mean_12m:.2f}  6m {self.mean_6m:.2f}  ({n} episodes)"
+        text = (
+            f"zone {self.zone} {self.year} ({self.backend}): 12m {self.mean_12m:.2f}  6m {self.mean_6m:.2f}  "
+            f"(energy {self.mean_energy_12m:.2f}, comfort {self.mean_comfort_12m:.2f}; {n} episodes)"
+        )
+        c = self.controllable
+        if c:
+            text += f"; vs best constant {c['vs_best_12m']:+.2f}, vs worst constant {c['vs_worst_12m']:+.2f}"
+        return text
+
+
+# ---------------------------------------------------------------------------------------------- progress
+#: s, least time between two progress lines (0: a line per episode)
+PROGRESS_INTERVAL_S = 10.0
+
+
+class _Progress:
+    """Progress lines (days done, rate, ETA) on the ``"hvac_gym"`` logger, at most one per
+    :data:`PROGRESS_INTERVAL_S`, plus a start and an end line.
+
+    :param total: days to run
+    :param what: the label that starts every line
+    """
+
+    def __init__(self, total: int, what: str):
+        self.total, self.what, self.done = total, what, 0
+        self.t0 = self.last = time.perf_counter()
+        logger.info(f"{what}: started ({total} days)")
+
+    def update(self, n: int = 1) -> None:
+        self.done += n
+        now = time.perf_counter()
+        if now - self.last >= PROGRESS_INTERVAL_S and self.done < self.total:
+            self.last = now
+            rate = self.done / max(now - self.t0, 1e-9)
+            eta = (self.total - self.done) / rate
+            pct = 100.0 * self.done / max(self.total, 1)
+            logger.info(f"{self.what}: {self.done}/{self.total} days ({pct:.1f}%), {rate:.2f} days/s, ETA {eta:.0f} s")
+
+    def close(self) -> None:
+        logger.info(f"{self.what}: done, {self.done} days in {time.perf_counter() - self.t0:.1f} s")
+
+
+# ---------------------------------------------------------------------------------------------- the loop
+@dataclass
+class EpisodeLog:
+    """What :func:`run_episodes` saw: per episode its return, date and KPIs (``info["kpis"]``)."""
+
+    returns: list = field(default_factory=list)
+    dates: list = field(default_factory=list)
+    kpis: list = field(default_factory=list)
+
+
+def run_episodes(
+    env: HVACSupermarketEnv,
+    act: Callable,
+    n_episodes: int | None = None,
+    seed: int = 0,
+    on_step: Callable | None = None,
+    on_episode_end: Callable | None = None,
+    what: str = "",
+) -> EpisodeLog:
+    """The episode loop: ``reset(seed=seed)``, then one episode per opening day of the period in order.
+
+    :param env: an HVACSupermarket env (either backend)
+    :param act: ``act(obs, mask) -> action``
+    :param n_episodes: episodes to run (default: every opening day of the env's period)
+    :param seed: seed of the first reset
+    :param on_step: ``on_step(obs, mask, action, reward, next_obs, done, info)`` after every step
+    :param on_episode_end: ``on_episode_end(episode_index)`` after every episode
+    :param what: label of the progress lines (logger ``"hvac_gym"``); empty: no progress lines
+    """
+    n_ep = len(env.episode_days) if n_episodes is None else min(n_episodes, len(env.episode_days))
+    progress = _Progress(n_ep, what) if what else None
+    log = EpisodeLog()
+    obs, info = env.reset(seed=seed)
+    for ep in range(n_ep):
+        if ep:
+            obs, info = env.reset()
+        mask = info["action_mask"]
+        log.dates.append(env.current_date)
+        ret, done = 0.0, False
+        while not done:
+            a = act(obs, mask)
+            nobs, r, term, trunc, info = env.step(a)
+            done = term or trunc
+            if on_step is not None:
+                on_step(obs, mask, a, r, nobs, done, info)
+            ret += r
+            obs, mask = nobs, info["action_mask"]
+        log.returns.append(ret)
+        log.kpis.append(info["kpis"])
+        if on_episode_end is not None:
+            on_episode_end(ep)
+        if progress is not None:
+            progress.update()
+    if progress is not None:
+        progress.close()
+    return log
+
+
+# ---------------------------------------------------------------------------------------------- policies
+#: policy name -> ``loader(zone, seed, cache_dir, backend, **env_kwargs) -> policy`` (see register_policy)
+POLICY_LOADERS: dict[str, Callable] = {}
+
+
+def register_policy(name: str, loader: Callable) -> None:
+    """Make ``evaluate_year(name, ...)`` load a policy with ``loader(zone, seed, cache_dir, backend, **env_kwargs)``.
+
+    :param name: the policy's name (lower case, ``-`` for ``_``)
+    :param loader: the function returning the policy
+    """
+    POLICY_LOADERS[name.lower().replace("_", "-")] = loader
+
+
+def _resolve_policy(policy, zone: str, seed: int, cache_dir, backend: str, env_kwargs: dict):
+    if not isinstance(policy, str):
+        return policy
+    name = policy.lower().replace("_", "-")
+    if name == "pi-const":
+        return pi_const
+    if name in POLICY_LOADERS:
+        return POLICY_LOADERS[name](zone, seed, cache_dir, backend, **env_kwargs)
+    hint = " ('fqi' is registered by importing hvac_gym.offline)" if name == "fqi" else ""
+    raise ValueError(f"unknown policy name {policy!r}: expected 'pi-const' or one of {sorted(POLICY_LOADERS)}{hint}")
+
+
+def pi_const(obs) -> int:
+    """The PI-CONST rule: the unit off in the 30-minute windows at the start and the end of the day, else the
+    season's constant set point (17.0 C / 25.0 C: the default actions of
+    :class:`~hvac_gym.controllers.PIConstController` and of the env's reference run)."""
+    if obs[I_TIMESTEP] <= OFF_WINDOW_STEPS or obs[I_STEPS_LEFT] <= OFF_WINDOW_STEPS:
+        return TURN_OFF
+    return REFERENCE_WINTER_ACTION if obs[I_SEASON] > 0.5 else REFERENCE_SUMMER_ACTION
+
+
+def _learns(policy) -> bool:
+    """Whether ``policy`` offers the online-learning protocol (``act``, ``observe``, ``end_episode``)."""
+    return all(callable(getattr(policy, n, None)) for n in ("act", "observe", "end_episode"))
 
 
 def _predictor(policy):
-    """A function (obs, mask) -> action for an SB3 model or a callable."""
-    if hasattr(policy, "predict") and not isinstance(policy, PIConstController | FQIController):
+    """A function (obs, mask) -> action for a callable ``obs -> action`` or an SB3 model (``predict``)."""
+    if callable(policy):
+        return lambda o, m: int(policy(o))
+    if hasattr(policy, "predict"):
         try:
             takes_mask = "action_masks" in inspect.signature(policy.predict).parameters
         except (TypeError, ValueError):
@@ -63,9 +269,7 @@ def _predictor(policy):
         if takes_mask:
             return lambda o, m: int(np.asarray(policy.predict(o, deterministic=True, action_masks=m)[0]).item())
         return lambda o, m: int(np.asarray(policy.predict(o, deterministic=True)[0]).item())
-    if callable(policy):
-        return lambda o, m: int(policy(o))
-    raise TypeError(f"policy must be an SB3 model, a callable obs -> action or 'pi-const'/'fqi', got {policy!r}")
+    raise TypeError(f"policy must be an SB3 model, a callable obs -> action or a policy name, got {policy!r}")
 
 
 def policy_label(policy) -> str:
@@ -76,33 +280,163 @@ def policy_label(policy) -> str:
         if inner is not None and (hasattr(inner, "predict") or callable(inner)):
             policy = inner
             break
-    if isinstance(policy, PIConstController):
+    name = type(policy).__name__
+    if name == "PIConstController" or policy is pi_const:
         return "PI-CONST"
-    if isinstance(policy, FQIController):
+    if name == "FQIController":
         return "FQI"
     if hasattr(policy, "predict"):
         return type(policy).__name__
     return getattr(policy, "__name__", type(policy).__name__)
 
 
-def _result(zone, year, returns, dates, steps: list, kpis) -> YearResult:
+class ConstantPolicy:
+    """Hold one winter action and one summer action all day (no turn-off windows).
+
+    :param winter_action: action on winter days (0-7)
+    :param summer_action: action on summer days (8-13)
+    """
+
+    def __init__(self, winter_action: int, summer_action: int):
+        if winter_action not in WINTER_CONSTANTS or summer_action not in SUMMER_CONSTANTS:
+            raise ValueError(
+                f"ConstantPolicy needs a winter action in {WINTER_CONSTANTS} and a summer action in "
+                f"{SUMMER_CONSTANTS}, got ({winter_action}, {summer_action})"
+            )
+        self.winter_action, self.summer_action = winter_action, summer_action
+
+    def __call__(self, obs) -> int:
+        return self.winter_action if obs[I_SEASON] > 0.5 else self.summer_action
+
+    def __repr__(self) -> str:
+        return f"ConstantPolicy({self.winter_action}, {self.summer_action})"
+
+
+# ---------------------------------------------------------------------------------------------- results
+def season_action_counts(winter, timesteps, actions) -> dict:
+    """Counts of each action at each time-step of the day (1..50), split by season (thesis Figs 5.2-5.5):
+    ``{"winter": (15, 50) int64, "summer": (15, 50) int64}``; steps outside 1..50 are not counted.
+
+    :param winter: bool per step (N,)
+    :param timesteps: the time-step of the day per step (N,), 1-based
+    :param actions: the action index per step (N,)
+    """
+    winter = np.asarray(winter, dtype=bool).reshape(-1)
+    ts = np.asarray(timesteps, dtype=np.int64).reshape(-1)
+    act = np.asarray(actions, dtype=np.int64).reshape(-1)
+    out = {}
+    for name, sel in (("winter", winter), ("summer", ~winter)):
+        c = np.zeros((N_ACTIONS, N_DAY_STEPS), dtype=np.int64)
+        ok = sel & (ts >= 1) & (ts <= N_DAY_STEPS)
+        np.add.at(c, (act[ok], ts[ok] - 1), 1)
+        out[name] = c
+    return out
+
+
+def year_kpis(episode_kpis: list) -> dict:
+    """The year's KPIs from per-episode ones: sums, peaks (:data:`PEAK_KPIS`) as maxima, plus
+    ``comfort_violation_kh`` (= ``discomfort_kh``, the name of earlier releases)."""
+    out = {}
+    for k in KPI_NAMES:
+        values = [e[k] for e in episode_kpis]
+        out[k] = float(max(values, default=0.0)) if k in PEAK_KPIS else float(np.sum(values))
+    out["comfort_violation_kh"] = out["discomfort_kh"]
+    return out
+
+
+def _result(zone, year, log: EpisodeLog, steps: list, backend: str) -> YearResult:
     """``steps``: ``(winter, time-step of the day, action requested)`` of every step, for the action counts."""
     winter, timesteps, actions = (np.asarray(column) for column in zip(*steps)) if steps else ([], [], [])
-    counts = season_action_counts(winter, timesteps, actions)
-    r = np.asarray(returns, dtype=float)
-    mean_12m, mean_6m = half_year_means(r, dates)
+    r = np.asarray(log.returns, dtype=float)
+    mean_12m, mean_6m = half_year_means(r, log.dates)
     return YearResult(
         zone=zone,
         year=year,
         returns=r,
-        episode_dates=list(dates),
+        episode_dates=list(log.dates),
         mean_12m=mean_12m,
         mean_6m=mean_6m,
-        action_counts=counts,
-        kpis=kpis,
+        action_counts=season_action_counts(winter, timesteps, actions),
+        kpis=year_kpis(log.kpis),
+        returns_energy=np.array([k["return_energy"] for k in log.kpis], dtype=float),
+        returns_comfort=np.array([k["return_comfort"] for k in log.kpis], dtype=float),
+        episode_kpis=list(log.kpis),
+        backend=backend,
     )
 
 
+# ---------------------------------------------------------------------------------------------- constants
+_CONSTANT_CACHE: dict = {}
+
+
+def _constant_log(pair: tuple, zone: str, year: int, seed: int, n_episodes, backend: str, env_kwargs: dict):
+    env = make_env(backend, zone=zone, year=year, **env_kwargs)
+    pol = ConstantPolicy(*pair)
+    try:
+        return run_episodes(env, lambda o, m: pol(o), n_episodes, seed)
+    finally:
+        env.close()
+
+
+def constant_policy_baselines(
+    zone: str, year: int = 2017, seed: int = 0, n_episodes: int | None = None, backend: str = "rc", **env_kwargs
+) -> dict:
+    """The best and the worst constant policy (:class:`ConstantPolicy`) by the 12-month mean return.
+
+    Eight runs cover every winter action (:data:`WINTER_CONSTANTS`) and every summer action
+    (:data:`SUMMER_CONSTANTS`) (run ``k`` pairs winter action ``k`` with summer action ``min(8 + k, 13)``); the
+    best (worst) pair is the best (worst) winter action by its winter days' returns with the best (worst)
+    summer action by its summer days' returns, and that pair is then run through the year once more, so the
+    reported returns are those of real runs. Results are cached in the process per configuration.
+
+    :param zone: ``"E"`` or ``"B"``
+    :param year: the test year
+    :param seed: reset seed (as the evaluated policy's)
+    :param n_episodes: episodes per run (default: the whole period)
+    :param backend: ``"rc"`` or ``"energyplus"``
+    :param env_kwargs: env arguments (as the evaluated policy's)
+    :return: ``{"best": {...}, "worst": {...}}``, each with ``winter_action``, ``summer_action``, ``mean_12m``,
+        ``mean_6m``
+    """
+    key = (zone, year, seed, n_episodes, backend, json.dumps(env_kwargs, sort_keys=True, default=repr))
+    if key in _CONSTANT_CACHE:
+        return copy.deepcopy(_CONSTANT_CACHE[key])
+    cfg = (zone, year, seed, n_episodes, backend, env_kwargs)
+    winter_score = dict.fromkeys(WINTER_CONSTANTS, 0.0)
+    summer_score = dict.fromkeys(SUMMER_CONSTANTS, 0.0)
+    logs = {}
+    for k, w in enumerate(WINTER_CONSTANTS):
+        pair = (w, min(SUMMER_CONSTANTS[0] + k, SUMMER_CONSTANTS[-1]))
+        log = logs[pair] = _constant_log(pair, *cfg)
+        for d, r in zip(log.dates, log.returns, strict=True):
+            if is_winter(zone, d):
+                winter_score[pair[0]] += r
+            elif k < len(SUMMER_CONSTANTS):  # the later runs repeat summer action 13
+                summer_score[pair[1]] += r
+    out = {}
+    for name, pick in (("best", max), ("worst", min)):
+        pair = (pick(winter_score, key=winter_score.get), pick(summer_score, key=summer_score.get))
+        log = logs.get(pair) or _constant_log(pair, *cfg)
+        logs[pair] = log
+        m12, m6 = half_year_means(np.asarray(log.returns, dtype=float), log.dates)
+        out[name] = {"winter_action": pair[0], "summer_action": pair[1], "mean_12m": m12, "mean_6m": m6}
+    _CONSTANT_CACHE[key] = copy.deepcopy(out)
+    return out
+
+
+def _controllable(result: YearResult, baselines: dict) -> dict:
+    best, worst = baselines["best"], baselines["worst"]
+    return {
+        "best_constant": best,
+        "worst_constant": worst,
+        "vs_best_12m": result.mean_12m - best["mean_12m"],
+        "vs_worst_12m": result.mean_12m - worst["mean_12m"],
+        "vs_best_6m": result.mean_6m - best["mean_6m"],
+        "vs_worst_6m": result.mean_6m - worst["mean_6m"],
+    }
+
+
+# ---------------------------------------------------------------------------------------------- evaluate
 def evaluate_year(
     policy,
     zone: str,
@@ -113,99 +447,103 @@ def evaluate_year(
     fqi_epsilon: float = 0.02,
     n_episodes: int | None = None,
     cache_dir=None,
+    backend: str = "rc",
+    controllable: bool | None = None,
     **env_kwargs,
 ) -> YearResult:
-    """Run ``policy`` through the opening days of ``year`` (see the module docstring)."""
-    if isinstance(policy, str):
-        name = policy.lower().replace("_", "-")
-        if name == "pi-const":
-            policy = PIConstController()
-        elif name == "fqi":
-            policy = load_fqi_agent(zone, 2016, seed, cache_dir, **env_kwargs)
+    """Run ``policy`` through the opening days of ``year`` (see the module docstring).
+
+    :param policy: an SB3 model, a callable ``obs -> action``, an FQIController or a policy name
+    :param zone: ``"E"`` or ``"B"``
+    :param year: the test year
+    :param finetune: fine-tune the model online while it runs, with these ``finetune`` arguments
+    :param seed: seed of the first reset
+    :param fqi_online: an FQIController keeps learning while it acts
+    :param fqi_epsilon: its exploration rate while it does
+    :param n_episodes: evaluate only the first ``n_episodes`` days
+    :param cache_dir: dataset cache of named policies (``"fqi"``)
+    :param backend: ``"rc"`` or ``"energyplus"``
+    :param controllable: also run the constant policies and report ``result.controllable`` (default: on for
+        ``"rc"``, off for ``"energyplus"``, where 10 extra runs of the period take ~10 minutes)
+    :param env_kwargs: env arguments
+    """
+    check_backend(backend)
+    policy = _resolve_policy(policy, zone, seed, cache_dir, backend, env_kwargs)
+    env = make_env(backend, zone=zone, year=year, **env_kwargs)
+    try:
+        if finetune is not None:
+            result = _evaluate_finetune(policy, env, finetune, seed, n_episodes, backend)
         else:
-            raise ValueError(f"unknown policy name {policy!r}: expected 'pi-const' or 'fqi'")
-    env = HVACSupermarketEnv(zone=zone, year=year, **env_kwargs)
-    if finetune is not None:
-        return _evaluate_finetune(policy, env, finetune, seed, n_episodes)
-    learn = isinstance(policy, FQIController) and fqi_online
+            result = _evaluate(policy, env, seed, n_episodes, fqi_online, fqi_epsilon, backend)
+    finally:
+        env.close()
+    if controllable is None:
+        controllable = backend == "rc"
+    if controllable:
+        base = constant_policy_baselines(zone, year, seed, n_episodes, backend, **env_kwargs)
+        result.controllable = _controllable(result, base)
+    return result
+
+
+def _evaluate(policy, env, seed, n_episodes, fqi_online, fqi_epsilon, backend) -> YearResult:
+    learn = fqi_online and _learns(policy)
     if learn:
         policy = copy.deepcopy(policy)
         policy.epsilon = policy.epsilon_start = fqi_epsilon
         act = policy.act
     else:
-        pred = _predictor(policy)
+        act = _predictor(policy)
     steps: list = []  # (winter, time-step of the day, action requested) per step
-    returns, dates = [], []
-    kpi = {"electric_kwh": 0.0, "gas_kwh": 0.0, "cost_eur": 0.0, "comfort_violation_kh": 0.0}
-    n_ep = len(env.episode_days) if n_episodes is None else min(n_episodes, len(env.episode_days))
-    what = "running and learning" if learn else "evaluating"
-    progress = ProgressLog(n_ep, f"{what} {policy_label(policy)} on zone {zone} {year}", unit="days")
-    obs, info = env.reset(seed=seed)
-    for ep in range(n_ep):
-        if ep:
-            progress.update()
-            obs, info = env.reset()
-        mask = info["action_mask"]
-        winter = bool(obs[I_SEASON] > 0.5)
-        dates.append(env.current_date)
-        ret, done = 0.0, False
-        while not done:
-            a = act(obs, mask) if learn else pred(obs, mask)
-            ts = int(round(float(obs[I_TIMESTEP])))
-            nobs, r, term, trunc, info = env.step(a)
-            steps.append((winter, ts, info["action_requested"]))
-            for k in kpi:
-                kpi[k] += info[k]
-            if learn:
-                policy.observe(obs, a, r, nobs, term or trunc, info["action_mask"])
-            ret += r
-            done = term or trunc
-            obs, mask = nobs, info["action_mask"]
-        returns.append(ret)
+
+    def on_step(obs, mask, a, r, nobs, done, info):
+        steps.append((bool(obs[I_SEASON] > 0.5), int(round(float(obs[I_TIMESTEP]))), info["action_requested"]))
         if learn:
-            policy.end_episode()
-    progress.update()
-    progress.close()
-    return _result(zone, year, returns, dates, steps, kpi)
+            policy.observe(obs, a, r, nobs, done, info["action_mask"])
+
+    what = "running and learning" if learn else "evaluating"
+    log = run_episodes(
+        env,
+        act,
+        n_episodes,
+        seed,
+        on_step,
+        (lambda ep: policy.end_episode()) if learn else None,
+        f"{what} {policy_label(policy)} on zone {env.zone} {env.year}",
+    )
+    return _result(env.zone, env.year, log, steps, backend)
 
 
-def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int, n_episodes=None) -> YearResult:
+def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int, n_episodes, backend) -> YearResult:
     if not hasattr(model, "finetune"):
         raise TypeError("finetune=... needs a model with a .finetune(env, total_timesteps, ...) method")
     days = env.episode_days if n_episodes is None else env.episode_days[:n_episodes]
     total = sum(episode_steps(day_dates(env.year)[d]) for d in days)
     steps: list = []  # (winter, time-step of the day, action requested) per step
-    kpi = {"electric_kwh": 0.0, "gas_kwh": 0.0, "cost_eur": 0.0, "comfort_violation_kh": 0.0}
-    dates: list = []
-    progress = ProgressLog(
-        len(days), f"fine-tuning {policy_label(model)} on zone {env.zone} {env.year} ({total} steps)", unit="days"
-    )
+    log = EpisodeLog()
+    progress = _Progress(len(days), f"fine-tuning {policy_label(model)} on zone {env.zone} {env.year} ({total} steps)")
 
-    class _Recorder(BaseCallback):
-        def _on_step(self) -> bool:
-            for info in self.locals.get("infos", []):
-                if "action_requested" not in info:
-                    continue
-                steps.append((info["winter"], info["timestep"], info["action_requested"]))
-                for k in kpi:
-                    kpi[k] += info[k]
-                date = dt.date.fromisoformat(info["date"])
-                if info["timestep"] == 1:
-                    dates.append(date)
-                if info["timestep"] == episode_steps(date):
-                    progress.update()
-            return True
+    def record(locals_: dict, globals_: dict) -> bool:
+        """SB3 callback (a callable is wrapped in SB3's ``ConvertCallback``): records the steps' infos."""
+        for info in locals_.get("infos", []):
+            if "action_requested" not in info:
+                continue
+            steps.append((info["winter"], info["timestep"], info["action_requested"]))
+            if info["timestep"] == 1:
+                log.dates.append(dt.date.fromisoformat(info["date"]))
+            if "kpis" in info:
+                log.kpis.append(info["kpis"])
+                log.returns.append(info["kpis"]["return"])
+                progress.update()
+        return True
 
     env.reset(seed=seed)  # seeds the forecast error ...
     env.rewind()  # ... and the fine-tuning loop's own first reset() starts on the first day
-    mon = Monitor(env)
     kwargs = dict(finetune)
     kwargs.pop("total_timesteps", None)
-    with progress:
-        model.finetune(mon, total_timesteps=total, callback=_Recorder(), **kwargs)
-    returns = list(mon.get_episode_rewards())
-    dates = dates[: len(returns)]
-    return _result(env.zone, env.year, returns, dates, steps, kpi)
+    model.finetune(env, total_timesteps=total, callback=record, **kwargs)
+    progress.close()
+    log.dates = log.dates[: len(log.returns)]
+    return _result(env.zone, env.year, log, steps, backend)
 
 
 def plot_action_heatmaps(result: YearResult, path=None, title: str | None = None):

@@ -134,7 +134,7 @@ def test_evaluate_year_with_callable_and_sb3_like_model(tmp_path):
 
 
 def test_evaluate_year_finetune_protocol():
-    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.callbacks import BaseCallback, ConvertCallback
 
     class FakeFinetuner:
         logger = None
@@ -147,7 +147,9 @@ def test_evaluate_year_finetune_protocol():
             return np.array(7), None
 
         def finetune(self, env, total_timesteps, conservative=True, eps_start=0.2, callback=None, **kw):
-            assert isinstance(callback, BaseCallback)
+            # a plain callable, as SB3's learn() accepts it (wrapped in ConvertCallback)
+            assert callable(callback) and not isinstance(callback, BaseCallback)
+            callback = ConvertCallback(callback)
             self.total = total_timesteps
             callback.init_callback(self)
             obs, _ = env.reset()
@@ -204,11 +206,11 @@ def test_long_steps_log_progress_lines_with_rate_and_eta(caplog, monkeypatch):
     from sb3_offline.common.progress import ProgressLog
 
     # a zero interval makes every update a line (the default is one line every 10 s)
-    monkeypatch.setattr(evaluation, "ProgressLog", functools.partial(ProgressLog, interval_s=0.0))
+    monkeypatch.setattr(evaluation, "PROGRESS_INTERVAL_S", 0.0)
     monkeypatch.setattr(controllers, "ProgressLog", functools.partial(ProgressLog, interval_s=0.0))
-    with caplog.at_level(logging.INFO, logger="sb3_offline.progress"):
-        evaluate_year("pi-const", "B", 2017, n_episodes=3)
-    lines = [r.getMessage() for r in caplog.records if r.name.startswith("sb3_offline.progress")]
+    with caplog.at_level(logging.INFO, logger="hvac_gym"):  # evaluation logs through the stdlib, not sb3_offline
+        evaluate_year("pi-const", "B", 2017, n_episodes=3, controllable=False)
+    lines = [r.getMessage() for r in caplog.records if r.name == "hvac_gym"]
     assert lines[0] == "evaluating PI-CONST on zone B 2017: started (3 days)"
     assert any(
         ln.startswith("evaluating PI-CONST on zone B 2017: 2/3 days (66.7%)") and "days/s" in ln and "ETA" in ln

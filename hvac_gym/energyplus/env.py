@@ -17,12 +17,10 @@ import weakref
 
 from .. import calendar as cal
 from ..env import (
-    N_ACTIONS,
-    OBS_INDEX,
     OCCUPANCY_BY_HOUR,
+    REFERENCE_SUMMER_ACTION,
+    REFERENCE_WINTER_ACTION,
     START_SLOT,
-    VENT_SUMMER,
-    VENT_WINTER,
     HVACSupermarketEnv,
 )
 from ..params import RHO_AIR, ZONES
@@ -32,8 +30,10 @@ from .epw import write_epw
 from .idf import build_idf, sales_air_loop, set_run_period
 from .runner import HIGH_COOL_SETPOINT, LOW_HEAT_SETPOINT, Command, Energy, EnergyPlusError, EnergyPlusRunner
 
-PI_CONST_WINTER, PI_CONST_SUMMER = 17.0, 25.0  # C, the PI-CONST rule used for warm-up days (as the RC backend)
-WARMUP_DAYS = 2  # days simulated under PI-CONST before a jump target (as the RC backend)
+#: days simulated under the PI-CONST rule before a jump target, after EnergyPlus's own warm-up days (which
+#: repeat the first day until the zone temperatures converge). Measured, zone E 2017-04-20 under PI-CONST:
+#: jump vs a sequential run from 2 January -355.79 vs -356.85 with 2 days (0.30 %), -356.80 with 7 (0.01 %).
+WARMUP_DAYS = 7
 
 
 def _cleanup(resources: dict) -> None:
@@ -49,7 +49,7 @@ def _cleanup(resources: dict) -> None:
 class HVACSupermarketEplusEnv(HVACSupermarketEnv):
     """HVACSupermarket-v0 on EnergyPlus (arguments as :class:`hvac_gym.env.HVACSupermarketEnv`, plus ``tmp_dir``).
 
-    One EnergyPlus run covers the period from the first episode day (after a two-day PI-CONST warm-up) to
+    One EnergyPlus run covers the period from the first episode day (after a ``WARMUP_DAYS`` PI-CONST warm-up) to
     ``end_date``; ``reset()`` continues it to the next opening day (the night is simulated by EnergyPlus on
     the building's own schedules and its energy is in the reset ``info``), a jump or a ``seed`` starts a new
     run. ``close()`` (or garbage collection) stops the run and removes its temporary folder.
@@ -135,11 +135,9 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
         self._run_first_day = day
         self._sim_slot = None
 
-    @staticmethod
-    def _pi_const(winter: bool) -> Command:
-        if winter:
-            return Command(PI_CONST_WINTER, HIGH_COOL_SETPOINT, True, cool_coil=False)
-        return Command(LOW_HEAT_SETPOINT, PI_CONST_SUMMER, True, heat_coil=False)
+    def _pi_const(self, winter: bool) -> Command:
+        """The PI-CONST rule's set point of the season (warm-up days, the rest of a day left by a reset)."""
+        return self._command(*self._setpoint_actions[REFERENCE_WINTER_ACTION if winter else REFERENCE_SUMMER_ACTION])
 
     def _command(self, mode: int, sp: float) -> Command:
         # as the RC backend: heating coil only for winter set points, DX coil only for summer set points
@@ -168,8 +166,10 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
         day = self.episode_days[pos]
         target = day * SLOTS_PER_DAY + START_SLOT
         r = self._runner
+        first = self._sim_slot
         if cold or r is None or not r.alive or self._sim_slot is None or self._sim_slot > target:
             self._new_run(day)
+            first = max(0, day - WARMUP_DAYS) * SLOTS_PER_DAY
         night = Energy()
         if self._awaiting:  # reset in the middle of a day: the rest of it runs under the PI-CONST rule
             self._runner.send(self._pi_const(self._winter))
@@ -199,49 +199,25 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
             self._record_sensors(s)
         while len(self._hist) < len(hist) or len(self._hist) < self._hist.maxlen:
             self._hist.appendleft(self._hist[0])
-        self._night = night
-        self._pos = pos
-        self._day = day
-        self._date = self.data.dates[day]
-        self._date_iso = self._date.isoformat()
-        self._weekday = self._date.weekday() + 1
-        self._winter = self.data.winter[day]
-        self._n_steps = cal.episode_steps(self._date)
-        self._t = 0
-        self._slot = target
-        self._sim_slot = target
-        self._sched_today = self._sched[cal.closing_hour(self._date)]
-        self._band = self._bands[1 if self._winter else 0]
+        # EnergyPlus sums the energy, not its cost: the night is costed at the mean prices of its slots
+        d = self.data
+        n = max(1, target - first)
+        pe = math.fsum(d.elec[first:target]) / n
+        pg = math.fsum(d.gas[first:target]) / n
+        cost_s = night.sales_electric * pe + night.sales_gas * pg
+        cost_b = night.building_electric * pe + night.building_gas * pg
+        self._begin_day(
+            pos, (night.sales_electric, night.sales_gas, night.building_electric, night.building_gas, cost_s, cost_b)
+        )
 
     def _t_in(self) -> dict:
         return dict(zip(ZONES, self._last.t_zones, strict=True))
 
-    # ------------------------------------------------------------------ API
-    def reset(self, *, seed=None, options=None):
-        obs, info = super().reset(seed=seed, options=options)
-        n = self._night
-        info.update(
-            night_electric_kwh=n.sales_electric,
-            night_gas_kwh=n.sales_gas,
-            night_building_electric_kwh=n.building_electric,
-            night_building_gas_kwh=n.building_gas,
-        )
-        return obs, info
+    def _t_send(self) -> float:
+        return self._last.t_send
 
-    def step(self, action):
-        if self._day is None:
-            raise RuntimeError("call reset() before step()")
-        if self._t >= self._n_steps:
-            raise RuntimeError("the episode is over (truncated); call reset()")
-        try:
-            a = int(action)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"action must be an int in [0, {N_ACTIONS - 1}], got {action!r}") from exc
-        if not 0 <= a < N_ACTIONS:
-            raise ValueError(f"action must be in [0, {N_ACTIONS - 1}], got {a}")
-        feasible = self._mask_now()[a]
-        applied = a if feasible else (VENT_WINTER if self._winter else VENT_SUMMER)
-        mode, sp = self._setpoint_actions[applied]
+    # ------------------------------------------------------------------ engine hooks of the step
+    def _advance(self, mode: int, sp: float) -> tuple:
         r = self._runner
         r.send(self._command(mode, sp))
         self._awaiting = False
@@ -250,55 +226,16 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
             raise EnergyPlusError(f"unexpected EnergyPlus message {msg[0]!r} after an action")
         s, e = msg[1], msg[2]
         self._record_sensors(s)
-        d = self.data
-        i = self._slot
-        pe, pg = d.elec[i], d.gas[i]
-        el_s, gas_s = e.sales_electric, e.sales_gas
-        cost_sales = el_s * pe + gas_s * pg
-        cost_building = e.building_electric * pe + e.building_gas * pg
-        cost = cost_building if self._building_cost else cost_sales
-        t_in = s.t_zones[0]
-        lo, hi = self._band
-        pen_k = (lo - t_in if t_in < lo else 0.0) + (t_in - hi if t_in > hi else 0.0)
-        comfort = math.exp(pen_k) if (t_in < lo or t_in > hi) else 0.0
-        reward = -self._lam * cost - comfort
-        if not feasible:
-            reward -= self._infeasible_penalty
-        self._t += 1
-        self._slot = i + 1
-        self._sim_slot = i + 1
-        truncated = self._t >= self._n_steps
+        return e.sales_electric, e.sales_gas, e.building_electric, e.building_gas
+
+    def _after_step(self, truncated: bool) -> None:
         if not truncated:
-            nxt = r.receive()  # the worker now waits for the next action
+            nxt = self._runner.receive()  # the worker now waits for the next action
             if nxt[0] != "start":
                 raise EnergyPlusError(f"unexpected EnergyPlus message {nxt[0]!r} inside an episode")
             self._awaiting = True
-        obs = self._fill_obs()
-        info = {
-            "action_requested": a,
-            "action_applied": applied,
-            "action_feasible": feasible,
-            "setpoint": sp if mode in (HEAT, COOL) else None,
-            "electric_kwh": el_s,
-            "gas_kwh": gas_s,
-            "building_electric_kwh": e.building_electric,
-            "building_gas_kwh": e.building_gas,
-            "cost_eur": cost,
-            "sales_cost_eur": cost_sales,
-            "building_cost_eur": cost_building,
-            "comfort_violation_kh": pen_k * cal.STEP_HOURS,
-            "comfort_penalty": comfort,
-            "T_in": self._t_in(),
-            "T_send": s.t_send,
-            "rh_sales": obs[OBS_INDEX["rh_sales"]].item(),
-            "T_out": d.t_out[i + 1] if i + 1 < len(d.t_out) else d.t_out[i],
-            "timestep": self._t,
-            "winter": self._winter,
-            "date": self._date_iso,
-            "action_mask": self.action_masks(),
-        }
-        return obs, reward, False, truncated, info
 
+    # ------------------------------------------------------------------ API
     def render(self):
         if self.render_mode == "ansi" and self._last is not None:
             s = self._last

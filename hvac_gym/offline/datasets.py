@@ -35,6 +35,7 @@ import argparse
 import datetime as dt
 import hashlib
 import json
+import logging
 import pickle
 import shutil
 import time
@@ -43,11 +44,12 @@ from pathlib import Path
 
 import numpy as np
 
+from hvac_gym.backends import check_backend, env_id, make_env
 from hvac_gym.calendar import half_year_means
 from hvac_gym.controllers import FQIController, PIConstController, make_controller
 from hvac_gym.env import ACTION_NAMES, I_SEASON, I_TIMESTEP, N_ACTIONS, OBS_DIM, OBSERVATION_NAMES, HVACSupermarketEnv
+from hvac_gym.evaluation import N_DAY_STEPS, register_policy, run_episodes, season_action_counts
 from sb3_offline.common.atomic import atomic_write
-from sb3_offline.common.progress import ProgressLog
 from sb3_offline.datasets.cache import cache_lock, cache_root, verify_checksum, write_checksum
 from sb3_offline.datasets.core import DatasetError, OfflineDataset
 
@@ -56,6 +58,8 @@ CONTROLLERS = ("pi-const", "fqi")
 CACHE_SUBDIR = "hvac"
 #: 3: ``next_action_masks`` stored, checksummed cache; 4: FQI with a shared V(s) + per-action residuals
 DATASET_VERSION = 4
+
+logger = logging.getLogger("hvac_gym")
 
 
 def default_cache_dir() -> Path:
@@ -77,7 +81,9 @@ def _kwargs_tag(env_kwargs: dict) -> str:
     return "-" + hashlib.sha1(text.encode()).hexdigest()[:10]
 
 
-def cache_path(zone: str, controller: str, year: int = 2016, seed: int = 0, cache_dir=None, **env_kwargs) -> Path:
+def cache_path(
+    zone: str, controller: str, year: int = 2016, seed: int = 0, cache_dir=None, backend: str = "rc", **env_kwargs
+) -> Path:
     """The cached file of one HVAC dataset (nothing is created): ``<cache_dir>/hvac-<zone>-<controller>-<year>-
     seed<seed>[-<hash of env_kwargs>]-v<DATASET_VERSION>.npz``. (A registry id's file: ``sb3_offline.datasets.
     registry.dataset_path(id)``.)
@@ -87,9 +93,12 @@ def cache_path(zone: str, controller: str, year: int = 2016, seed: int = 0, cach
     :param year: the simulated year
     :param seed: the generation seed
     :param cache_dir: the folder (default :func:`default_cache_dir`)
+    :param backend: ``"rc"`` or ``"energyplus"`` (hashed into the name, except ``"rc"``)
     :param env_kwargs: extra ``HVACSupermarketEnv`` arguments (hashed into the name)
     """
     c = _check_controller(controller)
+    if check_backend(backend) != "rc":
+        env_kwargs = {**env_kwargs, "backend": backend}
     d = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     return d / f"hvac-{zone}-{c}-{year}-seed{seed}{_kwargs_tag(env_kwargs)}-v{DATASET_VERSION}.npz"
 
@@ -112,57 +121,55 @@ def rollout(
     n_episodes: int | None = None,
     verbose: int = 0,
 ):
-    """Run ``controller`` over the env's period (one episode per opening day); returns a dict.
+    """Run ``controller`` over the env's period (one episode per opening day, :func:`hvac_gym.evaluation.
+    run_episodes`); returns a dict of D4RL arrays, ``infos``, ``episode_returns`` and ``episode_dates``.
 
     With ``learn=True`` the controller must offer ``act(obs, mask)``, ``observe(...)`` and
     ``end_episode()`` (:class:`~hvac_gym.controllers.FQIController`): it explores and trains online.
+
+    :param env: an HVACSupermarket env (either backend)
+    :param controller: a callable ``obs -> action`` (or the learning protocol with ``learn=True``)
+    :param learn: let the controller explore and learn online
+    :param seed: seed of the first reset
+    :param n_episodes: episodes to run (default: the env's whole period)
+    :param verbose: 1 logs the mean return of every 30 episodes (logger ``"hvac_gym"``)
     """
-    n_ep = len(env.episode_days) if n_episodes is None else min(n_episodes, len(env.episode_days))
     obs_l, act_l, rew_l, nobs_l, tout_l, mask_l, nmask_l = [], [], [], [], [], [], []
     info_keys = ("cost_eur", "electric_kwh", "gas_kwh", "comfort_violation_kh", "comfort_penalty")
     inf = {k: [] for k in (*info_keys, "episode", "timestep", "t_in_sales", "action_applied")}
-    returns, dates = [], []
-    what = f"{type(controller).__name__}{' learning online' if learn else ''}"
-    progress = ProgressLog(n_ep, f"HVAC rollout ({what}), zone {getattr(env, 'zone', '?')}", unit="days")
-    obs, info = env.reset(seed=seed)
-    for ep in range(n_ep):
-        if ep:
-            obs, info = env.reset()
-        mask = info["action_mask"]
-        dates.append(env.current_date)
-        ret = 0.0
-        done = False
-        while not done:
-            a = controller.act(obs, mask) if learn else int(controller(obs))
-            nobs, r, term, trunc, info = env.step(a)
-            done = term or trunc
-            obs_l.append(obs)
-            act_l.append(a)
-            rew_l.append(r)
-            nobs_l.append(nobs)
-            tout_l.append(trunc)
-            mask_l.append(mask)
-            nmask_l.append(info["action_mask"])  # the mask of nobs (at the day's closing too)
-            for k in info_keys:
-                inf[k].append(info[k])
-            inf["episode"].append(ep)
-            inf["timestep"].append(info["timestep"])
-            inf["t_in_sales"].append(info["T_in"]["Sales"])
-            inf["action_applied"].append(info["action_applied"])
-            if learn:
-                controller.observe(obs, a, r, nobs, term or trunc, info["action_mask"])
-            ret += r
-            obs = nobs
-            mask = info["action_mask"]
-        returns.append(ret)
-        progress.update()
+    episode = [0]
+    ep_return, returns = [0.0], []
+
+    def on_step(obs, mask, a, r, nobs, done, info):
+        obs_l.append(obs)
+        act_l.append(a)
+        rew_l.append(r)
+        nobs_l.append(nobs)
+        tout_l.append(done)
+        mask_l.append(mask)
+        nmask_l.append(info["action_mask"])  # the mask of nobs (at the day's closing too)
+        for k in info_keys:
+            inf[k].append(info[k])
+        inf["episode"].append(episode[0])
+        inf["timestep"].append(info["timestep"])
+        inf["t_in_sales"].append(info["T_in"]["Sales"])
+        inf["action_applied"].append(info["action_applied"])
+        ep_return[0] += r
+        if learn:
+            controller.observe(obs, a, r, nobs, done, info["action_mask"])
+
+    def on_episode_end(ep):
+        episode[0] = ep + 1
+        returns.append(ep_return[0])
+        ep_return[0] = 0.0
         if learn:
             controller.end_episode()
         if verbose and (ep + 1) % 30 == 0:
-            print(
-                f"  {env.current_date}: {ep + 1}/{n_ep} episodes, mean return {np.mean(returns[-30:]):.1f}", flush=True
-            )
-    progress.close()
+            logger.info(f"  {env.current_date}: {ep + 1} episodes, mean return {np.mean(returns[-30:]):.1f}")
+
+    act = controller.act if learn else (lambda o, m: int(controller(o)))
+    what = f"HVAC rollout ({type(controller).__name__}{' learning online' if learn else ''}), zone {env.zone}"
+    log = run_episodes(env, act, n_episodes, seed, on_step, on_episode_end, what)
     n = len(obs_l)
     return {
         "observations": np.asarray(obs_l, dtype=np.float32).reshape(n, OBS_DIM),
@@ -174,8 +181,8 @@ def rollout(
         "action_masks": np.asarray(mask_l, dtype=bool).reshape(n, N_ACTIONS),
         "next_action_masks": np.asarray(nmask_l, dtype=bool).reshape(n, N_ACTIONS),
         "infos": {k: np.asarray(v) for k, v in inf.items()},
-        "episode_returns": np.asarray(returns),
-        "episode_dates": dates,
+        "episode_returns": np.asarray(log.returns),
+        "episode_dates": log.dates,
     }
 
 
@@ -210,25 +217,40 @@ def _wrap(data: dict, metadata: dict, env: HVACSupermarketEnv):
     )
 
 
-def fqi_agent_path(zone: str, year: int = 2016, seed: int = 0, cache_dir=None, **env_kwargs) -> Path:
-    return cache_path(zone, "fqi", year, seed, cache_dir, **env_kwargs).with_suffix(".agent.pkl")
+def fqi_agent_path(
+    zone: str, year: int = 2016, seed: int = 0, cache_dir=None, backend: str = "rc", **env_kwargs
+) -> Path:
+    """The cached FQI agent next to its dataset (arguments as :func:`cache_path`)."""
+    return cache_path(zone, "fqi", year, seed, cache_dir, backend, **env_kwargs).with_suffix(".agent.pkl")
 
 
-def train_fqi(zone: str, year: int = 2016, seed: int = 0, fqi_kwargs=None, verbose: int = 0, **env_kwargs):
-    """Train FQI online through ``year`` (returns ``(agent, rollout dict, env)``)."""
-    env = HVACSupermarketEnv(zone=zone, year=year, **env_kwargs)
+def train_fqi(
+    zone: str, year: int = 2016, seed: int = 0, fqi_kwargs=None, verbose: int = 0, backend: str = "rc", **env_kwargs
+):
+    """Train FQI online through ``year`` (returns ``(agent, rollout dict, env)``) on ``backend``."""
+    env = make_env(backend, zone=zone, year=year, **env_kwargs)
     agent = FQIController(seed=seed, **(fqi_kwargs or {}))
     data = rollout(env, agent, learn=True, seed=seed, verbose=verbose)
     return agent, data, env
 
 
-def load_fqi_agent(zone: str, year: int = 2016, seed: int = 0, cache_dir=None, **env_kwargs) -> FQIController:
+def load_fqi_agent(
+    zone: str, year: int = 2016, seed: int = 0, cache_dir=None, backend: str = "rc", **env_kwargs
+) -> FQIController:
     """The FQI agent trained online through ``year`` (trained and cached on first use)."""
-    path = fqi_agent_path(zone, year, seed, cache_dir, **env_kwargs)
+    path = fqi_agent_path(zone, year, seed, cache_dir, backend, **env_kwargs)
     if not path.exists():
-        generate_dataset(zone, "fqi", year, seed, cache_dir, **env_kwargs)
+        generate_dataset(zone, "fqi", year, seed, cache_dir, backend=backend, **env_kwargs)
     with open(path, "rb") as f:
         return pickle.load(f)
+
+
+def _fqi_policy(zone: str, seed: int, cache_dir, backend: str, **env_kwargs) -> FQIController:
+    """``evaluate_year("fqi", ...)``: the FQI agent trained online through 2016 (the thesis's training year)."""
+    return load_fqi_agent(zone, 2016, seed, cache_dir, backend, **env_kwargs)
+
+
+register_policy("fqi", _fqi_policy)
 
 
 def _load_verified(path: Path):
@@ -255,6 +277,7 @@ def generate_dataset(
     cache_dir: str | None = None,
     verbose: int = 0,
     regenerate: bool = False,
+    backend: str = "rc",
     **env_kwargs,
 ):
     """The ``controller`` dataset ("pi-const" or "fqi") of ``zone`` for ``year`` as an
@@ -267,20 +290,21 @@ def generate_dataset(
     :param cache_dir: cache folder (default :func:`default_cache_dir`)
     :param verbose: 1 prints FQI's learning progress
     :param regenerate: generate afresh even when a verified copy is cached
+    :param backend: the building engine, ``"rc"`` or ``"energyplus"`` (part of the cached file's name)
     :param env_kwargs: extra ``HVACSupermarketEnv`` arguments (part of the cached file's name)
     """
     c = _check_controller(controller)
-    path = cache_path(zone, c, year, seed, cache_dir, **env_kwargs)
+    path = cache_path(zone, c, year, seed, cache_dir, backend, **env_kwargs)
     with cache_lock(path):
-        return _generate_locked(path, zone, c, year, seed, cache_dir, verbose, regenerate, **env_kwargs)
+        return _generate_locked(path, zone, c, year, seed, cache_dir, verbose, regenerate, backend, **env_kwargs)
 
 
-def _generate_locked(path: Path, zone, c, year, seed, cache_dir, verbose, regenerate, **env_kwargs):
+def _generate_locked(path: Path, zone, c, year, seed, cache_dir, verbose, regenerate, backend, **env_kwargs):
     if not regenerate:
         ds = _load_verified(path)
         if ds is not None:
             return ds
-        default = cache_path(zone, c, year, seed, None, **env_kwargs)
+        default = cache_path(zone, c, year, seed, None, backend, **env_kwargs)
         ds = _load_verified(default) if cache_dir is not None and default != path else None
         if ds is not None:  # already generated (and verified) in the default cache: reuse it
             ds.save(path)
@@ -292,14 +316,16 @@ def _generate_locked(path: Path, zone, c, year, seed, cache_dir, verbose, regene
             return ds
     t0 = time.perf_counter()
     if c == "fqi":
-        agent, data, env = train_fqi(zone, year, seed, verbose=verbose, **env_kwargs)
+        agent, data, env = train_fqi(zone, year, seed, verbose=verbose, backend=backend, **env_kwargs)
     else:
-        env = HVACSupermarketEnv(zone=zone, year=year, **env_kwargs)
+        env = make_env(backend, zone=zone, year=year, **env_kwargs)
         agent = PIConstController()
         data = rollout(env, agent, learn=False, seed=seed)
+    env.close()
     m12, m6 = half_year_means(data["episode_returns"], data["episode_dates"])
     metadata = {
-        "env_id": "HVACSupermarket-v0",
+        "env_id": env_id(backend),
+        "backend": backend,
         "env_kwargs": {"zone": zone, "year": int(year), **{k: _jsonable(v) for k, v in env_kwargs.items()}},
         "zone": zone,
         "year": int(year),
@@ -321,35 +347,12 @@ def _generate_locked(path: Path, zone, c, year, seed, cache_dir, verbose, regene
     ds = _wrap(data, metadata, env)
     path.parent.mkdir(parents=True, exist_ok=True)
     if c == "fqi":  # the agent first: a dataset whose checksum is written always has its agent
-        with atomic_write(fqi_agent_path(zone, year, seed, cache_dir, **env_kwargs)) as tmp, open(tmp, "wb") as f:
+        agent_path = fqi_agent_path(zone, year, seed, cache_dir, backend, **env_kwargs)
+        with atomic_write(agent_path) as tmp, open(tmp, "wb") as f:
             pickle.dump(agent, f)
     ds.save(path)
     write_checksum(path)
     return ds
-
-
-#: time-steps of a full opening day (07:30-20:00, 15 minutes each): the heatmaps' columns
-N_DAY_STEPS = 50
-
-
-def season_action_counts(winter, timesteps, actions) -> dict:
-    """Counts of each action at each time-step of the day (1..50), split by season (thesis Figs 5.2-5.5):
-    ``{"winter": (15, 50) int64, "summer": (15, 50) int64}``; steps outside 1..50 are not counted.
-
-    :param winter: bool per step (N,)
-    :param timesteps: the time-step of the day per step (N,), 1-based
-    :param actions: the action index per step (N,)
-    """
-    winter = np.asarray(winter, dtype=bool).reshape(-1)
-    ts = np.asarray(timesteps, dtype=np.int64).reshape(-1)
-    act = np.asarray(actions, dtype=np.int64).reshape(-1)
-    out = {}
-    for name, sel in (("winter", winter), ("summer", ~winter)):
-        c = np.zeros((N_ACTIONS, N_DAY_STEPS), dtype=np.int64)
-        ok = sel & (ts >= 1) & (ts <= N_DAY_STEPS)
-        np.add.at(c, (act[ok], ts[ok] - 1), 1)
-        out[name] = c
-    return out
 
 
 def dataset_action_counts(ds) -> dict:
@@ -390,6 +393,7 @@ def main(argv=None) -> int:
 
 __all__ = [
     "CONTROLLERS",
+    "N_DAY_STEPS",
     "cache_path",
     "dataset_action_counts",
     "dataset_path",
