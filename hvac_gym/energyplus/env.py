@@ -126,8 +126,20 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
                 cmd = self._pi_const(d.winter[e])
                 free.update(dict.fromkeys(range(s0, s0 + cal.episode_steps(d.dates[e])), cmd))
         agent_slots = frozenset(agent)
+        # the night before ``day`` starts at the closing of the last warm-up day (as on the RC backend)
+        warm_days = [e for e in range(first, day) if e in self._opening_set]
+        night_from = -1
+        if warm_days:
+            night_from = warm_days[-1] * SLOTS_PER_DAY + START_SLOT + cal.episode_steps(d.dates[warm_days[-1]])
+        self._night_from = max(night_from, first * SLOTS_PER_DAY)
         runner = EnergyPlusRunner(
-            idf_path, os.path.join(root, "weather.epw"), work, agent_slots.__contains__, free.get, self._sales_loop
+            idf_path,
+            os.path.join(root, "weather.epw"),
+            work,
+            agent_slots.__contains__,
+            free.get,
+            self._sales_loop,
+            energy_from=night_from,
         )
         self._res["runner"] = runner
         self._runner = runner
@@ -169,7 +181,7 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
         first = self._sim_slot
         if cold or r is None or not r.alive or self._sim_slot is None or self._sim_slot > target:
             self._new_run(day)
-            first = max(0, day - WARMUP_DAYS) * SLOTS_PER_DAY
+            first = self._night_from
         night = Energy()
         if self._awaiting:  # reset in the middle of a day: the rest of it runs under the PI-CONST rule
             self._runner.send(self._pi_const(self._winter))

@@ -114,6 +114,8 @@ class EnergyPlusRunner:
     :param is_agent_slot: ``f(slot) -> bool``, whether the agent controls the absolute slot.
     :param free_command: ``f(slot) -> Command | None`` for the other slots (``None``: own schedules).
     :param sales_loop: name of the Sales air loop (:func:`hvac_gym.energyplus.idf.sales_air_loop`).
+    :param energy_from: absolute slot from which energy is summed into the messages (the energy of the slots
+        before it is dropped: a warm-up's); ``-1``: from the start of the run.
     """
 
     def __init__(
@@ -124,6 +126,7 @@ class EnergyPlusRunner:
         is_agent_slot: Callable[[int], bool],
         free_command: Callable[[int], Command | None],
         sales_loop: str,
+        energy_from: int = -1,
     ):
         if sales_loop not in UNITS:
             raise ValueError(f"sales_loop must be one of {UNITS}, got {sales_loop!r}")
@@ -135,6 +138,7 @@ class EnergyPlusRunner:
         self.workdir = workdir
         self._is_agent = is_agent_slot
         self._free_command = free_command
+        self._energy_from = energy_from
         self._obs_q: queue.Queue = queue.Queue()
         self._act_q: queue.Queue = queue.Queue()
         self._stop = False
@@ -260,6 +264,8 @@ class EnergyPlusRunner:
                 gv(state, h["flow"]),
             )
             self._history.append(s)
+            if slot == self._energy_from:  # energy before this slot (the warm-up) is not reported
+                self._energy = Energy()
             if self._prev_agent:
                 self._obs_q.put(("end", s, self._take_energy()))
             if self._is_agent(slot):
