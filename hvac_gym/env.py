@@ -58,7 +58,7 @@ action of the current season (7 in winter, 13 in summer); ``info["action_feasibl
 
 Reward (thesis section 5.2.1): ``r = -lambda * c - (0 if T_low <= T_in <= T_high else exp(p))`` with
 ``p = max(T_low - T_in, 0) + max(T_in - T_high, 0)``, ``lambda = 2``, ``c`` the electric + gas cost in
-EUR of the step (of the whole building by default, ``cost_scope``) and ``T_in`` the Sales
+EUR of the step (of the Sales unit or of the whole building, ``cost_scope``) and ``T_in`` the Sales
 temperature at the end of the step; bands per season in :class:`hvac_gym.params.RewardParams`. Every step's
 ``info`` splits the reward into ``reward_energy`` (``-lambda * c``), ``reward_comfort`` and
 ``reward_infeasible``; the last step's ``info["kpis"]`` holds the episode's KPIs (BOPTEST-style: thermal
