@@ -169,6 +169,30 @@ class EpisodeLog:
     kpis: list = field(default_factory=list)
 
 
+def run_episode(env: HVACSupermarketEnv, act: Callable, obs, mask=None, on_step: Callable | None = None) -> tuple:
+    """Step ``env`` from ``obs`` (just reset) to the end of its episode.
+
+    :param env: an HVACSupermarket env (either backend)
+    :param act: ``act(obs, mask) -> action``
+    :param obs: the observation after the reset
+    :param mask: its action mask (default: ``env.action_masks()``)
+    :param on_step: ``on_step(obs, mask, action, reward, next_obs, done, info)`` after every step
+    :return: ``(episode return, info of the last step)`` (``info["kpis"]``: the episode's KPIs)
+    """
+    if mask is None:
+        mask = env.action_masks()
+    ret, done, info = 0.0, False, {}
+    while not done:
+        a = act(obs, mask)
+        nobs, r, term, trunc, info = env.step(a)
+        done = term or trunc
+        if on_step is not None:
+            on_step(obs, mask, a, r, nobs, done, info)
+        ret += r
+        obs, mask = nobs, info["action_mask"]
+    return ret, info
+
+
 def run_episodes(
     env: HVACSupermarketEnv,
     act: Callable,
@@ -197,15 +221,7 @@ def run_episodes(
             obs, info = env.reset()
         mask = info["action_mask"]
         log.dates.append(env.current_date)
-        ret, done = 0.0, False
-        while not done:
-            a = act(obs, mask)
-            nobs, r, term, trunc, info = env.step(a)
-            done = term or trunc
-            if on_step is not None:
-                on_step(obs, mask, a, r, nobs, done, info)
-            ret += r
-            obs, mask = nobs, info["action_mask"]
+        ret, info = run_episode(env, act, obs, mask, on_step)
         log.returns.append(ret)
         log.kpis.append(info["kpis"])
         if on_episode_end is not None:

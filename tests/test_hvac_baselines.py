@@ -231,9 +231,10 @@ def test_simulator_modules_do_not_import_sb3_offline():
     import subprocess
     import sys
 
+    # hvac_gym.evaluation too (issue 12): it logs through the stdlib, not sb3_offline's ProgressLog (torch)
     code = (
         "import sys; import hvac_gym, hvac_gym.env, hvac_gym.params, hvac_gym.weather, hvac_gym.prices, "
-        "hvac_gym.calendar, hvac_gym.physics; "
+        "hvac_gym.calendar, hvac_gym.physics, hvac_gym.evaluation, hvac_gym.backends; "
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('sb3_offline', 'torch', 'stable_baselines3')); "
         "print(bad); sys.exit(1 if bad else 0)"
     )

@@ -8,7 +8,7 @@ pytest.importorskip("pyenergyplus")
 from hvac_gym.controllers import PIConstController  # noqa: E402
 from hvac_gym.energyplus import HVACSupermarketEplusEnv  # noqa: E402
 from hvac_gym.env import KPI_NAMES  # noqa: E402
-from hvac_gym.evaluation import evaluate_year  # noqa: E402
+from hvac_gym.evaluation import evaluate_year, run_episode  # noqa: E402
 from hvac_gym.offline.datasets import generate_dataset  # noqa: E402
 
 PI = PIConstController()
@@ -16,14 +16,10 @@ PERIOD = {"start_date": "2017-01-09", "end_date": "2017-01-11"}  # Monday to Wed
 
 
 def _day(env, obs):
-    rewards, infos = [], []
-    done = False
-    while not done:
-        obs, r, term, trunc, info = env.step(PI(obs))
-        rewards.append(r)
-        infos.append(info)
-        done = term or trunc
-    return np.array(rewards), infos
+    """Rewards and infos of the rest of the day under PI-CONST."""
+    rows = []
+    run_episode(env, lambda o, m: PI(o), obs, None, lambda *step: rows.append(step))
+    return np.array([row[3] for row in rows]), [row[6] for row in rows]
 
 
 def test_jump_agrees_with_sequence_and_night_kpis_are_reported():

@@ -1,9 +1,6 @@
 """Benchmark fixes of issue 12 section 3 on the RC backend: jumps from a continuous run, night energy,
 start-day offsets for vector envs, episode KPIs and the reward split, and the evaluation helper."""
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -13,21 +10,17 @@ from hvac_gym.backends import day_offsets, env_class, make_env, vec_env_fns
 from hvac_gym.controllers import PIConstController
 from hvac_gym.energyplus import HVACSupermarketEplusEnv
 from hvac_gym.env import KPI_NAMES, REFERENCE_SUMMER_ACTION, REFERENCE_WINTER_ACTION, HVACSupermarketEnv
-from hvac_gym.evaluation import ConstantPolicy, evaluate_year, pi_const, run_episodes
+from hvac_gym.evaluation import ConstantPolicy, evaluate_year, pi_const, run_episode, run_episodes
 from hvac_gym.offline.datasets import cache_path, generate_dataset
 
 PI = PIConstController()
 
 
-def _day(env, obs, policy=PI):
-    rewards, infos = [], []
-    done = False
-    while not done:
-        obs, r, term, trunc, info = env.step(policy(obs))
-        rewards.append(r)
-        infos.append(info)
-        done = term or trunc
-    return np.array(rewards), infos
+def _day(env, obs):
+    """Rewards and infos of the rest of the day under PI-CONST."""
+    rows = []
+    run_episode(env, lambda o, m: PI(o), obs, None, lambda *step: rows.append(step))
+    return np.array([row[3] for row in rows]), [row[6] for row in rows]
 
 
 @pytest.mark.parametrize(("zone", "days"), [("E", ("2017-01-10", "2017-04-20")), ("B", ("2017-02-14", "2017-04-20"))])
@@ -186,16 +179,6 @@ def test_evaluate_year_reports_the_parts_kpis_and_controllable_figure():
     assert c["vs_best_12m"] == pytest.approx(res.mean_12m - max(winter.values()))
     assert c["vs_worst_12m"] == pytest.approx(res.mean_12m - min(winter.values()))
     assert "vs best constant" in res.summary()
-
-
-def test_evaluation_needs_neither_sb3_offline_nor_torch():
-    code = (
-        "import sys, hvac_gym.evaluation; "
-        "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('sb3_offline', 'torch', 'stable_baselines3')); "
-        "print(bad); sys.exit(1 if bad else 0)"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert out.returncode == 0, out.stdout + out.stderr
 
 
 def test_generate_dataset_backend_names_its_cache(tmp_path):
