@@ -15,8 +15,9 @@ control can move). ``backend="rc"`` (default) or ``"energyplus"`` picks the buil
   acts (epsilon ``fqi_epsilon``, refits as in training): the thesis's FQI baseline "is let to act
   and simultaneously train during the testing episodes" (section 6.2.1),
 * a name: ``"pi-const"`` (the PI-CONST rule with :class:`~hvac_gym.controllers.PIConstController`'s default
-  actions), or a name registered with :func:`register_policy` (``import hvac_gym.offline.datasets`` registers
-  ``"fqi"``: the FQI agent trained online through 2016, from the dataset cache).
+  actions), or a name registered with :func:`register_policy` or in the entry-point group
+  ``hvac_gym.policies`` (``"fqi"``: the FQI agent trained online through 2016, from the dataset cache of
+  :mod:`hvac_gym.offline.datasets`, loaded only when that name is asked for).
 
 A policy with ``act(obs, mask)``, ``observe(obs, action, reward, next_obs, done, next_mask)`` and
 ``end_episode()`` (the learning protocol of :class:`~hvac_gym.controllers.FQIController`) keeps learning
@@ -34,6 +35,7 @@ from __future__ import annotations
 
 import copy
 import datetime as dt
+import importlib.metadata
 import inspect
 import json
 import logging
@@ -236,6 +238,8 @@ def run_episodes(
 # ---------------------------------------------------------------------------------------------- policies
 #: policy name -> ``loader(zone, seed, cache_dir, backend, **env_kwargs) -> policy`` (see register_policy)
 POLICY_LOADERS: dict[str, Callable] = {}
+#: entry-point group of named policies, loaded on first use of their name (``fqi``: hvac_gym.offline.datasets)
+POLICY_ENTRY_POINTS = "hvac_gym.policies"
 
 
 def register_policy(name: str, loader: Callable) -> None:
@@ -253,10 +257,13 @@ def _resolve_policy(policy, zone: str, seed: int, cache_dir, backend: str, env_k
     name = policy.lower().replace("_", "-")
     if name == "pi-const":
         return pi_const
+    if name not in POLICY_LOADERS:  # plugins: the entry-point group "hvac_gym.policies" (setup.cfg: "fqi")
+        for ep in importlib.metadata.entry_points(group=POLICY_ENTRY_POINTS):
+            if ep.name == name:
+                register_policy(name, ep.load())
     if name in POLICY_LOADERS:
         return POLICY_LOADERS[name](zone, seed, cache_dir, backend, **env_kwargs)
-    hint = " ('fqi' is registered by importing hvac_gym.offline)" if name == "fqi" else ""
-    raise ValueError(f"unknown policy name {policy!r}: expected 'pi-const' or one of {sorted(POLICY_LOADERS)}{hint}")
+    raise ValueError(f"unknown policy name {policy!r}: expected 'pi-const' or one of {sorted(POLICY_LOADERS)}")
 
 
 def pi_const(obs) -> int:

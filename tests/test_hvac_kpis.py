@@ -190,3 +190,17 @@ def test_generate_dataset_backend_names_its_cache(tmp_path):
     assert ds.metadata["backend"] == "rc" and ds.metadata["env_id"] == "HVACSupermarket-v0" and rc.exists()
     with pytest.raises(ValueError, match="backend must be one of"):
         generate_dataset("E", "pi-const", 2016, cache_dir=str(tmp_path), backend="rcx", **kw)
+
+
+def test_named_policies_load_through_entry_points(monkeypatch):
+    import hvac_gym.evaluation as evaluation
+    import hvac_gym.offline.datasets as datasets
+
+    calls = []
+    monkeypatch.setattr(datasets, "load_fqi_agent", lambda *a, **k: calls.append((a, k)) or "agent")
+    monkeypatch.delitem(evaluation.POLICY_LOADERS, "fqi", raising=False)
+    # "fqi" is found in the entry-point group hvac_gym.policies (setup.cfg), not by an import in evaluation
+    assert evaluation._resolve_policy("fqi", "E", 3, None, "rc", {"lam": 1.0}) == "agent"
+    assert calls == [(("E", 2016, 3, None, "rc"), {"lam": 1.0})]
+    with pytest.raises(ValueError, match="unknown policy name 'fqx'"):
+        evaluate_year("fqx", "E", 2017, n_episodes=1)

@@ -245,12 +245,12 @@ def load_fqi_agent(
         return pickle.load(f)
 
 
-def _fqi_policy(zone: str, seed: int, cache_dir, backend: str, **env_kwargs) -> FQIController:
+def fqi_policy(zone: str, seed: int, cache_dir, backend: str, **env_kwargs) -> FQIController:
     """``evaluate_year("fqi", ...)``: the FQI agent trained online through 2016 (the thesis's training year)."""
     return load_fqi_agent(zone, 2016, seed, cache_dir, backend, **env_kwargs)
 
 
-register_policy("fqi", _fqi_policy)
+register_policy("fqi", fqi_policy)
 
 
 def _load_verified(path: Path):
