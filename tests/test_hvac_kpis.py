@@ -1,6 +1,8 @@
 """Benchmark fixes of issue 12 section 3 on the RC backend: jumps from a continuous run, night energy,
 start-day offsets for vector envs, episode KPIs and the reward split, and the evaluation helper."""
 
+import pickle
+
 import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -126,6 +128,8 @@ def test_start_day_offsets_spread_vector_env_copies():
     dates = [e.current_date for e in venv.envs]
     assert len(set(dates)) == 3
     assert [e.episode_days.index(e._day) for e in venv.envs] == day_offsets(3, n_days)
+    fns = vec_env_fns(3, **kw)  # picklable, for SubprocVecEnv / AsyncVectorEnv
+    assert pickle.loads(pickle.dumps(fns[2]))().start_day_offset == day_offsets(3, n_days)[2]
     same = DummyVecEnv(vec_env_fns(3, spread=False, **kw))
     same.reset()
     assert len({e.current_date for e in same.envs}) == 1

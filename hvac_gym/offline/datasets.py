@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hvac_gym.backends import check_backend, env_id, make_env
+from hvac_gym.backends import BACKENDS, check_backend, env_id, make_env
 from hvac_gym.calendar import half_year_means
 from hvac_gym.controllers import FQIController, PIConstController, make_controller
 from hvac_gym.env import ACTION_NAMES, I_SEASON, I_TIMESTEP, N_ACTIONS, OBS_DIM, OBSERVATION_NAMES, HVACSupermarketEnv
@@ -371,11 +371,12 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cache-dir", default=None, help="cache directory (default $SB3_OFFLINE_CACHE/hvac)")
     p.add_argument("--out-dir", default=None, help="also write hvac-<zone>-<controller>-<year>-v0.npz here")
+    p.add_argument("--backend", default="rc", choices=sorted(BACKENDS), help="building engine (default rc)")
     args = p.parse_args(argv)
     for z in args.zone:
         for c in args.controller:
             t0 = time.perf_counter()
-            ds = generate_dataset(z, c, args.year, args.seed, args.cache_dir, verbose=1)
+            ds = generate_dataset(z, c, args.year, args.seed, args.cache_dir, verbose=1, backend=args.backend)
             md = ds.metadata
             line = (
                 f"{z} {c} {args.year}: {len(ds.rewards)} transitions, behaviour return "
@@ -383,7 +384,8 @@ def main(argv=None) -> int:
                 f"({time.perf_counter() - t0:.1f} s)"
             )
             if args.out_dir:
-                out = Path(args.out_dir) / f"hvac-{z}-{c}-{args.year}-v0.npz"
+                tag = "" if args.backend == "rc" else f"-{args.backend}"
+                out = Path(args.out_dir) / f"hvac-{z}-{c}-{args.year}{tag}-v0.npz"
                 out.parent.mkdir(parents=True, exist_ok=True)
                 ds.save(out)
                 line += f" -> {out}"
