@@ -15,7 +15,7 @@ from sb3_offline.datasets import OfflineDataset
 from sb3_offline.multi import BatchedLearner, StackedAdam, StackedMLP
 from sb3_offline.multi.evaluation import policy_actions
 from sb3_offline.multi.learner import generator_from_global
-from tests._toy import masked_env_data, parity_mask, random_continuous_data, random_discrete_data
+from tests._toy import MaskedEnv, masked_env_data, parity_mask, random_continuous_data, random_discrete_data
 
 # a large tau and learning rates: the weights and targets move far in a few steps, so that a wrong detail of
 # the update (a constant, a mixed-up member) shows far above the 1e-5 tolerance
@@ -402,3 +402,32 @@ def test_default_chunks_fit_a_cpu_cache():
 
     models = [TD4BC.load_dataset(random_discrete_data(), seed=s, batch_size=256) for s in range(3)]  # 256-256
     assert default_chunk_size(models) == CPU_CHUNK_BYTES // (256 * 256 * 4) == 4
+
+
+def test_batched_evaluation_asks_the_envs_for_masks_as_predict_does():
+    # no action_mask_fn: the masks come from each env's action_masks() (common.masks.env_action_masks)
+    data = masked_env_data()
+    result = train_many(
+        TD4BC,
+        data,
+        [0, 1],
+        20,
+        eval_env=lambda: MaskedEnv(episode_length=7),
+        eval_freq=20,
+        n_eval_episodes=2,
+        eval_seed=3,
+        **TINY,
+    )
+    for model, curve in zip(result.models, result.evaluations):
+        returns = []
+        for seed in (3, 4):
+            env = MaskedEnv(episode_length=7)
+            obs, _ = env.reset(seed=seed)
+            total, done = 0.0, False
+            while not done:
+                action = model.predict(obs, deterministic=True, action_masks=env.action_masks())[0]
+                obs, reward, terminated, truncated, _ = env.step(action)
+                total, done = total + reward, terminated or truncated
+            assert env.infeasible_taken == 0
+            returns.append(total)
+        assert curve["returns"][-1] == pytest.approx(returns, rel=1e-6)

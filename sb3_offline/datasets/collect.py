@@ -4,7 +4,8 @@ Masked envs (an ``action_masks()`` method, sb3-contrib style, or an ``action_mas
 ``action_masks`` (the mask of each row's ``s``) and ``next_action_masks`` (the mask of its ``s'``),
 each taken from the env itself: for a row that ends an episode the mask of the final observation,
 read before the env resets (``DummyVecEnv``), from ``action_mask_fn(final_observation)`` when given,
-or from ``info["action_mask"]``; it is never the first mask of the next episode.
+or from ``info["action_mask"]``; it is never the first mask of the next episode. The stepping itself is
+:func:`sb3_offline.common.rollout.rollout`, the library's one episode loop.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable
+from contextlib import closing
 from typing import Any
 
 import gymnasium as gym
@@ -22,32 +24,17 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from tqdm.auto import tqdm
 
-from sb3_offline.common.masks import env_action_masks
 from sb3_offline.common.progress import ProgressLog
+from sb3_offline.common.rollout import ActFn, rollout
 from sb3_offline.datasets.core import DatasetError, OfflineDataset
 
 Policy = BaseAlgorithm | Callable[[np.ndarray], Any] | str
-
-#: info key under which :class:`_NextMaskRecorder` passes the mask of the step's observation
-NEXT_MASK_KEY = "sb3_offline.next_action_mask"
 
 #: time source of the progress lines (module-level so that tests can drive it)
 PROGRESS_CLOCK = time.monotonic
 
 #: seconds between two progress lines of a collection
 PROGRESS_INTERVAL_S = 10.0
-
-
-class _NextMaskRecorder(gym.Wrapper):
-    """Puts ``env.action_masks()`` right after each step (before a VecEnv's auto-reset) into the info dict."""
-
-    def step(self, action: Any) -> tuple:
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        info = dict(info)
-        masks = env_action_masks(self.env)
-        if masks is not None:
-            info[NEXT_MASK_KEY] = masks
-        return obs, reward, terminated, truncated, info
 
 
 def _random_actions(space: spaces.Space, n: int, rng: np.random.Generator, masks: np.ndarray | None) -> np.ndarray:
@@ -66,20 +53,62 @@ def _random_actions(space: spaces.Space, n: int, rng: np.random.Generator, masks
     raise TypeError(f"unsupported action space {space}")
 
 
-def _final_mask(info: dict, final_obs: np.ndarray, action_mask_fn: Callable | None) -> np.ndarray | None:
-    """The mask of an episode's final observation: ``action_mask_fn``'s, the recorder's, or ``info["action_mask"]``
-    (None when nothing tells it)."""
-    if action_mask_fn is not None:
-        return np.asarray(action_mask_fn(final_obs), dtype=bool)
-    for key in (NEXT_MASK_KEY, "action_mask"):
-        if key in info:
-            return np.asarray(info[key], dtype=bool)
-    return None
-
-
 def per_env_returns(rew_buf: np.ndarray, keep: np.ndarray) -> list[float]:
     """Sum of the kept rewards of each sub-env (used when no episode completed)."""
     return [float(rew_buf[: keep[i], i].sum()) for i in range(rew_buf.shape[1])]
+
+
+#: dtypes of the stored columns (actions keep the behaviour's: int64 for Discrete, float32 for Box)
+_DTYPES: dict[str, type] = {
+    "observations": np.float32,
+    "next_observations": np.float32,
+    "rewards": np.float32,
+    "terminals": bool,
+    "timeouts": bool,
+    "action_masks": bool,
+    "next_action_masks": bool,
+}
+
+
+def _behaviour(
+    policy: Policy,
+    space: spaces.Space,
+    n_envs: int,
+    rng: np.random.Generator,
+    epsilon: float,
+    action_noise: float,
+    deterministic: bool,
+) -> ActFn:
+    """``act(observations, masks) -> actions`` of the behaviour policy with its exploration (see
+    :func:`collect_dataset`): int64 (n_envs,) for Discrete, float32 (n_envs, *shape) for Box."""
+    is_model = isinstance(policy, BaseAlgorithm)
+    maskable = is_model and "action_masks" in type(policy).predict.__code__.co_varnames
+
+    def act(obs: np.ndarray, masks: np.ndarray | None) -> np.ndarray:
+        if isinstance(policy, str):  # "random"
+            actions = _random_actions(space, n_envs, rng, masks)
+        elif is_model:
+            kw = {"action_masks": masks} if maskable and masks is not None else {}
+            actions, _ = policy.predict(obs, deterministic=deterministic, **kw)
+        else:
+            actions = np.stack([np.asarray(policy(o)) for o in obs])
+        actions = np.asarray(actions)
+        if isinstance(space, spaces.Discrete):
+            actions = actions.reshape(n_envs).astype(np.int64)
+        else:
+            actions = actions.reshape(n_envs, *space.shape).astype(np.float32)
+        if action_noise > 0.0 and isinstance(space, spaces.Box):
+            half = np.where(np.isfinite(space.high - space.low), (space.high - space.low) / 2, 1.0)
+            noisy = actions + rng.normal(size=actions.shape) * action_noise * half
+            actions = np.clip(noisy, space.low, space.high).astype(np.float32)
+        if epsilon > 0.0:
+            explore = rng.random(n_envs) < epsilon
+            if explore.any():
+                actions = actions.copy()
+                actions[explore] = _random_actions(space, n_envs, rng, masks)[explore]
+        return actions
+
+    return act
 
 
 def collect_dataset(
@@ -128,79 +157,18 @@ def collect_dataset(
             "a Discrete space with start=0 (wrap the env to shift its actions)",
             f"Discrete({int(space.n)}, start={int(space.start)})",
         )
-    recorders = isinstance(venv, DummyVecEnv)
-    if recorders:  # read each env's mask after its step, before DummyVecEnv resets it
-        originals = list(venv.envs)
-        venv.envs = [_NextMaskRecorder(e) for e in originals]
-    try:
-        return _collect(
-            venv,
-            policy,
-            n_transitions,
-            epsilon,
-            seed,
-            deterministic,
-            progress_bar,
-            metadata,
-            action_noise,
-            action_mask_fn,
-        )
-    finally:
-        if recorders:
-            venv.envs = originals
-
-
-def _masks_now(venv: VecEnv, obs: np.ndarray, action_mask_fn: Callable | None) -> np.ndarray | None:
-    """Masks ``(n_envs, n)`` of the current observations: the env's own, else ``action_mask_fn``'s."""
-    masks = env_action_masks(venv)
-    if masks is None and action_mask_fn is not None:
-        masks = np.stack([np.asarray(action_mask_fn(o), dtype=bool) for o in obs])
-    return masks
-
-
-def _collect(
-    venv: VecEnv,
-    policy: Policy,
-    n_transitions: int,
-    epsilon: float,
-    seed: int | None,
-    deterministic: bool,
-    progress_bar: bool,
-    metadata: dict | None,
-    action_noise: float,
-    action_mask_fn: Callable | None,
-) -> OfflineDataset:
-    n_envs = venv.num_envs
-    act_space = venv.action_space
+    if isinstance(policy, str) and policy != "random":
+        raise ValueError(f"unknown policy string {policy!r} (only 'random')")
     rng = np.random.default_rng(seed)
-    if seed is not None:
-        venv.seed(seed)
-        act_space.seed(seed)
-    obs = venv.reset()
-    masks = _masks_now(venv, obs, action_mask_fn)
+    act = _behaviour(policy, space, venv.num_envs, rng, epsilon, action_noise, deterministic)
+    n_envs = venv.num_envs
     steps = -(-n_transitions // n_envs)
-    keep = np.full(n_envs, n_transitions // n_envs)
+    keep = np.full(n_envs, n_transitions // n_envs)  # transitions kept of each sub-env
     keep[: n_transitions % n_envs] += 1
 
-    shape = (steps, n_envs)
-    obs_buf = np.empty((*shape, *venv.observation_space.shape), dtype=np.float32)
-    next_buf = np.empty_like(obs_buf)
-    if isinstance(act_space, spaces.Discrete):
-        act_buf = np.empty(shape, dtype=np.int64)
-    else:
-        act_buf = np.empty((*shape, *act_space.shape), dtype=np.float32)
-    rew_buf = np.empty(shape, dtype=np.float32)
-    term_buf = np.zeros(shape, dtype=bool)
-    tout_buf = np.zeros(shape, dtype=bool)
-    mask_buf = None if masks is None else np.empty((*shape, masks.shape[1]), dtype=bool)
-    next_mask_buf = None if masks is None else np.ones((*shape, masks.shape[1]), dtype=bool)
+    bufs: dict[str, np.ndarray] = {}
     unknown_next = 0  # time-out rows whose next mask nothing could tell
-
-    is_model = isinstance(policy, BaseAlgorithm)
-    maskable = is_model and "action_masks" in type(policy).predict.__code__.co_varnames
-    ep_ret = np.zeros(n_envs)
     completed: list[float] = []
-
     bar = None
     if progress_bar and sys.stderr.isatty():
         bar = tqdm(total=n_transitions, desc="collect", unit="tr", mininterval=2.0)
@@ -212,67 +180,30 @@ def _collect(
         interval_s=PROGRESS_INTERVAL_S,
         clock=PROGRESS_CLOCK,
     )
-    for t in range(steps):
-        if isinstance(policy, str):
-            if policy != "random":
-                raise ValueError(f"unknown policy string {policy!r} (only 'random')")
-            actions = _random_actions(act_space, n_envs, rng, masks)
-        elif is_model:
-            kw = {"action_masks": masks} if maskable and masks is not None else {}
-            actions, _ = policy.predict(obs, deterministic=deterministic, **kw)
-        else:
-            actions = np.stack([np.asarray(policy(o)) for o in obs])
-        actions = np.asarray(actions)
-        if isinstance(act_space, spaces.Discrete):
-            actions = actions.reshape(n_envs).astype(np.int64)
-        else:
-            actions = actions.reshape(n_envs, *act_space.shape).astype(np.float32)
-        if action_noise > 0.0 and isinstance(act_space, spaces.Box):
-            half = np.where(np.isfinite(act_space.high - act_space.low), (act_space.high - act_space.low) / 2, 1.0)
-            noisy = actions + rng.normal(size=actions.shape) * action_noise * half
-            actions = np.clip(noisy, act_space.low, act_space.high).astype(np.float32)
-        if epsilon > 0.0:
-            explore = rng.random(n_envs) < epsilon
-            if explore.any():
-                actions = actions.copy()
-                actions[explore] = _random_actions(act_space, n_envs, rng, masks)[explore]
-        new_obs, rewards, dones, infos = venv.step(actions)
-        new_masks = None if masks is None else _masks_now(venv, new_obs, action_mask_fn)
-
-        obs_buf[t] = obs
-        act_buf[t] = actions
-        rew_buf[t] = rewards
-        if mask_buf is not None:
-            mask_buf[t] = masks
-        nxt = np.array(new_obs, dtype=np.float32, copy=True)
-        if next_mask_buf is not None:
-            next_mask_buf[t] = new_masks
-        for i, done in enumerate(dones):
-            if done:
-                truncated = bool(infos[i].get("TimeLimit.truncated", False))
-                tout_buf[t, i] = truncated
-                term_buf[t, i] = not truncated
-                if "terminal_observation" in infos[i]:
-                    nxt[i] = infos[i]["terminal_observation"]
-                if next_mask_buf is not None:  # the mask of the final observation, not of the reset one
-                    final = _final_mask(infos[i], nxt[i], action_mask_fn)
-                    if final is None:
-                        next_mask_buf[t, i] = True
-                        unknown_next += int(truncated and t < keep[i])
-                    else:
-                        next_mask_buf[t, i] = final
-        next_buf[t] = nxt
-        ep_ret += rewards
-        for i in np.flatnonzero(dones):
-            if t < keep[i]:
-                completed.append(float(ep_ret[i]))
-            ep_ret[i] = 0.0
-        obs = new_obs
-        masks = new_masks
-        done_now = min(n_envs, n_transitions - t * n_envs)
-        log.update(done_now)
-        if bar is not None:
-            bar.update(done_now)
+    with closing(rollout(venv, act, steps, seed=seed, action_mask_fn=action_mask_fn)) as run:
+        for step in run:
+            t = step.t
+            rows = {
+                "observations": step.observations,
+                "actions": step.actions,
+                "rewards": step.rewards,
+                "next_observations": step.next_observations,
+                "terminals": step.dones & ~step.truncated,
+                "timeouts": step.dones & step.truncated,
+                "action_masks": step.masks,
+                "next_action_masks": step.next_masks,
+            }
+            for key, row in rows.items():
+                if row is not None:
+                    if key not in bufs:
+                        bufs[key] = np.empty((steps, *np.shape(row)), dtype=_DTYPES.get(key, np.asarray(row).dtype))
+                    bufs[key][t] = row
+            unknown_next += int(np.sum(step.next_mask_unknown & step.truncated & (t < keep)))
+            completed += [float(step.returns[i]) for i in np.flatnonzero(step.dones) if t < keep[i]]
+            done_now = min(n_envs, n_transitions - t * n_envs)
+            log.update(done_now)
+            if bar is not None:
+                bar.update(done_now)
     log.close()
     if bar is not None:
         bar.close()
@@ -281,7 +212,7 @@ def _collect(
             f"the next-state masks of {unknown_next} time-out rows are unknown (the env was reset before they could be "
             "read): stored as all-True; pass action_mask_fn or put 'action_mask' in the step's info",
             UserWarning,
-            stacklevel=3,
+            stacklevel=2,
         )
 
     def per_env(buf: np.ndarray) -> np.ndarray:
@@ -294,28 +225,21 @@ def _collect(
     meta.setdefault("seed", seed)
     partial = not completed
     if partial:  # no episode finished: fall back to the returns of the unfinished ones
-        completed = [float(buf_sum) for buf_sum in per_env_returns(rew_buf, keep)]
+        completed = per_env_returns(bufs["rewards"], keep)
     meta.setdefault("behavior_score", float(np.mean(completed)))
     meta.setdefault("behavior_score_std", float(np.std(completed)))
     meta.setdefault("behavior_episodes", 0 if partial else len(completed))
     meta.setdefault("behavior_score_partial", partial)
-    if isinstance(act_space, spaces.Box):
-        meta.setdefault("action_low", [float(x) for x in np.ravel(act_space.low)])
-        meta.setdefault("action_high", [float(x) for x in np.ravel(act_space.high)])
+    if isinstance(space, spaces.Box):
+        meta.setdefault("action_low", [float(x) for x in np.ravel(space.low)])
+        meta.setdefault("action_high", [float(x) for x in np.ravel(space.high)])
     obs_space = venv.observation_space
     return OfflineDataset(
-        per_env(obs_buf),
-        per_env(act_buf),
-        per_env(rew_buf),
-        per_env(next_buf),
-        per_env(term_buf),
-        per_env(tout_buf),
-        action_masks=None if mask_buf is None else per_env(mask_buf),
-        next_action_masks=None if next_mask_buf is None else per_env(next_mask_buf),
+        **{key: per_env(buf) for key, buf in bufs.items()},
         metadata=meta,
         observation_space=spaces.Box(obs_space.low, obs_space.high, obs_space.shape, np.float32)
         if isinstance(obs_space, spaces.Box)
         else None,
-        action_space=act_space,
-        source=f"<collect {type(policy).__name__ if not isinstance(policy, str) else policy}>",
+        action_space=space,
+        source=f"<collect {name}>",
     )

@@ -17,8 +17,8 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from sb3_offline.common.masks import apply_mask, env_action_masks, masks_from_fn
 from sb3_offline.common.offline_algorithm import OfflineAlgorithm
-from sb3_offline.common.policies import MASKED_LOGIT
 from sb3_offline.datasets import d4rl_score
 
 EnvSource = str | Callable[[], gym.Env] | Sequence[gym.Env] | DummyVecEnv
@@ -58,10 +58,10 @@ def policy_actions(
     :return: actions (K, N) int64, or (K, N, act_dim) in the env's bounds
     """
     if isinstance(model.action_space, spaces.Discrete):
+        mask = None
         if masks is not None:
             mask = th.as_tensor(np.array(masks, dtype=bool), device=outputs.device).reshape(outputs.shape)
-            outputs = outputs.masked_fill(~mask, MASKED_LOGIT)
-        return outputs.argmax(dim=2).cpu().numpy()
+        return apply_mask(outputs, mask).argmax(dim=2).cpu().numpy()
     return model.policy.unscale_action(outputs.cpu().numpy())
 
 
@@ -100,19 +100,17 @@ class BatchedEvaluator:
             raise ValueError(f"eval_env observations {obs_space} do not match the dataset's {model.observation_space}")
 
     def _masks(self, envs: list[gym.Env], obs: np.ndarray, done: np.ndarray) -> np.ndarray | None:
+        """Masks (N, n) of the current observations: ``action_mask_fn``'s, else the envs' own (all True for an
+        env whose episode is over); None for continuous actions or when nothing tells them."""
         if not self.discrete:
             return None
-        masks = self.model._masks_from_fn(obs.reshape(len(obs), -1))
-        if masks is not None:
-            return masks
-        try:
-            getters = [env.get_wrapper_attr("action_masks") for env in envs]
-        except AttributeError:
-            return None
         n_actions = int(self.model.action_space.n)
-        return np.stack(
-            [np.ones(n_actions, bool) if d else np.asarray(get(), dtype=bool) for get, d in zip(getters, done)]
-        )
+        if self.model.action_mask_fn is not None:
+            return masks_from_fn(self.model.action_mask_fn, obs.reshape(len(obs), -1), n_actions)
+        asked = [None if d else env_action_masks(env) for env, d in zip(envs, done)]
+        if any(m is None for m, d in zip(asked, done) if not d):
+            return None
+        return np.stack([np.ones(n_actions, bool) if m is None else m for m in asked])
 
     def evaluate(self, actor: Callable[[th.Tensor], th.Tensor], runs: Sequence[int]) -> dict[int, dict[str, Any]]:
         """Episodes of runs ``runs`` (in the actor's member order).

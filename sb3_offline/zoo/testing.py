@@ -12,11 +12,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import yaml
+from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_offline.common.masks import env_action_masks
-from sb3_offline.datasets.core import ARRAY_KEYS
-
-COLUMNS: tuple[str, ...] = ARRAY_KEYS[:6]  # every array but action_masks
+from sb3_offline.common.rollout import rollout
 
 
 def write_random_dataset(
@@ -33,38 +31,28 @@ def write_random_dataset(
     actions, and the masks are saved as ``action_masks``.
     """
     env = gym.make(env_id, **(env_kwargs or {}))
-    env.action_space.seed(seed)
-    obs, _ = env.reset(seed=seed)
-    masked = env_action_masks(env) is not None
-    columns: dict[str, list[Any]] = {k: [] for k in COLUMNS}
-    masks: list[np.ndarray] = []
-    for i in range(n):
-        if masked:
-            mask = env_action_masks(env)
-            masks.append(mask)
-            action = env.action_space.sample(mask=mask.astype(np.int8))
-        else:
-            action = env.action_space.sample()
-        next_obs, reward, terminated, truncated, _ = env.step(action)
-        truncated = truncated or (i == n - 1 and not terminated)
-        for key, value in zip(COLUMNS, (obs, action, reward, next_obs, terminated, truncated)):
-            columns[key].append(value)
-        obs = next_obs
-        if terminated or truncated:
-            obs, _ = env.reset()
+    space = env.action_space
+
+    def act(obs: np.ndarray, masks: np.ndarray | None) -> np.ndarray:
+        return np.array([space.sample() if masks is None else space.sample(mask=masks[0].astype(np.int8))])
+
+    steps = list(rollout(DummyVecEnv([lambda: env]), act, n, seed=seed))
     env.close()
-    discrete = isinstance(env.action_space, gym.spaces.Discrete)
-    extra = {"action_masks": np.asarray(masks, dtype=bool)} if masked else {}
+    terminals = np.array([s.dones[0] and not s.truncated[0] for s in steps], dtype=bool)
+    timeouts = np.array([s.dones[0] and s.truncated[0] for s in steps], dtype=bool)
+    timeouts[-1] = not terminals[-1]  # the dataset ends with its last episode
+    extra = {"action_masks": np.stack([s.masks[0] for s in steps])} if steps[0].masks is not None else {}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    discrete = isinstance(space, gym.spaces.Discrete)
     np.savez(
         path,
-        observations=np.asarray(columns["observations"], dtype=np.float32),
-        actions=np.asarray(columns["actions"], dtype=np.int64 if discrete else np.float32),
-        rewards=np.asarray(columns["rewards"], dtype=np.float32),
-        next_observations=np.asarray(columns["next_observations"], dtype=np.float32),
-        terminals=np.asarray(columns["terminals"], dtype=bool),
-        timeouts=np.asarray(columns["timeouts"], dtype=bool),
+        observations=np.stack([s.observations[0] for s in steps]).astype(np.float32),
+        actions=np.stack([s.actions[0] for s in steps]).astype(np.int64 if discrete else np.float32),
+        rewards=np.array([s.rewards[0] for s in steps], dtype=np.float32),
+        next_observations=np.stack([s.next_observations[0] for s in steps]),
+        terminals=terminals,
+        timeouts=timeouts,
         **extra,
     )
     return path
