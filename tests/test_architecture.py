@@ -61,10 +61,6 @@ OPTIONAL = frozenset(
 #: (sb3_offline importing hvac_gym), "simulator->library" (the simulator importing sb3_offline).
 #: Shrink this list; never grow it.
 KNOWN_VIOLATIONS: set[tuple[str, str, str]] = {
-    # sb3_offline/zoo/* (zoo work in progress): lazy imports of the library and of torch
-    ("sb3_offline.zoo", "sb3_offline", "function"),
-    ("sb3_offline.zoo.__main__", "sb3_offline.zoo.exp_manager", "function"),
-    ("sb3_offline.zoo.__main__", "torch", "function"),
     # hvac_gym/controllers.py FQIController (FQI work in progress): scikit-learn imported lazily
     ("hvac_gym.controllers", "sklearn.ensemble", "function"),
 }

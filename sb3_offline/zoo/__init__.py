@@ -1,4 +1,4 @@
-"""rl-zoo3 and Optuna integration of the offline algorithms (``pip install sb3-offline[zoo]``).
+"""rl-zoo3 and Optuna integration of the offline algorithms (both are regular dependencies of sb3-offline).
 
 ``register()`` adds ``td3bc`` and ``td4bc`` to rl-zoo3's tables (``ALGOS``, ``HYPERPARAMS_SAMPLER``,
 ``HYPERPARAMS_CONVERTER``); ``python -m sb3_offline.zoo train ...`` (console script
@@ -7,6 +7,11 @@
 
 from __future__ import annotations
 
+from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
+from rl_zoo3.utils import ALGOS
+
+from sb3_offline.td3bc import TD3BC
+from sb3_offline.td4bc import TD4BC
 from sb3_offline.zoo.samplers import THESIS_GRID, convert_offline_params, grid_sampler, sample_offline_params
 
 __all__ = [
@@ -25,13 +30,6 @@ def register() -> dict[str, type]:
     ``rl_zoo3.utils.ALGOS`` and the ``--algo`` choices of ``train``/``enjoy`` (built when they run)
     all know the two algorithms.
     """
-    try:
-        from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
-        from rl_zoo3.utils import ALGOS
-    except ImportError as error:  # pragma: no cover - depends on the installation
-        raise ImportError("sb3_offline.zoo needs rl-zoo3 and optuna: pip install 'sb3-offline[zoo]'") from error
-    from sb3_offline import TD3BC, TD4BC
-
     algos: dict[str, type] = {"td3bc": TD3BC, "td4bc": TD4BC}
     for name, cls in algos.items():
         ALGOS[name] = cls

@@ -12,8 +12,12 @@ import sys
 from collections.abc import Sequence
 from unittest import mock
 
+import rl_zoo3.train
+import torch as th
+
 from sb3_offline.common.threads import set_num_threads
 from sb3_offline.zoo import register
+from sb3_offline.zoo.exp_manager import OfflineExperimentManager, ZooOptions
 
 SCRIPTS: tuple[str, ...] = ("train", "enjoy", "plot_train", "plot_from_file", "all_plots")
 SAMPLERS: tuple[str, ...] = ("random", "tpe", "auto", "grid")
@@ -55,11 +59,6 @@ def _extra_parser() -> argparse.ArgumentParser:
 
 def train(argv: Sequence[str]) -> None:
     """rl-zoo3's ``train`` on ``argv``, with the offline algorithms and :class:`OfflineExperimentManager`."""
-    import rl_zoo3.train
-    import torch as th
-
-    from sb3_offline.zoo.exp_manager import OfflineExperimentManager, ZooOptions
-
     if "-h" in argv or "--help" in argv:
         print(USAGE.split("  enjoy")[0] + "\nrl-zoo3's train options:\n")
     extra, rest = _extra_parser().parse_known_args(list(argv))
@@ -93,6 +92,7 @@ def train(argv: Sequence[str]) -> None:
 
 
 def _run_rl_zoo_script(name: str, argv: Sequence[str]) -> None:
+    # imported when run: rl_zoo3.plots needs seaborn and pytablewriter, which a plain install lacks
     if name == "enjoy":
         from rl_zoo3.enjoy import enjoy as script
     else:
