@@ -606,7 +606,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
 
     def _setup_offline_learn(
         self,
-        total_steps: int,
+        total_timesteps: int,
         callback: MaybeCallback,
         reset_num_timesteps: bool,
         tb_log_name: str,
@@ -621,8 +621,8 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
             self.num_timesteps = 0
             self._episode_num = 0
         else:
-            total_steps += self.num_timesteps
-        self._total_timesteps = total_steps
+            total_timesteps += self.num_timesteps
+        self._total_timesteps = total_timesteps
         self._num_timesteps_at_start = self.num_timesteps
         if not self._custom_logger:
             self._logger = utils.configure_logger(self.verbose, self.tensorboard_log, tb_log_name, reset_num_timesteps)
@@ -630,11 +630,11 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         if progress_bar:
             callback = CallbackList([callback, GradientStepProgressBar()])
             callback.init_callback(self)
-        return total_steps, callback
+        return total_timesteps, callback
 
     def learn_offline(
         self: SelfOffline,
-        total_steps: int,
+        total_timesteps: int | None = None,
         callback: MaybeCallback = None,
         log_interval: int = DEFAULT_OFFLINE_LOG_INTERVAL,
         progress_bar: bool = False,
@@ -644,18 +644,32 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         tb_log_name: str | None = None,
         reset_num_timesteps: bool = True,
         num_threads: ThreadsArg = "auto",
+        total_steps: int | None = None,
     ) -> SelfOffline:
         """Gradient steps on the frozen buffer only, no environment interaction.
 
-        :param total_steps: number of gradient steps (``num_timesteps`` counts them)
+        :param total_timesteps: number of gradient steps (``num_timesteps`` counts them; the name of SB3's
+            ``learn``)
         :param callback: SB3 callback(s); ``on_step`` is called once per gradient step
         :param log_interval: gradient steps between logger dumps (0 or None: never)
         :param eval_env: if given, an ``EvalCallback`` on it every ``eval_freq`` steps (deterministic policy)
         :param num_threads: torch CPU threads: ``"auto"`` (at most the idle cores; ``OMP_NUM_THREADS`` or a
             user's ``torch.set_num_threads`` wins), a number, or ``None`` (leave torch alone); see
             :func:`sb3_offline.common.threads.set_num_threads`
+        :param total_steps: deprecated name of ``total_timesteps`` (a ``DeprecationWarning``)
         :return: self
         """
+        if total_steps is not None:
+            if total_timesteps is not None:
+                raise TypeError("learn_offline() got both total_timesteps and its deprecated name total_steps")
+            warnings.warn(
+                "learn_offline(total_steps=...) is deprecated: the argument is total_timesteps, as in learn()",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            total_timesteps = total_steps
+        if total_timesteps is None:
+            raise TypeError("learn_offline() missing 1 required argument: 'total_timesteps'")
         set_num_threads(num_threads, self.policy, self.batch_size)
         if not self.has_offline_data:
             raise ValueError(f"{type(self).__name__}.learn_offline() needs a model built with a dataset.")
@@ -664,10 +678,9 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
                 eval_env, n_eval_episodes=n_eval_episodes, eval_freq=eval_freq, verbose=self.verbose
             )
             callback = CallbackList([evaluation] + ([] if callback is None else [callback]))  # type: ignore[list-item]
-        total_steps, callback = self._setup_offline_learn(
-            total_steps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
+        total_timesteps, callback = self._setup_offline_learn(  # SB3 callbacks read total_timesteps from locals()
+            total_timesteps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
         )
-        total_timesteps = total_steps  # the name SB3 callbacks read from locals()
         callback.on_training_start(locals(), globals())
         while self.num_timesteps < total_timesteps:
             self.train(gradient_steps=1, batch_size=self.batch_size)

@@ -26,9 +26,10 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from sb3_offline.datasets.space_json import space_from_json, space_to_json
+from sb3_offline.common.deprecation import moved_names
+from sb3_offline.datasets import space_json, validation
+from sb3_offline.datasets.space_json import space_to_json
 from sb3_offline.datasets.validation import (
-    KNOWN_PREFIXES,
     DatasetError,
     _as_numeric,
     _check_finite,
@@ -715,13 +716,14 @@ __all__ = [
     "CONSTRUCTOR_FIELDS",
     "FILE_IO",
     "KNOWN_EXTRA_KEYS",
-    "KNOWN_PREFIXES",
     "OPTIONAL_KEYS",
     "REQUIRED_KEYS",
     "DatasetError",
     "OfflineDataset",
     "check_keys",
     "d4rl_score",
-    "space_from_json",
     "space_to_json",
 ]
+
+#: names that moved out of this module (issue 10); ``core.NAME`` still works, with a ``DeprecationWarning``
+__getattr__ = moved_names(__name__, {"space_from_json": space_json, "KNOWN_PREFIXES": validation})

@@ -1,0 +1,47 @@
+"""Names that changed in issue 10 keep working, with a DeprecationWarning, and mean what they meant."""
+
+import pytest
+from stable_baselines3.common.logger import configure
+
+from sb3_offline import TD4BC
+from sb3_offline.datasets import cache, registry, space_json, validation
+from tests._toy import random_discrete_data
+
+TINY = dict(policy_kwargs=dict(net_arch=[8]), batch_size=16, seed=0)
+
+
+def _model() -> TD4BC:
+    model = TD4BC.load_dataset(random_discrete_data(n=64), **TINY)
+    model.set_logger(configure(None, []))
+    return model
+
+
+def test_learn_offline_takes_total_timesteps_like_learn_and_total_steps_with_a_warning():
+    new = _model().learn_offline(total_timesteps=5, log_interval=0)
+    with pytest.warns(DeprecationWarning, match="total_timesteps"):
+        old = _model().learn_offline(total_steps=5, log_interval=0)
+    assert new.num_timesteps == old.num_timesteps == 5
+    for a, b in zip(new.policy.state_dict().values(), old.policy.state_dict().values(), strict=True):
+        assert a.equal(b)  # the same five gradient steps
+    assert _model().learn_offline(3, log_interval=0).num_timesteps == 3  # positional, as before
+    with pytest.raises(TypeError, match="both"):
+        _model().learn_offline(total_timesteps=1, total_steps=1)
+    with pytest.raises(TypeError, match="total_timesteps"):
+        _model().learn_offline()
+
+
+@pytest.mark.parametrize(
+    ("module", "name", "home"),
+    [
+        ("sb3_offline.datasets.core", "space_from_json", space_json),
+        ("sb3_offline.datasets.core", "KNOWN_PREFIXES", validation),
+        ("sb3_offline.datasets.registry", "sha256_file", cache),
+        ("sb3_offline.datasets.registry", "CACHE_ENV", cache),
+    ],
+)
+def test_moved_names_resolve_in_their_new_module_with_a_warning(module, name, home):
+    old = __import__(module, fromlist=[name])
+    with pytest.warns(DeprecationWarning, match=f"{home.__name__}.{name}"):
+        assert getattr(old, name) is getattr(home, name)
+    with pytest.raises(AttributeError, match="no_such_name"):
+        _ = registry.no_such_name
