@@ -35,6 +35,8 @@ def test_learn_offline_takes_total_timesteps_like_learn_and_total_steps_with_a_w
     [
         ("sb3_offline.datasets.core", "space_from_json", space_json),
         ("sb3_offline.datasets.core", "KNOWN_PREFIXES", validation),
+        ("sb3_offline.datasets.core", "MAX_FREE_N_ACTIONS", validation),
+        ("sb3_offline.datasets.core", "UNSEEN_ACTIONS_FACTOR", validation),
         ("sb3_offline.datasets.registry", "sha256_file", cache),
         ("sb3_offline.datasets.registry", "CACHE_ENV", cache),
     ],

@@ -31,14 +31,17 @@ from sb3_offline.datasets import space_json, validation
 from sb3_offline.datasets.space_json import space_to_json
 from sb3_offline.datasets.validation import (
     DatasetError,
-    _as_numeric,
-    _check_finite,
-    _f32,
     _first_bad,
     _json_check,
     _to_bool,
-    _to_masks,
     check_keys,
+    coerce_actions,
+    coerce_infos,
+    coerce_masks,
+    coerce_observations,
+    coerce_rewards,
+    infer_action_space,
+    infer_observation_space,
 )
 
 REQUIRED_KEYS = ("observations", "actions", "rewards", "next_observations", "terminals")
@@ -54,12 +57,6 @@ CONSTRUCTOR_FIELDS = ARRAY_KEYS + KNOWN_EXTRA_KEYS + ("observation_space", "acti
 #: (HVACSupermarket-v0, LunarLander-v3) comes near it, and beyond it float32 squares of normalised
 #: differences lose all precision (one corrupt 1e30 value makes the std ~1e29)
 EXTREME_STD = 1e6
-
-#: ``n_actions`` inferred as ``actions.max() + 1`` is trusted up to this many actions ...
-MAX_FREE_N_ACTIONS = 64
-#: ... and beyond it only when at least 1/this of the inferred actions occur in the data
-#: (a single corrupt action of 1e6 would otherwise build a model with a million outputs)
-UNSEEN_ACTIONS_FACTOR = 4
 
 
 #: ``save(ds, path)`` and ``load(path, **kw)`` by file suffix, installed by :mod:`sb3_offline.datasets.loading`
@@ -100,105 +97,29 @@ class OfflineDataset:
         self.source = str(source)
         src = self.source
         self.metadata: dict = _json_check(src, metadata)
-
-        obs = _as_numeric(src, "observations", observations)
-        if obs.ndim < 2:
-            raise DatasetError(src, "observations", "an array of shape (N, *obs_shape)", f"shape {obs.shape}")
+        obs, nobs = coerce_observations(src, observations, next_observations)
         n = obs.shape[0]
-        if n == 0:
-            raise DatasetError(src, "observations", "at least one transition", "0 transitions")
-        if obs[0].size == 0:
-            raise DatasetError(src, "observations", "at least one feature per observation", f"shape {obs.shape}")
-        obs = _f32(obs)
-        _check_finite(src, "observations", obs)
-
-        nobs = _as_numeric(src, "next_observations", next_observations)
-        if nobs.shape != obs.shape:
-            raise DatasetError(src, "next_observations", f"shape {obs.shape}", f"shape {nobs.shape}")
-        nobs = _f32(nobs)
-        _check_finite(src, "next_observations", nobs)
-
-        rew = _as_numeric(src, "rewards", rewards)
-        if rew.ndim == 2 and rew.shape[1] == 1:
-            rew = rew[:, 0]
-        if rew.shape != (n,):
-            raise DatasetError(src, "rewards", f"shape ({n},)", f"shape {rew.shape}")
-        rew = _f32(rew)
-        _check_finite(src, "rewards", rew)
-
-        term = _to_bool(src, "terminals", terminals, n)
-        tout = np.zeros(n, dtype=bool) if timeouts is None else _to_bool(src, "timeouts", timeouts, n)
-
-        masks = None if action_masks is None else _to_masks(src, "action_masks", action_masks, n)
-        next_masks = None if next_action_masks is None else _to_masks(src, "next_action_masks", next_action_masks, n)
-        if next_masks is not None and masks is not None and next_masks.shape != masks.shape:
-            raise DatasetError(
-                src, "next_action_masks", f"shape {masks.shape} (as action_masks)", f"{next_masks.shape}"
-            )
-
-        act = _as_numeric(src, "actions", actions)
-        discrete = isinstance(action_space, spaces.Discrete) or (
-            action_space is None and (act.dtype.kind in "biu" or masks is not None or next_masks is not None)
-        )
-        if action_space is not None and not isinstance(action_space, spaces.Discrete | spaces.Box):
-            raise DatasetError(src, "action_space", "a Discrete or Box space", repr(action_space))
-        if isinstance(action_space, spaces.Discrete) and int(action_space.start) != 0:
-            raise DatasetError(
-                src,
-                "action_space",
-                "a Discrete space with start=0 (shift the actions by -start and use Discrete(n))",
-                f"Discrete({int(action_space.n)}, start={int(action_space.start)})",
-            )
-        if discrete:
-            if act.ndim == 2 and act.shape[1] == 1:
-                act = act[:, 0]
-            if act.shape != (n,):
-                raise DatasetError(src, "actions", f"shape ({n},) of discrete actions", f"shape {act.shape}")
-            if act.dtype.kind == "f":
-                _check_finite(src, "actions", act)
-                bad = act != np.round(act)
-                if bad.any():
-                    i = _first_bad(bad)
-                    raise DatasetError(src, "actions", "integer-valued discrete actions", f"{act[i]!r}", index=i)
-                big = np.abs(act) > 2**53
-                if big.any():
-                    i = _first_bad(big)
-                    raise DatasetError(src, "actions", "a valid discrete action", f"{act[i]!r}", index=i)
-            act = np.ascontiguousarray(act, dtype=np.int64)
-        else:
-            if act.ndim == 1:
-                act = act[:, None]
-            if act.ndim != 2 or act.shape[0] != n:
-                raise DatasetError(src, "actions", f"shape ({n}, act_dim)", f"shape {act.shape}")
-            act = _f32(act)
-            _check_finite(src, "actions", act)
-
-        info_arrays: dict[str, np.ndarray] | None = None
-        if infos is not None:
-            if not isinstance(infos, Mapping):
-                raise DatasetError(src, "infos", "a dict of arrays", type(infos).__name__)
-            info_arrays = {}
-            for key, val in infos.items():
-                arr = _as_numeric(src, f"infos/{key}", val)
-                if arr.ndim == 0 or arr.shape[0] != n:
-                    raise DatasetError(src, f"infos/{key}", f"length {n}", f"shape {arr.shape}")
-                _check_finite(src, f"infos/{key}", arr)
-                info_arrays[str(key)] = np.ascontiguousarray(arr)
-
         self.observations: np.ndarray = obs
-        self.actions: np.ndarray = act
-        self.rewards: np.ndarray = rew
         self.next_observations: np.ndarray = nobs
-        self.terminals: np.ndarray = term
-        self.timeouts: np.ndarray = tout
+        self.rewards: np.ndarray = coerce_rewards(src, rewards, n)
+        self.terminals: np.ndarray = _to_bool(src, "terminals", terminals, n)
+        self.timeouts: np.ndarray = (
+            np.zeros(n, dtype=bool) if timeouts is None else _to_bool(src, "timeouts", timeouts, n)
+        )
+        masks, next_masks = coerce_masks(src, action_masks, next_action_masks, n)
         self.action_masks: np.ndarray | None = masks
         self.next_action_masks: np.ndarray | None = next_masks
-        self.infos: dict[str, np.ndarray] | None = info_arrays
-
+        masked = masks is not None or next_masks is not None
+        self.actions: np.ndarray = coerce_actions(src, actions, action_space, n, masked)
+        self.infos: dict[str, np.ndarray] | None = coerce_infos(src, infos, n)
         self.observation_space: spaces.Space = (
-            observation_space if observation_space is not None else self._infer_observation_space()
+            observation_space if observation_space is not None else infer_observation_space(obs, nobs)
         )
-        self.action_space: spaces.Space = action_space if action_space is not None else self._infer_action_space()
+        self.action_space: spaces.Space = (
+            action_space
+            if action_space is not None
+            else infer_action_space(src, self.actions, self.metadata, masks, next_masks)
+        )
         self.validate()
         self._warn_feature_scales()
 
@@ -233,69 +154,6 @@ class OfflineDataset:
                 UserWarning,
                 stacklevel=3,
             )
-
-    # ---------------------------------------------------------------- inference
-    def _infer_observation_space(self) -> spaces.Box:
-        # min/max of each array, then of the two: no concatenated (2N, ...) copy of the observations
-        low = np.minimum(self.observations.min(axis=0), self.next_observations.min(axis=0))
-        high = np.maximum(self.observations.max(axis=0), self.next_observations.max(axis=0))
-        return spaces.Box(low=low, high=high, shape=low.shape, dtype=np.float32)
-
-    def _infer_action_space(self) -> spaces.Space:
-        meta = self.metadata
-        if self.actions.dtype == np.int64:
-            amin = int(self.actions.min())
-            if self.action_masks is not None:
-                n = self.action_masks.shape[1]
-            elif self.next_action_masks is not None:
-                n = self.next_action_masks.shape[1]
-            elif "n_actions" in meta:
-                try:
-                    n = int(meta["n_actions"])
-                except (TypeError, ValueError) as exc:
-                    raise DatasetError(
-                        self.source, "metadata/n_actions", "an integer", repr(meta["n_actions"])
-                    ) from exc
-            else:
-                n = int(self.actions.max()) + 1
-                n_seen = int(np.unique(self.actions).size)
-                if n > MAX_FREE_N_ACTIONS and n > UNSEEN_ACTIONS_FACTOR * n_seen:
-                    i = int(np.argmax(self.actions))
-                    raise DatasetError(
-                        self.source,
-                        "actions",
-                        f"an action_space (or metadata['n_actions'] / action_masks): inferring n_actions = "
-                        f"max + 1 = {n} from {n_seen} distinct actions looks like a corrupt action",
-                        f"action {n - 1} (the largest)",
-                        index=i,
-                    )
-            if amin < 0:
-                raise DatasetError(
-                    self.source,
-                    "actions",
-                    "non-negative discrete actions",
-                    str(amin),
-                    index=int(np.argmin(self.actions)),
-                )
-            if n <= 0:
-                raise DatasetError(self.source, "metadata/n_actions", "a positive integer", str(n))
-            return spaces.Discrete(n)
-        dim = self.actions.shape[1]
-        if "action_low" in meta and "action_high" in meta:
-            try:
-                low = np.broadcast_to(np.asarray(meta["action_low"], dtype=np.float32), (dim,))
-                high = np.broadcast_to(np.asarray(meta["action_high"], dtype=np.float32), (dim,))
-                return spaces.Box(low=low.copy(), high=high.copy(), dtype=np.float32)
-            except (TypeError, ValueError) as exc:
-                raise DatasetError(
-                    self.source,
-                    "metadata/action_low",
-                    f"bounds of shape ({dim},)",
-                    f"{meta['action_low']!r:.100}",
-                ) from exc
-        if np.all(np.abs(self.actions) <= 1.0):
-            return spaces.Box(low=-1.0, high=1.0, shape=(dim,), dtype=np.float32)
-        return spaces.Box(low=self.actions.min(axis=0), high=self.actions.max(axis=0), dtype=np.float32)
 
     # ---------------------------------------------------------------- validation
     def validate(
@@ -726,4 +584,12 @@ __all__ = [
 ]
 
 #: names that moved out of this module (issue 10); ``core.NAME`` still works, with a ``DeprecationWarning``
-__getattr__ = moved_names(__name__, {"space_from_json": space_json, "KNOWN_PREFIXES": validation})
+__getattr__ = moved_names(
+    __name__,
+    {
+        "space_from_json": space_json,
+        "KNOWN_PREFIXES": validation,
+        "MAX_FREE_N_ACTIONS": validation,
+        "UNSEEN_ACTIONS_FACTOR": validation,
+    },
+)

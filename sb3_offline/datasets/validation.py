@@ -1,5 +1,6 @@
 """Validation and coercion of dataset fields: the one exception type loaders raise (:class:`DatasetError`),
-key checks, and the numeric / bool / mask / metadata coercions :class:`~.core.OfflineDataset` applies.
+key checks, the coercion of each constructor argument of :class:`~.core.OfflineDataset` to its canonical dtype
+and shape, and the inference of its spaces from the data.
 """
 
 from __future__ import annotations
@@ -11,6 +12,13 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
+
+#: ``n_actions`` inferred as ``actions.max() + 1`` is trusted up to this many actions ...
+MAX_FREE_N_ACTIONS = 64
+#: ... and beyond it only when at least 1/this of the inferred actions occur in the data
+#: (a single corrupt action of 1e6 would otherwise build a model with a million outputs)
+UNSEEN_ACTIONS_FACTOR = 4
 
 #: prefixes of flattened D4RL keys (``infos/qpos``, ``metadata/algorithm``) that are understood
 KNOWN_PREFIXES = ("infos/", "metadata/")
@@ -108,12 +116,8 @@ def _check_finite(source: str, field: str, arr: np.ndarray) -> None:
                 raise DatasetError(source, field, "finite values", f"{arr[i].item()!r}", index=i)
 
 
-def _to_bool(source: str, field: str, value: Any, n: int) -> np.ndarray:
-    arr = _as_numeric(source, field, value)
-    if arr.ndim == 2 and arr.shape[1] == 1:
-        arr = arr[:, 0]
-    if arr.shape != (n,):
-        raise DatasetError(source, field, f"shape ({n},)", f"shape {arr.shape}")
+def _zero_one(source: str, field: str, arr: np.ndarray) -> np.ndarray:
+    """``arr`` as a contiguous bool array: bool values as they are, 0/1 values converted; anything else raises."""
     if arr.dtype.kind != "b":
         bad = ~((arr == 0) | (arr == 1))
         if bad.any():
@@ -123,18 +127,22 @@ def _to_bool(source: str, field: str, value: Any, n: int) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=bool)
 
 
+def _to_bool(source: str, field: str, value: Any, n: int) -> np.ndarray:
+    """Bool ``(n,)`` flags (``(n, 1)`` accepted) from bool or 0/1 values."""
+    arr = _as_numeric(source, field, value)
+    if arr.ndim == 2 and arr.shape[1] == 1:
+        arr = arr[:, 0]
+    if arr.shape != (n,):
+        raise DatasetError(source, field, f"shape ({n},)", f"shape {arr.shape}")
+    return _zero_one(source, field, arr)
+
+
 def _to_masks(source: str, field: str, value: Any, n: int) -> np.ndarray:
     """Bool ``(n, n_actions)`` masks from bool or 0/1 values."""
     masks = _as_numeric(source, field, value)
     if masks.ndim != 2 or masks.shape[0] != n or masks.shape[1] == 0:
         raise DatasetError(source, field, f"shape ({n}, n_actions)", f"shape {masks.shape}")
-    if masks.dtype.kind != "b":
-        bad = ~((masks == 0) | (masks == 1))
-        if bad.any():
-            i = _first_bad(bad)
-            raise DatasetError(source, field, "boolean values", f"{masks[i]!r}", index=i)
-        masks = masks != 0
-    return np.ascontiguousarray(masks, dtype=bool)
+    return _zero_one(source, field, masks)
 
 
 def _json_check(source: str, metadata: Any) -> dict:
@@ -149,5 +157,219 @@ def _json_check(source: str, metadata: Any) -> dict:
 
 
 # --------------------------------------------------------------------------------------------
-# The dataset
+# The fields of an OfflineDataset, in the order its constructor checks them
 # --------------------------------------------------------------------------------------------
+def coerce_observations(source: str, observations: Any, next_observations: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(observations, next_observations)`` as finite float32 ``(N, *obs_shape)`` arrays, N >= 1.
+
+    :param source: file or object name used in messages
+    :param observations: ``s`` of each transition
+    :param next_observations: ``s'`` of each transition (the same shape)
+    """
+    obs = _as_numeric(source, "observations", observations)
+    if obs.ndim < 2:
+        raise DatasetError(source, "observations", "an array of shape (N, *obs_shape)", f"shape {obs.shape}")
+    if obs.shape[0] == 0:
+        raise DatasetError(source, "observations", "at least one transition", "0 transitions")
+    if obs[0].size == 0:
+        raise DatasetError(source, "observations", "at least one feature per observation", f"shape {obs.shape}")
+    obs = _f32(obs)
+    _check_finite(source, "observations", obs)
+    nobs = _as_numeric(source, "next_observations", next_observations)
+    if nobs.shape != obs.shape:
+        raise DatasetError(source, "next_observations", f"shape {obs.shape}", f"shape {nobs.shape}")
+    nobs = _f32(nobs)
+    _check_finite(source, "next_observations", nobs)
+    return obs, nobs
+
+
+def coerce_rewards(source: str, rewards: Any, n: int) -> np.ndarray:
+    """Finite float32 rewards ``(n,)`` (``(n, 1)`` accepted).
+
+    :param source: file or object name used in messages
+    :param rewards: one reward per transition
+    :param n: the number of transitions
+    """
+    rew = _as_numeric(source, "rewards", rewards)
+    if rew.ndim == 2 and rew.shape[1] == 1:
+        rew = rew[:, 0]
+    if rew.shape != (n,):
+        raise DatasetError(source, "rewards", f"shape ({n},)", f"shape {rew.shape}")
+    rew = _f32(rew)
+    _check_finite(source, "rewards", rew)
+    return rew
+
+
+def coerce_masks(
+    source: str, action_masks: Any, next_action_masks: Any, n: int
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``(action_masks, next_action_masks)`` as bool ``(n, n_actions)`` arrays of one width (each may be None).
+
+    :param source: file or object name used in messages
+    :param action_masks: the masks of ``s``, or None
+    :param next_action_masks: the masks of ``s'``, or None
+    :param n: the number of transitions
+    """
+    masks = None if action_masks is None else _to_masks(source, "action_masks", action_masks, n)
+    next_masks = None if next_action_masks is None else _to_masks(source, "next_action_masks", next_action_masks, n)
+    if next_masks is not None and masks is not None and next_masks.shape != masks.shape:
+        raise DatasetError(source, "next_action_masks", f"shape {masks.shape} (as action_masks)", f"{next_masks.shape}")
+    return masks, next_masks
+
+
+def coerce_actions(source: str, actions: Any, action_space: spaces.Space | None, n: int, masked: bool) -> np.ndarray:
+    """Discrete actions as int64 ``(n,)``, continuous ones as finite float32 ``(n, act_dim)``.
+
+    The actions are discrete for a ``Discrete`` ``action_space``, or without one for integer actions or masks.
+
+    :param source: file or object name used in messages
+    :param actions: one action per transition
+    :param action_space: the given space (a ``Discrete`` with start 0 or a ``Box``), or None
+    :param n: the number of transitions
+    :param masked: the dataset has action masks (so its actions are discrete)
+    """
+    act = _as_numeric(source, "actions", actions)
+    discrete = isinstance(action_space, spaces.Discrete) or (
+        action_space is None and (act.dtype.kind in "biu" or masked)
+    )
+    if action_space is not None and not isinstance(action_space, spaces.Discrete | spaces.Box):
+        raise DatasetError(source, "action_space", "a Discrete or Box space", repr(action_space))
+    if isinstance(action_space, spaces.Discrete) and int(action_space.start) != 0:
+        raise DatasetError(
+            source,
+            "action_space",
+            "a Discrete space with start=0 (shift the actions by -start and use Discrete(n))",
+            f"Discrete({int(action_space.n)}, start={int(action_space.start)})",
+        )
+    if not discrete:
+        if act.ndim == 1:
+            act = act[:, None]
+        if act.ndim != 2 or act.shape[0] != n:
+            raise DatasetError(source, "actions", f"shape ({n}, act_dim)", f"shape {act.shape}")
+        act = _f32(act)
+        _check_finite(source, "actions", act)
+        return act
+    if act.ndim == 2 and act.shape[1] == 1:
+        act = act[:, 0]
+    if act.shape != (n,):
+        raise DatasetError(source, "actions", f"shape ({n},) of discrete actions", f"shape {act.shape}")
+    if act.dtype.kind == "f":
+        _check_finite(source, "actions", act)
+        bad = act != np.round(act)
+        if bad.any():
+            i = _first_bad(bad)
+            raise DatasetError(source, "actions", "integer-valued discrete actions", f"{act[i]!r}", index=i)
+        big = np.abs(act) > 2**53  # beyond it float64 no longer holds every integer
+        if big.any():
+            i = _first_bad(big)
+            raise DatasetError(source, "actions", "a valid discrete action", f"{act[i]!r}", index=i)
+    return np.ascontiguousarray(act, dtype=np.int64)
+
+
+def coerce_infos(source: str, infos: Mapping[str, Any] | None, n: int) -> dict[str, np.ndarray] | None:
+    """``infos`` as a dict of finite ``(n, ...)`` arrays (None stays None).
+
+    :param source: file or object name used in messages
+    :param infos: ``{name: one value per transition}`` or None
+    :param n: the number of transitions
+    """
+    if infos is None:
+        return None
+    if not isinstance(infos, Mapping):
+        raise DatasetError(source, "infos", "a dict of arrays", type(infos).__name__)
+    out = {}
+    for key, val in infos.items():
+        arr = _as_numeric(source, f"infos/{key}", val)
+        if arr.ndim == 0 or arr.shape[0] != n:
+            raise DatasetError(source, f"infos/{key}", f"length {n}", f"shape {arr.shape}")
+        _check_finite(source, f"infos/{key}", arr)
+        out[str(key)] = np.ascontiguousarray(arr)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Spaces inferred from the data
+# --------------------------------------------------------------------------------------------
+def infer_observation_space(observations: np.ndarray, next_observations: np.ndarray) -> spaces.Box:
+    """The float32 Box spanning both arrays (min/max of each, then of the two: no concatenated copy).
+
+    :param observations: ``s`` (N, *obs_shape)
+    :param next_observations: ``s'`` (N, *obs_shape)
+    """
+    low = np.minimum(observations.min(axis=0), next_observations.min(axis=0))
+    high = np.maximum(observations.max(axis=0), next_observations.max(axis=0))
+    return spaces.Box(low=low, high=high, shape=low.shape, dtype=np.float32)
+
+
+def _infer_n_actions(
+    source: str,
+    actions: np.ndarray,
+    metadata: Mapping[str, Any],
+    action_masks: np.ndarray | None,
+    next_action_masks: np.ndarray | None,
+) -> int:
+    """The number of discrete actions: the mask width, ``metadata["n_actions"]``, else ``max + 1`` (refused when it
+    looks like one corrupt action, see :data:`MAX_FREE_N_ACTIONS`)."""
+    if action_masks is not None:
+        return action_masks.shape[1]
+    if next_action_masks is not None:
+        return next_action_masks.shape[1]
+    if "n_actions" in metadata:
+        try:
+            return int(metadata["n_actions"])
+        except (TypeError, ValueError) as exc:
+            raise DatasetError(source, "metadata/n_actions", "an integer", repr(metadata["n_actions"])) from exc
+    n = int(actions.max()) + 1
+    n_seen = int(np.unique(actions).size)
+    if n > MAX_FREE_N_ACTIONS and n > UNSEEN_ACTIONS_FACTOR * n_seen:
+        raise DatasetError(
+            source,
+            "actions",
+            f"an action_space (or metadata['n_actions'] / action_masks): inferring n_actions = "
+            f"max + 1 = {n} from {n_seen} distinct actions looks like a corrupt action",
+            f"action {n - 1} (the largest)",
+            index=int(np.argmax(actions)),
+        )
+    return n
+
+
+def infer_action_space(
+    source: str,
+    actions: np.ndarray,
+    metadata: Mapping[str, Any],
+    action_masks: np.ndarray | None = None,
+    next_action_masks: np.ndarray | None = None,
+) -> spaces.Space:
+    """``Discrete(n)`` for int64 actions (``n``: see :func:`_infer_n_actions`); for float32 ones a Box with the
+    bounds of ``metadata["action_low"/"action_high"]``, else ``[-1, 1]`` when every action lies inside, else the
+    per-dimension min/max.
+
+    :param source: file or object name used in messages
+    :param actions: coerced actions (see :func:`coerce_actions`)
+    :param metadata: the dataset's metadata
+    :param action_masks: bool (N, n) or None
+    :param next_action_masks: bool (N, n) or None
+    """
+    if actions.dtype == np.int64:
+        n = _infer_n_actions(source, actions, metadata, action_masks, next_action_masks)
+        amin = int(actions.min())
+        if amin < 0:
+            raise DatasetError(
+                source, "actions", "non-negative discrete actions", str(amin), index=int(np.argmin(actions))
+            )
+        if n <= 0:
+            raise DatasetError(source, "metadata/n_actions", "a positive integer", str(n))
+        return spaces.Discrete(n)
+    dim = actions.shape[1]
+    if "action_low" in metadata and "action_high" in metadata:
+        try:
+            low = np.broadcast_to(np.asarray(metadata["action_low"], dtype=np.float32), (dim,))
+            high = np.broadcast_to(np.asarray(metadata["action_high"], dtype=np.float32), (dim,))
+            return spaces.Box(low=low.copy(), high=high.copy(), dtype=np.float32)
+        except (TypeError, ValueError) as exc:
+            raise DatasetError(
+                source, "metadata/action_low", f"bounds of shape ({dim},)", f"{metadata['action_low']!r:.100}"
+            ) from exc
+    if np.all(np.abs(actions) <= 1.0):
+        return spaces.Box(low=-1.0, high=1.0, shape=(dim,), dtype=np.float32)
+    return spaces.Box(low=actions.min(axis=0), high=actions.max(axis=0), dtype=np.float32)
