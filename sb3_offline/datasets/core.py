@@ -31,9 +31,9 @@ from sb3_offline.datasets import space_json, validation
 from sb3_offline.datasets.space_json import space_to_json
 from sb3_offline.datasets.validation import (
     DatasetError,
-    _first_bad,
     _json_check,
     _to_bool,
+    check_fits_spaces,
     check_keys,
     coerce_actions,
     coerce_infos,
@@ -168,103 +168,18 @@ class OfflineDataset:
         the action space, action masks of the right width that allow every logged action.
         Raises :class:`DatasetError` on the first problem.
         """
-        src = self.source
-        obs_space = observation_space if observation_space is not None else self.observation_space
-        act_space = action_space if action_space is not None else self.action_space
-        if not isinstance(obs_space, spaces.Box):
-            raise DatasetError(src, "observation_space", "a Box space", repr(obs_space))
-        if tuple(obs_space.shape) != tuple(self.observations.shape[1:]):
-            raise DatasetError(
-                src,
-                "observations",
-                f"observation shape {tuple(obs_space.shape)} (the space)",
-                f"{tuple(self.observations.shape[1:])}",
-            )
-        if check_observation_bounds:
-            for field, arr in (
-                ("observations", self.observations),
-                ("next_observations", self.next_observations),
-            ):
-                bad = (arr < obs_space.low) | (arr > obs_space.high)
-                if bad.any():
-                    i = _first_bad(bad)
-                    raise DatasetError(src, field, f"values inside {obs_space}", f"{arr[i]!r}", index=i)
-
-        if isinstance(act_space, spaces.Discrete):
-            if self.actions.dtype != np.int64 or self.actions.ndim != 1:
-                raise DatasetError(
-                    src,
-                    "actions",
-                    f"integer actions of shape (N,) for {act_space}",
-                    f"dtype {self.actions.dtype}, shape {self.actions.shape}",
-                )
-            lo, hi = int(act_space.start), int(act_space.start) + int(act_space.n)
-            bad = (self.actions < lo) | (self.actions >= hi)
-            if bad.any():
-                i = _first_bad(bad)
-                raise DatasetError(src, "actions", f"actions in [{lo}, {hi})", str(int(self.actions[i])), index=i)
-            if self.next_action_masks is not None and self.next_action_masks.shape[1] != int(act_space.n):
-                raise DatasetError(
-                    src,
-                    "next_action_masks",
-                    f"width {int(act_space.n)} (the action space)",
-                    f"width {self.next_action_masks.shape[1]}",
-                )
-            if self.next_action_masks is not None:
-                # a bootstrapped next state needs an allowed action (the target maximises over them)
-                empty = ~self.next_action_masks.any(axis=1) & ~self.terminals
-                if empty.any():
-                    i = _first_bad(empty)
-                    raise DatasetError(
-                        src,
-                        "next_action_masks",
-                        "at least one allowed action in every non-terminal next state",
-                        "an all-False mask",
-                        index=i,
-                    )
-            if self.action_masks is not None:
-                if self.action_masks.shape[1] != int(act_space.n):
-                    raise DatasetError(
-                        src,
-                        "action_masks",
-                        f"width {int(act_space.n)} (the action space)",
-                        f"width {self.action_masks.shape[1]}",
-                    )
-                allowed = self.action_masks[np.arange(len(self)), self.actions - lo]
-                if not allowed.all():
-                    i = _first_bad(~allowed)
-                    raise DatasetError(
-                        src,
-                        "action_masks",
-                        "the logged action to be allowed by its mask",
-                        f"action {int(self.actions[i])} masked out",
-                        index=i,
-                    )
-        elif isinstance(act_space, spaces.Box):
-            if self.actions.dtype != np.float32 or self.actions.shape[1:] != tuple(act_space.shape):
-                raise DatasetError(
-                    src,
-                    "actions",
-                    f"float actions of shape (N, {act_space.shape}) for the Box",
-                    f"dtype {self.actions.dtype}, shape {self.actions.shape}",
-                )
-            low = act_space.low.astype(np.float32)
-            high = act_space.high.astype(np.float32)
-            bad = (self.actions < low) | (self.actions > high)
-            if bad.any():
-                i = _first_bad(bad)
-                raise DatasetError(
-                    src,
-                    "actions",
-                    f"actions within [{act_space.low}, {act_space.high}]",
-                    f"{self.actions[i]!r}",
-                    index=i,
-                )
-            for name in ("action_masks", "next_action_masks"):
-                if getattr(self, name) is not None:
-                    raise DatasetError(src, name, "no masks for a continuous action space", "masks")
-        else:
-            raise DatasetError(src, "action_space", "a Discrete or Box space", repr(act_space))
+        check_fits_spaces(
+            self.source,
+            observation_space if observation_space is not None else self.observation_space,
+            action_space if action_space is not None else self.action_space,
+            self.observations,
+            self.next_observations,
+            self.actions,
+            self.terminals,
+            self.action_masks,
+            self.next_action_masks,
+            check_observation_bounds,
+        )
 
     # ---------------------------------------------------------------- basic protocol
     def __len__(self) -> int:

@@ -373,3 +373,139 @@ def infer_action_space(
     if np.all(np.abs(actions) <= 1.0):
         return spaces.Box(low=-1.0, high=1.0, shape=(dim,), dtype=np.float32)
     return spaces.Box(low=actions.min(axis=0), high=actions.max(axis=0), dtype=np.float32)
+
+
+# --------------------------------------------------------------------------------------------
+# The data against its spaces
+# --------------------------------------------------------------------------------------------
+def check_fits_spaces(
+    source: str,
+    observation_space: spaces.Space,
+    action_space: spaces.Space,
+    observations: np.ndarray,
+    next_observations: np.ndarray,
+    actions: np.ndarray,
+    terminals: np.ndarray,
+    action_masks: np.ndarray | None,
+    next_action_masks: np.ndarray | None,
+    check_observation_bounds: bool = False,
+) -> None:
+    """Raise :class:`DatasetError` on the first place where coerced data (see ``coerce_*``) leaves its spaces.
+
+    Checks: the observation shape (and bounds when ``check_observation_bounds``), actions inside the action space,
+    masks of its width that allow every logged action and one action in every non-terminal next state, no masks
+    for a Box.
+
+    :param source: file or object name used in messages
+    :param observation_space: a Box
+    :param action_space: a Discrete or a Box
+    :param observations: ``s`` (N, *obs_shape)
+    :param next_observations: ``s'`` (N, *obs_shape)
+    :param actions: int64 (N,) or float32 (N, act_dim)
+    :param terminals: bool (N,)
+    :param action_masks: bool (N, n) or None
+    :param next_action_masks: bool (N, n) or None
+    :param check_observation_bounds: also check that every observation lies inside the Box
+    """
+    _check_observations_fit(source, observation_space, observations, next_observations, check_observation_bounds)
+    if isinstance(action_space, spaces.Discrete):
+        _check_discrete_actions_fit(source, action_space, actions, terminals, action_masks, next_action_masks)
+    elif isinstance(action_space, spaces.Box):
+        _check_box_actions_fit(source, action_space, actions)
+        for name, masks in (("action_masks", action_masks), ("next_action_masks", next_action_masks)):
+            if masks is not None:
+                raise DatasetError(source, name, "no masks for a continuous action space", "masks")
+    else:
+        raise DatasetError(source, "action_space", "a Discrete or Box space", repr(action_space))
+
+
+def _check_observations_fit(
+    source: str, space: spaces.Space, observations: np.ndarray, next_observations: np.ndarray, bounds: bool
+) -> None:
+    if not isinstance(space, spaces.Box):
+        raise DatasetError(source, "observation_space", "a Box space", repr(space))
+    if tuple(space.shape) != tuple(observations.shape[1:]):
+        raise DatasetError(
+            source,
+            "observations",
+            f"observation shape {tuple(space.shape)} (the space)",
+            f"{tuple(observations.shape[1:])}",
+        )
+    if bounds:
+        for field, arr in (("observations", observations), ("next_observations", next_observations)):
+            bad = (arr < space.low) | (arr > space.high)
+            if bad.any():
+                i = _first_bad(bad)
+                raise DatasetError(source, field, f"values inside {space}", f"{arr[i]!r}", index=i)
+
+
+def _check_discrete_actions_fit(
+    source: str,
+    space: spaces.Discrete,
+    actions: np.ndarray,
+    terminals: np.ndarray,
+    action_masks: np.ndarray | None,
+    next_action_masks: np.ndarray | None,
+) -> None:
+    if actions.dtype != np.int64 or actions.ndim != 1:
+        raise DatasetError(
+            source,
+            "actions",
+            f"integer actions of shape (N,) for {space}",
+            f"dtype {actions.dtype}, shape {actions.shape}",
+        )
+    lo, hi = int(space.start), int(space.start) + int(space.n)
+    bad = (actions < lo) | (actions >= hi)
+    if bad.any():
+        i = _first_bad(bad)
+        raise DatasetError(source, "actions", f"actions in [{lo}, {hi})", str(int(actions[i])), index=i)
+    if next_action_masks is not None:
+        if next_action_masks.shape[1] != int(space.n):
+            raise DatasetError(
+                source,
+                "next_action_masks",
+                f"width {int(space.n)} (the action space)",
+                f"width {next_action_masks.shape[1]}",
+            )
+        # a bootstrapped next state needs an allowed action (the target maximises over them)
+        empty = ~next_action_masks.any(axis=1) & ~terminals
+        if empty.any():
+            raise DatasetError(
+                source,
+                "next_action_masks",
+                "at least one allowed action in every non-terminal next state",
+                "an all-False mask",
+                index=_first_bad(empty),
+            )
+    if action_masks is not None:
+        if action_masks.shape[1] != int(space.n):
+            raise DatasetError(
+                source,
+                "action_masks",
+                f"width {int(space.n)} (the action space)",
+                f"width {action_masks.shape[1]}",
+            )
+        allowed = action_masks[np.arange(len(actions)), actions - lo]
+        if not allowed.all():
+            i = _first_bad(~allowed)
+            raise DatasetError(
+                source,
+                "action_masks",
+                "the logged action to be allowed by its mask",
+                f"action {int(actions[i])} masked out",
+                index=i,
+            )
+
+
+def _check_box_actions_fit(source: str, space: spaces.Box, actions: np.ndarray) -> None:
+    if actions.dtype != np.float32 or actions.shape[1:] != tuple(space.shape):
+        raise DatasetError(
+            source,
+            "actions",
+            f"float actions of shape (N, {space.shape}) for the Box",
+            f"dtype {actions.dtype}, shape {actions.shape}",
+        )
+    bad = (actions < space.low.astype(np.float32)) | (actions > space.high.astype(np.float32))
+    if bad.any():
+        i = _first_bad(bad)
+        raise DatasetError(source, "actions", f"actions within [{space.low}, {space.high}]", f"{actions[i]!r}", index=i)
