@@ -169,15 +169,9 @@ class OfflineDataset:
         Raises :class:`DatasetError` on the first problem.
         """
         check_fits_spaces(
-            self.source,
+            self,
             observation_space if observation_space is not None else self.observation_space,
             action_space if action_space is not None else self.action_space,
-            self.observations,
-            self.next_observations,
-            self.actions,
-            self.terminals,
-            self.action_masks,
-            self.next_action_masks,
             check_observation_bounds,
         )
 

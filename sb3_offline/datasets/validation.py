@@ -9,10 +9,13 @@ import difflib
 import json
 import warnings
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gymnasium import spaces
+
+if TYPE_CHECKING:  # the dataset is only read here: validation is imported by core, not the other way
+    from sb3_offline.datasets.core import OfflineDataset
 
 #: ``n_actions`` inferred as ``actions.max() + 1`` is trusted up to this many actions ...
 MAX_FREE_N_ACTIONS = 64
@@ -379,41 +382,34 @@ def infer_action_space(
 # The data against its spaces
 # --------------------------------------------------------------------------------------------
 def check_fits_spaces(
-    source: str,
+    data: OfflineDataset,
     observation_space: spaces.Space,
     action_space: spaces.Space,
-    observations: np.ndarray,
-    next_observations: np.ndarray,
-    actions: np.ndarray,
-    terminals: np.ndarray,
-    action_masks: np.ndarray | None,
-    next_action_masks: np.ndarray | None,
     check_observation_bounds: bool = False,
 ) -> None:
-    """Raise :class:`DatasetError` on the first place where coerced data (see ``coerce_*``) leaves its spaces.
+    """Raise :class:`DatasetError` on the first place where a dataset's coerced arrays leave the given spaces.
 
     Checks: the observation shape (and bounds when ``check_observation_bounds``), actions inside the action space,
     masks of its width that allow every logged action and one action in every non-terminal next state, no masks
     for a Box.
 
-    :param source: file or object name used in messages
+    :param data: the dataset (its arrays as ``coerce_*`` left them, and its ``source`` for messages)
     :param observation_space: a Box
     :param action_space: a Discrete or a Box
-    :param observations: ``s`` (N, *obs_shape)
-    :param next_observations: ``s'`` (N, *obs_shape)
-    :param actions: int64 (N,) or float32 (N, act_dim)
-    :param terminals: bool (N,)
-    :param action_masks: bool (N, n) or None
-    :param next_action_masks: bool (N, n) or None
     :param check_observation_bounds: also check that every observation lies inside the Box
     """
-    _check_observations_fit(source, observation_space, observations, next_observations, check_observation_bounds)
+    source = data.source
+    _check_observations_fit(
+        source, observation_space, data.observations, data.next_observations, check_observation_bounds
+    )
     if isinstance(action_space, spaces.Discrete):
-        _check_discrete_actions_fit(source, action_space, actions, terminals, action_masks, next_action_masks)
+        _check_discrete_actions_fit(
+            source, action_space, data.actions, data.terminals, data.action_masks, data.next_action_masks
+        )
     elif isinstance(action_space, spaces.Box):
-        _check_box_actions_fit(source, action_space, actions)
-        for name, masks in (("action_masks", action_masks), ("next_action_masks", next_action_masks)):
-            if masks is not None:
+        _check_box_actions_fit(source, action_space, data.actions)
+        for name in ("action_masks", "next_action_masks"):
+            if getattr(data, name) is not None:
                 raise DatasetError(source, name, "no masks for a continuous action space", "masks")
     else:
         raise DatasetError(source, "action_space", "a Discrete or Box space", repr(action_space))
@@ -439,6 +435,11 @@ def _check_observations_fit(
                 raise DatasetError(source, field, f"values inside {space}", f"{arr[i]!r}", index=i)
 
 
+def _check_mask_width(source: str, field: str, masks: np.ndarray, n_actions: int) -> None:
+    if masks.shape[1] != n_actions:
+        raise DatasetError(source, field, f"width {n_actions} (the action space)", f"width {masks.shape[1]}")
+
+
 def _check_discrete_actions_fit(
     source: str,
     space: spaces.Discrete,
@@ -460,13 +461,7 @@ def _check_discrete_actions_fit(
         i = _first_bad(bad)
         raise DatasetError(source, "actions", f"actions in [{lo}, {hi})", str(int(actions[i])), index=i)
     if next_action_masks is not None:
-        if next_action_masks.shape[1] != int(space.n):
-            raise DatasetError(
-                source,
-                "next_action_masks",
-                f"width {int(space.n)} (the action space)",
-                f"width {next_action_masks.shape[1]}",
-            )
+        _check_mask_width(source, "next_action_masks", next_action_masks, int(space.n))
         # a bootstrapped next state needs an allowed action (the target maximises over them)
         empty = ~next_action_masks.any(axis=1) & ~terminals
         if empty.any():
@@ -478,13 +473,7 @@ def _check_discrete_actions_fit(
                 index=_first_bad(empty),
             )
     if action_masks is not None:
-        if action_masks.shape[1] != int(space.n):
-            raise DatasetError(
-                source,
-                "action_masks",
-                f"width {int(space.n)} (the action space)",
-                f"width {action_masks.shape[1]}",
-            )
+        _check_mask_width(source, "action_masks", action_masks, int(space.n))
         allowed = action_masks[np.arange(len(actions)), actions - lo]
         if not allowed.all():
             i = _first_bad(~allowed)
