@@ -4,7 +4,7 @@ import pytest
 from stable_baselines3.common.logger import configure
 
 from sb3_offline import TD4BC
-from sb3_offline.datasets import cache, registry, space_json, validation
+from sb3_offline.datasets import cache, io, registry, space_json, validation
 from tests._toy import random_discrete_data
 
 TINY = dict(policy_kwargs=dict(net_arch=[8]), batch_size=16, seed=0)
@@ -47,3 +47,12 @@ def test_moved_names_resolve_in_their_new_module_with_a_warning(module, name, ho
         assert getattr(old, name) is getattr(home, name)
     with pytest.raises(AttributeError, match="no_such_name"):
         _ = registry.no_such_name
+
+
+def test_io_atomic_path_still_writes_atomically_with_a_warning(tmp_path):
+    target = tmp_path / "data.npz"
+    with pytest.warns(DeprecationWarning, match="dataset_write"), io.atomic_path(target) as tmp:
+        assert isinstance(tmp, str) and not target.exists()
+        with open(tmp, "wb") as f:
+            f.write(b"payload")
+    assert target.read_bytes() == b"payload"

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import warnings
 from collections.abc import Iterator, Mapping
 from typing import Any
 
@@ -26,19 +27,19 @@ INFO_PREFIX = "infos/"
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[str]:
-    """Yield a temporary file name next to ``path``; on success it is fsynced and renamed onto ``path``
-    (kept for compatibility; see :func:`sb3_offline.datasets.cache.dataset_write`).
+    """Deprecated (a ``DeprecationWarning``): :func:`sb3_offline.datasets.cache.dataset_write`, with the temporary
+    name as a string. On success the temporary is fsynced and renamed onto ``path``.
 
     :param path: the final file name
     :param suffix: unused (the temporary keeps ``path``'s own suffix)
     """
+    warnings.warn(
+        "sb3_offline.datasets.io.atomic_path is deprecated: use sb3_offline.datasets.cache.dataset_write",
+        DeprecationWarning,
+        stacklevel=3,  # through contextlib's generator wrapper
+    )
     with dataset_write(path) as tmp:
         yield str(tmp)
-
-
-# compatibility aliases (the helpers now live in :mod:`.headers`)
-_header_decode = decode_header
-_from_parts = from_parts
 
 
 # --------------------------------------------------------------------------------------------
