@@ -4,6 +4,7 @@ import pytest
 from stable_baselines3.common.logger import configure
 
 from sb3_offline import TD4BC
+from sb3_offline.common import rollout
 from sb3_offline.datasets import cache, io, registry, space_json, validation
 from tests._toy import random_discrete_data
 
@@ -39,6 +40,7 @@ def test_learn_offline_takes_total_timesteps_like_learn_and_total_steps_with_a_w
         ("sb3_offline.datasets.core", "UNSEEN_ACTIONS_FACTOR", validation),
         ("sb3_offline.datasets.registry", "sha256_file", cache),
         ("sb3_offline.datasets.registry", "CACHE_ENV", cache),
+        ("sb3_offline.datasets.collect", "NEXT_MASK_KEY", rollout),
     ],
 )
 def test_moved_names_resolve_in_their_new_module_with_a_warning(module, name, home):
