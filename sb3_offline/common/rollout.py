@@ -49,7 +49,7 @@ class _NextMaskRecorder(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class VecStep:
     """One step of every sub-env (``n_envs`` rows).
 
@@ -139,11 +139,13 @@ def rollout(
             actions = act(obs, masks)
             new_obs, rewards, dones, infos = venv.step(actions)
             new_masks = None if masks is None else _masks_now(venv, new_obs, action_mask_fn)
+            dones = np.asarray(dones, dtype=bool)
             nxt = np.array(new_obs, dtype=np.float32, copy=True)
             truncated = np.zeros(venv.num_envs, dtype=bool)
             unknown = np.zeros(venv.num_envs, dtype=bool)
             next_masks = None if new_masks is None else np.array(new_masks, dtype=bool, copy=True)
-            for i in np.flatnonzero(dones):
+            ended = np.flatnonzero(dones) if dones.any() else ()
+            for i in ended:
                 truncated[i] = bool(infos[i].get("TimeLimit.truncated", False))
                 if "terminal_observation" in infos[i]:
                     nxt[i] = infos[i]["terminal_observation"]
@@ -158,7 +160,7 @@ def rollout(
                 actions=actions,
                 rewards=rewards,
                 next_observations=nxt,
-                dones=np.asarray(dones, dtype=bool),
+                dones=dones,
                 truncated=truncated,
                 returns=returns.copy(),
                 infos=infos,
@@ -166,7 +168,8 @@ def rollout(
                 next_masks=next_masks,
                 next_mask_unknown=unknown,
             )
-            returns[dones] = 0.0
+            if len(ended):
+                returns[ended] = 0.0
             obs, masks = new_obs, new_masks
     finally:
         if recorders:

@@ -63,6 +63,18 @@ def per_env_returns(rew_buf: np.ndarray, keep: np.ndarray) -> list[float]:
     return [float(rew_buf[: keep[i], i].sum()) for i in range(rew_buf.shape[1])]
 
 
+#: the stored columns, in the order :func:`collect_dataset` reads them from a step
+_COLUMNS = (
+    "observations",
+    "actions",
+    "rewards",
+    "next_observations",
+    "terminals",
+    "timeouts",
+    "action_masks",
+    "next_action_masks",
+)
+
 #: dtypes of the stored columns (actions keep the behaviour's: int64 for Discrete, float32 for Box)
 _DTYPES: dict[str, type] = {
     "observations": np.float32,
@@ -188,23 +200,29 @@ def collect_dataset(
     with closing(rollout(venv, act, steps, seed=seed, action_mask_fn=action_mask_fn)) as run:
         for step in run:
             t = step.t
-            rows = {
-                "observations": step.observations,
-                "actions": step.actions,
-                "rewards": step.rewards,
-                "next_observations": step.next_observations,
-                "terminals": step.dones & ~step.truncated,
-                "timeouts": step.dones & step.truncated,
-                "action_masks": step.masks,
-                "next_action_masks": step.next_masks,
-            }
-            for key, row in rows.items():
+            rows = (
+                step.observations,
+                step.actions,
+                step.rewards,
+                step.next_observations,
+                step.dones & ~step.truncated,
+                step.truncated,  # only ever True where an episode ended
+                step.masks,
+                step.next_masks,
+            )
+            if t == 0:  # the masks are there from the first step or never
+                bufs = {
+                    k: np.empty((steps, *np.shape(r)), _DTYPES.get(k, np.asarray(r).dtype))
+                    for k, r in zip(_COLUMNS, rows)
+                    if r is not None
+                }
+            for key, row in zip(_COLUMNS, rows):
                 if row is not None:
-                    if key not in bufs:
-                        bufs[key] = np.empty((steps, *np.shape(row)), dtype=_DTYPES.get(key, np.asarray(row).dtype))
                     bufs[key][t] = row
-            unknown_next += int(np.sum(step.next_mask_unknown & step.truncated & (t < keep)))
-            completed += [float(step.returns[i]) for i in np.flatnonzero(step.dones) if t < keep[i]]
+            if step.dones.any():
+                ended = np.flatnonzero(step.dones & (t < keep))
+                unknown_next += int(np.sum(step.next_mask_unknown[ended] & step.truncated[ended]))
+                completed += [float(step.returns[i]) for i in ended]
             done_now = min(n_envs, n_transitions - t * n_envs)
             log.update(done_now)
             if bar is not None:
