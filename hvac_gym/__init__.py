@@ -31,7 +31,11 @@ def __getattr__(name):
         from .offline.datasets import generate_dataset
 
         return generate_dataset
-    if name in ("evaluate_year", "YearResult", "plot_action_heatmaps"):
+    if name == "plot_action_heatmaps":
+        from .offline.plots import plot_action_heatmaps
+
+        return plot_action_heatmaps
+    if name in ("evaluate_year", "YearResult"):
         from . import evaluation
 
         return getattr(evaluation, name)

@@ -42,13 +42,13 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from .backends import check_backend, make_env
 from .calendar import OFF_WINDOW_STEPS, day_dates, episode_steps, half_year_means, is_winter
 from .env import (
-    ACTION_NAMES,
     I_SEASON,
     I_STEPS_LEFT,
     I_TIMESTEP,
@@ -569,23 +569,11 @@ def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int
     return _result(env.zone, env.year, log, steps, backend)
 
 
-def plot_action_heatmaps(result: YearResult, path=None, title: str | None = None):
-    """Thesis-style heatmaps (action x time-step of the day, winter | summer); returns the figure (a plain
-    :class:`matplotlib.figure.Figure`: no pyplot state, no backend switch)."""
-    from matplotlib.figure import Figure  # plotting only: kept out of ``import hvac_gym.evaluation``
-
-    fig = Figure(figsize=(14, 5))
-    axes = fig.subplots(1, 2, sharey=True)
-    for ax, season in zip(axes, ("winter", "summer"), strict=True):
-        c = result.action_counts[season]
-        im = ax.imshow(c, aspect="auto", origin="lower", cmap="viridis", extent=(0.5, N_TIMESTEPS + 0.5, -0.5, 14.5))
-        ax.set_title(f"{season}")
-        ax.set_xlabel("time-step of the day")
-        fig.colorbar(im, ax=ax, label="count")
-    axes[0].set_yticks(range(N_ACTIONS))
-    axes[0].set_yticklabels([f"{i}: {n}" for i, n in enumerate(ACTION_NAMES)], fontsize=7)
-    fig.suptitle(title or f"zone {result.zone} {result.year}: actions per time-step")
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=100)
-    return fig
+def __getattr__(name: str) -> Any:
+    """Names that moved out of this module fail with a message that says where they are now."""
+    if name == "plot_action_heatmaps":  # drawn with sb3_offline's panel plotter, so it lives in the bridge
+        raise AttributeError(
+            "hvac_gym.evaluation.plot_action_heatmaps moved to hvac_gym.offline.plots.plot_action_heatmaps "
+            "(also available as hvac_gym.plot_action_heatmaps)"
+        )
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -41,8 +41,9 @@ import hvac_gym
 from hvac_gym.calendar import day_dates, episode_steps
 from hvac_gym.controllers import PIConstController
 from hvac_gym.env import HVACSupermarketEnv
-from hvac_gym.evaluation import evaluate_year, plot_action_heatmaps
+from hvac_gym.evaluation import evaluate_year
 from hvac_gym.offline.datasets import generate_dataset
+from hvac_gym.offline.plots import plot_action_heatmaps
 from sb3_offline import TD4BC
 from sb3_offline.common.progress import LOGGER_NAME, ProgressLog
 from sb3_offline.common.threads import add_threads_argument, set_num_threads

@@ -73,6 +73,7 @@ LAZY_BRIDGE_EXPORTS: set[tuple[str, str, str]] = {
     ("hvac_gym", "hvac_gym.controllers", "function"),
     ("hvac_gym", "hvac_gym.offline.datasets", "function"),
     ("hvac_gym", "hvac_gym.evaluation", "function"),
+    ("hvac_gym", "hvac_gym.offline.plots", "function"),
 }
 
 

@@ -1,5 +1,6 @@
 """Names that changed in issue 10 keep working, with a DeprecationWarning, and mean what they meant."""
 
+import numpy as np
 import pytest
 from stable_baselines3.common.logger import configure
 
@@ -58,3 +59,21 @@ def test_io_atomic_path_still_writes_atomically_with_a_warning(tmp_path):
         with open(tmp, "wb") as f:
             f.write(b"payload")
     assert target.read_bytes() == b"payload"
+
+
+def test_hvac_heatmaps_old_path_names_the_new_one():
+    import hvac_gym
+    from hvac_gym.offline import plots
+
+    from hvac_gym import evaluation
+
+    with pytest.raises(AttributeError, match=r"moved to hvac_gym\.offline\.plots\.plot_action_heatmaps"):
+        evaluation.plot_action_heatmaps  # noqa: B018
+    assert hvac_gym.plot_action_heatmaps is plots.plot_action_heatmaps
+
+
+def test_count_panels_reject_counts_of_the_wrong_shape():
+    from sb3_offline.datasets.plots import plot_count_panels
+
+    with pytest.raises(ValueError, match=r"panel 'winter': counts must have shape \(2, 3\).*got \(3, 2\)"):
+        plot_count_panels({"winter": np.zeros((3, 2))}, ["a", "b"], np.arange(1, 4))

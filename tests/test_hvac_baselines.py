@@ -9,7 +9,8 @@ import hvac_gym
 from hvac_gym.controllers import FQIController, PIConstController
 from hvac_gym.datasets import cache_path, dataset_action_counts, dataset_path, generate_dataset, main, rollout
 from hvac_gym.env import N_ACTIONS, OBS_DIM, HVACSupermarketEnv, action_mask
-from hvac_gym.evaluation import YearResult, evaluate_year, plot_action_heatmaps
+from hvac_gym.evaluation import YearResult, evaluate_year
+from hvac_gym.offline.plots import plot_action_heatmaps
 
 SHORT = {"start_date": "2016-04-10", "end_date": "2016-04-20"}  # spans E's end of heating season
 

@@ -18,7 +18,7 @@ from sb3_offline.datasets.core import DatasetError, OfflineDataset, d4rl_score
 from sb3_offline.datasets.formats import load_minari, load_replay_buffer, to_minari
 from sb3_offline.datasets.io import load_hdf5, load_npz, save_hdf5, save_npz
 from sb3_offline.datasets.loading import as_dataset, load, save
-from sb3_offline.datasets.plots import action_coverage, plot_action_heatmap
+from sb3_offline.datasets.plots import action_coverage, plot_action_heatmap, plot_count_panels
 from sb3_offline.datasets.registry import list_datasets, load_registered, register_dataset
 from sb3_offline.datasets.space_json import space_from_json, space_to_json
 from sb3_offline.datasets.tabular import from_dataframe, from_table, load_table, save_table, to_dataframe
@@ -41,6 +41,7 @@ __all__ = [
     "load_replay_buffer",
     "load_table",
     "plot_action_heatmap",
+    "plot_count_panels",
     "register_dataset",
     "save",
     "save_hdf5",

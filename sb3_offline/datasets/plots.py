@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -76,6 +76,76 @@ def action_coverage(
     return out, rows, times
 
 
+def plot_count_panels(
+    panels: Mapping[Any, np.ndarray],
+    row_names: Sequence[str],
+    times: np.ndarray,
+    normalize: str | None = "column",
+    panel_names: Mapping[Any, str] | None = None,
+    xlabel: str = "time step",
+    ylabel: str = "action",
+    title: str | None = None,
+    path: str | None = None,
+    cmap: str = "viridis",
+    dpi: int = 120,
+) -> Any:
+    """Side-by-side heatmaps of count tables, one panel per key of ``panels``.
+
+    :param panels: ``{label: counts (len(row_names), len(times))}``, e.g. from :func:`action_coverage`
+    :param row_names: the y tick labels (one per row, bottom to top)
+    :param times: the x values of the columns (consecutive integers)
+    :param normalize: ``"column"`` (share of each row at each time step, as the thesis figures),
+        ``"all"`` (share of the panel's total) or None (raw counts)
+    :param panel_names: panel titles by label (default ``str(label)``)
+    :param title: the figure's title (the panel's title when there is one panel and no ``panel_names``)
+    :param path: where to save the figure (PNG, ``dpi``), if given
+    :returns: a plain :class:`matplotlib.figure.Figure` (no pyplot state, no backend switch: it saves anywhere)
+    """
+    from matplotlib.figure import Figure  # plotting only: kept out of ``import sb3_offline``
+
+    times = np.asarray(times)
+    fig = Figure(figsize=(5.5 * len(panels), 4))
+    axes = fig.subplots(1, len(panels), squeeze=False)
+    one_untitled_panel = len(panels) == 1 and panel_names is None
+    for ax, (label, counts) in zip(axes[0], panels.items(), strict=True):
+        data = np.asarray(counts, dtype=np.float64)
+        if data.shape != (len(row_names), len(times)):
+            raise ValueError(
+                f"panel {label!r}: counts must have shape ({len(row_names)}, {len(times)}) "
+                f"(rows x time steps), got {data.shape}"
+            )
+        if normalize == "column":
+            data = data / np.maximum(data.sum(axis=0, keepdims=True), 1)
+        elif normalize == "all":
+            data = data / max(data.sum(), 1)
+        elif normalize is not None:
+            raise ValueError(f"normalize must be 'column', 'all' or None, got {normalize!r}")
+        im = ax.imshow(
+            data,
+            aspect="auto",
+            origin="lower",
+            cmap=cmap,
+            interpolation="nearest",
+            extent=(times[0] - 0.5, times[-1] + 0.5, -0.5, len(row_names) - 0.5),
+        )
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        step = max(1, len(row_names) // 15)
+        ax.set_yticks(np.arange(len(row_names))[::step])
+        ax.set_yticklabels(list(row_names)[::step], fontsize=7 if max(map(len, row_names), default=0) > 8 else None)
+        if one_untitled_panel:
+            ax.set_title(title or "action coverage")
+        else:
+            ax.set_title(panel_names.get(label, str(label)) if panel_names else str(label))
+        fig.colorbar(im, ax=ax, label={"column": "share per time step", "all": "share"}.get(normalize, "count"))
+    if title and not one_untitled_panel:
+        fig.suptitle(title)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=dpi)
+    return fig
+
+
 def plot_action_heatmap(
     ds: OfflineDataset,
     time_step: int | np.ndarray | None = None,
@@ -89,47 +159,29 @@ def plot_action_heatmap(
     path: str | None = None,
     cmap: str = "viridis",
 ) -> Any:
-    """Heatmap(s) of action (rows) x time step (columns), one panel per condition value.
+    """Heatmap(s) of a dataset's actions (rows) x time step (columns), one panel per condition value.
 
     ``normalize``: ``"column"`` (share of each action at each time step, as the thesis figures),
     ``"all"`` (share of the panel's transitions) or None (raw counts). Saved to ``path`` when given.
-    Returns a plain :class:`matplotlib.figure.Figure` (no pyplot state, no backend switch: it saves anywhere).
+    Returns a plain :class:`matplotlib.figure.Figure` (see :func:`plot_count_panels`).
     """
-    from matplotlib.figure import Figure  # plotting only: kept out of ``import sb3_offline``
-
     panels, rows, times = action_coverage(ds, time_step, condition, action_dim, action_bins)
-    fig = Figure(figsize=(5.5 * len(panels), 4))
-    axes = fig.subplots(1, len(panels), squeeze=False)
-    for ax, (label, counts) in zip(axes[0], panels.items(), strict=True):
-        data = counts.astype(np.float64)
-        if normalize == "column":
-            data = data / np.maximum(data.sum(axis=0, keepdims=True), 1)
-        elif normalize == "all":
-            data = data / max(data.sum(), 1)
-        im = ax.imshow(
-            data,
-            aspect="auto",
-            origin="lower",
-            cmap=cmap,
-            interpolation="nearest",
-            extent=(times[0] - 0.5, times[-1] + 0.5, -0.5, len(rows) - 0.5),
-        )
-        ax.set_xlabel("time step")
-        ax.set_ylabel("action" if ds.is_discrete else f"action[{action_dim}]")
-        ticks = np.arange(len(rows))
-        step = max(1, len(rows) // 15)
-        ax.set_yticks(ticks[::step])
-        if ds.is_discrete:
-            names = [action_names.get(int(r), str(int(r))) if action_names else str(int(r)) for r in rows]
-        else:
-            names = [f"{r:.2f}" for r in rows]
-        ax.set_yticklabels(names[::step])
-        name = condition_names.get(label, str(label)) if condition_names else str(label)
-        ax.set_title(name if condition is not None else (title or "action coverage"))
-        fig.colorbar(im, ax=ax, label={"column": "share per time step", "all": "share"}.get(normalize, "count"))
-    if title and condition is not None:
-        fig.suptitle(title)
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-    return fig
+    if ds.is_discrete:
+        names = [action_names.get(int(r), str(int(r))) if action_names else str(int(r)) for r in rows]
+    else:
+        names = [f"{r:.2f}" for r in rows]
+    if condition is None:
+        panel_names = None
+    else:
+        panel_names = {label: (condition_names or {}).get(label, str(label)) for label in panels}
+    return plot_count_panels(
+        panels,
+        names,
+        times,
+        normalize=normalize,
+        panel_names=panel_names,
+        ylabel="action" if ds.is_discrete else f"action[{action_dim}]",
+        title=title,
+        path=path,
+        cmap=cmap,
+    )
