@@ -63,9 +63,8 @@ def test_io_atomic_path_still_writes_atomically_with_a_warning(tmp_path):
 
 def test_hvac_heatmaps_old_path_names_the_new_one():
     import hvac_gym
-    from hvac_gym.offline import plots
-
     from hvac_gym import evaluation
+    from hvac_gym.offline import plots
 
     with pytest.raises(AttributeError, match=r"moved to hvac_gym\.offline\.plots\.plot_action_heatmaps"):
         evaluation.plot_action_heatmaps  # noqa: B018
