@@ -401,4 +401,7 @@ def test_default_chunks_fit_a_cpu_cache():
     from sb3_offline.multi.learner import CPU_CHUNK_BYTES, default_chunk_size
 
     models = [TD4BC.load_dataset(random_discrete_data(), seed=s, batch_size=256) for s in range(3)]  # 256-256
-    assert default_chunk_size(models) == CPU_CHUNK_BYTES // (256 * 256 * 4) == 4
+    # the twin critics' stacked activations (2 runs x 2 critics, 256 rows, 256 wide, float32) fill the budget
+    assert default_chunk_size(models) == CPU_CHUNK_BYTES // (2 * 256 * 256 * 4) == 2
+    one_critic = [TD4BC.load_dataset(random_discrete_data(), seed=0, batch_size=256, policy_kwargs={"n_critics": 1})]
+    assert default_chunk_size(one_critic) == 4

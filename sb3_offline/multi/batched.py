@@ -173,7 +173,8 @@ class StackedAdam:
             self._foreach_step(grads, lr)
 
     def _fused_step(self, grads: list[th.Tensor], lr: th.Tensor, lr_values: Sequence[float]) -> None:
-        steps = [th.tensor(float(self.n_steps), device=self.params[0].device) for _ in self.params]
+        # the kernel reads the step count of each parameter (it does not increment it): one tensor serves all
+        steps = [th.tensor(float(self.n_steps), device=self.params[0].device)] * len(self.params)
         common = dict(amsgrad=False, beta1=self.beta1, beta2=self.beta2, eps=self.eps, maximize=False)
         with th.no_grad():
             if len(set(lr_values)) == 1:

@@ -89,6 +89,27 @@ def check_shared(models: Sequence[OfflineAlgorithm]) -> None:
                 )
 
 
+def transition_table(model: OfflineAlgorithm) -> tuple[th.Tensor, th.Tensor | None]:
+    """The model's buffer as one float table, gathered once per step instead of once per field.
+
+    Columns: normalised states, TD3-BC's actions, normalised next states, reward, done
+    (``obs_dim + [act_dim] + obs_dim + 2``). The states are normalised here once, with the very elementwise
+    ``(s - mu) / sigma`` of the single-run ``_normalize``, so each gathered row holds bitwise what the single run
+    computes on its batch. TD4-BC's actions stay integers: they are returned as the second table (N,).
+
+    :param model: a ``TD3BC`` or ``TD4BC`` model with its dataset in the buffer
+    :return: ``(table (N, width) float32, actions (N,) long or None)``
+    """
+    fields = model.replay_buffer.fields()
+    discrete = isinstance(model, TD4BC)
+    with th.no_grad():
+        columns = [model._normalize(fields["observations"])]
+        if not discrete:
+            columns.append(fields["actions"].reshape(len(fields["actions"]), -1).float())
+        columns += [model._normalize(fields["next_observations"]), fields["rewards"][:, None], fields["dones"][:, None]]
+    return th.cat(columns, dim=1).contiguous(), (fields["actions"] if discrete else None)
+
+
 class BatchedLearner:
     """The stacked update of K models of one algorithm.
 
@@ -98,6 +119,7 @@ class BatchedLearner:
     :param generators: one ``torch.Generator`` per model for its mini-batches and noise
     :param compile_train: run the stacked networks through ``torch.compile``
     :param compile_kwargs: arguments for ``torch.compile``
+    :param table: :func:`transition_table` of the first model, when the caller shares one between learners
     """
 
     def __init__(
@@ -106,6 +128,7 @@ class BatchedLearner:
         generators: Sequence[th.Generator],
         compile_train: bool = False,
         compile_kwargs: dict[str, Any] | None = None,
+        table: tuple[th.Tensor, th.Tensor | None] | None = None,
     ) -> None:
         if not models:
             raise ValueError("BatchedLearner needs at least one model")
@@ -125,10 +148,28 @@ class BatchedLearner:
             self.target_policy_noise = float(first.target_policy_noise)
             self.target_noise_clip = float(first.target_noise_clip)
         buffer = first.replay_buffer
-        self.data = {name: values for name, values in buffer.fields().items()}
         self.n_rows = len(buffer)
         self.masks_used = bool(buffer.masks_used)
         self.obs_mean, self.obs_std = first._obs_mean, first._obs_std
+        self.table, self.discrete_actions = transition_table(first) if table is None else table
+        fields = buffer.fields()
+        # (rows, 2 n) masks of the state and the next state, gathered together (TD4-BC with stored masks only)
+        self.mask_table = (
+            th.cat([fields["action_masks"], fields["next_action_masks"]], dim=1)
+            if self.discrete and self.masks_used
+            else None
+        )
+        obs_dim = int(first._obs_mean.numel())
+        act_dim = 0 if self.discrete else int(np.prod(first.action_space.shape))
+        #: column slices of :attr:`table`: (s, a) for TD3-BC's critic input, s, s', r, done
+        self._cols = {
+            "obs": slice(0, obs_dim),
+            "obs_act": slice(0, obs_dim + act_dim),
+            "act": slice(obs_dim, obs_dim + act_dim),
+            "next_obs": slice(obs_dim + act_dim, 2 * obs_dim + act_dim),
+            "reward": 2 * obs_dim + act_dim,
+            "done": 2 * obs_dim + act_dim + 1,
+        }
         self.generators = list(generators)
         #: run index (into ``models``) of every member still training, in member order
         self.active = list(range(len(models)))
@@ -239,18 +280,22 @@ class BatchedLearner:
         if not self._constant_lr:
             self._lr = self._learning_rates(progress_remaining)
         self.n_updates += 1
-        d = self.data
-        obs, next_obs = self._normalize(d["observations"][idx]), self._normalize(d["next_observations"][idx])
-        actions, rewards, dones = d["actions"][idx], d["rewards"][idx], d["dones"][idx]
-        masks = d["action_masks"][idx] if self.discrete and self.masks_used else None
-        next_masks = d["next_action_masks"][idx] if self.discrete and self.masks_used else None
+        cols = self._cols
+        rows = self.table[idx]  # (K, B, width): one gather for every float field
+        obs, next_obs = rows[..., cols["obs"]], rows[..., cols["next_obs"]]
+        rewards, dones = rows[..., cols["reward"]], rows[..., cols["done"]]
         actor_step = self.n_updates % self.policy_delay == 0
         if self.discrete:
+            actions = self.discrete_actions[idx]
+            masks = next_masks = None
+            if self.mask_table is not None:
+                masks, next_masks = self.mask_table[idx].chunk(2, dim=2)
             critic_stats = self._td4bc_critic(obs, actions, rewards, next_obs, dones, next_masks, noise)
             actor_stats = self._td4bc_actor(obs, actions, masks) if actor_step else None
         else:
-            critic_stats = self._td3bc_critic(obs, actions, rewards, next_obs, dones, noise)
-            actor_stats = self._td3bc_actor(obs, actions) if actor_step else None
+            obs_actions = rows[..., cols["obs_act"]]  # (s, a) side by side: the critic's input as stored
+            critic_stats = self._td3bc_critic(obs_actions, rewards, next_obs, dones, noise)
+            actor_stats = self._td3bc_actor(obs, obs_actions[..., cols["act"]]) if actor_step else None
         self._stat_sums["critic"] += critic_stats
         self._stat_counts["critic"] += 1
         if actor_stats is not None:
@@ -265,7 +310,8 @@ class BatchedLearner:
         mse = (current_q - target_q.unsqueeze(0)).square().mean(dim=2)  # (C, K): F.mse_loss of each critic
         critic_loss = mse.sum(dim=0)  # sum_i mean (Q_i(s, a) - y)^2, per run
         grads = th.autograd.grad(critic_loss.sum(), self.q.parameters())
-        self.critic_adam.step(grads, self._lr.repeat(self.n_critics), self._lr_values * self.n_critics)
+        lr = self._lr if self.n_critics == 1 else self._lr.repeat(self.n_critics)  # critic-major members
+        self.critic_adam.step(grads, lr, self._lr_values * self.n_critics)
         return th.stack([critic_loss.detach(), current_q[0].detach().mean(dim=1)])
 
     def _actor_step(self, q_pi: th.Tensor, bc_loss: th.Tensor) -> th.Tensor:
@@ -317,8 +363,7 @@ class BatchedLearner:
 
     def _td3bc_critic(
         self,
-        obs: th.Tensor,
-        actions: th.Tensor,
+        obs_actions: th.Tensor,
         rewards: th.Tensor,
         next_obs: th.Tensor,
         dones: th.Tensor,
@@ -332,7 +377,7 @@ class BatchedLearner:
             next_sa = th.cat([next_obs, next_action], dim=2).repeat(c, 1, 1)
             next_q = self.q_target(next_sa).view(c, k, self.batch_size).amin(dim=0)
             target_q = rewards + (1.0 - dones) * self.gamma * next_q
-        current_q = self.q(th.cat([obs, actions], dim=2).repeat(c, 1, 1)).view(c, k, self.batch_size)
+        current_q = self.q(obs_actions.repeat(c, 1, 1)).view(c, k, self.batch_size)
         return self._critic_step(current_q, target_q)
 
     def _td3bc_actor(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
@@ -449,22 +494,25 @@ class BatchedLearner:
             return self.pi(self._normalize(obs.reshape(obs.shape[0], obs.shape[1], -1).float()))
 
 
-#: bytes of one stacked activation tensor (members x batch x widest layer, float32) that a CPU chunk may
-#: fill: about one core's L2 cache (1-2 MiB on current x86 server CPUs). Measured on the 2-core CI machine
-#: (256-256 nets, batch 256, i.e. 4 runs per chunk): 1.2-1.35x the seed-steps/s of one 10- or 20-run graph,
-#: whose activations spill to the L3 cache / memory.
+#: bytes of one stacked activation tensor (stacked networks x batch x widest layer, float32) that a CPU chunk
+#: may fill: about half of one core's L2 cache (2 MiB per core on the project's CI machine), leaving room for
+#: the layer's weights and gradient. The largest stack is the critics': n_critics networks per run. On the
+#: 2-core CI machine (256-256 nets, batch 256, twin critics: 2 runs per chunk) TD3-BC at K = 10 ran about
+#: 1.15x faster with 2 runs per chunk than with 4 (whose 2 MiB critic activations fill the L2 cache), TD4-BC
+#: about as fast; a single 10- or 20-run graph spills to the L3 cache / memory and was slower still.
 CPU_CHUNK_BYTES = 1 << 20
 
 
 def default_chunk_size(models: Sequence[OfflineAlgorithm]) -> int:
     """Runs per stacked graph: all of them on accelerators (where one graph amortises the launches); on a
-    CPU as many as keep one activation tensor within :data:`CPU_CHUNK_BYTES`."""
+    CPU as many as keep the critics' stacked activation tensor (runs x n_critics, batch, widest layer) within
+    :data:`CPU_CHUNK_BYTES`."""
     first = models[0]
     if first.device.type != "cpu":
         return len(models)
     actor, _, critics, _ = heads(first)
     widest = max(layer.out_features for net in (actor, *critics) for layer in StackedMLP.linear_layers(net))
-    return max(1, CPU_CHUNK_BYTES // (int(first.batch_size) * widest * 4))
+    return max(1, CPU_CHUNK_BYTES // (len(critics) * int(first.batch_size) * widest * 4))
 
 
 class LearnerGroup:
@@ -490,10 +538,12 @@ class LearnerGroup:
         n_chunks = -(-k // int(chunk_size))
         sizes = [k // n_chunks + (1 if i < k % n_chunks else 0) for i in range(n_chunks)]
         self.offsets = [sum(sizes[:i]) for i in range(n_chunks)]
-        self.learners = [
-            BatchedLearner(models[o : o + s], generators[o : o + s], **kwargs) for o, s in zip(self.offsets, sizes)
-        ]
         check_shared(models)
+        table = transition_table(models[0])  # one copy of the data for all chunks
+        self.learners = [
+            BatchedLearner(models[o : o + s], generators[o : o + s], table=table, **kwargs)
+            for o, s in zip(self.offsets, sizes)
+        ]
         self.models = list(models)
         self.device = self.learners[0].device
 
