@@ -21,12 +21,15 @@ algorithms, end to end (model construction included on both sides; one warm-up o
 from __future__ import annotations
 
 import argparse
+import copy
 import datetime
+import functools
 import json
 import platform
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
@@ -61,15 +64,49 @@ CLOCK = {"wall": time.perf_counter, "cpu": time.process_time}
 _clock = time.perf_counter
 
 
-def _time(run_steps, steps: int) -> float:
-    """Steps/s of one timed run of ``run_steps(steps)``."""
+def _seconds(run: Callable[[], None]) -> float:
+    """Seconds (of the chosen clock) one call of ``run()`` takes, CUDA work included."""
     if th.cuda.is_available():
         th.cuda.synchronize()
     start = _clock()
-    run_steps(steps)
+    run()
     if th.cuda.is_available():
         th.cuda.synchronize()
-    return steps / (_clock() - start)
+    return _clock() - start
+
+
+def interleaved_rates(runs: dict[str, tuple[Callable[[], None], float]], repeats: int) -> dict[str, list[float]]:
+    """Work per second of every run, repeats interleaved: each repeat times every run once, in order, so that a
+    slow spell of a shared machine hits all alike.
+
+    :param runs: ``{name: (run, work)}``: ``run()`` does ``work`` units (gradient steps, seed-steps)
+    :param repeats: timed calls of every run
+    :return: ``{name: [work / seconds of each repeat]}``
+    """
+    rates: dict[str, list[float]] = {name: [] for name in runs}
+    for i in range(repeats):
+        for name, (run, work) in runs.items():
+            rates[name].append(work / _seconds(run))
+        print(f"  repeat {i + 1}/{repeats}: " + ", ".join(f"{n} {r[-1]:.0f}" for n, r in rates.items()), flush=True)
+    return rates
+
+
+def _write_record(out: Path, args: argparse.Namespace, argv: list[str] | None, **fields: object) -> dict:
+    """Writes (and returns) the result JSON: the settings, ``fields`` and the command line that made it."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    record = dict(
+        device=args.device,
+        threads=th.get_num_threads(),
+        clock=args.clock,
+        torch=th.__version__,
+        cpu=platform.processor(),
+        steps=args.steps,
+        repeats=args.repeats,
+        **fields,
+        command=" ".join(["python benchmarks/speed.py", *(sys.argv[1:] if argv is None else argv)]),
+    )
+    out.write_text(json.dumps(record, indent=2) + "\n")
+    return record
 
 
 def bench_ours(algo, device: str, **kwargs):
@@ -129,61 +166,74 @@ def _bare_tensors(discrete: bool, dev: th.device) -> tuple[th.Tensor, ...]:
     return normalise(obs), actions, data["rewards"], normalise(data["next_observations"]), data["terminals"].float()
 
 
-def bench_bare_td4bc(device: str):
-    """TD4-BC (Algorithm 7) in plain PyTorch: tensors on the device, no framework."""
-    th.manual_seed(0)
-    dev = th.device(device)
-    obs_all, act_all, rew_all, next_all, done_all = _bare_tensors(True, dev)
+def _bare_loop(
+    nets: tuple[th.nn.Module, th.nn.Module, th.nn.Module], data: tuple[th.Tensor, ...], critic_loss, actor_loss
+):
+    """The loop both bare algorithms share: ``run(n)`` does n critic steps, an actor step and a Polyak update
+    every ``DELAY``-th.
 
-    def mlp() -> th.nn.Module:
-        return th.nn.Sequential(
-            th.nn.Linear(OBS_DIM, HIDDEN),
-            th.nn.ReLU(),
-            th.nn.Linear(HIDDEN, HIDDEN),
-            th.nn.ReLU(),
-            th.nn.Linear(HIDDEN, N_ACTIONS),
-        ).to(dev)
-
-    actor, q1, q2 = mlp(), mlp(), mlp()
-    actor_t, q1_t, q2_t = mlp(), mlp(), mlp()
-    for net, target in ((actor, actor_t), (q1, q1_t), (q2, q2_t)):
-        target.load_state_dict(net.state_dict())
+    :param nets: (actor, critic 1, critic 2); their targets are copies
+    :param data: (s, a, r, s', done) of all rows
+    :param critic_loss: ``critic_loss(batch, targets)``, targets = (actor', critic 1', critic 2')
+    :param actor_loss: ``actor_loss(batch)``
+    """
+    actor, q1, q2 = nets
+    targets = tuple(copy.deepcopy(net) for net in nets)
     actor_opt = th.optim.Adam(actor.parameters(), lr=3e-4)
     critic_opt = th.optim.Adam(list(q1.parameters()) + list(q2.parameters()), lr=3e-4)
-    online = [*actor.parameters(), *q1.parameters(), *q2.parameters()]
-    targets = [*actor_t.parameters(), *q1_t.parameters(), *q2_t.parameters()]
+    online_params = [p for net in nets for p in net.parameters()]
+    target_params = [p for net in targets for p in net.parameters()]
     counter = [0]
+
+    def descend(optimizer: th.optim.Optimizer, loss: th.Tensor) -> None:
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
 
     def run(n: int) -> None:
         for _ in range(n):
             counter[0] += 1
-            idx = th.randint(0, N_ROWS, (BATCH,), device=dev)
-            s, a, r, s2, d = obs_all[idx], act_all[idx], rew_all[idx], next_all[idx], done_all[idx]
-            with th.no_grad():
-                logits2 = actor_t(s2)
-                a2 = (logits2 - th.log(-th.log(th.rand_like(logits2).clamp_min(1e-20)))).argmax(1, keepdim=True)
-                v2 = th.minimum(q1_t(s2), q2_t(s2)).gather(1, a2).squeeze(1)
-                y = r + 0.99 * (1 - d) * v2
-            loss = F.mse_loss(q1(s).gather(1, a[:, None]).squeeze(1), y) + F.mse_loss(
-                q2(s).gather(1, a[:, None]).squeeze(1), y
-            )
-            critic_opt.zero_grad(set_to_none=True)
-            loss.backward()
-            critic_opt.step()
+            idx = th.randint(0, N_ROWS, (BATCH,), device=data[0].device)
+            batch = tuple(t[idx] for t in data)
+            descend(critic_opt, critic_loss(batch, targets))
             if counter[0] % DELAY == 0:
-                logits = actor(s)
+                descend(actor_opt, actor_loss(batch))
                 with th.no_grad():
-                    qa = q1(s)
-                q_pi = (th.softmax(logits, 1) * qa).sum(1)
-                lmbda = 2.5 / q_pi.abs().mean().detach()
-                actor_loss = -lmbda * q_pi.mean() + F.cross_entropy(logits, a)
-                actor_opt.zero_grad(set_to_none=True)
-                actor_loss.backward()
-                actor_opt.step()
-                with th.no_grad():
-                    th._foreach_lerp_(targets, online, 0.005)
+                    th._foreach_lerp_(target_params, online_params, 0.005)
 
     return run
+
+
+def bench_bare_td4bc(device: str):
+    """TD4-BC (Algorithm 7) in plain PyTorch: tensors on the device, no framework."""
+    th.manual_seed(0)
+    dev = th.device(device)
+
+    def mlp() -> th.nn.Module:
+        layers = [th.nn.Linear(OBS_DIM, HIDDEN), th.nn.ReLU(), th.nn.Linear(HIDDEN, HIDDEN), th.nn.ReLU()]
+        return th.nn.Sequential(*layers, th.nn.Linear(HIDDEN, N_ACTIONS)).to(dev)
+
+    actor, q1, q2 = mlp(), mlp(), mlp()
+
+    def critic_loss(batch, targets):
+        s, a, r, s2, d = batch
+        actor_t, q1_t, q2_t = targets
+        with th.no_grad():
+            logits2 = actor_t(s2)
+            a2 = (logits2 - th.log(-th.log(th.rand_like(logits2).clamp_min(1e-20)))).argmax(1, keepdim=True)
+            v2 = th.minimum(q1_t(s2), q2_t(s2)).gather(1, a2).squeeze(1)
+            y = r + 0.99 * (1 - d) * v2
+        return sum(F.mse_loss(q(s).gather(1, a[:, None]).squeeze(1), y) for q in (q1, q2))
+
+    def actor_loss(batch):
+        s, a = batch[:2]
+        logits = actor(s)
+        with th.no_grad():
+            qa = q1(s)
+        q_pi = (th.softmax(logits, 1) * qa).sum(1)
+        return -2.5 / q_pi.abs().mean().detach() * q_pi.mean() + F.cross_entropy(logits, a)
+
+    return _bare_loop((actor, q1, q2), _bare_tensors(True, dev), critic_loss, actor_loss)
 
 
 def bench_bare_td3bc(device: str):
@@ -191,47 +241,30 @@ def bench_bare_td3bc(device: str):
     through Q_1(s, pi(s)) and so costs more than TD4-BC's."""
     th.manual_seed(0)
     dev = th.device(device)
-    obs_all, act_all, rew_all, next_all, done_all = _bare_tensors(False, dev)
 
     def mlp(n_in: int, n_out: int, tanh: bool = False) -> th.nn.Module:
         layers = [th.nn.Linear(n_in, HIDDEN), th.nn.ReLU(), th.nn.Linear(HIDDEN, HIDDEN), th.nn.ReLU()]
         return th.nn.Sequential(*layers, th.nn.Linear(HIDDEN, n_out), *([th.nn.Tanh()] if tanh else [])).to(dev)
 
     actor, q1, q2 = mlp(OBS_DIM, ACT_DIM, True), mlp(OBS_DIM + ACT_DIM, 1), mlp(OBS_DIM + ACT_DIM, 1)
-    actor_t, q1_t, q2_t = mlp(OBS_DIM, ACT_DIM, True), mlp(OBS_DIM + ACT_DIM, 1), mlp(OBS_DIM + ACT_DIM, 1)
-    for net, target in ((actor, actor_t), (q1, q1_t), (q2, q2_t)):
-        target.load_state_dict(net.state_dict())
-    actor_opt = th.optim.Adam(actor.parameters(), lr=3e-4)
-    critic_opt = th.optim.Adam(list(q1.parameters()) + list(q2.parameters()), lr=3e-4)
-    online = [*actor.parameters(), *q1.parameters(), *q2.parameters()]
-    targets = [*actor_t.parameters(), *q1_t.parameters(), *q2_t.parameters()]
-    counter = [0]
 
-    def run(n: int) -> None:
-        for _ in range(n):
-            counter[0] += 1
-            idx = th.randint(0, N_ROWS, (BATCH,), device=dev)
-            s, a, r, s2, d = obs_all[idx], act_all[idx], rew_all[idx], next_all[idx], done_all[idx]
-            with th.no_grad():
-                a2 = (actor_t(s2) + (th.randn_like(a) * 0.2).clamp(-0.5, 0.5)).clamp(-1, 1)
-                sa2 = th.cat([s2, a2], 1)
-                y = r + 0.99 * (1 - d) * th.minimum(q1_t(sa2), q2_t(sa2)).squeeze(1)
-            sa = th.cat([s, a], 1)
-            loss = F.mse_loss(q1(sa).squeeze(1), y) + F.mse_loss(q2(sa).squeeze(1), y)
-            critic_opt.zero_grad(set_to_none=True)
-            loss.backward()
-            critic_opt.step()
-            if counter[0] % DELAY == 0:
-                pi = actor(s)
-                q = q1(th.cat([s, pi], 1))
-                actor_loss = -2.5 / q.abs().mean().detach() * q.mean() + F.mse_loss(pi, a)
-                actor_opt.zero_grad(set_to_none=True)
-                actor_loss.backward()
-                actor_opt.step()
-                with th.no_grad():
-                    th._foreach_lerp_(targets, online, 0.005)
+    def critic_loss(batch, targets):
+        s, a, r, s2, d = batch
+        actor_t, q1_t, q2_t = targets
+        with th.no_grad():
+            a2 = (actor_t(s2) + (th.randn_like(a) * 0.2).clamp(-0.5, 0.5)).clamp(-1, 1)
+            sa2 = th.cat([s2, a2], 1)
+            y = r + 0.99 * (1 - d) * th.minimum(q1_t(sa2), q2_t(sa2)).squeeze(1)
+        sa = th.cat([s, a], 1)
+        return F.mse_loss(q1(sa).squeeze(1), y) + F.mse_loss(q2(sa).squeeze(1), y)
 
-    return run
+    def actor_loss(batch):
+        s, a = batch[:2]
+        pi = actor(s)
+        q = q1(th.cat([s, pi], 1))
+        return -2.5 / q.abs().mean().detach() * q.mean() + F.mse_loss(pi, a)
+
+    return _bare_loop((actor, q1, q2), _bare_tensors(False, dev), critic_loss, actor_loss)
 
 
 MANY_KWARGS = dict(policy_kwargs=dict(net_arch=[HIDDEN, HIDDEN]), batch_size=BATCH, policy_delay=DELAY)
@@ -258,80 +291,53 @@ def bench_train_many(algo, dataset, device: str):
     return run
 
 
-def _seed_steps_per_s(run, k: int, steps: int) -> float:
-    if th.cuda.is_available():
-        th.cuda.synchronize()
-    start = _clock()
-    run(k, steps)
-    if th.cuda.is_available():
-        th.cuda.synchronize()
-    return k * steps / (_clock() - start)
-
-
 def many_table(args: argparse.Namespace) -> dict:
     """The train_many table: seed-steps/s for every K and algorithm, repeats interleaved."""
     ks = [int(k) for k in args.ks.split(",")]
     algos = {"TD4-BC": (TD4BC, bench_bare_td4bc), "TD3-BC": (TD3BC, bench_bare_td3bc)}
-    runners = {}
+    runs: dict[str, tuple[Callable[[], None], float]] = {}
     for name, (algo, bare) in algos.items():
         dataset = as_dataset(_data(algo is TD4BC))  # parsed once: both sides pay only the model construction
-        runners[name] = dict(
-            bare=bare(args.device),
-            sequential=bench_sequential(algo, dataset, args.device),
-            many=bench_train_many(algo, dataset, args.device),
-        )
-    warm = max(args.steps // 10, 10)
-    for r in runners.values():
-        r["bare"](warm)
-        r["sequential"](1, warm)
-        r["many"](2, warm)
-    rates: dict[str, dict[str, list[float]]] = {
-        name: {"bare": [], **{f"{kind} K={k}": [] for k in ks for kind in ("sequential", "train_many")}}
-        for name in runners
-    }
-    for i in range(args.repeats):
-        for name, r in runners.items():
-            rates[name]["bare"].append(_time(r["bare"], args.steps))
-            for k in ks:
-                rates[name][f"sequential K={k}"].append(_seed_steps_per_s(r["sequential"], k, args.steps))
-                rates[name][f"train_many K={k}"].append(_seed_steps_per_s(r["many"], k, args.steps))
-            print(
-                f"  repeat {i + 1}/{args.repeats} {name}: "
-                + ", ".join(f"{n} {v[-1]:.0f}" for n, v in rates[name].items()),
-                flush=True,
-            )
+        sequential = bench_sequential(algo, dataset, args.device)
+        many = bench_train_many(algo, dataset, args.device)
+        bare_run = bare(args.device)
+        warm = max(args.steps // 10, 10)
+        bare_run(warm)
+        sequential(1, warm)
+        many(2, warm)
+        runs[f"{name} bare"] = (functools.partial(bare_run, args.steps), args.steps)
+        for k in ks:
+            runs[f"{name} sequential K={k}"] = (functools.partial(sequential, k, args.steps), k * args.steps)
+            runs[f"{name} train_many K={k}"] = (functools.partial(many, k, args.steps), k * args.steps)
+    flat = interleaved_rates(runs, args.repeats)
+    rates = {name: {n[len(name) + 1 :]: r for n, r in flat.items() if n.startswith(name + " ")} for name in algos}
     medians = {name: {n: statistics.median(v) for n, v in r.items()} for name, r in rates.items()}
+    ratios = {
+        name: {f"K={k}": [many / seq for many, seq in zip(r[f"train_many K={k}"], r[f"sequential K={k}"])] for k in ks}
+        for name, r in rates.items()
+    }
     lines = [
         f"device={args.device} torch={th.__version__} threads={th.get_num_threads()} clock={args.clock} "
         f"steps={args.steps} repeats={args.repeats} (medians)",
         f"obs_dim={OBS_DIM} net={HIDDEN}-{HIDDEN} batch={BATCH} policy_delay={DELAY} rows={N_ROWS}",
         "",
         "| algorithm | K | train_many seed-steps/s | K sequential learn_offline | bare one-model loop "
-        "| vs sequential | vs bare loop |",
-        "|---|---|---|---|---|---|---|",
+        "| vs sequential | vs bare loop | vs sequential, per repeat |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, m in medians.items():
         for k in ks:
             many, seq = m[f"train_many K={k}"], m[f"sequential K={k}"]
-            ratios = f"{many / seq:.2f}x | {many / m['bare']:.2f}x"
-            lines.append(f"| {name} | {k} | {many:.1f} | {seq:.1f} | {m['bare']:.1f} | {ratios} |")
+            per_repeat = "/".join(f"{x:.2f}" for x in ratios[name][f"K={k}"])
+            lines.append(
+                f"| {name} | {k} | {many:.1f} | {seq:.1f} | {m['bare']:.1f} | {many / seq:.2f}x "
+                f"| {many / m['bare']:.2f}x | {per_repeat} |"
+            )
     table = "\n".join(lines)
     print("\n" + table)
     out = Path(args.out) if args.out else _run_folder() / f"many_seeds_{args.device}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    record = dict(
-        device=args.device,
-        threads=th.get_num_threads(),
-        clock=args.clock,
-        torch=th.__version__,
-        steps=args.steps,
-        repeats=args.repeats,
-        ks=ks,
-        seed_steps_per_s=medians,
-        seed_steps_per_s_all_repeats=rates,
-        command=" ".join(["python benchmarks/speed.py", *(sys.argv[1:] if args.argv is None else args.argv)]),
-    )
-    out.write_text(json.dumps(record, indent=2) + "\n")
+    fields = dict(ks=ks, seed_steps_per_s=medians, seed_steps_per_s_all_repeats=rates, ratio_per_repeat=ratios)
+    record = _write_record(out, args, args.argv, **fields)
     out.with_suffix(".md").write_text(table + "\n")
     print(f"\nwritten: {out} and {out.with_suffix('.md')}")
     return record
@@ -378,14 +384,9 @@ def main(argv: list[str] | None = None) -> dict:
         runners["TD4BC.learn_offline (compiled)"] = bench_ours(TD4BC, args.device, compile_train=True)
     for run in runners.values():  # warm-up (and compilation)
         run(max(args.steps // 10, 20))
-    # interleaved: each repeat times every implementation once, so a slow spell of the machine hits all alike
-    rates: dict[str, list[float]] = {name: [] for name in runners}
-    for i in range(args.repeats):
-        for name, run in runners.items():
-            rates[name].append(_time(run, args.steps))
-        print(
-            f"  repeat {i + 1}/{args.repeats}: " + ", ".join(f"{n} {r[-1]:.0f}" for n, r in rates.items()), flush=True
-        )
+    rates = interleaved_rates(
+        {name: (functools.partial(run, args.steps), args.steps) for name, run in runners.items()}, args.repeats
+    )
     results = {name: statistics.median(r) for name, r in rates.items()}
     td3 = results["SB3 TD3.train()"]
     print(f"\ndevice={args.device} torch={th.__version__} threads={th.get_num_threads()} cpu={platform.processor()}")
@@ -398,20 +399,7 @@ def main(argv: list[str] | None = None) -> dict:
         bare = results["bare PyTorch TD4-BC loop" if "TD4" in name else "bare PyTorch TD3-BC loop"]
         print(f"| {name:34s} | {rate:7.1f} | {rate / bare:15.2f}x | {rate / td3:9.2f}x |")
     out = Path(args.out) if args.out else _run_folder() / f"speed_{args.device}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    record = dict(
-        device=args.device,
-        threads=th.get_num_threads(),
-        clock=args.clock,
-        torch=th.__version__,
-        steps=args.steps,
-        repeats=args.repeats,
-        steps_per_s=results,
-        steps_per_s_all_repeats=rates,
-        command=" ".join(["python benchmarks/speed.py", *(sys.argv[1:] if argv is None else argv)]),
-    )
-    out.write_text(json.dumps(record, indent=2) + "\n")
-    return record
+    return _write_record(out, args, argv, steps_per_s=results, steps_per_s_all_repeats=rates)
 
 
 if __name__ == "__main__":
