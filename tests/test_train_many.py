@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -329,12 +330,26 @@ def test_bad_arguments_are_clear_errors():
         train_many(TD4BC, _cartpole_data(), SEEDS, 5, eval_env=[gym.make("CartPole-v1")], n_eval_episodes=2)
 
 
-def test_compile_train_is_accepted_and_matches_eager():
-    data = random_discrete_data()
-    eager = train_many(TD4BC, data, [0, 1], 6, **TINY)
-    compiled = train_many(TD4BC, data, [0, 1], 6, compile_train=True, compile_kwargs={"backend": "eager"}, **TINY)
-    for a, b in zip(eager.models, compiled.models):
-        _assert_close(a, b)
+def test_compile_train_matches_eager_and_compiles_every_network():
+    """compile_train=True gives the eager result, and every call's networks really go through dynamo: each
+    stacked network has its own compile cache, so one batch's actors, critics, targets and chunk sizes (and a
+    later call's) do not exhaust a shared recompile limit, past which dynamo silently runs eagerly."""
+    graphs: list[th.fx.GraphModule] = []
+
+    def counting_backend(gm: th.fx.GraphModule, example_inputs: list) -> Callable:
+        graphs.append(gm)
+        return gm.forward  # run the captured graph as it is (fast, no code generation)
+
+    for algo, make_data in ((TD3BC, random_continuous_data), (TD4BC, random_discrete_data)):
+        data = make_data()
+        eager = train_many(algo, data, SEEDS, 5, chunk_size=2, **TINY)
+        before = len(graphs)
+        compiled = train_many(
+            algo, data, SEEDS, 5, chunk_size=2, compile_train=True, compile_kwargs={"backend": counting_backend}, **TINY
+        )
+        assert len(graphs) > before, f"no graph of {algo.__name__} was compiled"
+        for a, b in zip(eager.models, compiled.models, strict=True):
+            _assert_close(a, b)
 
 
 def test_progress_lines_without_a_terminal(caplog):

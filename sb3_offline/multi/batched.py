@@ -11,6 +11,8 @@ a per-member learning rate (M,): the same update, elementwise, as M separate Ada
 
 from __future__ import annotations
 
+import itertools
+import types
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -19,6 +21,21 @@ from torch import nn
 
 #: devices with PyTorch's fused Adam kernel (``torch._fused_adam_``)
 FUSED_ADAM_DEVICES = ("cpu", "cuda")
+
+_COPIES = itertools.count()
+
+
+def own_code_copy(fn: Callable) -> Callable:
+    """A copy of the plain function ``fn`` with a code object of its own.
+
+    ``torch.compile`` keeps its graphs, guards and recompile limit (``torch._dynamo.config.recompile_limit``,
+    8 by default) per code object. Compiling one shared :func:`mlp_forward` for every stacked network would
+    make the actors, critics and targets of a batch (with and without gradients, of every chunk size, and of
+    every later ``train_many`` call) share that one budget, and past it dynamo silently runs the function
+    eagerly; a copy per network gives each its own.
+    """
+    code = fn.__code__.replace(co_name=f"{fn.__name__}_{next(_COPIES)}")
+    return types.FunctionType(code, fn.__globals__, code.co_name, fn.__defaults__, fn.__closure__)
 
 
 def mlp_forward(
@@ -67,7 +84,7 @@ class StackedMLP:
             self.biases = [th.stack([net[i].bias for net in layers]).clone() for i in range(len(layers[0]))]
         for p in self.parameters():
             p.requires_grad_(requires_grad)
-        self._forward = mlp_forward if compile_fn is None else compile_fn(mlp_forward)
+        self._forward = mlp_forward if compile_fn is None else compile_fn(own_code_copy(mlp_forward))
 
     @staticmethod
     def linear_layers(module: nn.Sequential, activations: list | None = None) -> list[nn.Linear]:
