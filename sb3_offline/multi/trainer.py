@@ -176,8 +176,9 @@ def train_many(
     :param compile_train: run the stacked networks through ``torch.compile`` (and build the models with it)
     :param compile_kwargs: arguments for ``torch.compile``
     :param chunk_size: most runs per stacked graph; the chunks are stepped one after the other and give the
-        same results. None: all runs on accelerators, on a CPU as many as keep an activation tensor within
-        about one core's L2 cache (4 at 256-wide layers and batch 256)
+        same results. None: all runs on accelerators, on a CPU as many as keep the critics' stacked activation
+        tensor (runs x n_critics x batch x widest layer) within about half a core's L2 cache (2 runs with twin
+        critics, 256-wide layers and batch 256)
     :param hyperparams: any other ``load_dataset`` argument, shared by all runs (``batch_size``,
         ``policy_delay``, ``policy_kwargs``, ``target_policy``, ``action_mask_fn``, ``device``, ``env``, ...)
     :return: a :class:`TrainManyResult`
