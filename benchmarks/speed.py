@@ -291,6 +291,30 @@ def bench_train_many(algo, dataset, device: str):
     return run
 
 
+def many_markdown(header: str, ks: list[int], rates: dict[str, dict[str, list[float]]]) -> str:
+    """The --many table from the per-repeat seed-steps/s ``rates[algorithm][run]``: medians, their ratios, and
+    the ratio train_many / K sequential within each repeat (those two ran back to back) with its median."""
+    lines = [
+        header + " (medians)",
+        f"obs_dim={OBS_DIM} net={HIDDEN}-{HIDDEN} batch={BATCH} policy_delay={DELAY} rows={N_ROWS}",
+        "",
+        "| algorithm | K | train_many seed-steps/s | K sequential learn_offline | bare one-model loop "
+        "| vs sequential | vs bare loop | vs sequential per repeat (median) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, r in rates.items():
+        m = {n: statistics.median(v) for n, v in r.items()}
+        for k in ks:
+            many, seq = m[f"train_many K={k}"], m[f"sequential K={k}"]
+            per_repeat = [x / y for x, y in zip(r[f"train_many K={k}"], r[f"sequential K={k}"])]
+            lines.append(
+                f"| {name} | {k} | {many:.1f} | {seq:.1f} | {m['bare']:.1f} | {many / seq:.2f}x "
+                f"| {many / m['bare']:.2f}x | {'/'.join(f'{x:.2f}' for x in per_repeat)} "
+                f"({statistics.median(per_repeat):.2f}x) |"
+            )
+    return "\n".join(lines)
+
+
 def many_table(args: argparse.Namespace) -> dict:
     """The train_many table: seed-steps/s for every K and algorithm, repeats interleaved."""
     ks = [int(k) for k in args.ks.split(",")]
@@ -316,24 +340,12 @@ def many_table(args: argparse.Namespace) -> dict:
         name: {f"K={k}": [many / seq for many, seq in zip(r[f"train_many K={k}"], r[f"sequential K={k}"])] for k in ks}
         for name, r in rates.items()
     }
-    lines = [
+    table = many_markdown(
         f"device={args.device} torch={th.__version__} threads={th.get_num_threads()} clock={args.clock} "
-        f"steps={args.steps} repeats={args.repeats} (medians)",
-        f"obs_dim={OBS_DIM} net={HIDDEN}-{HIDDEN} batch={BATCH} policy_delay={DELAY} rows={N_ROWS}",
-        "",
-        "| algorithm | K | train_many seed-steps/s | K sequential learn_offline | bare one-model loop "
-        "| vs sequential | vs bare loop | vs sequential, per repeat |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for name, m in medians.items():
-        for k in ks:
-            many, seq = m[f"train_many K={k}"], m[f"sequential K={k}"]
-            per_repeat = "/".join(f"{x:.2f}" for x in ratios[name][f"K={k}"])
-            lines.append(
-                f"| {name} | {k} | {many:.1f} | {seq:.1f} | {m['bare']:.1f} | {many / seq:.2f}x "
-                f"| {many / m['bare']:.2f}x | {per_repeat} |"
-            )
-    table = "\n".join(lines)
+        f"steps={args.steps} repeats={args.repeats}",
+        ks,
+        rates,
+    )
     print("\n" + table)
     out = Path(args.out) if args.out else _run_folder() / f"many_seeds_{args.device}.json"
     fields = dict(ks=ks, seed_steps_per_s=medians, seed_steps_per_s_all_repeats=rates, ratio_per_repeat=ratios)
