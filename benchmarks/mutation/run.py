@@ -17,6 +17,10 @@ For each module of ``benchmarks/mutation/modules.yml`` this script
     python benchmarks/mutation/run.py --out benchmarks/results      # all modules: hours; updates the
                                                                     # committed mutation.json / mutation.md
 
+    python benchmarks/mutation/run.py --modules td3bc --survivors-of benchmarks/results/mutation.json \
+        --out benchmarks/results          # rerun only the earlier survivors (valid when only tests changed)
+    python benchmarks/mutation/run.py --combine parts/a parts/b --out benchmarks/results   # merge, no run
+
 Results go to a new ``benchmarks/results/runs/<UTC time>/`` folder (git-ignored) unless ``--out`` names a
 folder (``mutation.json`` and ``mutation.md`` are written there; modules already in an existing
 ``mutation.json`` and not run again are kept). Not part of CI.
@@ -27,6 +31,7 @@ from __future__ import annotations
 import argparse
 import configparser
 import fnmatch
+import hashlib
 import importlib.metadata
 import json
 import os
@@ -154,15 +159,155 @@ def score(results: dict[str, str], equivalent: dict[str, str]) -> dict[str, Any]
         "survivors": {name: scored[name] for name in missed},
         "not_checked": unchecked,
         "stale_excuses": sorted(set(equivalent) - set(results)),
+        "statuses": dict(sorted(results.items())),
     }
 
 
-def run_module(key: str, entry: dict[str, Any], work: Path, max_children: int, timeout_s: float | None) -> dict:
-    """Run mutmut on one module in ``work``; returns its scored result (with diffs of the survivors)."""
+def source_digest(path: Path) -> str:
+    """SHA-256 of the mutated file: mutant names are only comparable between runs on the same source."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def known_statuses(entry: dict[str, Any]) -> dict[str, str]:
+    """``{name: status}`` of an earlier module entry, as far as the entry tells.
+
+    Entries written since ``statuses`` was added carry every mutant's status. Older ones list only the
+    survivors, the not-checked and the equivalent names besides the total: the names of their killed mutants
+    are not recorded, so :func:`merge_rerun` infers them (every mutant not listed was killed).
+
+    :param entry: one ``modules`` entry of a ``mutation.json``
+    """
+    if "statuses" in entry:
+        return dict(entry["statuses"])
+    statuses = dict(entry.get("survivors") or {})
+    statuses.update({name: "not checked" for name in entry.get("not_checked") or []})
+    return statuses
+
+
+def rerun_names(entry: dict[str, Any]) -> list[str]:
+    """The mutants of an earlier entry that a ``--survivors-of`` run checks again: its survivors (``survived``,
+    ``no tests``, ...) and its ``not checked``; killed ones stay killed, excused ones keep their status.
+
+    :param entry: one ``modules`` entry of a ``mutation.json``
+    """
+    names = set(entry.get("survivors") or {}) | set(entry.get("not_checked") or [])
+    if "statuses" not in entry:  # older format: an excused mutant's status is not recorded, check it again
+        names |= set(entry.get("equivalent") or [])
+    return sorted(names)
+
+
+def merge_rerun(entry: dict[str, Any], rerun: dict[str, str], checked: list[str]) -> dict[str, str]:
+    """All statuses after a ``--survivors-of`` run: the rerun's for the rechecked mutants, the earlier
+    entry's for the others (a mutant killed before stays killed: added tests cannot un-kill it).
+
+    :param entry: the earlier ``modules`` entry (with or without ``statuses``)
+    :param rerun: ``{name: status}`` of the new run, for every mutant of the file (the ones not rechecked are
+        ``not checked`` there)
+    :param checked: the names the new run rechecked (:func:`rerun_names`)
+    :raises ValueError: when the mutants differ from the earlier entry's (the source changed: run in full)
+    """
+    before = known_statuses(entry)
+    names = set(rerun)
+    if "statuses" in entry:
+        if names != set(before):
+            extra, gone = sorted(names - set(before)), sorted(set(before) - names)
+            raise ValueError(
+                f"{entry.get('file')}: the mutants differ from the earlier run's (new {extra[:3]}..., gone "
+                f"{gone[:3]}...): the source changed, run the module in full"
+            )
+    elif len(names) != entry.get("mutants") or not set(before) <= names:
+        raise ValueError(
+            f"{entry.get('file')}: {len(names)} mutants now, {entry.get('mutants')} in the earlier run (or its "
+            "survivors are gone): the source changed, run the module in full"
+        )
+    missing = sorted(set(checked) - names)
+    if missing:
+        raise ValueError(f"{entry.get('file')}: rechecked mutants {missing[:3]} are not mutants of the file")
+    merged = {}
+    for name in sorted(names):
+        if name in checked:
+            merged[name] = rerun[name]
+        else:
+            merged[name] = before.get(name, "killed")  # older format: not listed means killed
+    return merged
+
+
+def combine_reports(reports: list[tuple[str, dict[str, Any]]]) -> tuple[dict[str, Any], list[str]]:
+    """Merge the ``modules`` of several ``mutation.json`` reports; a later report's entry replaces an earlier
+    one's for the same module. Returns the merged report and one note per replaced entry.
+
+    :param reports: ``(label, report)`` pairs in order (label: where the report came from, for the notes)
+    :raises ValueError: when a report has no ``modules`` mapping
+    """
+    merged: dict[str, Any] = {"modules": {}}
+    source: dict[str, str] = {}
+    notes = []
+    versions = []
+    for label, report in reports:
+        modules = report.get("modules") if isinstance(report, dict) else None
+        if not isinstance(modules, dict):
+            raise ValueError(f"{label}: expected a mutation report with a 'modules' mapping")
+        if report.get("mutmut") and report["mutmut"] not in versions:
+            versions.append(report["mutmut"])
+        for key, entry in modules.items():
+            if key in merged["modules"]:
+                notes.append(f"{key}: the entry of {label} replaces the one of {source[key]}")
+            merged["modules"][key] = entry
+            source[key] = label
+    merged["mutmut"] = ", ".join(versions) if versions else None
+    merged["combined_from"] = dict(source)
+    return merged, notes
+
+
+def recheck_patterns(names: list[str]) -> list[str]:
+    """``mutmut run`` arguments that check exactly ``names`` again.
+
+    An exact name makes mutmut 3.8 look its function's tests up with ``[...]`` (a ``KeyError`` for a mutant
+    whose function no test calls); a pattern with ``*`` goes through ``fnmatch`` instead. ``*NAME`` matches
+    only that mutant (names start with the module path), and ``*FUNCTION`` (the mangled function name, never a
+    mutant's name) adds that function's tests to the clean run without selecting any mutant.
+
+    :param names: mutmut mutant names
+    """
+    functions = sorted({name.partition("__mutmut_")[0] for name in names})
+    return [f"*{name}" for name in sorted(names)] + [f"*{function}" for function in functions]
+
+
+def run_module(
+    key: str,
+    entry: dict[str, Any],
+    work: Path,
+    max_children: int,
+    timeout_s: float | None,
+    previous: dict[str, Any] | None = None,
+) -> dict:
+    """Run mutmut on one module in ``work``; returns its scored result (with diffs of the survivors).
+
+    :param key: module key of ``modules.yml``
+    :param entry: its entry
+    :param work: the work folder (recreated)
+    :param max_children: parallel mutant runs
+    :param timeout_s: wall-clock cap (what was checked by then is scored)
+    :param previous: an earlier result of this module (``--survivors-of``): only its survivors and not-checked
+        mutants are run again and merged with its other statuses (:func:`merge_rerun`)
+    """
+    digest = source_digest(REPO / entry["file"])
+    if previous is not None and previous.get("source_sha256") not in (None, digest):
+        raise ValueError(f"[{key}] {entry['file']} changed since the earlier run: run the module in full")
     prepare_work(work, entry)
     patterns = mutant_patterns(entry)
-    command = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children), *patterns]
-    print(f"[{key}] {entry['file']}: {' '.join(command[2:])} (tests: {' '.join(entry['tests'])})", flush=True)
+    checked: list[str] = []
+    if previous is not None:
+        checked = rerun_names(previous)
+        if patterns:
+            checked = [n for n in checked if any(fnmatch.fnmatch(n, p) for p in patterns)]
+    if previous is not None and not checked:  # nothing to check again: the earlier result stands
+        print(f"[{key}] nothing to check again: the earlier result stands", flush=True)
+        return {**previous, "survivors_of": {"rechecked": 0, "seconds_before": previous.get("seconds")}}
+    arguments = recheck_patterns(checked) if previous is not None else patterns
+    command = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children), *arguments]
+    shown = " ".join(command[2:6]) + (f" <{len(checked)} mutants again>" if previous is not None else "")
+    print(f"[{key}] {entry['file']}: {shown} {' '.join(patterns)} (tests: {' '.join(entry['tests'])})", flush=True)
     start = time.perf_counter()
     log_path = work / "mutmut-run.log"
     with open(log_path, "w") as log:
@@ -178,6 +323,8 @@ def run_module(key: str, entry: dict[str, Any], work: Path, max_children: int, t
     results = parse_results(listed.stdout)
     if patterns:
         results = {n: s for n, s in results.items() if any(fnmatch.fnmatch(n, p) for p in patterns)}
+    if previous is not None and results:
+        results = merge_rerun(previous, results, checked)
     result = score(results, load_equivalent().get(key, {}))
     diffs = {}
     for name in result["survivors"]:
@@ -192,7 +339,10 @@ def run_module(key: str, entry: dict[str, Any], work: Path, max_children: int, t
         mutmut_returncode=returncode,
         survivor_diffs=diffs,
         log=str(log_path),
+        source_sha256=digest,
     )
+    if previous is not None:
+        result["survivors_of"] = {"rechecked": len(checked), "seconds_before": previous.get("seconds")}
     if not results:
         tail = log_path.read_text()[-3000:]
         raise RuntimeError(f"[{key}] mutmut produced no results (exit {returncode}); end of {log_path}:\n{tail}")
@@ -227,27 +377,80 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def load_report(path: str | Path) -> dict[str, Any]:
+    """A ``mutation.json`` (``path`` itself, or ``path/mutation.json`` for a folder).
+
+    :raises FileNotFoundError: when there is none
+    :raises ValueError: when it is not a report with a ``modules`` mapping
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / "mutation.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"no mutation report {path}")
+    report = json.loads(path.read_text())
+    if not isinstance(report, dict) or not isinstance(report.get("modules"), dict):
+        raise ValueError(f"{path}: expected a mutation report with a 'modules' mapping")
+    return report
+
+
+def write_report(out: Path, report: dict[str, Any]) -> None:
+    """``out/mutation.json`` and ``out/mutation.md``, each written to a temporary file first and then renamed
+    (never a half-written report)."""
+    for name, text in (("mutation.json", json.dumps(report, indent=1) + "\n"), ("mutation.md", markdown(report))):
+        partial = out / f".{name}.partial"
+        partial.write_text(text)
+        partial.replace(out / name)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--modules", nargs="+", default=None, help="module keys of modules.yml (default: all)")
     parser.add_argument("--max-children", type=int, default=os.cpu_count() or 2, help="parallel mutant runs")
     parser.add_argument("--timeout-s", type=float, default=None, help="wall-clock cap per module")
     parser.add_argument("--out", default=None, help="folder for mutation.json/.md (default: a new run folder)")
+    parser.add_argument("--survivors-of", default=None, metavar="PATH",
+                        help="an earlier mutation.json (or its folder): check only its survivors and not-checked "
+                             "mutants again and merge (valid only if the mutated source is unchanged)")  # fmt: skip
+    parser.add_argument("--combine", nargs="+", default=None, metavar="DIR",
+                        help="merge the module entries of these mutation.json files (or folders) into --out; "
+                             "no mutmut run (a later one's entry replaces an earlier one's)")  # fmt: skip
     args = parser.parse_args(argv)
+    if args.combine is not None:
+        if args.out is None:
+            parser.error("--combine needs --out")
+        if args.survivors_of is not None or args.modules is not None:
+            parser.error("--combine runs nothing: it takes no --modules or --survivors-of")
+        combined, notes = combine_reports([(str(path), load_report(path)) for path in args.combine])
+        for note in notes:
+            print(note)
+        out = output_folder(args.out)
+        write_report(out, combined)
+        print(f"wrote {out / 'mutation.json'} and {out / 'mutation.md'} ({len(combined['modules'])} modules)")
+        return 0
     modules = load_modules()
     keys = args.modules or list(modules)
     unknown = [k for k in keys if k not in modules]
     if unknown:
         parser.error(f"unknown module keys {unknown}; modules.yml has {list(modules)}")
+    earlier: dict[str, Any] = {}
+    if args.survivors_of is not None:
+        earlier = load_report(args.survivors_of)["modules"]
+        absent = [k for k in keys if k not in earlier]
+        if absent:
+            parser.error(f"--survivors-of {args.survivors_of} has no entry for {absent}: run them in full")
     out = output_folder(args.out)
     report_path = out / "mutation.json"
-    report = json.loads(report_path.read_text()) if report_path.exists() else {"modules": {}}
+    report = load_report(report_path) if report_path.exists() else {"modules": {}}
     report["mutmut"] = importlib.metadata.version("mutmut")  # raises PackageNotFoundError when not installed
     work_root = out / "work" if args.out is None else Path(os.environ.get("TMPDIR", "/tmp")) / "sb3_offline_mutation"
     for key in keys:
-        report["modules"][key] = run_module(key, modules[key], work_root / key, args.max_children, args.timeout_s)
-        report_path.write_text(json.dumps(report, indent=1) + "\n")
-        (out / "mutation.md").write_text(markdown(report))
+        report["modules"][key] = run_module(
+            key, modules[key], work_root / key, args.max_children, args.timeout_s, previous=earlier.get(key)
+        )
+        if args.survivors_of is not None:
+            report["modules"][key]["survivors_of"]["path"] = args.survivors_of
+        write_report(out, report)
     print(f"wrote {report_path} and {out / 'mutation.md'}")
     return 0
 
