@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import fnmatch
 import importlib.util
 import json
 from pathlib import Path
@@ -96,21 +95,6 @@ def test_merge_refuses_a_changed_source() -> None:
         run.merge_rerun(old, {name: "killed" for name in list(STATUSES)[:5]}, checked)
     with pytest.raises(ValueError, match="not mutants of the file"):
         run.merge_rerun(entry, {name: "killed" for name in STATUSES}, [*checked, "m.x_zz__mutmut_1"])
-
-
-def test_recheck_patterns_select_exactly_the_named_mutants() -> None:
-    names = ["m.x_f__mutmut_1", "m.xǁCǁg__mutmut_2"]
-    patterns = run.recheck_patterns(names)
-    every = [*STATUSES, "m.x_f__mutmut_11", "m.x_f__mutmut_21", "m.xǁCǁg__mutmut_12"]
-    # mutmut selects a mutant when any pattern matches its name (fnmatch), and uses only patterns with "*"
-    selected = [n for n in every if any(fnmatch.fnmatch(n, p) for p in patterns)]
-    assert selected == names
-    assert all("*" in p for p in patterns)
-    # the function patterns match the mangled function names, which pick the tests of the clean run
-    assert [f for f in ["m.x_f", "m.xǁCǁg", "m.x_h"] if any(fnmatch.fnmatch(f, p) for p in patterns)] == [
-        "m.x_f",
-        "m.xǁCǁg",
-    ]
 
 
 def test_combine_merges_modules_later_replaces_earlier(tmp_path: Path) -> None:

@@ -259,20 +259,6 @@ def combine_reports(reports: list[tuple[str, dict[str, Any]]]) -> tuple[dict[str
     return merged, notes
 
 
-def recheck_patterns(names: list[str]) -> list[str]:
-    """``mutmut run`` arguments that check exactly ``names`` again.
-
-    An exact name makes mutmut 3.8 look its function's tests up with ``[...]`` (a ``KeyError`` for a mutant
-    whose function no test calls); a pattern with ``*`` goes through ``fnmatch`` instead. ``*NAME`` matches
-    only that mutant (names start with the module path), and ``*FUNCTION`` (the mangled function name, never a
-    mutant's name) adds that function's tests to the clean run without selecting any mutant.
-
-    :param names: mutmut mutant names
-    """
-    functions = sorted({name.partition("__mutmut_")[0] for name in names})
-    return [f"*{name}" for name in sorted(names)] + [f"*{function}" for function in functions]
-
-
 def run_module(
     key: str,
     entry: dict[str, Any],
@@ -304,7 +290,7 @@ def run_module(
     if previous is not None and not checked:  # nothing to check again: the earlier result stands
         print(f"[{key}] nothing to check again: the earlier result stands", flush=True)
         return {**previous, "survivors_of": {"rechecked": 0, "seconds_before": previous.get("seconds")}}
-    arguments = recheck_patterns(checked) if previous is not None else patterns
+    arguments = checked if previous is not None else patterns  # mutmut 3 takes exact names too
     command = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children), *arguments]
     shown = " ".join(command[2:6]) + (f" <{len(checked)} mutants again>" if previous is not None else "")
     print(f"[{key}] {entry['file']}: {shown} {' '.join(patterns)} (tests: {' '.join(entry['tests'])})", flush=True)
