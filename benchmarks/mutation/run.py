@@ -427,15 +427,18 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--survivors-of {args.survivors_of} has no entry for {absent}: run them in full")
     out = output_folder(args.out)
     report_path = out / "mutation.json"
-    report = load_report(report_path) if report_path.exists() else {"modules": {}}
-    report["mutmut"] = importlib.metadata.version("mutmut")  # raises PackageNotFoundError when not installed
+    version = importlib.metadata.version("mutmut")  # raises PackageNotFoundError when not installed
     work_root = out / "work" if args.out is None else Path(os.environ.get("TMPDIR", "/tmp")) / "sb3_offline_mutation"
     for key in keys:
-        report["modules"][key] = run_module(
+        result = run_module(
             key, modules[key], work_root / key, args.max_children, args.timeout_s, previous=earlier.get(key)
         )
         if args.survivors_of is not None:
-            report["modules"][key]["survivors_of"]["path"] = args.survivors_of
+            result["survivors_of"]["path"] = args.survivors_of
+        # read again just before writing: another run into the same --out may have added its modules meanwhile
+        report = load_report(report_path) if report_path.exists() else {"modules": {}}
+        report["mutmut"] = version
+        report["modules"][key] = result
         write_report(out, report)
     print(f"wrote {report_path} and {out / 'mutation.md'}")
     return 0
