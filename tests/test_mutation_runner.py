@@ -126,3 +126,46 @@ def test_combine_command_writes_json_and_markdown(tmp_path: Path) -> None:
         run.main(["--combine", str(tmp_path / "missing"), "--out", str(out)])
     with pytest.raises(SystemExit):  # --combine needs --out
         run.main(["--combine", str(tmp_path / "p1")])
+
+
+def _fake_mutmut(monkeypatch: pytest.MonkeyPatch, listed: dict[str, str]) -> list[list[str]]:
+    """Replaces the work-folder copy and the mutmut calls of run_module; returns the commands it was given."""
+    commands: list[list[str]] = []
+
+    def fake_run(command, **kwargs):
+        commands.append(list(command))
+        stdout = ""
+        if command[3] == "results":
+            stdout = "\n".join(f"    {name}: {status}" for name, status in listed.items())
+        elif command[3] == "show":
+            stdout = f"--- a\n+++ b\n@@ -1 +1 @@\n-x = 1\n+x = 2  # {command[4]}\n"
+        return run.subprocess.CompletedProcess(command, 0, stdout=stdout, stderr="")
+
+    monkeypatch.setattr(run.subprocess, "run", fake_run)
+    monkeypatch.setattr(run, "prepare_work", lambda work, entry: work.mkdir(parents=True, exist_ok=True))
+    monkeypatch.setattr(run, "load_equivalent", lambda: {"mod": dict(EXCUSED)})
+    return commands
+
+
+def test_survivors_of_reruns_only_the_earlier_survivors_and_merges(tmp_path, monkeypatch):
+    entry = {"file": "sb3_offline/td3bc/td3bc.py", "tests": ["tests/x.py"]}
+    previous = {**_entry(), "source_sha256": run.source_digest(REPO / entry["file"])}
+    rerun = {name: "not checked" for name in STATUSES}
+    rerun.update({"m.x_f__mutmut_2": "killed", "m.xǁCǁg__mutmut_2": "survived", "m.x_h__mutmut_2": "killed"})
+    commands = _fake_mutmut(monkeypatch, rerun)
+    result = run.run_module("mod", entry, tmp_path / "work", 1, None, previous=previous)
+    mutmut_run = next(c for c in commands if c[3] == "run")
+    assert mutmut_run[4:] == ["--max-children", "1", *run.rerun_names(previous)]  # exact names, nothing else
+    assert result["statuses"]["m.x_f__mutmut_1"] == "killed"  # not rechecked: the earlier kill stands
+    assert (result["scored"], result["killed"]) == (5, 4) and list(result["survivors"]) == ["m.xǁCǁg__mutmut_2"]
+    assert "m.xǁCǁg__mutmut_2" in result["survivor_diffs"]["m.xǁCǁg__mutmut_2"]
+    assert result["survivors_of"] == {"rechecked": 3, "seconds_before": 10.0}
+    assert result["source_sha256"] == previous["source_sha256"]
+    # a changed source is refused before anything runs
+    with pytest.raises(ValueError, match="changed since the earlier run"):
+        run.run_module("mod", entry, tmp_path / "work", 1, None, previous={**previous, "source_sha256": "0" * 64})
+    # nothing left to recheck: the earlier result stands, mutmut is not run
+    done = {**run.score({"m.x_f__mutmut_1": "killed"}, {}), "file": entry["file"], "seconds": 3.0}
+    commands.clear()
+    assert run.run_module("mod", entry, tmp_path / "work", 1, None, previous=done)["killed"] == 1
+    assert commands == []
