@@ -188,6 +188,15 @@ def test_without_bc_lambda_is_one_over_mean_abs_q_and_the_loss_is_the_rl_term(tm
     assert (log["train/bc_loss"] > 0).all() and (log["train/bc_coef"] == 0.0).all()
 
 
+def test_lambda_is_alpha_over_mean_abs_q_also_for_small_q(tmp_path):
+    # only a zero mean |Q| is guarded (clamped at 1e-8): |Q| = 0.01 gives lambda = alpha / 0.01
+    model = _model(alpha=2.0, learning_rate=0.0, policy_delay=1)
+    _fixed_critics(model, 0.01, 0.02)
+    log = _log(model, tmp_path, 2)
+    np.testing.assert_allclose(log["train/lambda"], 200.0, rtol=1e-4)
+    np.testing.assert_allclose(log["train/rl_loss"], -2.0, rtol=1e-4)
+
+
 def test_logged_q_values_are_the_first_critics(tmp_path):
     model = _model(learning_rate=1e-5, policy_delay=1)
     _fixed_critics(model, 50.0, -50.0)

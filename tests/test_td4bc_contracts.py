@@ -120,8 +120,11 @@ def test_resolve_callable_takes_callables_and_both_import_path_forms():
         resolve_callable(3)
     with pytest.raises(ValueError, match=r"cannot import 'tests\._toy\.nothing_here'"):
         resolve_callable("tests._toy.nothing_here")
-    with pytest.raises(ValueError, match="cannot import 'no_such_module_xyz:f'"):
+    with pytest.raises(ValueError, match="cannot import 'no_such_module_xyz:f'") as raised:
         resolve_callable("no_such_module_xyz:f")
+    assert isinstance(raised.value.__cause__, ImportError)  # the import error is kept as the cause
+    with pytest.raises(ValueError, match="cannot import 'nodots'"):  # no module part at all
+        resolve_callable("nodots")
     with pytest.raises(TypeError, match=r"'tests\._toy:__doc__' is not callable"):
         resolve_callable("tests._toy:__doc__")
 
@@ -230,6 +233,15 @@ def test_with_bc_the_loss_is_alpha_scaled_rl_plus_cross_entropy_on_the_first_cri
     assert (abs(log["train/bc_loss"] - np.log(3)) < 0.3).all()
 
 
+def test_lambda_is_alpha_over_mean_abs_q_also_for_small_q(tmp_path):
+    # only a zero mean |E_pi Q| is guarded (clamped at 1e-8): |Q| = 0.01 gives lambda = alpha / 0.01
+    model = _model(alpha=2.0, learning_rate=0.0, policy_delay=1)
+    _fixed_critics(model, 0.01, 0.02)
+    log = _log(model, tmp_path, 2)
+    np.testing.assert_allclose(log["train/lambda"], 200.0, rtol=1e-4)
+    np.testing.assert_allclose(log["train/rl_loss"], -2.0, rtol=1e-4)
+
+
 def test_train_samples_the_default_batch_of_256():
     model = _model()
     sizes = []
@@ -259,6 +271,8 @@ def test_epsilon_greedy_acts_greedily_at_zero_and_uniformly_over_feasible_action
         actions, buffer_actions = model._sample_action(learning_starts=0)
         assert actions.tolist() == list(greedy) and buffer_actions.tolist() == list(greedy)
     np.testing.assert_array_equal(model._last_action_masks, parity_mask(model._last_obs))
+    # from learning_starts on (num_timesteps == learning_starts included) epsilon applies: here 0, greedy
+    assert model._sample_action(learning_starts=10)[0].tolist() == list(greedy)
     # before learning_starts every action is random, but only feasible ones are drawn
     drawn = [int(model._sample_action(learning_starts=100)[0][0]) for _ in range(200)]
     assert set(drawn) == {0, 1}
