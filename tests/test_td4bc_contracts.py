@@ -18,6 +18,7 @@ import pytest
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.logger import Logger, configure
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_offline import TD4BC
 from sb3_offline.td4bc.policies import MlpPolicy
@@ -284,6 +285,42 @@ def test_on_step_logs_the_exploration_rate():
     model._current_progress_remaining = 1.0
     model._on_step()
     assert model.logger.name_to_value["rollout/exploration_rate"] == pytest.approx(0.6)
+
+
+def test_predict_samples_by_default_and_hands_the_state_back():
+    model = _model()  # untrained: a near-uniform policy over 3 actions
+    obs = random_discrete_data(n=1)["observations"][0]
+    drawn = {int(model.predict(obs)[0]) for _ in range(40)}  # SB3's default: deterministic=False
+    assert len(drawn) > 1
+    greedy = {int(model.predict(obs, deterministic=True)[0]) for _ in range(10)}
+    assert len(greedy) == 1
+    state = (np.zeros(3),)
+    assert model.predict(obs, state=state)[1] is state  # not recurrent: the state passes through as SB3's
+
+
+def test_masks_of_s_next_come_from_the_terminal_observation_and_acting_goes_on_from_the_reset_one():
+    # one-step episodes: every s' is a terminal observation, never the observation the env was reset to
+    env = DummyVecEnv([lambda: MaskedEnv(episode_length=1)])
+    model = TD4BC("MlpPolicy", env, action_mask_fn=parity_mask, learning_starts=100, seed=0, **TINY)
+    model.learn(30)
+    fields = model.replay_buffer.fields()
+    next_obs = fields["next_observations"].numpy()
+    np.testing.assert_array_equal(fields["next_action_masks"].numpy(), parity_mask(next_obs))
+    assert not np.array_equal(next_obs[:-1], fields["observations"].numpy()[1:])  # s' is not the next s
+    np.testing.assert_array_equal(model._last_obs, env.buf_obs[None])  # acting goes on from the reset obs
+
+
+def test_env_masks_of_s_next_after_an_episode_end_allow_every_action():
+    # masks from env.action_masks(): after an episode end the env has reset already, the masks of the
+    # terminal observation are unknown, so every action counts as feasible there
+    env = DummyVecEnv([lambda: MaskedEnv(episode_length=3)])
+    model = TD4BC("MlpPolicy", env, learning_starts=100, seed=0, **TINY)
+    model.learn(12)
+    fields = model.replay_buffer.fields()
+    ends = np.arange(12) % 3 == 2  # time-outs: stored as dones = 0 (bootstrapped), the env reset after them
+    next_masks = fields["next_action_masks"].numpy()
+    assert next_masks[ends].all()
+    np.testing.assert_array_equal(next_masks[~ends], parity_mask(fields["next_observations"].numpy()[~ends]))
 
 
 # ---------------------------------------------------------------------------- saving
