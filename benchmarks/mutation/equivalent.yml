@@ -5,4 +5,5 @@
 #
 # module key (from modules.yml):
 #   mutant name: reason
-td3bc: {}
+td3bc:
+  "sb3_offline.td3bc.td3bc.xǁTD3BCǁ_setup_model__mutmut_15": "0.1 / np.ones(dim) for 0.1 * np.ones(dim): both are the array of 0.1s (x / 1 == x * 1 exactly in floating point), the same exploration std"
