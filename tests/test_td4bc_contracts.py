@@ -323,6 +323,23 @@ def test_env_masks_of_s_next_after_an_episode_end_allow_every_action():
     np.testing.assert_array_equal(next_masks[~ends], parity_mask(fields["next_observations"].numpy()[~ends]))
 
 
+def test_acting_state_carries_the_masks_of_s_across_a_checkpoint():
+    # a checkpoint taken between env.step and storing the step keeps _acting_state() with the pending step;
+    # the resumed model gets it back through _set_acting_state, so the step is stored with the masks of s
+    # under which its action was chosen (_last_action_masks itself is not saved)
+    model, resumed = _model(), _model()
+    masks = np.array([[True, False, True]])
+    model._last_action_masks = masks
+    state = model._acting_state()
+    assert state.keys() == {"last_action_masks"}
+    resumed._set_acting_state(state)
+    assert resumed._last_action_masks is masks
+    model._last_action_masks = None
+    assert model._acting_state() == {}  # nothing to carry
+    resumed._set_acting_state({})
+    assert resumed._last_action_masks is masks  # an empty state changes nothing
+
+
 # ---------------------------------------------------------------------------- saving
 def test_save_leaves_out_the_heads_and_the_acting_masks_and_load_rebuilds_the_heads(tmp_path):
     model = TD4BC.load_dataset(masked_env_data(n=64), env=MaskedEnv(), **TINY, seed=0)

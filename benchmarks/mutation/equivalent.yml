@@ -7,3 +7,5 @@
 #   mutant name: reason
 td3bc:
   "sb3_offline.td3bc.td3bc.xǁTD3BCǁ_setup_model__mutmut_15": "0.1 / np.ones(dim) for 0.1 * np.ones(dim): both are the array of 0.1s (x / 1 == x * 1 exactly in floating point), the same exploration std"
+td4bc:
+  "sb3_offline.td4bc.td4bc.xǁTD4BCǁ_store_transition__mutmut_5": "np.array(new_obs) for np.array(new_obs, copy=True): np.array copies by default, the same new array"
