@@ -169,3 +169,14 @@ def test_survivors_of_reruns_only_the_earlier_survivors_and_merges(tmp_path, mon
     commands.clear()
     assert run.run_module("mod", entry, tmp_path / "work", 1, None, previous=done)["killed"] == 1
     assert commands == []
+
+
+def test_mutants_globs_narrow_what_is_checked(tmp_path, monkeypatch):
+    entry = {"file": "sb3_offline/td3bc/td3bc.py", "tests": ["tests/x.py"]}
+    commands = _fake_mutmut(monkeypatch, {name: "not checked" for name in STATUSES})
+    run.run_module("mod", entry, tmp_path / "work", 1, None, only=["*x_f__mutmut_*"])
+    assert next(c for c in commands if c[3] == "run")[4:] == ["--max-children", "1", "*x_f__mutmut_*"]
+    commands.clear()
+    previous = {**_entry(), "source_sha256": run.source_digest(REPO / entry["file"])}
+    run.run_module("mod", entry, tmp_path / "work", 1, None, previous=previous, only=["*ǁCǁg__mutmut_*"])
+    assert next(c for c in commands if c[3] == "run")[6:] == ["m.xǁCǁg__mutmut_2"]  # survivors among the globs

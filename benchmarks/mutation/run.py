@@ -266,6 +266,7 @@ def run_module(
     max_children: int,
     timeout_s: float | None,
     previous: dict[str, Any] | None = None,
+    only: list[str] | None = None,
 ) -> dict:
     """Run mutmut on one module in ``work``; returns its scored result (with diffs of the survivors).
 
@@ -276,6 +277,8 @@ def run_module(
     :param timeout_s: wall-clock cap (what was checked by then is scored)
     :param previous: an earlier result of this module (``--survivors-of``): only its survivors and not-checked
         mutants are run again and merged with its other statuses (:func:`merge_rerun`)
+    :param only: mutmut name globs (``--mutants``): check only these (the others stay ``not checked``, or keep
+        their earlier status with ``previous``), to spend a time-boxed run on the functions that matter most
     """
     digest = source_digest(REPO / entry["file"])
     if previous is not None and previous.get("source_sha256") not in (None, digest):
@@ -287,10 +290,12 @@ def run_module(
         checked = rerun_names(previous)
         if patterns:
             checked = [n for n in checked if any(fnmatch.fnmatch(n, p) for p in patterns)]
+        if only:
+            checked = [n for n in checked if any(fnmatch.fnmatch(n, p) for p in only)]
     if previous is not None and not checked:  # nothing to check again: the earlier result stands
         print(f"[{key}] nothing to check again: the earlier result stands", flush=True)
         return {**previous, "survivors_of": {"rechecked": 0, "seconds_before": previous.get("seconds")}}
-    arguments = checked if previous is not None else patterns  # mutmut 3 takes exact names too
+    arguments = checked if previous is not None else (only or patterns)  # mutmut 3 takes exact names too
     command = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children), *arguments]
     shown = " ".join(command[2:6]) + (f" <{len(checked)} mutants again>" if previous is not None else "")
     print(f"[{key}] {entry['file']}: {shown} {' '.join(patterns)} (tests: {' '.join(entry['tests'])})", flush=True)
@@ -398,6 +403,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--survivors-of", default=None, metavar="PATH",
                         help="an earlier mutation.json (or its folder): check only its survivors and not-checked "
                              "mutants again and merge (valid only if the mutated source is unchanged)")  # fmt: skip
+    parser.add_argument("--mutants", nargs="+", default=None, metavar="GLOB",
+                        help="check only the mutants whose mutmut names match (e.g. '*ǁtrain__mutmut_*'); the "
+                             "others are 'not checked' (or keep their --survivors-of status)")  # fmt: skip
     parser.add_argument("--combine", nargs="+", default=None, metavar="DIR",
                         help="merge the module entries of these mutation.json files (or folders) into --out; "
                              "no mutmut run (a later one's entry replaces an earlier one's)")  # fmt: skip
@@ -405,8 +413,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.combine is not None:
         if args.out is None:
             parser.error("--combine needs --out")
-        if args.survivors_of is not None or args.modules is not None:
-            parser.error("--combine runs nothing: it takes no --modules or --survivors-of")
+        if args.survivors_of is not None or args.modules is not None or args.mutants is not None:
+            parser.error("--combine runs nothing: it takes no --modules, --survivors-of or --mutants")
         combined, notes = combine_reports([(str(path), load_report(path)) for path in args.combine])
         for note in notes:
             print(note)
@@ -431,7 +439,13 @@ def main(argv: list[str] | None = None) -> int:
     work_root = out / "work" if args.out is None else Path(os.environ.get("TMPDIR", "/tmp")) / "sb3_offline_mutation"
     for key in keys:
         result = run_module(
-            key, modules[key], work_root / key, args.max_children, args.timeout_s, previous=earlier.get(key)
+            key,
+            modules[key],
+            work_root / key,
+            args.max_children,
+            args.timeout_s,
+            previous=earlier.get(key),
+            only=args.mutants,
         )
         if args.survivors_of is not None:
             result["survivors_of"]["path"] = args.survivors_of
