@@ -7,10 +7,14 @@
 #   tests:     pytest arguments given to mutmut as the test selection: files, node ids, "-k", "EXPR"
 # test_compiled_training_path_matches_eager is left out where it would run: it compares the compiled and the
 # eager path of the *same* (mutated) code, so it cannot kill a mutant, and it costs ~11 s per run.
+# test_td4bc_critic_matches_analytic_q_on_chain is left out of td4bc's: 440 s of the selection's 1000 s on the
+# shared 2-core CPU (paid twice before the first mutant and again by every survivor in train/_target_q);
+# the TD target it checks end to end is stated exactly by test_td4bc_contracts.py's target tests.
 td4bc:
   file: sb3_offline/td4bc/td4bc.py
   tests: [tests/test_algorithms.py, tests/test_training_edges.py, tests/test_save_resume.py, tests/test_hvac_td4bc.py,
-          tests/test_masks.py, tests/test_td4bc_contracts.py, -k, "not compiled and not td3bc and not TD3BC"]
+          tests/test_masks.py, tests/test_td4bc_contracts.py, -k,
+          "not compiled and not td3bc and not TD3BC and not analytic_q"]
 td3bc:
   file: sb3_offline/td3bc/td3bc.py
   tests: [tests/test_algorithms.py, tests/test_training_edges.py, tests/test_save_resume.py,
