@@ -23,7 +23,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from sb3_offline import TD4BC
 from sb3_offline.td4bc.policies import MlpPolicy
 from sb3_offline.td4bc.td4bc import resolve_callable
-from tests._toy import MaskedEnv, masked_env_data, parity_mask, random_discrete_data
+from tests._toy import MaskedEnv, masked_env_data, parity_mask, random_continuous_data, random_discrete_data
 
 TINY = dict(policy_kwargs=dict(net_arch=[16, 16]), batch_size=32)
 #: the heads _create_heads builds from the policy, and the acting state; a save must not hold them
@@ -96,6 +96,19 @@ def test_every_constructor_argument_reaches_the_model(tmp_path):
     assert model.observation_space == obs_space
     assert model._stats_window_size == 7 and model.tensorboard_log == str(tmp_path) and model.verbose == 1
     assert model.seed == 3 and model.device == th.device("cpu:0")
+
+
+def test_action_space_and_policy_kwargs_reach_the_networks():
+    model = TD4BC.load_dataset(
+        random_discrete_data(n=64), action_space=spaces.Discrete(6), policy_kwargs=dict(net_arch=[8]), seed=0
+    )  # more actions than the data holds (3)
+    assert model.action_space == spaces.Discrete(6)
+    assert [layer.out_features for layer in model.actor.logits_net if isinstance(layer, th.nn.Linear)] == [8, 6]
+
+
+def test_continuous_actions_are_refused():
+    with pytest.raises(ValueError, match="TD4BC supports action spaces .*Discrete.*, got Box"):
+        TD4BC.load_dataset(random_continuous_data(n=16), **TINY)
 
 
 def test_compile_train_reaches_the_model(monkeypatch):
