@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
+import time
 from pathlib import Path
 from types import ModuleType
 
@@ -142,6 +144,7 @@ def _fake_mutmut(monkeypatch: pytest.MonkeyPatch, listed: dict[str, str]) -> lis
         return run.subprocess.CompletedProcess(command, 0, stdout=stdout, stderr="")
 
     monkeypatch.setattr(run.subprocess, "run", fake_run)
+    monkeypatch.setattr(run, "run_group", lambda command, cwd, log, timeout_s: fake_run(command).returncode)
     monkeypatch.setattr(run, "prepare_work", lambda work, entry: work.mkdir(parents=True, exist_ok=True))
     monkeypatch.setattr(run, "load_equivalent", lambda: {"mod": dict(EXCUSED)})
     return commands
@@ -180,3 +183,22 @@ def test_mutants_globs_narrow_what_is_checked(tmp_path, monkeypatch):
     previous = {**_entry(), "source_sha256": run.source_digest(REPO / entry["file"])}
     run.run_module("mod", entry, tmp_path / "work", 1, None, previous=previous, only=["*ǁCǁg__mutmut_*"])
     assert next(c for c in commands if c[3] == "run")[6:] == ["m.xǁCǁg__mutmut_2"]  # survivors among the globs
+
+
+def test_run_group_kills_the_whole_group_past_the_timeout(tmp_path):
+    # a parent that leaves a child running (as mutmut's fork server does): both must be gone after the timeout
+    child = "import os, time; open('child.pid', 'w').write(str(os.getpid())); time.sleep(60)"
+    script = f"import subprocess, sys, time; subprocess.Popen([sys.executable, '-c', {child!r}]); time.sleep(60)"
+    with open(tmp_path / "log", "w") as log:
+        assert run.run_group([run.sys.executable, "-c", script], tmp_path, log, 3.0) is None
+    pid = int((tmp_path / "child.pid").read_text())
+    for _ in range(50):  # killed: gone once init has reaped it
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        raise AssertionError(f"child {pid} still runs")
+    with open(tmp_path / "log", "w") as log:
+        assert run.run_group([run.sys.executable, "-c", "raise SystemExit(3)"], tmp_path, log, 30.0) == 3

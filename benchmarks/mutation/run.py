@@ -37,6 +37,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -259,6 +260,23 @@ def combine_reports(reports: list[tuple[str, dict[str, Any]]]) -> tuple[dict[str
     return merged, notes
 
 
+def run_group(command: list[str], cwd: Path, log: Any, timeout_s: float | None) -> int | None:
+    """Runs ``command`` in its own process group; past ``timeout_s`` the whole group is killed (mutmut's fork
+    server and the mutant being tested included, not only the main process). Returns the exit code, or None
+    when it was cut short.
+
+    :param log: open file for stdout and stderr
+    """
+    process = subprocess.Popen(command, cwd=cwd, env=_env(), stdout=log, stderr=subprocess.STDOUT,
+                               start_new_session=True)  # fmt: skip
+    try:
+        return process.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+        return None
+
+
 def run_module(
     key: str,
     entry: dict[str, Any],
@@ -302,12 +320,7 @@ def run_module(
     start = time.perf_counter()
     log_path = work / "mutmut-run.log"
     with open(log_path, "w") as log:
-        try:
-            done = subprocess.run(command, cwd=work, env=_env(), stdout=log, stderr=subprocess.STDOUT,
-                                  timeout=timeout_s, check=False)  # fmt: skip
-            returncode: int | None = done.returncode
-        except subprocess.TimeoutExpired:
-            returncode = None  # what was checked so far is still scored; the rest is "not checked"
+        returncode = run_group(command, work, log, timeout_s)  # None: cut short, the rest is "not checked"
     seconds = time.perf_counter() - start
     listed = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=work, env=_env(),
                             capture_output=True, text=True, check=False)  # fmt: skip
