@@ -323,6 +323,18 @@ def test_masks_of_s_next_come_from_the_terminal_observation_and_acting_goes_on_f
     np.testing.assert_array_equal(model._last_obs, env.buf_obs[None])  # acting goes on from the reset obs
 
 
+def test_an_episode_end_without_a_terminal_observation_stores_the_new_observation_as_s_next():
+    # as SB3's _store_transition: s' is info["terminal_observation"] only where the env gives one
+    model = TD4BC("MlpPolicy", MaskedEnv(), action_mask_fn=parity_mask, seed=0, **TINY)
+    model._last_obs = np.array([[0.5, 0.5]], np.float32)
+    model._last_action_masks = parity_mask(model._last_obs)
+    new_obs = np.array([[-0.5, 0.5]], np.float32)
+    model._store_transition(model.replay_buffer, np.array([1]), new_obs, np.array([0.0]), np.array([True]), [{}])
+    fields = model.replay_buffer.fields()
+    np.testing.assert_array_equal(fields["next_observations"].numpy(), new_obs)
+    np.testing.assert_array_equal(fields["next_action_masks"].numpy(), parity_mask(new_obs))
+
+
 def test_env_masks_of_s_next_after_an_episode_end_allow_every_action():
     # masks from env.action_masks(): after an episode end the env has reset already, the masks of the
     # terminal observation are unknown, so every action counts as feasible there
