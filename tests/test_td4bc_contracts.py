@@ -256,6 +256,23 @@ def test_lambda_is_alpha_over_mean_abs_q_also_for_small_q(tmp_path):
     np.testing.assert_allclose(log["train/rl_loss"], -2.0, rtol=1e-4)
 
 
+def test_train_gives_the_target_the_masks_of_s_next_of_its_batch():
+    data = masked_env_data(n=64)
+    model = TD4BC.load_dataset(data, **TINY, seed=0)
+    seen, batches = [], []
+    target_q, sample = model._target_q, model.replay_buffer.sample
+    model._target_q = lambda next_obs, rewards, dones, next_masks: (
+        seen.append(next_masks) or target_q(next_obs, rewards, dones, next_masks)
+    )
+    model.replay_buffer.sample = lambda batch_size: batches.append(sample(batch_size)) or batches[-1]
+    model.set_logger(Logger(None, []))
+    model.train(gradient_steps=2, batch_size=16)
+    assert len(seen) == 2
+    for masks, batch in zip(seen, batches):
+        assert masks is not None and th.equal(masks, batch.next_action_masks)
+        assert not masks.all()  # real masks (the parity masks of s'), not all-True
+
+
 def test_train_samples_the_default_batch_of_256():
     model = _model()
     sizes = []
@@ -298,6 +315,14 @@ def test_on_step_logs_the_exploration_rate():
     model._current_progress_remaining = 1.0
     model._on_step()
     assert model.logger.name_to_value["rollout/exploration_rate"] == pytest.approx(0.6)
+
+
+def test_predict_names_the_observation_whose_masks_forbid_every_action():
+    model = _model()
+    obs = random_discrete_data(n=3)["observations"]
+    masks = np.array([[True, False, False], [True, True, True], [False, False, False]])
+    with pytest.raises(ValueError, match="forbid every action for observation index 2"):
+        model.predict(obs, action_masks=masks)
 
 
 def test_predict_samples_by_default_and_hands_the_state_back():

@@ -25,3 +25,6 @@ td4bc:
   "sb3_offline.td4bc.td4bc.xǁTD4BCǁ_sample_action__mutmut_37": "random(None) for random(n_envs) with the one env TD4BC accepts: one draw from the same stream either way, and np.flatnonzero of the scalar comparison gives the same [0] or []"
   "sb3_offline.td4bc.td4bc.xǁTD4BCǁ_sample_action__mutmut_38": "random() <= eps for < eps: differs only when the draw equals eps exactly (eps in (0, 1]: a double in [0, 1) hits a given value with probability 2**-53 per step), no observable change"
   "sb3_offline.td4bc.td4bc.xǁTD4BCǁ_sample_action__mutmut_40": "reshape(None) for reshape(n_envs): numpy's reshape(None) keeps the shape, which is already (n_envs,) = (1,)"
+  "sb3_offline.td4bc.td4bc.xǁTD4BCǁpredict__mutmut_35": "reshape(-2, n) for reshape(-1, n): numpy 2 reads any negative size as the one inferred dimension, the same shape"
+  "sb3_offline.td4bc.td4bc.xǁTD4BCǁpredict__mutmut_39": "episode_start=None for episode_start: TD4BC's policy is not recurrent and its predict never reads episode_start"
+  "sb3_offline.td4bc.td4bc.x_resolve_callable__mutmut_11": "fn.rpartition(':') for fn.partition(':'): the two differ only for a path with two colons, and then both raise the same ValueError('cannot import ...') (no module name can hold a ':', no attribute set by def or class either)"
