@@ -371,6 +371,12 @@ def markdown(report: dict[str, Any]) -> str:
             f"| {key} | `{r['file']}` | {r['killed']} / {r['scored']} | {pct} | {len(r['equivalent'])} | "
             f"{len(r['survivors'])} | {len(r['not_checked'])} | {r['seconds']} |"
         )
+    reasons = load_equivalent()
+    for key, r in report["modules"].items():
+        if r["equivalent"]:
+            lines += ["", f"## Equivalent: {key}", ""]
+            excuses = reasons.get(key, {})
+            lines += [f"* `{name}`: {excuses.get(name, '(no excuse listed now)')}" for name in r["equivalent"]]
     for key, r in report["modules"].items():
         if not r["survivors"]:
             continue
