@@ -328,6 +328,7 @@ def test_predict_names_the_observation_whose_masks_forbid_every_action():
 def test_predict_samples_by_default_and_hands_the_state_back():
     model = _model()  # untrained: a near-uniform policy over 3 actions
     obs = random_discrete_data(n=1)["observations"][0]
+    th.manual_seed(0)
     drawn = {int(model.predict(obs)[0]) for _ in range(40)}  # SB3's default: deterministic=False
     assert len(drawn) > 1
     greedy = {int(model.predict(obs, deterministic=True)[0]) for _ in range(10)}
