@@ -21,7 +21,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("sb3_offline", "hvac_gym")
+PACKAGES = ("sb3_offline", "hvac_gym", "sb3_offline_lunarlander")
+#: benchmark-data packages outside the library core: ``sb3_offline`` must not import them (entry points instead)
+BENCHMARK_PACKAGES = ("hvac_gym", "sb3_offline_lunarlander")
 
 #: hvac_gym modules that make up the simulator: they must not import sb3_offline
 SIMULATOR = (
@@ -77,6 +79,12 @@ LAZY_BRIDGE_EXPORTS: set[tuple[str, str, str]] = {
     ("hvac_gym", "hvac_gym.controllers", "function"),
     ("hvac_gym", "hvac_gym.offline.datasets", "function"),
     ("hvac_gym", "hvac_gym.evaluation", "function"),
+}
+
+#: Deprecated aliases of moved modules (removed with the alias): they re-export the new home and warn.
+DEPRECATED_ALIASES: set[tuple[str, str, str]] = {
+    ("sb3_offline.datasets.lunarlander", f"sb3_offline_lunarlander.{m}", "library->env")
+    for m in ("agents", "generate", "registry")
 }
 
 
@@ -167,7 +175,7 @@ def _violations() -> set[tuple[str, str, str]]:
     for e in edges:
         if e.function and _top(e.dst) not in OPTIONAL:
             found.add((e.src, e.dst, "function"))
-        if _top(e.src) == "sb3_offline" and _top(e.dst) == "hvac_gym":
+        if _top(e.src) == "sb3_offline" and _top(e.dst) in BENCHMARK_PACKAGES:
             found.add((e.src, e.dst, "library->env"))
         if e.src in SIMULATOR and _top(e.dst) == "sb3_offline":
             found.add((e.src, e.dst, "simulator->library"))
@@ -227,9 +235,9 @@ def test_graph_sees_relative_function_level_and_submodule_imports():
 
 def test_one_way_rules_hold_except_known_violations():
     found = _violations()
-    new = sorted(found - KNOWN_VIOLATIONS - LAZY_BRIDGE_EXPORTS)
+    new = sorted(found - KNOWN_VIOLATIONS - LAZY_BRIDGE_EXPORTS - DEPRECATED_ALIASES)
     assert not new, "import rule broken (src, dst, kind):\n" + "\n".join(map(str, new))
-    gone = sorted((KNOWN_VIOLATIONS | LAZY_BRIDGE_EXPORTS) - found)
+    gone = sorted((KNOWN_VIOLATIONS | LAZY_BRIDGE_EXPORTS | DEPRECATED_ALIASES) - found)
     assert not gone, "fixed; remove from KNOWN_VIOLATIONS:\n" + "\n".join(map(str, gone))
 
 

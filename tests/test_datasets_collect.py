@@ -322,7 +322,7 @@ def test_behaviour_agent_training_says_what_it_does(tmp_path, caplog):
 
     from stable_baselines3 import DQN
 
-    from sb3_offline.datasets.lunarlander import QualityCheckpoint
+    from sb3_offline_lunarlander import QualityCheckpoint
 
     cb = QualityCheckpoint({"medium": 1e9}, tmp_path, "toy", total_timesteps=64)
     model = DQN("MlpPolicy", make_vec_env("CartPole-v1", n_envs=1, seed=0), policy_kwargs={"net_arch": [4]}, seed=0)

@@ -99,6 +99,8 @@ def test_smoke_lunarlander_table_runs_every_config_and_seed_with_thesis_scoring(
             assert e["d4rl"] == pytest.approx(100 * (e["return_mean"] - ref_min) / (ref_max - ref_min))
         assert row["curves"]["train"] and all("critic_loss" in p and "q_pi_mean" in p for p in row["curves"]["train"])
         assert row["config"]["algo"] == ("TD3BC" if row["config"]["variant"] == "continuous" else "TD4BC")
+        variant, quality = row["config"]["variant"], row["config"]["quality"]
+        assert row["dataset"]["source"] == f"lunarlander-{variant}-{quality}-thesis-v0"  # the thesis-matched ids
     for run in lunar_runs("6.3"):  # a finished run keeps its final model, not its resume state
         folder = ResultStore(smoke["results"], "smoke").checkpoint_dir(run.run_id, 0)
         assert (folder / "final.zip").is_file() and not (folder / "state.json").exists()

@@ -5,6 +5,10 @@ Examples::
     python benchmarks/lunarlander/make_datasets.py --variant discrete            # 10^6 transitions each
     python benchmarks/lunarlander/make_datasets.py --variant both --quick        # CI smoke test
     python benchmarks/lunarlander/make_datasets.py --variant continuous --n-transitions 200000 --out DIR
+    python benchmarks/lunarlander/make_datasets.py --variant discrete --thesis   # + the thesis-matched medium
+    # the same in parallel processes, one dataset each, then the reference scores:
+    python benchmarks/lunarlander/make_datasets.py --variant discrete --collect random     # (and medium, expert, ...)
+    python benchmarks/lunarlander/make_datasets.py --variant discrete --finalize random medium expert
 
 Datasets go to the registry cache (``$SB3_OFFLINE_CACHE`` or ``~/.cache/sb3_offline``, ``quick/`` in
 quick mode) unless ``--out`` is given, so ``load_dataset("lunarlander-discrete-medium-v0")`` finds them.
@@ -25,9 +29,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from _output import output_folder  # noqa: E402
 
+import sb3_offline_lunarlander as lunarlander  # noqa: E402
 from sb3_offline.common.threads import add_threads_argument, set_num_threads  # noqa: E402
-from sb3_offline.datasets import lunarlander  # noqa: E402
 from sb3_offline.datasets.registry import cache_dir  # noqa: E402
+from sb3_offline_lunarlander.generate import MEMBERS, collect_member, finalize, make_thesis_medium  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -56,6 +61,30 @@ def main(argv: list[str] | None = None) -> int:
     # the behaviour agents' nets are small: one thread is as fast (sb3_offline.common.threads.SMALL_MATMUL_MACS)
     add_threads_argument(p, default="1")
     p.add_argument("--retrain", action="store_true", help="retrain agents even if saved ones exist")
+    p.add_argument(
+        "--collect",
+        choices=list(MEMBERS),
+        default=None,
+        help="only collect this dataset into <out>/staging/ (random needs no agent; medium/expert/medium-thesis "
+        "need the saved agent), so that several processes can collect a variant's datasets in parallel; "
+        "then run with --finalize",
+    )
+    p.add_argument(
+        "--finalize",
+        nargs="+",
+        choices=list(MEMBERS),
+        default=None,
+        help="only give these staged datasets their reference scores and save them under their ids",
+    )
+    p.add_argument(
+        "--thesis", action="store_true", help="also make the thesis-matched medium dataset (after the variant's)"
+    )
+    p.add_argument(
+        "--thesis-exploration",
+        type=float,
+        default=None,
+        help="exploration of the thesis-matched medium dataset (default: THESIS_MEDIUM_EXPLORATION)",
+    )
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
 
@@ -63,6 +92,19 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or cache_dir(quick=args.quick)
     n = args.n_transitions or (2_000 if args.quick else lunarlander.DEFAULT_N_TRANSITIONS)
     variants = lunarlander.VARIANTS if args.variant == "both" else (args.variant,)
+    if args.collect or args.finalize:
+        for variant in variants:
+            if args.collect:
+                value = args.thesis_exploration if args.collect == "medium-thesis" else args.epsilon
+                ds = collect_member(
+                    variant, args.collect, out, n, args.seed, args.quick, value, args.n_envs, not args.no_progress
+                )
+                print(f"[make_datasets] staged {variant} {args.collect}: behaviour {ds.metadata['behavior_score']:.2f}")
+            if args.finalize:
+                for member, ds in finalize(variant, out, tuple(args.finalize)).items():
+                    m = ds.metadata
+                    print(f"  {member:13s} behaviour={m['behavior_score']:.2f} D4RL={m['d4rl_score']:.2f}", flush=True)
+        return 0
     for variant in variants:
         t0 = time.time()
         print(f"[make_datasets] {variant}: n={n} seed={args.seed} quick={args.quick} out={out}", flush=True)
@@ -86,10 +128,24 @@ def main(argv: list[str] | None = None) -> int:
                 f"D4RL={m['d4rl_score']:.2f}",
                 flush=True,
             )
-        summary = out / f"lunarlander-{variant}-summary.json"
         args.results = output_folder(args.results)
         suffix = "-quick" if args.quick else ""
+        summary = out / f"lunarlander-{variant}-summary.json"
         shutil.copy(summary, args.results / f"lunarlander-{variant}{suffix}-summary.json")
+        if args.thesis:
+            ds = make_thesis_medium(
+                variant,
+                out,
+                n,
+                args.seed,
+                args.quick,
+                args.n_envs,
+                not args.no_progress,
+                exploration=args.thesis_exploration,
+            )
+            print(f"  medium-thesis D4RL={ds.metadata['d4rl_score']:.2f}", flush=True)
+            name = f"lunarlander-{variant}-medium-thesis-summary.json"
+            shutil.copy(out / name, args.results / name.replace("-summary", f"{suffix}-summary"))
         print(f"[make_datasets] {variant} done in {time.time() - t0:.0f} s", flush=True)
         print(json.dumps(json.loads(summary.read_text())["seconds"]), flush=True)
     return 0

@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="VARIANT-QUALITY=ID",
-        help="LunarLander dataset id or file to use instead of lunarlander-<variant>-<quality>-v0",
+        help="LunarLander dataset id or file to use instead of lunarlander-<variant>-<quality>-thesis-v0",
     )
     p.add_argument(
         "--hvac-env",

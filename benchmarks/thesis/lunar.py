@@ -2,8 +2,8 @@
 
 A run trains ``protocol.lunar_steps`` gradient steps and is evaluated every ``protocol.eval_freq`` steps
 (``n_eval_episodes`` greedy episodes); its score is the mean D4RL score of its last ``final_evals``
-evaluations (thesis §6.1). Datasets come from the registry (``lunarlander-<variant>-<quality>-v0``, or
-any id / file given with ``--dataset``).
+evaluations (thesis §6.1). Datasets come from the registry (the thesis-matched
+``lunarlander-<variant>-<quality>-thesis-v0``, or any id / file given with ``--dataset``).
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from sb3_offline import TD3BC, TD4BC, as_dataset
 from sb3_offline.common.progress import ProgressLog
 from sb3_offline.datasets import OfflineDataset, load_registered
-from sb3_offline.datasets.lunarlander import ENV_ID
 from sb3_offline.datasets.registry import dataset_path
+from sb3_offline_lunarlander import ENV_ID, dataset_id
 
 from . import engine
 from .protocols import Protocol
@@ -51,7 +51,9 @@ def batched_trainer() -> Any:
 
 
 def default_dataset_id(variant: str, quality: str) -> str:
-    return f"lunarlander-{variant}-{quality}-v0"
+    """The thesis-matched registry id ``lunarlander-<variant>-<quality>-thesis-v0``: its behaviour D4RL score is
+    within 5 points of the thesis's Tables 5.4 / 5.5 (``docs/datasets.md``)."""
+    return dataset_id(variant, quality, thesis=True)
 
 
 @functools.lru_cache(maxsize=6)

@@ -9,8 +9,8 @@ Quick use::
 Formats: ``.npz`` and D4RL-style HDF5 (:mod:`.io`), CSV/parquet/DataFrame logs (:mod:`.tabular`),
 Minari and SB3 replay buffers (:mod:`.formats`); every save is atomic and interrupted saves are
 cleaned up (:mod:`.cache`). Collection: :func:`collect_dataset`. Named datasets (one verified,
-locked cache): :mod:`.registry`. Heatmaps: :mod:`.plots`. LunarLander datasets of the thesis:
-:mod:`.lunarlander`. User guide: ``docs/datasets.md``.
+locked cache): :mod:`.registry`. Heatmaps: :mod:`.plots`. The thesis's LunarLander datasets live in the
+separate package :mod:`sb3_offline_lunarlander` (registered through an entry point). User guide: ``docs/datasets.md``.
 """
 
 from sb3_offline.datasets.collect import collect_dataset

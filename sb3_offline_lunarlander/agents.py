@@ -1,0 +1,280 @@
+"""Behaviour agents of the LunarLander datasets (thesis §5.1.3): a double DQN and SB3's TD3, trained until the
+mean return of their last 10 training episodes reaches the quality thresholds.
+
+This is benchmark code, not library code: ``sb3_offline`` itself knows no environment; this package registers
+its dataset ids through the ``sb3_offline.datasets`` entry point (``setup.cfg``).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3 import DQN, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.noise import NormalActionNoise
+
+from sb3_offline.common.progress import ProgressLog
+
+ENV_ID = "LunarLander-v3"
+VARIANTS = ("discrete", "continuous")
+#: thesis §5.1.3: mean return of the last 10 training episodes at which the agent is saved ("medium") and
+#: at which training stops ("expert")
+THRESHOLDS = {"medium": 100.0, "expert": 200.0}
+WINDOW = 10
+TRAIN_EPSILON = 0.1  # DDQN's exploration_final_eps (DDQN_HYPERPARAMS)
+TRAIN_ACTION_NOISE = 0.1  # TD3's Gaussian action-noise std (RL-Zoo's LunarLanderContinuous TD3 noise_std)
+
+#: RL-Zoo's ``hyperparams/dqn.yml`` LunarLander-v2 entry (exploration_final_eps 0.1, train_freq 4, ...)
+DDQN_HYPERPARAMS: dict[str, Any] = {
+    "learning_rate": 6.3e-4,
+    "batch_size": 128,
+    "buffer_size": 50_000,
+    "learning_starts": 0,
+    "gamma": 0.99,
+    "target_update_interval": 250,
+    "train_freq": 4,
+    "gradient_steps": -1,
+    "exploration_fraction": 0.12,
+    "exploration_final_eps": TRAIN_EPSILON,
+}
+#: RL-Zoo's ``hyperparams/td3.yml`` LunarLanderContinuous-v2 entry, with a 256-256 net instead of 400-300
+#: (400-300 ran at ~30 steps/s on the shared 2-core CPU; benchmarks/lunarlander/README.md)
+TD3_HYPERPARAMS: dict[str, Any] = {
+    "learning_rate": 1e-3,
+    "buffer_size": 200_000,
+    "learning_starts": 10_000,
+    "gamma": 0.98,
+    "train_freq": 1,
+    "gradient_steps": 1,
+    "batch_size": 128,
+}
+NET_ARCH = [256, 256]
+QUICK_NET_ARCH = [64, 64]  # smoke tests
+QUICK_LEARNING_STARTS = 100  # smoke tests: learn within their ~1000 steps
+
+
+class DDQN(DQN):
+    """DQN with the double-Q target ``y = r + gamma (1 - d) Q_target(s', argmax_a Q_online(s', a))``."""
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """SB3's DQN update with the double-Q target.
+
+        :param gradient_steps: updates to do
+        :param batch_size: transitions per update
+        """
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        losses = []
+        for _ in range(gradient_steps):
+            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            discounts = batch.discounts if batch.discounts is not None else self.gamma
+            with th.no_grad():
+                best = self.q_net(batch.next_observations).argmax(dim=1, keepdim=True)
+                next_q = th.gather(self.q_net_target(batch.next_observations), dim=1, index=best)
+                target = batch.rewards + (1 - batch.dones) * discounts * next_q
+            current = th.gather(self.q_net(batch.observations), dim=1, index=batch.actions.long())
+            loss = F.smooth_l1_loss(current, target)
+            losses.append(loss.item())
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", float(np.mean(losses)))
+
+
+class QualityCheckpoint(BaseCallback):
+    """Saves the agent when the mean of its last ``window`` training-episode returns first reaches each
+    threshold (``{"medium": 100, "expert": 200}``) and stops training after the last one."""
+
+    def __init__(
+        self,
+        thresholds: dict[str, float],
+        save_dir: str | Path,
+        prefix: str,
+        window: int = WINDOW,
+        max_seconds: float | None = None,
+        total_timesteps: int | None = None,
+    ):
+        """
+        :param thresholds: quality -> mean return to reach
+        :param save_dir: where the agents are saved
+        :param prefix: file name prefix (``lunarlander-<variant>``)
+        :param window: episodes averaged
+        :param max_seconds: wall-clock training limit
+        :param total_timesteps: the step budget (for the progress lines' percentage and ETA)
+        """
+        super().__init__()
+        self.total_timesteps = total_timesteps
+        self.progress: ProgressLog | None = None
+        self._logged_steps = 0
+        self.max_seconds = max_seconds
+        self.timed_out = False
+        self.thresholds = dict(sorted(thresholds.items(), key=lambda kv: kv[1]))
+        self.save_dir = Path(save_dir)
+        self.prefix = prefix
+        self.window = window
+        self.returns: list[float] = []
+        self.reached: dict[str, dict[str, float]] = {}
+        self.t0 = time.time()
+
+    def path(self, quality: str) -> Path:
+        """The saved agent of ``quality``.
+
+        :param quality: a key of the thresholds
+        """
+        return self.save_dir / f"{self.prefix}-{quality}.zip"
+
+    def _on_training_start(self) -> None:
+        self.progress = ProgressLog(
+            self.total_timesteps, f"training the {self.prefix} behaviour agent (until expert level)", unit="steps"
+        )
+
+    def _on_training_end(self) -> None:
+        if self.progress is not None:
+            self.progress.close()
+
+    def _on_step(self) -> bool:
+        if self.progress is not None:
+            self.progress.update(self.num_timesteps - self._logged_steps)
+            self._logged_steps = self.num_timesteps
+        for info in self.locals.get("infos", []):
+            if "episode" in info:
+                self.returns.append(float(info["episode"]["r"]))
+                if self.verbose and len(self.returns) % 50 == 0:
+                    el = time.time() - self.t0
+                    print(
+                        f"[{self.prefix}] ep {len(self.returns)} steps {self.num_timesteps} "
+                        f"mean10 {np.mean(self.returns[-self.window :]):.1f} "
+                        f"({self.num_timesteps / max(el, 1e-9):.0f} steps/s, {el:.0f} s)",
+                        flush=True,
+                    )
+        if self.max_seconds is not None and time.time() - self.t0 > self.max_seconds:
+            self.timed_out = True
+            return False
+        if len(self.returns) < self.window:
+            return True
+        mean = float(np.mean(self.returns[-self.window :]))
+        for quality, thr in self.thresholds.items():
+            if quality not in self.reached and mean >= thr:
+                self.model.save(self.path(quality))
+                self.reached[quality] = {
+                    "timesteps": int(self.num_timesteps),
+                    "episodes": len(self.returns),
+                    "mean_last_10": mean,
+                    "seconds": time.time() - self.t0,
+                }
+                if self.verbose:
+                    print(f"[{self.prefix}] {quality}: mean {mean:.1f} at {self.num_timesteps} steps", flush=True)
+        return len(self.reached) < len(self.thresholds)
+
+
+def make_agent(variant: str, env: Any, seed: int, quick: bool = False) -> BaseAlgorithm:
+    """Behaviour agent with RL-Zoo LunarLander hyperparameters (tiny networks in ``quick`` mode).
+
+    :param variant: "discrete" (DDQN) or "continuous" (TD3)
+    :param env: the training env
+    :param seed: the agent's seed
+    :param quick: tiny networks, learning from step 100 (smoke tests)
+    """
+    policy_kwargs = {"net_arch": QUICK_NET_ARCH if quick else NET_ARCH}
+    if variant == "discrete":
+        kwargs = dict(DDQN_HYPERPARAMS, learning_starts=QUICK_LEARNING_STARTS if quick else 0)
+        return DDQN("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, verbose=0, **kwargs)
+    if variant == "continuous":
+        n_act = env.action_space.shape[0]
+        noise = NormalActionNoise(np.zeros(n_act), TRAIN_ACTION_NOISE * np.ones(n_act))
+        kwargs = dict(TD3_HYPERPARAMS, learning_starts=QUICK_LEARNING_STARTS if quick else 10_000)
+        return TD3("MlpPolicy", env, action_noise=noise, policy_kwargs=policy_kwargs, seed=seed, verbose=0, **kwargs)
+    raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+
+
+def env_kwargs(variant: str) -> dict[str, Any]:
+    """``gym.make`` arguments of ``variant``.
+
+    :param variant: "discrete" or "continuous"
+    """
+    # SB3's make_vec_env defaults to render_mode="rgb_array"; LunarLander then spawns exhaust particles
+    # that only render() ages and removes, so long episodes get slower and slower. No rendering here.
+    return {"continuous": variant == "continuous", "render_mode": None}
+
+
+def agent_class(variant: str) -> type[BaseAlgorithm]:
+    """The behaviour agent's class: :class:`DDQN` (discrete) or ``TD3`` (continuous).
+
+    :param variant: "discrete" or "continuous"
+    """
+    return DDQN if variant == "discrete" else TD3
+
+
+def agent_path(agent_dir: str | Path, variant: str, quality: str) -> Path:
+    """``<agent_dir>/lunarlander-<variant>-<quality>.zip``.
+
+    :param agent_dir: the agents' folder
+    :param variant: "discrete" or "continuous"
+    :param quality: "medium" or "expert"
+    """
+    return Path(agent_dir) / f"lunarlander-{variant}-{quality}.zip"
+
+
+def train_behaviour_agents(
+    variant: str,
+    agent_dir: str | Path,
+    seed: int = 0,
+    max_timesteps: int = 1_500_000,
+    quick: bool = False,
+    verbose: int = 1,
+    max_train_seconds: float | None = None,
+) -> dict[str, Any]:
+    """Train until the medium and expert thresholds are reached, saving
+    ``<agent_dir>/lunarlander-<variant>-{medium,expert}.zip``.
+
+    If ``max_timesteps`` or ``max_train_seconds`` (wall clock) runs out first, the missing qualities are saved
+    from the final agent and flagged ``"reached": False`` in the returned record.
+
+    :param variant: "discrete" or "continuous"
+    :param agent_dir: where the agents are saved
+    :param seed: env and agent seed
+    :param max_timesteps: env-step budget
+    :param quick: tiny networks (smoke tests)
+    :param verbose: print a line every 50 episodes and at each threshold
+    :param max_train_seconds: wall-clock budget
+    """
+    agent_dir = Path(agent_dir)
+    agent_dir.mkdir(parents=True, exist_ok=True)
+    prefix = f"lunarlander-{variant}"
+    env = make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs=env_kwargs(variant))
+    model = make_agent(variant, env, seed, quick=quick)
+    cb = QualityCheckpoint(THRESHOLDS, agent_dir, prefix, max_seconds=max_train_seconds, total_timesteps=max_timesteps)
+    cb.verbose = verbose
+    t0 = time.time()
+    model.learn(total_timesteps=max_timesteps, callback=cb, progress_bar=False)
+    record: dict[str, Any] = {
+        "train_seconds": time.time() - t0,
+        "train_timesteps": int(model.num_timesteps),
+        "stopped_by_time_limit": cb.timed_out,
+        "max_timesteps": int(max_timesteps),
+        "max_train_seconds": max_train_seconds,
+    }
+    for quality in ("medium", "expert"):
+        if quality in cb.reached:
+            record[quality] = {"reached": True, **cb.reached[quality], "path": str(cb.path(quality))}
+        else:
+            model.save(cb.path(quality))
+            last = float(np.mean(cb.returns[-WINDOW:])) if cb.returns else float("nan")
+            record[quality] = {
+                "reached": False,
+                "timesteps": int(model.num_timesteps),
+                "mean_last_10": last,
+                "path": str(cb.path(quality)),
+            }
+    env.close()
+    return record

@@ -1,0 +1,479 @@
+"""Collect the LunarLander random / medium / expert datasets (thesis §5.1.3, Tables 5.4-5.5) and their summary.
+
+Each dataset is collected by the frozen behaviour agent (:mod:`.agents`) acting as it did when it reached its
+threshold, i.e. with its training-time exploration (epsilon-greedy with epsilon 0.1 for DDQN, Gaussian action
+noise 0.1 for TD3), because the thresholds are measured on those exploring training episodes; ``epsilon=0``
+collects greedily instead. "random" uses uniform random actions. D4RL reference scores: random = mean return
+of the random dataset's episodes, expert = mean return of the expert dataset's episodes.
+
+The *thesis-matched* medium dataset (:func:`make_thesis_medium`) is collected by the same medium agent with the
+exploration of :data:`THESIS_MEDIUM_EXPLORATION`, chosen so that its behaviour D4RL score is that of the
+thesis's Tables 5.4 / 5.5 (within :data:`THESIS_TOLERANCE`).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import torch as th
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_offline.common.atomic import atomic_write_text
+from sb3_offline.datasets.cache import verify_checksum, write_checksum
+from sb3_offline.datasets.collect import collect_dataset
+from sb3_offline.datasets.core import DatasetError, OfflineDataset, d4rl_score
+from sb3_offline.datasets.io import load_npz
+
+from .agents import (
+    ENV_ID,
+    THRESHOLDS,
+    TRAIN_ACTION_NOISE,
+    TRAIN_EPSILON,
+    VARIANTS,
+    WINDOW,
+    agent_class,
+    agent_path,
+    env_kwargs,
+    train_behaviour_agents,
+)
+
+QUALITIES = ("random", "medium", "expert")
+DEFAULT_N_TRANSITIONS = 1_000_000  # thesis §5.1.3: "collect 10^6 transitions"
+
+#: behaviour D4RL score of the medium datasets in the thesis: Table 5.4 (continuous) and Table 5.5 (discrete)
+THESIS_MEDIUM_D4RL = {"continuous": 70.83, "discrete": 72.20}
+#: how far (D4RL points) a thesis-matched dataset may be from the thesis's score
+THESIS_TOLERANCE = 5.0
+#: exploration with which the medium agent collects the thesis-matched medium dataset: epsilon of the
+#: epsilon-greedy DDQN / Gaussian action-noise std of TD3. Discrete: the DDQN frozen at the first mean10 >= 100
+#: is already near-expert with its training epsilon 0.1 (D4RL 96.3, benchmarks/lunarlander/README.md); with
+#: epsilon 0.45 its behaviour D4RL is the thesis's 72.2 (measured with benchmarks/lunarlander/calibrate_thesis.py,
+#: results in benchmarks/lunarlander/results/thesis-calibration-discrete.json). Continuous: the training noise
+#: 0.1 already gives 73.7 vs 70.83, so the thesis-matched medium dataset *is* the default one.
+THESIS_MEDIUM_EXPLORATION = {"discrete": 0.45, "continuous": TRAIN_ACTION_NOISE}
+#: the default medium datasets' exploration (the agents' training-time exploration)
+TRAIN_EXPLORATION = {"discrete": TRAIN_EPSILON, "continuous": TRAIN_ACTION_NOISE}
+#: the datasets of one variant: the three qualities and the thesis-matched medium
+MEMBERS = (*QUALITIES, "medium-thesis")
+#: folder (inside the output folder) of collected datasets waiting for their reference scores
+STAGING = "staging"
+#: collection seed offsets (added to the run's seed): random, medium, expert, thesis-matched medium
+SEED_OFFSETS = {"random": 1000, "medium": 2000, "expert": 3000, "medium-thesis": 4000}
+#: seconds between two looks for the reference datasets (``make_thesis_medium(wait_for_references=...)``)
+REFERENCE_POLL_SECONDS = 10.0
+
+
+def dataset_id(variant: str, quality: str, thesis: bool = False) -> str:
+    """Registry id, e.g. ``lunarlander-discrete-medium-v0`` / ``lunarlander-discrete-medium-thesis-v0``.
+
+    :param variant: "discrete" or "continuous"
+    :param quality: "random", "medium" or "expert"
+    :param thesis: the thesis-matched id
+    """
+    return f"lunarlander-{variant}-{quality}{'-thesis' if thesis else ''}-v0"
+
+
+def thesis_medium_is_default(variant: str) -> bool:
+    """True when the thesis-matched medium dataset of ``variant`` is collected as the default one (same file).
+
+    :param variant: "discrete" or "continuous"
+    """
+    return THESIS_MEDIUM_EXPLORATION[variant] == TRAIN_EXPLORATION[variant]
+
+
+def _exploration(variant: str, value: float) -> tuple[float, float]:
+    """``(epsilon, action_noise)`` for :func:`collect_dataset` from one exploration value."""
+    return (value, 0.0) if variant == "discrete" else (0.0, value)
+
+
+def collect_quality(
+    variant: str,
+    quality: str,
+    agent_dir: Path,
+    n_transitions: int,
+    seed: int,
+    exploration: float,
+    n_envs: int,
+    progress_bar: bool,
+    metadata: dict[str, Any],
+) -> OfflineDataset:
+    """One dataset: ``n_transitions`` of the uniform random policy or of a saved agent.
+
+    :param variant: "discrete" or "continuous"
+    :param quality: "random" (uniform random actions) or the saved agent's quality ("medium", "expert")
+    :param agent_dir: the saved agents' folder
+    :param n_transitions: transitions in all
+    :param seed: env and exploration seed
+    :param exploration: epsilon (discrete) or Gaussian action-noise std (continuous); ignored for random
+    :param n_envs: parallel envs (each env's transitions are stored contiguously)
+    :param progress_bar: show collection progress
+    :param metadata: stored with the dataset
+    """
+    venv = make_vec(variant, n_envs, seed)
+    try:
+        if quality == "random":
+            policy: Any = "random"
+            eps, noise = 0.0, 0.0
+        else:
+            policy = agent_class(variant).load(agent_path(agent_dir, variant, quality), device="cpu")
+            eps, noise = _exploration(variant, exploration)
+        return collect_dataset(
+            venv,
+            policy,
+            n_transitions,
+            epsilon=eps,
+            action_noise=noise,
+            seed=seed,
+            deterministic=True,
+            progress_bar=progress_bar,
+            metadata=metadata,
+        )
+    finally:
+        venv.close()
+
+
+def make_vec(variant: str, n_envs: int, seed: int) -> Any:
+    """``n_envs`` LunarLander envs of ``variant`` (no rendering).
+
+    :param variant: "discrete" or "continuous"
+    :param n_envs: number of envs
+    :param seed: seed of the first env
+    """
+    return make_vec_env(ENV_ID, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs(variant))
+
+
+def _behaviour_description(variant: str, quality: str, exploration: float | None = None) -> str:
+    if quality == "random":
+        return "uniform random"
+    agent = "DDQN" if variant == "discrete" else "TD3"
+    text = f"{agent} trained until mean return of last {WINDOW} episodes >= {THRESHOLDS[quality]:g}"
+    if exploration is not None:
+        kind = "epsilon-greedy, epsilon" if variant == "discrete" else "Gaussian action noise, std"
+        text += f", collected with {kind} {exploration:g}"
+    return text
+
+
+def member_id(variant: str, member: str) -> str:
+    """Registry id of a member of :data:`MEMBERS` (``medium-thesis``: the thesis-matched medium id).
+
+    :param variant: "discrete" or "continuous"
+    :param member: "random", "medium", "expert" or "medium-thesis"
+    """
+    return dataset_id(variant, "medium", thesis=True) if member == "medium-thesis" else dataset_id(variant, member)
+
+
+def staged_path(out_dir: str | Path, variant: str, member: str) -> Path:
+    """Where :func:`collect_member` keeps a collected dataset until :func:`finalize` gives it its reference scores.
+
+    :param out_dir: the output folder
+    :param variant: "discrete" or "continuous"
+    :param member: a member of :data:`MEMBERS`
+    """
+    return Path(out_dir) / STAGING / f"{member_id(variant, member)}.npz"
+
+
+def member_exploration(variant: str, member: str, exploration: float | None = None) -> float:
+    """Exploration of a member's collection: 0 for random, else ``exploration`` or the member's default.
+
+    :param variant: "discrete" or "continuous"
+    :param member: a member of :data:`MEMBERS`
+    :param exploration: epsilon (discrete) / action-noise std (continuous); None: the member's default
+    """
+    if member == "random":
+        return 0.0
+    if exploration is not None:
+        return float(exploration)
+    return THESIS_MEDIUM_EXPLORATION[variant] if member == "medium-thesis" else TRAIN_EXPLORATION[variant]
+
+
+def _require(variant: str, paths: list[Path]) -> None:
+    missing = [str(p) for p in paths if not p.exists()]
+    if missing:
+        raise FileNotFoundError(f"the {variant} datasets need make_datasets({variant!r}) first; missing: {missing}")
+
+
+def collect_member(
+    variant: str,
+    member: str,
+    out_dir: str | Path,
+    n_transitions: int = DEFAULT_N_TRANSITIONS,
+    seed: int = 0,
+    quick: bool = False,
+    exploration: float | None = None,
+    n_envs: int = 16,
+    progress_bar: bool = True,
+) -> OfflineDataset:
+    """Collect one dataset into ``<out_dir>/staging/`` (no reference scores yet: :func:`finalize` adds them).
+
+    A staged file of the same collection (size, seed, exploration, envs) is reused, so an interrupted
+    generation resumes dataset by dataset, and several processes can collect the members in parallel.
+    The medium / expert members need the saved agent (``<out_dir>/agents/``), not its training record.
+
+    :param variant: "discrete" or "continuous"
+    :param member: a member of :data:`MEMBERS`
+    :param out_dir: the output folder
+    :param n_transitions: transitions
+    :param seed: the generation seed; collection uses ``seed + SEED_OFFSETS[member]``
+    :param quick: mark the dataset as a quick (smoke-test) one
+    :param exploration: see :func:`member_exploration`
+    :param n_envs: parallel envs
+    :param progress_bar: show collection progress
+    """
+    if variant not in VARIANTS or member not in MEMBERS:
+        raise ValueError(f"variant must be one of {VARIANTS} and member one of {MEMBERS}, got {variant!r}, {member!r}")
+    out_dir = Path(out_dir)
+    quality = "medium" if member == "medium-thesis" else member
+    value = member_exploration(variant, member, exploration)
+    collection = {"n_transitions": n_transitions, "seed": seed + SEED_OFFSETS[member], "exploration": value}
+    collection.update(n_envs=n_envs, quick=bool(quick))
+    path = staged_path(out_dir, variant, member)
+    if path.exists():
+        try:
+            staged = load_npz(path)
+            if staged.metadata.get("collection") == collection:
+                return staged
+        except DatasetError:
+            pass  # a torn or foreign file: collected again
+    if quality != "random":
+        _require(variant, [agent_path(out_dir / "agents", variant, quality)])
+    meta: dict[str, Any] = {
+        "env_id": ENV_ID,
+        "env_kwargs": env_kwargs(variant),
+        "dataset_id": member_id(variant, member),
+        "quality": quality,
+        "behavior_policy": _behaviour_description(variant, quality, value if member == "medium-thesis" else None),
+        "quick": bool(quick),
+        "collection": collection,
+    }
+    if member == "medium-thesis":
+        meta["thesis_d4rl_score"] = THESIS_MEDIUM_D4RL[variant]
+        meta["reference_datasets"] = {q: dataset_id(variant, q) for q in ("random", "expert")}
+    t0 = time.time()
+    ds = collect_quality(
+        variant, quality, out_dir / "agents", n_transitions, collection["seed"], value, n_envs, progress_bar, meta
+    )
+    ds.metadata["collect_seconds"] = time.time() - t0
+    ds.save(path)
+    return ds
+
+
+def _set_reference_scores(ds: OfflineDataset, ref_min: float, ref_max: float) -> None:
+    ds.metadata["ref_min_score"] = float(ref_min)
+    ds.metadata["ref_max_score"] = float(ref_max)
+    ds.metadata["d4rl_score"] = float(d4rl_score(ds.metadata["behavior_score"], ref_min, ref_max))
+
+
+def _summary_entry(ds: OfflineDataset, path: Path) -> dict[str, Any]:
+    return {
+        "path": str(path),
+        "size": len(ds),
+        "episodes": int(ds.n_episodes),
+        "behavior_score": ds.metadata["behavior_score"],
+        "behavior_score_std": ds.metadata["behavior_score_std"],
+        "completed_episodes": ds.metadata["behavior_episodes"],
+        "d4rl_score": ds.metadata["d4rl_score"],
+        "collect_seconds": ds.metadata.get("collect_seconds"),
+        "collect_epsilon": ds.metadata["epsilon"],
+        "collect_action_noise": ds.metadata["action_noise"],
+    }
+
+
+def write_summary(path: Path, summary: dict[str, Any]) -> None:
+    """Write a generation summary (scores, sizes, timings) as JSON, atomically.
+
+    :param path: the JSON file
+    :param summary: what to write
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(summary, indent=2))
+
+
+def _record_path(out_dir: Path, variant: str) -> Path:
+    return out_dir / "agents" / f"lunarlander-{variant}-training.json"
+
+
+def _training_record(
+    variant: str,
+    out_dir: Path,
+    seed: int,
+    quick: bool,
+    verbose: int,
+    retrain: bool,
+    max_timesteps: int,
+    max_train_seconds: float | None,
+) -> dict[str, Any]:
+    """The saved agents' training record, training them first when they are missing (or ``retrain``)."""
+    agent_dir = out_dir / "agents"
+    record_path = _record_path(out_dir, variant)
+    have_agents = all(agent_path(agent_dir, variant, q).exists() for q in ("medium", "expert"))
+    if have_agents and record_path.exists() and not retrain:
+        return json.loads(record_path.read_text())
+    record = train_behaviour_agents(
+        variant, agent_dir, seed, max_timesteps, quick=quick, verbose=verbose, max_train_seconds=max_train_seconds
+    )
+    record["seed"] = seed
+    write_summary(record_path, record)
+    return record
+
+
+def _reference_scores(out_dir: Path, variant: str) -> tuple[float, float]:
+    """Mean returns of the random and expert datasets: the final files if there, else the staged ones."""
+    scores = []
+    for quality in ("random", "expert"):
+        final = out_dir / f"{dataset_id(variant, quality)}.npz"
+        path = final if verify_checksum(final) else staged_path(out_dir, variant, quality)
+        _require(variant, [path])
+        scores.append(float(load_npz(path).metadata["behavior_score"]))
+    return scores[0], scores[1]
+
+
+def finalize(variant: str, out_dir: str | Path, members: tuple[str, ...] = QUALITIES) -> dict[str, OfflineDataset]:
+    """Give the staged ``members`` the reference scores of the random and expert datasets (D4RL score) and the
+    agent's training record, save each under its id with its checksum, remove the staged files and write the
+    summary (``lunarlander-<variant>-summary.json`` for the three qualities,
+    ``lunarlander-<variant>-medium-thesis-summary.json`` for the thesis-matched medium).
+
+    :param variant: "discrete" or "continuous"
+    :param out_dir: the output folder
+    :param members: the staged members to finalize
+    """
+    out_dir = Path(out_dir)
+    _require(variant, [_record_path(out_dir, variant)] + [staged_path(out_dir, variant, m) for m in members])
+    record = json.loads(_record_path(out_dir, variant).read_text())
+    ref_min, ref_max = _reference_scores(out_dir, variant)
+    datasets: dict[str, OfflineDataset] = {}
+    for member in members:
+        ds = load_npz(staged_path(out_dir, variant, member))
+        if ds.metadata["quality"] != "random":
+            ds.metadata["training"] = record[ds.metadata["quality"]]
+        _set_reference_scores(ds, ref_min, ref_max)
+        target = THESIS_MEDIUM_D4RL[variant]
+        if member == "medium-thesis" and abs(ds.metadata["d4rl_score"] - target) > THESIS_TOLERANCE:
+            warnings.warn(
+                f"{member_id(variant, member)}: behaviour D4RL score {ds.metadata['d4rl_score']:.2f} is more than "
+                f"{THESIS_TOLERANCE:g} from the thesis's {target:g} (exploration "
+                f"{ds.metadata['collection']['exploration']:g})",
+                UserWarning,
+                stacklevel=2,
+            )
+        path = out_dir / f"{member_id(variant, member)}.npz"
+        ds.save(path)
+        write_checksum(path)
+        datasets[member] = ds
+    collections = {m: ds.metadata["collection"] for m, ds in datasets.items()}
+    entries = {m: _summary_entry(ds, out_dir / f"{member_id(variant, m)}.npz") for m, ds in datasets.items()}
+    if set(QUALITIES) <= set(members):
+        summary = {"variant": variant, "seed": record.get("seed"), "training": record, "collections": collections}
+        summary["datasets"] = {q: entries[q] for q in QUALITIES}
+        collect = sum(entries[q]["collect_seconds"] or 0.0 for q in QUALITIES)
+        summary["seconds"] = {"training_recorded": record.get("train_seconds"), "collection": collect}
+        write_summary(out_dir / f"lunarlander-{variant}-summary.json", summary)
+    if "medium-thesis" in members:
+        summary = {"variant": variant, "thesis_d4rl_score": THESIS_MEDIUM_D4RL[variant], "tolerance": THESIS_TOLERANCE}
+        summary.update(collection=collections["medium-thesis"], dataset=entries["medium-thesis"])
+        write_summary(out_dir / f"lunarlander-{variant}-medium-thesis-summary.json", summary)
+    for member in members:
+        staged_path(out_dir, variant, member).unlink(missing_ok=True)
+    return datasets
+
+
+def make_datasets(
+    variant: str,
+    out_dir: str | Path,
+    n_transitions: int = DEFAULT_N_TRANSITIONS,
+    seed: int = 0,
+    quick: bool = False,
+    epsilon: float | None = None,
+    n_envs: int = 16,
+    max_timesteps: int = 1_500_000,
+    progress_bar: bool = True,
+    verbose: int = 1,
+    retrain: bool = False,
+    max_train_seconds: float | None = None,
+) -> dict[str, OfflineDataset]:
+    """Train (or reuse) the behaviour agents and write ``<out_dir>/lunarlander-<variant>-<quality>-v0.npz``.
+
+    Returns the three datasets by quality, each with metadata ``behavior_score``, ``ref_min_score`` (random),
+    ``ref_max_score`` (expert), ``d4rl_score`` and the agent's training record. A
+    ``<out_dir>/lunarlander-<variant>-summary.json`` with timings is written too. Resumable: saved agents and
+    datasets already collected into ``<out_dir>/staging/`` (:func:`collect_member`) are reused.
+
+    :param variant: "discrete" or "continuous"
+    :param out_dir: the output folder (the registry cache for the registry ids); agents in ``<out_dir>/agents``
+    :param n_transitions: transitions per dataset
+    :param seed: agent-training seed; collection seeds are offset from it (:data:`SEED_OFFSETS`)
+    :param quick: shrink everything for smoke tests (at most 1000 training steps: the thresholds are then
+        usually not reached and the metadata says so)
+    :param epsilon: exploration while collecting medium/expert (epsilon-greedy for discrete, Gaussian
+        action-noise std for continuous); None = the agent's training-time exploration (0.1), 0 = greedy
+    :param n_envs: parallel envs while collecting
+    :param max_timesteps: env-step budget of agent training
+    :param progress_bar: show collection progress
+    :param verbose: agent-training lines
+    :param retrain: retrain the agents even if saved ones exist
+    :param max_train_seconds: wall-clock budget of agent training
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+    threads = th.get_num_threads()
+    if quick:  # tiny networks: extra threads only add overhead
+        th.set_num_threads(1)
+    try:
+        out_dir = Path(out_dir)
+        if quick:
+            max_timesteps = min(max_timesteps, 1000)
+        _training_record(variant, out_dir, seed, quick, verbose, retrain, max_timesteps, max_train_seconds)
+        for quality in QUALITIES:
+            collect_member(variant, quality, out_dir, n_transitions, seed, quick, epsilon, n_envs, progress_bar)
+        return finalize(variant, out_dir, QUALITIES)
+    finally:
+        th.set_num_threads(threads)
+
+
+def make_thesis_medium(
+    variant: str,
+    out_dir: str | Path,
+    n_transitions: int = DEFAULT_N_TRANSITIONS,
+    seed: int = 0,
+    quick: bool = False,
+    n_envs: int = 16,
+    progress_bar: bool = True,
+    exploration: float | None = None,
+    wait_for_references: float = 0.0,
+) -> OfflineDataset:
+    """Write ``<out_dir>/lunarlander-<variant>-medium-thesis-v0.npz``: the medium agent of :func:`make_datasets`
+    collecting with the thesis-matched exploration (:data:`THESIS_MEDIUM_EXPLORATION`).
+
+    Its D4RL score uses the reference scores of the default random and expert datasets in ``out_dir``; a
+    warning says when it is more than :data:`THESIS_TOLERANCE` from the thesis's (expected with ``quick``).
+
+    :param variant: "discrete" or "continuous"
+    :param out_dir: the folder of the default datasets and their ``agents/``
+    :param n_transitions: transitions
+    :param seed: the seed of :func:`make_datasets`; collection uses ``seed + SEED_OFFSETS["medium-thesis"]``
+    :param quick: mark the dataset as a quick (smoke-test) one
+    :param n_envs: parallel envs while collecting
+    :param progress_bar: show collection progress
+    :param exploration: epsilon (discrete) / action-noise std (continuous); default
+        :data:`THESIS_MEDIUM_EXPLORATION`
+    :param wait_for_references: seconds to wait, after collecting, for the agents' training record and the random
+        and expert datasets (with their checksums) when another process is still making them; 0: they must
+        exist before collection starts
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+    out_dir = Path(out_dir)
+    finals = [out_dir / f"{dataset_id(variant, q)}.npz" for q in ("random", "expert")]
+    needed = [agent_path(out_dir / "agents", variant, "medium")]
+    _require(variant, needed if wait_for_references > 0 else [*needed, _record_path(out_dir, variant), *finals])
+    collect_member(variant, "medium-thesis", out_dir, n_transitions, seed, quick, exploration, n_envs, progress_bar)
+    deadline = time.time() + wait_for_references
+    while time.time() < deadline and not (
+        _record_path(out_dir, variant).exists() and all(verify_checksum(p) for p in finals)
+    ):
+        time.sleep(REFERENCE_POLL_SECONDS)
+    return finalize(variant, out_dir, ("medium-thesis",))["medium-thesis"]
