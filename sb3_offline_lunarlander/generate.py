@@ -49,12 +49,20 @@ THESIS_MEDIUM_D4RL = {"continuous": 70.83, "discrete": 72.20}
 #: how far (D4RL points) a thesis-matched dataset may be from the thesis's score
 THESIS_TOLERANCE = 5.0
 #: exploration with which the medium agent collects the thesis-matched medium dataset: epsilon of the
-#: epsilon-greedy DDQN / Gaussian action-noise std of TD3. Discrete: the DDQN frozen at the first mean10 >= 100
-#: is already near-expert with its training epsilon 0.1 (D4RL 96.3, benchmarks/lunarlander/README.md); with
-#: epsilon 0.45 its behaviour D4RL is the thesis's 72.2 (measured with benchmarks/lunarlander/calibrate_thesis.py,
-#: results in benchmarks/lunarlander/results/thesis-calibration-discrete.json). Continuous: the training noise
-#: 0.1 already gives 73.7 vs 70.83, so the thesis-matched medium dataset *is* the default one.
-THESIS_MEDIUM_EXPLORATION = {"discrete": 0.45, "continuous": TRAIN_ACTION_NOISE}
+#: epsilon-greedy DDQN / Gaussian action-noise std of TD3; None: found by :func:`calibrate_exploration` for the
+#: agent at hand. Discrete: the DDQN frozen at the first mean10 >= 100 was already near-expert with its training
+#: epsilon 0.1 (D4RL 96.3 with seed 0, 105.8 with seed 1; benchmarks/lunarlander/README.md), and how much more
+#: exploration brings it to the thesis's 72.2 depends on the agent, so it is searched for each generated agent.
+#: Continuous: the training noise 0.1 already gives 73.7 (seed 0; 80.9 with seed 1) vs the thesis's 70.83, so
+#: the thesis-matched medium dataset *is* the default one (TD3's training is deterministic for a seed: the agent
+#: of seed 0 is reproduced step for step).
+THESIS_MEDIUM_EXPLORATION: dict[str, float | None] = {"discrete": None, "continuous": TRAIN_ACTION_NOISE}
+#: the calibration's search interval: between the training exploration and uniformly random actions
+CALIBRATION_RANGE = (TRAIN_EPSILON, 1.0)
+#: bisection steps of the calibration: the interval shrinks to 0.9 / 2^6 = 0.014
+CALIBRATION_STEPS = 6
+#: transitions collected per calibration step (~100-200 episodes: a standard error of ~3 D4RL points)
+CALIBRATION_TRANSITIONS = 50_000
 #: the default medium datasets' exploration (the agents' training-time exploration)
 TRAIN_EXPLORATION = {"discrete": TRAIN_EPSILON, "continuous": TRAIN_ACTION_NOISE}
 #: the datasets of one variant: the three qualities and the thesis-matched medium
@@ -62,7 +70,7 @@ MEMBERS = (*QUALITIES, "medium-thesis")
 #: folder (inside the output folder) of collected datasets waiting for their reference scores
 STAGING = "staging"
 #: collection seed offsets (added to the run's seed): random, medium, expert, thesis-matched medium
-SEED_OFFSETS = {"random": 1000, "medium": 2000, "expert": 3000, "medium-thesis": 4000}
+SEED_OFFSETS = {"random": 1000, "medium": 2000, "expert": 3000, "medium-thesis": 4000, "calibration": 5000}
 #: seconds between two looks for the reference datasets (``make_thesis_medium(wait_for_references=...)``)
 REFERENCE_POLL_SECONDS = 10.0
 
@@ -187,7 +195,14 @@ def member_exploration(variant: str, member: str, exploration: float | None = No
         return 0.0
     if exploration is not None:
         return float(exploration)
-    return THESIS_MEDIUM_EXPLORATION[variant] if member == "medium-thesis" else TRAIN_EXPLORATION[variant]
+    if member != "medium-thesis":
+        return TRAIN_EXPLORATION[variant]
+    value = THESIS_MEDIUM_EXPLORATION[variant]
+    if value is None:
+        raise ValueError(
+            f"the {variant} thesis-matched medium exploration is calibrated: pass calibrate_exploration()'s"
+        )
+    return value
 
 
 def _require(variant: str, paths: list[Path]) -> None:
@@ -334,8 +349,9 @@ def _reference_scores(out_dir: Path, variant: str) -> tuple[float, float]:
 def finalize(variant: str, out_dir: str | Path, members: tuple[str, ...] = QUALITIES) -> dict[str, OfflineDataset]:
     """Give the staged ``members`` the reference scores of the random and expert datasets (D4RL score) and the
     agent's training record, save each under its id with its checksum, remove the staged files and write the
-    summary (``lunarlander-<variant>-summary.json`` for the three qualities,
-    ``lunarlander-<variant>-medium-thesis-summary.json`` for the thesis-matched medium).
+    summaries: ``lunarlander-<variant>-summary.json`` once the three qualities are final (they may be finalized
+    in parts, e.g. random and expert first), ``lunarlander-<variant>-medium-thesis-summary.json`` for the
+    thesis-matched medium.
 
     :param variant: "discrete" or "continuous"
     :param out_dir: the output folder
@@ -364,17 +380,22 @@ def finalize(variant: str, out_dir: str | Path, members: tuple[str, ...] = QUALI
         ds.save(path)
         write_checksum(path)
         datasets[member] = ds
-    collections = {m: ds.metadata["collection"] for m, ds in datasets.items()}
-    entries = {m: _summary_entry(ds, out_dir / f"{member_id(variant, m)}.npz") for m, ds in datasets.items()}
-    if set(QUALITIES) <= set(members):
-        summary = {"variant": variant, "seed": record.get("seed"), "training": record, "collections": collections}
-        summary["datasets"] = {q: entries[q] for q in QUALITIES}
-        collect = sum(entries[q]["collect_seconds"] or 0.0 for q in QUALITIES)
+    finals = {q: out_dir / f"{dataset_id(variant, q)}.npz" for q in QUALITIES}
+    if all(verify_checksum(p) for p in finals.values()):  # the family is complete (maybe finalized in parts)
+        family = {q: datasets[q] if q in datasets else load_npz(p) for q, p in finals.items()}
+        summary = {"variant": variant, "seed": record.get("seed"), "training": record}
+        summary["collections"] = {q: ds.metadata.get("collection") for q, ds in family.items()}
+        summary["datasets"] = {q: _summary_entry(ds, finals[q]) for q, ds in family.items()}
+        collect = sum(e["collect_seconds"] or 0.0 for e in summary["datasets"].values())
         summary["seconds"] = {"training_recorded": record.get("train_seconds"), "collection": collect}
         write_summary(out_dir / f"lunarlander-{variant}-summary.json", summary)
-    if "medium-thesis" in members:
+    if "medium-thesis" in datasets:
+        ds = datasets["medium-thesis"]
         summary = {"variant": variant, "thesis_d4rl_score": THESIS_MEDIUM_D4RL[variant], "tolerance": THESIS_TOLERANCE}
-        summary.update(collection=collections["medium-thesis"], dataset=entries["medium-thesis"])
+        summary.update(
+            collection=ds.metadata["collection"],
+            dataset=_summary_entry(ds, out_dir / f"{ds.metadata['dataset_id']}.npz"),
+        )
         write_summary(out_dir / f"lunarlander-{variant}-medium-thesis-summary.json", summary)
     for member in members:
         staged_path(out_dir, variant, member).unlink(missing_ok=True)
@@ -434,6 +455,55 @@ def make_datasets(
         th.set_num_threads(threads)
 
 
+def calibrate_exploration(
+    variant: str,
+    out_dir: str | Path,
+    seed: int = 0,
+    n_envs: int = 16,
+    n_transitions: int = CALIBRATION_TRANSITIONS,
+    steps: int = CALIBRATION_STEPS,
+) -> tuple[float, dict[str, Any]]:
+    """The exploration with which the medium agent's behaviour D4RL score is the thesis's (Tables 5.4 / 5.5), by
+    bisection over :data:`CALIBRATION_RANGE` (the return falls as exploration grows).
+
+    Each step collects ``n_transitions`` with the medium agent and compares the mean return of their episodes to
+    the thesis's score on the reference scores of the random and expert datasets in ``out_dir``.
+    Returns ``(exploration, record)``; the record lists every step.
+
+    :param variant: "discrete" or "continuous"
+    :param out_dir: the folder of the default datasets (or their staged copies) and ``agents/``
+    :param seed: the generation seed; step ``k`` collects with ``seed + SEED_OFFSETS["calibration"] + k``
+    :param n_envs: parallel envs
+    :param n_transitions: transitions per step
+    :param steps: bisection steps
+    """
+    out_dir = Path(out_dir)
+    ref_min, ref_max = _reference_scores(out_dir, variant)
+    target = THESIS_MEDIUM_D4RL[variant]
+    target_return = ref_min + target / 100.0 * (ref_max - ref_min)
+    lo, hi = CALIBRATION_RANGE
+    trials = []
+    for k in range(steps):
+        mid = 0.5 * (lo + hi)
+        step_seed = seed + SEED_OFFSETS["calibration"] + k
+        ds = collect_quality(variant, "medium", out_dir / "agents", n_transitions, step_seed, mid, n_envs, False, {})
+        score = float(ds.metadata["behavior_score"])
+        trials.append(
+            {
+                "exploration": mid,
+                "behavior_score": score,
+                "behavior_score_std": float(ds.metadata["behavior_score_std"]),
+                "episodes": int(ds.metadata["behavior_episodes"]),
+                "d4rl_score": float(d4rl_score(score, ref_min, ref_max)),
+            }
+        )
+        lo, hi = (mid, hi) if score > target_return else (lo, mid)
+    value = 0.5 * (lo + hi)
+    record = {"target_d4rl": target, "target_return": target_return, "ref_min_score": ref_min}
+    record.update(ref_max_score=ref_max, n_transitions=n_transitions, trials=trials, exploration=value)
+    return value, record
+
+
 def make_thesis_medium(
     variant: str,
     out_dir: str | Path,
@@ -446,7 +516,8 @@ def make_thesis_medium(
     wait_for_references: float = 0.0,
 ) -> OfflineDataset:
     """Write ``<out_dir>/lunarlander-<variant>-medium-thesis-v0.npz``: the medium agent of :func:`make_datasets`
-    collecting with the thesis-matched exploration (:data:`THESIS_MEDIUM_EXPLORATION`).
+    collecting with the thesis-matched exploration (:data:`THESIS_MEDIUM_EXPLORATION`, or
+    :func:`calibrate_exploration`'s where that is None; the calibration is stored in the metadata).
 
     Its D4RL score uses the reference scores of the default random and expert datasets in ``out_dir``; a
     warning says when it is more than :data:`THESIS_TOLERANCE` from the thesis's (expected with ``quick``).
@@ -458,22 +529,29 @@ def make_thesis_medium(
     :param quick: mark the dataset as a quick (smoke-test) one
     :param n_envs: parallel envs while collecting
     :param progress_bar: show collection progress
-    :param exploration: epsilon (discrete) / action-noise std (continuous); default
-        :data:`THESIS_MEDIUM_EXPLORATION`
-    :param wait_for_references: seconds to wait, after collecting, for the agents' training record and the random
-        and expert datasets (with their checksums) when another process is still making them; 0: they must
-        exist before collection starts
+    :param exploration: epsilon (discrete) / action-noise std (continuous) instead of the default or calibrated one
+    :param wait_for_references: seconds to wait for the agents' training record and the random and expert datasets
+        (with their checksums) when another process is still making them; 0: they must exist already
     """
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     out_dir = Path(out_dir)
     finals = [out_dir / f"{dataset_id(variant, q)}.npz" for q in ("random", "expert")]
-    needed = [agent_path(out_dir / "agents", variant, "medium")]
-    _require(variant, needed if wait_for_references > 0 else [*needed, _record_path(out_dir, variant), *finals])
-    collect_member(variant, "medium-thesis", out_dir, n_transitions, seed, quick, exploration, n_envs, progress_bar)
+    _require(variant, [agent_path(out_dir / "agents", variant, "medium")])
     deadline = time.time() + wait_for_references
     while time.time() < deadline and not (
         _record_path(out_dir, variant).exists() and all(verify_checksum(p) for p in finals)
     ):
         time.sleep(REFERENCE_POLL_SECONDS)
+    _require(variant, [_record_path(out_dir, variant), *finals])
+    calibration = None
+    if exploration is None and THESIS_MEDIUM_EXPLORATION[variant] is None:
+        n_calibration = min(CALIBRATION_TRANSITIONS, n_transitions)
+        exploration, calibration = calibrate_exploration(variant, out_dir, seed, n_envs, n_calibration)
+    ds = collect_member(
+        variant, "medium-thesis", out_dir, n_transitions, seed, quick, exploration, n_envs, progress_bar
+    )
+    if calibration is not None and "calibration" not in ds.metadata:
+        ds.metadata["calibration"] = calibration
+        ds.save(staged_path(out_dir, variant, "medium-thesis"))
     return finalize(variant, out_dir, ("medium-thesis",))["medium-thesis"]

@@ -19,7 +19,6 @@ from .generate import (
     DEFAULT_N_TRANSITIONS,
     QUALITIES,
     THESIS_MEDIUM_D4RL,
-    THESIS_MEDIUM_EXPLORATION,
     dataset_id,
     make_datasets,
     make_thesis_medium,
@@ -89,8 +88,8 @@ def register() -> None:
                 register_dataset(
                     thesis,
                     thesis_generator(variant),
-                    f"{ENV_ID} ({variant}) medium dataset matched to the thesis's D4RL score "
-                    f"{THESIS_MEDIUM_D4RL[variant]:g} (exploration {THESIS_MEDIUM_EXPLORATION[variant]:g})",
+                    f"{ENV_ID} ({variant}) medium dataset collected with the exploration that matches the thesis's "
+                    f"D4RL score {THESIS_MEDIUM_D4RL[variant]:g}",
                     overwrite=True,
                     group=f"{group}-thesis",
                 )

@@ -42,11 +42,11 @@ def test_thesis_ids_registered_and_sharing_the_default_files_where_the_data_is_t
         assert thesis == registry.dataset_path(lunar.dataset_id(variant, quality), quick=False)
     own = registry.dataset_path("lunarlander-discrete-medium-thesis-v0", quick=False)
     assert own.name == "lunarlander-discrete-medium-thesis-v0.npz"
-    assert generate.THESIS_MEDIUM_EXPLORATION["discrete"] > generate.TRAIN_EXPLORATION["discrete"]
+    assert generate.THESIS_MEDIUM_EXPLORATION["discrete"] is None  # calibrated for the agent at hand
 
 
 def test_thesis_medium_needs_the_default_family_first(tmp_path):
-    with pytest.raises(FileNotFoundError, match="make_datasets\\('discrete'\\) first.*lunarlander-discrete-training"):
+    with pytest.raises(FileNotFoundError, match="make_datasets\\('discrete'\\) first.*lunarlander-discrete-medium.zip"):
         generate.make_thesis_medium("discrete", tmp_path, n_transitions=10)
     with pytest.raises(ValueError, match="variant"):
         generate.make_thesis_medium("hovering", tmp_path)
@@ -64,8 +64,16 @@ def test_thesis_medium_via_registry_uses_its_exploration_and_the_default_referen
     default = as_dataset("lunarlander-discrete-medium-v0")
     m = ds.metadata
     assert len(ds) == 400 and m["dataset_id"] == "lunarlander-discrete-medium-thesis-v0"
-    assert m["epsilon"] == generate.THESIS_MEDIUM_EXPLORATION["discrete"] and default.metadata["epsilon"] == 0.1
-    assert m["ref_min_score"] == random.metadata["behavior_score"]
+    calib = m["calibration"]  # a bisection over epsilon towards the thesis's score, on the same reference scores
+    assert len(calib["trials"]) == generate.CALIBRATION_STEPS and calib["target_d4rl"] == 72.2
+    first, second = (t["exploration"] for t in calib["trials"][:2])  # halves of (0.1, 1.0)
+    assert first == pytest.approx(0.55) and second == pytest.approx(
+        0.775 if calib["trials"][0]["d4rl_score"] > 72.2 else 0.325
+    )
+    for before, after in zip(calib["trials"], calib["trials"][1:]):  # moves towards more or less exploration
+        assert (after["exploration"] > before["exploration"]) == (before["d4rl_score"] > 72.2)
+    assert m["epsilon"] == calib["exploration"] and 0.1 < m["epsilon"] < 1.0 and default.metadata["epsilon"] == 0.1
+    assert m["ref_min_score"] == random.metadata["behavior_score"] == calib["ref_min_score"]
     assert m["ref_max_score"] == expert.metadata["behavior_score"]
     want = 100 * (m["behavior_score"] - m["ref_min_score"]) / (m["ref_max_score"] - m["ref_min_score"])
     assert m["d4rl_score"] == pytest.approx(want)

@@ -36,6 +36,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--variant", choices=["discrete", "continuous"], default="discrete")
     p.add_argument("--values", type=float, nargs="+", required=True, help="epsilons / action-noise stds to try")
     p.add_argument("--n-transitions", type=int, default=100_000, help="per value")
+    p.add_argument(
+        "--agent",
+        choices=["medium", "expert"],
+        default="medium",
+        help="the saved agent that collects (expert: "
+        "an estimate of the expert reference score before the expert dataset exists)",
+    )
     p.add_argument("--n-envs", type=int, default=32)
     p.add_argument("--seed", type=int, default=7000, help="collection seed (not the datasets' seeds)")
     p.add_argument("--cache", type=Path, default=None, help="folder of agents/ and the default datasets")
@@ -55,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for value in args.values:
         ds = collect_quality(
-            args.variant, "medium", cache / "agents", args.n_transitions, args.seed, value, args.n_envs, False, {}
+            args.variant, args.agent, cache / "agents", args.n_transitions, args.seed, value, args.n_envs, False, {}
         )
         m = ds.metadata
         n_ep = int(m["behavior_episodes"])
@@ -74,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{args.variant} exploration {value:g}: D4RL {score:.2f} ± {se:.2f} (SE, {n_ep} episodes)", flush=True)
     best = min(results, key=lambda r: abs(r["d4rl_score"] - target))
     out = output_path(args.out, f"thesis-calibration-{args.variant}.json")
-    record = {"variant": args.variant, "target_d4rl": target, **refs, "n_transitions": args.n_transitions}
+    record = {"variant": args.variant, "agent": args.agent, "target_d4rl": target, **refs}
+    record["n_transitions"] = args.n_transitions
     record.update({"seed": args.seed, "results": results, "closest": best["exploration"]})
     out.write_text(json.dumps(record, indent=2))
     print(f"closest to the thesis's {target:g}: exploration {best['exploration']:g} -> {out}", flush=True)
