@@ -61,6 +61,8 @@ THESIS_MEDIUM_EXPLORATION: dict[str, float | None] = {"discrete": None, "continu
 CALIBRATION_RANGE = (TRAIN_EPSILON, 1.0)
 #: bisection steps of the calibration: the interval shrinks to 0.9 / 2^6 = 0.014
 CALIBRATION_STEPS = 6
+#: bisection steps of a quick (smoke-test) dataset's calibration: its tiny agent is far from any target anyway
+QUICK_CALIBRATION_STEPS = 2
 #: transitions collected per calibration step (~100-200 episodes: a standard error of ~3 D4RL points)
 CALIBRATION_TRANSITIONS = 50_000
 #: the default medium datasets' exploration (the agents' training-time exploration)
@@ -386,8 +388,11 @@ def finalize(variant: str, out_dir: str | Path, members: tuple[str, ...] = QUALI
         summary = {"variant": variant, "seed": record.get("seed"), "training": record}
         summary["collections"] = {q: ds.metadata.get("collection") for q, ds in family.items()}
         summary["datasets"] = {q: _summary_entry(ds, finals[q]) for q, ds in family.items()}
+        summary["n_transitions"] = summary["datasets"]["medium"]["size"]
         collect = sum(e["collect_seconds"] or 0.0 for e in summary["datasets"].values())
-        summary["seconds"] = {"training_recorded": record.get("train_seconds"), "collection": collect}
+        train = float(record.get("train_seconds") or 0.0)
+        # "total": training plus the collections one after the other (parallel collections take less wall clock)
+        summary["seconds"] = {"training_recorded": train, "collection": collect, "total": train + collect}
         write_summary(out_dir / f"lunarlander-{variant}-summary.json", summary)
     if "medium-thesis" in datasets:
         ds = datasets["medium-thesis"]
@@ -547,7 +552,8 @@ def make_thesis_medium(
     calibration = None
     if exploration is None and THESIS_MEDIUM_EXPLORATION[variant] is None:
         n_calibration = min(CALIBRATION_TRANSITIONS, n_transitions)
-        exploration, calibration = calibrate_exploration(variant, out_dir, seed, n_envs, n_calibration)
+        steps = QUICK_CALIBRATION_STEPS if quick else CALIBRATION_STEPS
+        exploration, calibration = calibrate_exploration(variant, out_dir, seed, n_envs, n_calibration, steps)
     ds = collect_member(
         variant, "medium-thesis", out_dir, n_transitions, seed, quick, exploration, n_envs, progress_bar
     )

@@ -2,9 +2,11 @@
 and the deprecated ``sb3_offline.datasets.lunarlander`` alias."""
 
 import importlib
+import importlib.util
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +14,8 @@ import pytest
 import sb3_offline_lunarlander as lunar
 from sb3_offline.datasets import as_dataset, registry
 from sb3_offline_lunarlander import generate
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def test_deprecated_alias_warns_and_is_the_new_package():
@@ -65,7 +69,7 @@ def test_thesis_medium_via_registry_uses_its_exploration_and_the_default_referen
     m = ds.metadata
     assert len(ds) == 400 and m["dataset_id"] == "lunarlander-discrete-medium-thesis-v0"
     calib = m["calibration"]  # a bisection over epsilon towards the thesis's score, on the same reference scores
-    assert len(calib["trials"]) == generate.CALIBRATION_STEPS and calib["target_d4rl"] == 72.2
+    assert len(calib["trials"]) == generate.QUICK_CALIBRATION_STEPS and calib["target_d4rl"] == 72.2
     first, second = (t["exploration"] for t in calib["trials"][:2])  # halves of (0.1, 1.0)
     assert first == pytest.approx(0.55) and second == pytest.approx(
         0.775 if calib["trials"][0]["d4rl_score"] > 72.2 else 0.325
@@ -80,3 +84,9 @@ def test_thesis_medium_via_registry_uses_its_exploration_and_the_default_referen
     assert not np.array_equal(ds.actions, default.actions)  # collected afresh, not a copy
     assert (tmp_path / "quick" / "lunarlander-discrete-medium-thesis-v0.npz.sha256").exists()
     assert (tmp_path / "quick" / "lunarlander-discrete-medium-thesis-summary.json").exists()
+    spec = importlib.util.spec_from_file_location("lunar_report", REPO / "benchmarks" / "lunarlander" / "report.py")
+    report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(report)
+    text = report.table(tmp_path / "quick")  # the summaries of the family and of the thesis-matched medium
+    row = next(line for line in text.splitlines() if "medium-thesis" in line)
+    assert f"exploration {m['epsilon']:.3f}" in row and f"| {m['d4rl_score']:.2f} | 72.20 |" in row

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -99,6 +100,7 @@ def test_smoke_lunarlander_table_runs_every_config_and_seed_with_thesis_scoring(
             assert e["d4rl"] == pytest.approx(100 * (e["return_mean"] - ref_min) / (ref_max - ref_min))
         assert row["curves"]["train"] and all("critic_loss" in p and "q_pi_mean" in p for p in row["curves"]["train"])
         assert row["config"]["algo"] == ("TD3BC" if row["config"]["variant"] == "continuous" else "TD4BC")
+        assert row["batched"] is True  # the seeds of a config were trained in one train_many batch
         variant, quality = row["config"]["variant"], row["config"]["quality"]
         assert row["dataset"]["source"] == f"lunarlander-{variant}-{quality}-thesis-v0"  # the thesis-matched ids
     for run in lunar_runs("6.3"):  # a finished run keeps its final model, not its resume state
@@ -221,6 +223,21 @@ def test_a_line_cut_by_a_kill_is_skipped_and_isolated(tmp_path):
     assert [(r["run_id"], r["seed"]) for r in store.rows()] == [("a", 0), ("b", 0)]
 
 
+class _FakeModel:
+    def save(self, path) -> None:
+        Path(path).write_bytes(b"model")
+
+
+def _fake_result(seeds, total_steps, eval_freq):
+    """What ``train_many`` returns (``TrainManyResult``'s fields): run ``s`` returns ``-100 + s`` throughout."""
+    steps = list(range(eval_freq, total_steps + 1, eval_freq))
+    evaluations = [
+        {"steps": steps, "mean_return": [-100.0 + s] * len(steps), "std_return": [0.0] * len(steps)} for s in seeds
+    ]
+    logs = [{"step": [total_steps], "critic_loss": [1.5], "q_pi_mean": [2.5]} for _ in seeds]
+    return SimpleNamespace(models=[_FakeModel() for _ in seeds], logs=logs, evaluations=evaluations)
+
+
 def test_batched_trainer_is_used_when_the_library_has_one(smoke, tmp_path, monkeypatch):
     """With ``sb3_offline.train_many`` present, the seeds of a run go through it in one call."""
     import sb3_offline
@@ -231,11 +248,9 @@ def test_batched_trainer_is_used_when_the_library_has_one(smoke, tmp_path, monke
 
     def fake_train_many(algo_class, dataset, seeds, total_steps, **kwargs):
         calls.append((algo_class.__name__, list(seeds), total_steps, kwargs["eval_freq"]))
-        steps = list(range(kwargs["eval_freq"], total_steps + 1, kwargs["eval_freq"]))
-        logs = [
-            {"eval": {"steps": steps, "mean_return": [-100.0 + s] * len(steps)}, "train": {"steps": []}} for s in seeds
-        ]
-        return [None] * len(seeds), logs
+        envs = [kwargs["eval_env"]() for _ in range(2)]  # a factory: train_many makes K x n envs with it
+        assert envs[0] is not envs[1] and kwargs["checkpoint_freq"] == SMOKE.checkpoint_freq
+        return _fake_result(seeds, total_steps, kwargs["eval_freq"])
 
     monkeypatch.setattr(sb3_offline, "train_many", fake_train_many, raising=False)
     assert lunar.batched_trainer() is fake_train_many
@@ -244,6 +259,38 @@ def test_batched_trainer_is_used_when_the_library_has_one(smoke, tmp_path, monke
     assert calls == [("TD3BC", [0, 1], SMOKE.lunar_steps, SMOKE.eval_freq)]
     assert [r["batched"] for r in rows] == [True, True]
     assert [r["metrics"]["return"] for r in rows] == [-100.0, -99.0]
+    assert rows[0]["curves"]["train"] == [{"step": SMOKE.lunar_steps, "critic_loss": 1.5, "q_pi_mean": 2.5}]
+    run = lunar_runs("6.3")[0]
+    store = ResultStore(tmp_path / "r", "smoke")
+    assert (store.checkpoint_dir(run.run_id, 1) / "final.zip").read_bytes() == b"model"
+
+
+def test_a_killed_batch_resumes_from_its_last_checkpoint(smoke, tmp_path, monkeypatch):
+    import sb3_offline
+    from benchmarks.thesis import lunar
+
+    monkeypatch.setenv("SB3_OFFLINE_CACHE", str(smoke["cache"]))
+    resumed = []
+
+    def killed(algo_class, dataset, seeds, total_steps, **kwargs):
+        (Path(kwargs["checkpoint_path"]) / "batch_100_steps.pt").write_bytes(b"state")
+        raise KeyboardInterrupt  # the process is stopped after its checkpoint at step 100
+
+    def resuming(algo_class, dataset, seeds, total_steps, **kwargs):
+        resumed.append(kwargs["resume_from"])
+        return _fake_result(seeds, total_steps, kwargs["eval_freq"])
+
+    args = ["6.3", "--protocol", "smoke", "--results", str(tmp_path / "r"), "--max-runs", "2"]
+    monkeypatch.setattr(sb3_offline, "train_many", killed, raising=False)
+    with pytest.raises(KeyboardInterrupt):
+        main(args)
+    store = ResultStore(tmp_path / "r", "smoke")
+    assert store.rows() == []
+    monkeypatch.setattr(sb3_offline, "train_many", resuming, raising=False)
+    assert main(args) == 0
+    folder = lunar.batch_dir(store, lunar_runs("6.3")[0], [0, 1])
+    assert resumed == [folder / "batch_100_steps.pt"] and not folder.exists()  # checkpoints go once the rows exist
+    assert [r["resumed_from_step"] for r in store.rows()] == [100, 100]
 
 
 def test_missing_full_size_dataset_is_announced_with_its_generation_time(tmp_path, monkeypatch, caplog):

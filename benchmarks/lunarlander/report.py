@@ -46,6 +46,18 @@ def table(results: Path, suffix: str = "") -> str:
                 f"{d['behavior_score']:.2f} ± {d['behavior_score_std']:.2f} | {d['d4rl_score']:.2f} | "
                 f"{THESIS[(variant, quality)]:.2f} | {reached} | {steps} | {d['collect_seconds']:.0f} |"
             )
+        thesis_path = results / f"lunarlander-{variant}-medium-thesis{suffix}-summary.json"
+        if thesis_path.exists():  # the thesis-matched medium dataset (same agent, calibrated exploration)
+            t = json.loads(thesis_path.read_text())
+            d = t["dataset"]
+            rec = train["medium"]
+            lines.append(
+                f"| {variant} | medium-thesis (exploration {t['collection']['exploration']:.3f}) | {d['size']} | "
+                f"{d['episodes']} ({d['completed_episodes']}) | {d['behavior_score']:.2f} ± "
+                f"{d['behavior_score_std']:.2f} | {d['d4rl_score']:.2f} | {THESIS[(variant, 'medium')]:.2f} | "
+                f"{'yes' if rec['reached'] else 'NO'} (mean10 {rec['mean_last_10']:.1f}) | {rec['timesteps']} | "
+                f"{d['collect_seconds']:.0f} |"
+            )
         secs = s["seconds"]
         capped = ", stopped by the wall-clock cap" if train.get("stopped_by_time_limit") else ""
         timing.append(

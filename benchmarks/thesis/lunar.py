@@ -8,12 +8,15 @@ evaluations (thesis §6.1). Datasets come from the registry (the thesis-matched
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import shutil
 import time
 import zlib
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -26,7 +29,7 @@ from sb3_offline_lunarlander import ENV_ID, dataset_id
 
 from . import engine
 from .protocols import Protocol
-from .store import LOGGER, ResultStore, read_state
+from .store import LOGGER, ResultStore, read_state, safe_name
 from .tables import LunarRun, lunar_runs
 
 ALGOS = {"TD4BC": TD4BC, "TD3BC": TD3BC}
@@ -34,10 +37,6 @@ ALGOS = {"TD4BC": TD4BC, "TD3BC": TD3BC}
 #: minutes to generate one variant's three 10^6-transition datasets on the 2-core CPU (behaviour agent
 #: training + collection, measured: benchmarks/lunarlander/README.md "How long it took")
 GENERATION_MINUTES = "35-45"
-
-#: the batched trainer is only used for runs this short: it has no per-run checkpoints here, so a
-#: killed batch is lost as a whole (a few minutes at most under ``quick``)
-BATCHED_MAX_STEPS = 50_000
 
 
 def batched_trainer() -> Any:
@@ -203,60 +202,113 @@ def run_one_seed(
     return True
 
 
-def _curves_from_batched_log(log: Any, dataset: OfflineDataset) -> tuple[list, list]:
-    """Evaluation and training curves from one member's log of ``train_many`` (issue 11's contract: per-run
-    evaluation curves of steps / mean return / std and training logs of critic loss, E_pi Q, lambda)."""
-    ev = log["eval"] if "eval" in log else log.get("evaluations", {})
-    steps = ev.get("steps", ev.get("timesteps", []))
-    means = ev.get("mean_return", ev.get("return_mean", []))
-    stds = ev.get("std_return", ev.get("return_std", [0.0] * len(steps)))
+def _curves_from_batched(evaluation: dict[str, list], log: dict[str, list], dataset: OfflineDataset) -> tuple:
+    """Evaluation and training curves of one member of a ``train_many`` batch, in the rows' format.
+
+    :param evaluation: the member's ``TrainManyResult.evaluations`` entry (``steps``, ``mean_return``, ...)
+    :param log: the member's ``TrainManyResult.logs`` entry (``step``, ``critic_loss``, ``q_pi_mean``, ...)
+    :param dataset: gives the D4RL reference scores
+    """
+    steps, means = evaluation["steps"], evaluation["mean_return"]
+    stds = evaluation.get("std_return", [0.0] * len(steps))
     evals = [
         {"step": int(s), "return_mean": float(m), "return_std": float(sd), "d4rl": float(dataset.normalized_score(m))}
         for s, m, sd in zip(steps, means, stds, strict=True)
     ]
-    tr = log.get("train", log)
-    tsteps = tr.get("steps", [])
     train = [
-        {"step": int(s), **{k: float(tr[k][i]) for k in engine.TRAIN_KEYS if k in tr and i < len(tr[k])}}
-        for i, s in enumerate(tsteps)
+        {"step": int(s), **{k: float(log[k][i]) for k in engine.TRAIN_KEYS if k in log and i < len(log[k])}}
+        for i, s in enumerate(log.get("step", []))
     ]
     if not evals:
-        raise KeyError("no evaluation curve in the batched log")
+        raise KeyError("no evaluation curve in the batched result")
     return evals, train
+
+
+def batch_dir(store: ResultStore, run: LunarRun, seeds: list[int]) -> Path:
+    """Checkpoint folder of one ``train_many`` batch (``batch_<step>_steps.pt``).
+
+    :param store: the results
+    :param run: the configuration
+    :param seeds: the batch's seeds
+    """
+    return store.folder / "checkpoints" / safe_name(run.run_id) / f"batch-{'-'.join(map(str, seeds))}"
+
+
+def _latest_batch_checkpoint(folder: Path) -> tuple[Path | None, int]:
+    found = []
+    for path in folder.glob("batch_*_steps.pt"):
+        try:
+            found.append((int(path.name.split("_")[1]), path))
+        except ValueError:
+            continue
+    if not found:
+        return None, 0
+    step, path = max(found)
+    return path, step
 
 
 def run_batched(
     store: ResultStore, table: str, run: LunarRun, seeds: list[int], protocol: Protocol, overrides: dict, device: str
 ) -> bool:
-    """All ``seeds`` of ``run`` in one ``train_many`` batch; False (nothing written) when the batched trainer
-    does not take these arguments, so the caller falls back to sequential seeds."""
+    """All ``seeds`` of ``run`` in one ``train_many`` batch, checkpointed every ``protocol.checkpoint_freq`` steps
+    and resumed from its last checkpoint; False (nothing written) when another process holds one of the seeds
+    or the batched trainer does not take these arguments, so that the caller runs the seeds one by one.
+
+    Evaluation as ``train_many`` does it: the K runs in lockstep, episode ``j`` of every evaluation from
+    ``reset(seed=j)`` (the same start states for all runs and evaluations).
+    """
     trainer = batched_trainer()
     source, dataset = lunar_dataset(run, protocol, overrides)
-    eval_env = make_vec_env(ENV_ID, n_envs=1, seed=seeds[0], env_kwargs=eval_env_kwargs(run, protocol))
-    t0 = time.perf_counter()
-    try:
-        result = trainer(
-            ALGOS[run.algo],
-            dataset,
-            seeds,
-            protocol.lunar_steps,
-            eval_env=eval_env,
-            eval_freq=protocol.eval_freq,
-            n_eval_episodes=protocol.n_eval_episodes,
-            batch_size=protocol.batch_size,
-            policy_kwargs=protocol.policy_kwargs,
-            device=device,
-            **run.hyperparams,
-        )
-        models, logs = result if isinstance(result, tuple) else (result.models, result.logs)
-        curves = [_curves_from_batched_log(log, dataset) for log in logs]
-    except (TypeError, KeyError, AttributeError, ValueError) as exc:
-        LOGGER.warning("train_many did not run %s as expected (%s): running its seeds one by one", run.run_id, exc)
-        return False
-    wall = time.perf_counter() - t0
-    for seed, (evals, train) in zip(seeds, curves, strict=True):
-        extra = {"resumed_from_step": 0, "train_seconds": round(wall / len(seeds), 2), "batched": True}
-        store.append(_row(table, run, seed, source, dataset, protocol, evals, train, extra))
+    folder = batch_dir(store, run, seeds)
+    with contextlib.ExitStack() as stack:
+        if not all(stack.enter_context(store.claim(run.run_id, s)) for s in seeds):
+            LOGGER.info("%s: a seed of %s is being run by another process", run.run_id, seeds)
+            return False
+        folder.mkdir(parents=True, exist_ok=True)
+        resume, resumed_step = _latest_batch_checkpoint(folder)
+        if resume is not None:
+            LOGGER.info(
+                "%s seeds %s: resuming the batch from its checkpoint at step %d", run.run_id, seeds, resumed_step
+            )
+        t0 = time.perf_counter()
+        try:
+            result = trainer(
+                ALGOS[run.algo],
+                dataset,
+                seeds,
+                protocol.lunar_steps,
+                eval_env=functools.partial(gym.make, ENV_ID, **eval_env_kwargs(run, protocol)),
+                eval_freq=protocol.eval_freq,
+                n_eval_episodes=protocol.n_eval_episodes,
+                eval_seed=0,
+                checkpoint_freq=protocol.checkpoint_freq,
+                checkpoint_path=folder,
+                resume_from=resume,
+                log_interval=protocol.log_freq,
+                batch_size=protocol.batch_size,
+                policy_kwargs=protocol.policy_kwargs,
+                device=device,
+                **run.hyperparams,
+            )
+            curves = [
+                _curves_from_batched(ev, log, dataset) for ev, log in zip(result.evaluations, result.logs, strict=True)
+            ]
+        except (TypeError, KeyError, AttributeError) as exc:  # another train_many than this runner knows
+            LOGGER.warning("train_many did not run %s as expected (%s): running its seeds one by one", run.run_id, exc)
+            return False
+        wall = time.perf_counter() - t0
+        for seed, model, (evals, train) in zip(seeds, result.models, curves, strict=True):
+            engine.save_model(model, store.checkpoint_dir(run.run_id, seed) / "final.zip")
+            extra = {
+                "resumed_from_step": resumed_step,
+                "train_seconds": round(wall / len(seeds), 2),
+                "wall_seconds": round(wall, 2),
+                "batched": True,
+                "batch_seeds": list(seeds),
+                "eval_seeds": f"reset(seed=j) for episode j < {protocol.n_eval_episodes}, at every evaluation",
+            }
+            store.append(_row(table, run, seed, source, dataset, protocol, evals, train, extra))
+        shutil.rmtree(folder, ignore_errors=True)
     return True
 
 
@@ -286,8 +338,7 @@ def run_table(
             if max_runs is not None:
                 run_seeds = run_seeds[: max_runs - ran]
             fresh = all(read_state(store.checkpoint_dir(run.run_id, s)) is None for s in run_seeds)
-            use_batch = batched_trainer() is not None and fresh and len(run_seeds) > 1
-            if use_batch and protocol.lunar_steps <= BATCHED_MAX_STEPS:
+            if batched_trainer() is not None and fresh and len(run_seeds) > 1:
                 if run_batched(store, table, run, run_seeds, protocol, overrides, device):
                     ran += len(run_seeds)
                     progress.update(len(run_seeds))
