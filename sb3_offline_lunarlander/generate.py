@@ -7,8 +7,10 @@ collects greedily instead. "random" uses uniform random actions. D4RL reference 
 of the random dataset's episodes, expert = mean return of the expert dataset's episodes.
 
 The *thesis-matched* medium dataset (:func:`make_thesis_medium`) is collected by the same medium agent with the
-exploration of :data:`THESIS_MEDIUM_EXPLORATION`, chosen so that its behaviour D4RL score is that of the
-thesis's Tables 5.4 / 5.5 (within :data:`THESIS_TOLERANCE`).
+exploration of :data:`THESIS_MEDIUM_EXPLORATION` or, where that is None (discrete), the one that
+:func:`calibrate_exploration` finds for the agent, so that its behaviour D4RL score is that of the thesis's
+Tables 5.4 / 5.5 (within :data:`THESIS_TOLERANCE`). Every dataset is collected into ``staging/`` first
+(:func:`collect_member`, resumable and parallel) and then given its reference scores (:func:`finalize`).
 """
 
 from __future__ import annotations
