@@ -14,11 +14,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+import sb3_offline
+
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:  # benchmarks/ is not an installed package
     sys.path.insert(0, str(REPO))
 
-from benchmarks.thesis import engine  # noqa: E402
+from benchmarks.thesis import engine, lunar  # noqa: E402
 from benchmarks.thesis.__main__ import main  # noqa: E402
 from benchmarks.thesis.hvac import table_units  # noqa: E402
 from benchmarks.thesis.protocols import SMOKE  # noqa: E402
@@ -158,6 +160,7 @@ def test_report_is_rebuilt_from_the_rows_alone(smoke, tmp_path):
 
 def test_interrupted_run_keeps_its_rows_and_resumes_from_its_checkpoint(smoke, tmp_path, monkeypatch):
     monkeypatch.setenv("SB3_OFFLINE_CACHE", str(smoke["cache"]))  # the datasets made by the smoke run
+    monkeypatch.setattr(lunar, "batched_trainer", lambda: None)  # the one-by-one path (a batch: the test below)
     args = ["6.3", "--protocol", "smoke", "--results", str(tmp_path / "r"), "--max-runs", "3"]
     target = (lunar_runs("6.3")[0].run_id, 1)  # the second unit: TD3-BC random, seed 1
 
@@ -240,9 +243,6 @@ def _fake_result(seeds, total_steps, eval_freq):
 
 def test_batched_trainer_is_used_when_the_library_has_one(smoke, tmp_path, monkeypatch):
     """With ``sb3_offline.train_many`` present, the seeds of a run go through it in one call."""
-    import sb3_offline
-    from benchmarks.thesis import lunar
-
     monkeypatch.setenv("SB3_OFFLINE_CACHE", str(smoke["cache"]))
     calls = []
 
@@ -266,9 +266,6 @@ def test_batched_trainer_is_used_when_the_library_has_one(smoke, tmp_path, monke
 
 
 def test_a_killed_batch_resumes_from_its_last_checkpoint(smoke, tmp_path, monkeypatch):
-    import sb3_offline
-    from benchmarks.thesis import lunar
-
     monkeypatch.setenv("SB3_OFFLINE_CACHE", str(smoke["cache"]))
     resumed = []
 
@@ -294,8 +291,6 @@ def test_a_killed_batch_resumes_from_its_last_checkpoint(smoke, tmp_path, monkey
 
 
 def test_missing_full_size_dataset_is_announced_with_its_generation_time(tmp_path, monkeypatch, caplog):
-    from benchmarks.thesis import lunar
-
     monkeypatch.setenv("SB3_OFFLINE_CACHE", str(tmp_path))
     asked = []
     monkeypatch.setattr(lunar, "load_registered", lambda source, quick: asked.append((source, quick)) or "data")
