@@ -53,7 +53,15 @@ sys.path.insert(0, str(HERE.parent))
 from _output import output_folder  # noqa: E402
 
 #: what the work folder needs: the packages, the tests and what the tests read
-COPY: tuple[str, ...] = ("sb3_offline", "sb3_offline_lunarlander", "hvac_gym", "tests", "scripts", "hyperparams", "benchmarks/sweeps")
+COPY: tuple[str, ...] = (
+    "sb3_offline",
+    "sb3_offline_lunarlander",
+    "hvac_gym",
+    "tests",
+    "scripts",
+    "hyperparams",
+    "benchmarks/sweeps",
+)
 COPY_FILES: tuple[str, ...] = ("setup.cfg", "pyproject.toml", "README.md")
 #: mutmut statuses that count as a kill ("timeout": the mutant made the tests hang, which a test run notices)
 KILLED = ("killed", "timeout", "caught by type check")
