@@ -7,16 +7,18 @@ model), so they plug into :func:`hvac_gym.evaluation.evaluate_year` and the data
 from __future__ import annotations
 
 import logging
+import time
 
 import numpy as np
-
-from sb3_offline.common.progress import ProgressLog, get_progress_logger
+from sklearn.ensemble import ExtraTreesRegressor
 
 from .calendar import OFF_WINDOW_STEPS
 from .env import I_SEASON, I_STEPS_LEFT, I_TIMESTEP, N_ACTIONS, OBS_DIM, TURN_OFF, action_mask
 
-#: Logger of the FQI fits (a child of ``sb3_offline.progress``; set it to WARNING to silence the refits).
-FQI_LOGGER_NAME = "sb3_offline.progress.fqi"
+#: Logger of the FQI fits (stdlib ``logging``, a child of ``hvac_gym``; set it to WARNING to silence the refits).
+#: The controllers do not import ``sb3_offline`` (and so not torch): plain log lines with rate and ETA instead.
+FQI_LOGGER_NAME = "hvac_gym.fqi"
+FQI_LOGGER = logging.getLogger(FQI_LOGGER_NAME)
 
 # PI-CONST constant seasonal setpoints (CALIBRATED within the action set; see hvac_gym/README.md).
 PI_CONST_WINTER_ACTION = 4  # winter setpoint 17.0 C
@@ -219,14 +221,13 @@ class FQIController:
                 done[keep],
                 nmask[keep],
             )
-        progress = ProgressLog(
-            n_iterations,
+        desc = (
             f"FQI fit ({len(obs)} transitions, {n_iterations} iteration(s), "
-            f"{N_ACTIONS + int(self.advantage)} ensembles each)",
-            unit="iterations",
-            logger=_fqi_logger(),
+            f"{N_ACTIONS + int(self.advantage)} ensembles each)"
         )
-        for _ in range(n_iterations):
+        FQI_LOGGER.info("%s: started (%d iterations)", desc, n_iterations)
+        t_start = time.monotonic()
+        for it in range(n_iterations):
             if self.model is None:
                 target = rew
             else:
@@ -250,13 +251,10 @@ class FQIController:
             # untried actions: Q = V(s) with the decomposition, else the mean target
             self._default_q = 0.0 if self.advantage else float(np.mean(target))
             self.model, self.value_model = models, value_model
-            progress.update()
-        progress.close()
+            _log_iteration(desc, it + 1, n_iterations, time.monotonic() - t_start)
 
     def _ensemble(self):
         """A fresh, seeded ExtraTrees regressor with this agent's settings."""
-        from sklearn.ensemble import ExtraTreesRegressor  # deferred: keeps ``import hvac_gym`` light
-
         return ExtraTreesRegressor(
             n_estimators=self.n_estimators,
             min_samples_leaf=self.min_samples_leaf,
@@ -269,9 +267,29 @@ class FQIController:
         return len(self._obs)
 
 
-def _fqi_logger():
-    get_progress_logger()  # makes sure the parent logger reaches a handler
-    return logging.getLogger(FQI_LOGGER_NAME)
+def _log_iteration(desc: str, done: int, total: int, elapsed: float) -> None:
+    """One progress line per FQI sweep (sweeps take seconds): amount done, rate and ETA, or the end line.
+
+    :param desc: what is being fitted
+    :param done: sweeps finished
+    :param total: sweeps of this fit
+    :param elapsed: s since the fit started
+    """
+    if done >= total:
+        FQI_LOGGER.info("%s: done, %d iterations in %.1f s", desc, total, elapsed)
+        return
+    rate = done / elapsed if elapsed > 0 else float("inf")
+    eta = (total - done) / rate if rate > 0 else float("inf")
+    FQI_LOGGER.info(
+        "%s: %d/%d iterations (%.1f%%), %.3g iterations/s, elapsed %.1f s, ETA %.1f s",
+        desc,
+        done,
+        total,
+        100.0 * done / total,
+        rate,
+        elapsed,
+        eta,
+    )
 
 
 def make_controller(name: str, seed: int = 0, **kwargs):

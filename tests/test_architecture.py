@@ -65,8 +65,6 @@ KNOWN_VIOLATIONS: set[tuple[str, str, str]] = {
     ("sb3_offline.zoo", "sb3_offline", "function"),
     ("sb3_offline.zoo.__main__", "sb3_offline.zoo.exp_manager", "function"),
     ("sb3_offline.zoo.__main__", "torch", "function"),
-    # hvac_gym/controllers.py FQIController (FQI work in progress): scikit-learn imported lazily
-    ("hvac_gym.controllers", "sklearn.ensemble", "function"),
 }
 
 #: By design, not a debt: ``hvac_gym/__init__.py`` resolves the names of the bridge and the baselines

@@ -205,7 +205,6 @@ def test_long_steps_log_progress_lines_with_rate_and_eta(caplog, monkeypatch):
 
     # a zero interval makes every update a line (the default is one line every 10 s)
     monkeypatch.setattr(evaluation, "ProgressLog", functools.partial(ProgressLog, interval_s=0.0))
-    monkeypatch.setattr(controllers, "ProgressLog", functools.partial(ProgressLog, interval_s=0.0))
     with caplog.at_level(logging.INFO, logger="sb3_offline.progress"):
         evaluate_year("pi-const", "B", 2017, n_episodes=3)
     lines = [r.getMessage() for r in caplog.records if r.name.startswith("sb3_offline.progress")]
@@ -218,9 +217,9 @@ def test_long_steps_log_progress_lines_with_rate_and_eta(caplog, monkeypatch):
     caplog.clear()
     agent = FQIController(n_estimators=2, n_iterations=2, refit_every=1, seed=0)
     env = HVACSupermarketEnv(zone="B", year=2016, start_date="2016-06-01", end_date="2016-06-01")
-    with caplog.at_level(logging.INFO, logger="sb3_offline.progress"):
+    with caplog.at_level(logging.INFO, logger=controllers.FQI_LOGGER_NAME):
         rollout(env, agent, learn=True)
-    fit = [r.getMessage() for r in caplog.records if r.name == "sb3_offline.progress.fqi"]
+    fit = [r.getMessage() for r in caplog.records if r.name == "hvac_gym.fqi"]
     assert fit[0] == "FQI fit (50 transitions, 2 iteration(s), 16 ensembles each): started (2 iterations)"
     assert any("1/2 iterations (50.0%)" in ln and "ETA" in ln for ln in fit) and "done, 2 iterations" in fit[-1]
 
