@@ -17,8 +17,10 @@ The other five zones are one-node RC models (exact exponential update per 15-min
 ideal packaged unit holding their own fixed thermostat band (night set-back when closed).
 
 Sales AHU (DOE PSZ-AC with gas furnace): outdoor/return mixing with the minimum outdoor-air fraction
-(1.5 L/s m2), gas heating coil (efficiency 0.78), DX cooling coil with ``COP(T_out)``, constant-speed
-fan (``V dp / eta``), supply-air limits. A PI loop with clamping anti-windup sets ``T_send`` so that
+(1.5 L/s m2), DX cooling coil with ``COP(T_out)``, gas heating coil (efficiency 0.78), then the
+draw-through constant-speed fan (``V dp / eta``) whose heat (``fan_heat_fraction`` of its power, 1 in the
+DOE file: motor in the air stream) warms the supply air by ``dT_fan = f P_fan / (m c_p)`` after the coils;
+supply-air limits. A PI loop with clamping anti-windup sets ``T_send`` so that
 ``T_a`` tracks the setpoint the agent selects. Modes:
 
 ==========  ===================================================================================
@@ -34,7 +36,11 @@ fan (``V dp / eta``), supply-air limits. A PI loop with clamping anti-windup set
 
 from __future__ import annotations
 
+import calendar
+import datetime as dt
 import math
+
+import numpy as np
 
 from .params import CP_AIR, H_FG, MAGNUS_A, MAGNUS_B, MAGNUS_C, P_ATM, RHO_AIR, SimParams
 
@@ -65,6 +71,22 @@ def relative_humidity(t: float, w: float) -> float:
     return 0.0 if rh < 0.0 else (100.0 if rh > 100.0 else rh)
 
 
+def slab_ground_temperature(t_out: np.ndarray, year: int, mean: float, damping: float) -> list[float]:
+    """Daily under-slab temperature, C: ``mean + damping * (monthly mean outdoor - annual mean)``, constant
+    within each month, as the EnergyPlus backend writes ``Site:GroundTemperature:BuildingSurface``.
+
+    :param t_out: C, outdoor temperature of the year at a fixed step (whole days), shape ``(n_days * k,)``
+    :param year: the calendar year of ``t_out`` (month lengths)
+    :param mean: C, annual mean under-slab temperature
+    :param damping: -, ratio of the slab's monthly swing to the outdoor monthly swing
+    """
+    n_days = 366 if calendar.isleap(year) else 365
+    month = np.array([(dt.date(year, 1, 1) + dt.timedelta(days=d)).month for d in range(n_days)])
+    per_day = np.asarray(t_out, dtype=float).reshape(n_days, -1)
+    monthly = np.array([per_day[month == m].mean() for m in range(1, 13)])
+    return (mean + damping * (monthly[month - 1] - monthly.mean())).tolist()
+
+
 class SupermarketModel:
     """State and dynamics of the six zones and the Sales AHU. All quantities are Python floats."""
 
@@ -87,6 +109,8 @@ class SupermarketModel:
         self.m_sup = a.supply_flow
         self.x_oa_min = min(1.0, a.oa_per_area * b.sales_area * RHO_AIR / a.supply_flow)
         self.fan_w = a.supply_flow / RHO_AIR * a.fan_pressure / a.fan_efficiency
+        # K, supply-air temperature rise through the fan (draw-through, after the coils)
+        self.dt_fan = a.fan_heat_fraction * self.fan_w / (a.supply_flow * CP_AIR)
         self.ki_dt = 0.0
         self.gains_open = (b.lights + b.plugs) * b.sales_area
         self.people_sens = b.people_density * b.people_sensible * b.sales_area
@@ -269,6 +293,7 @@ class SupermarketModel:
         q_heat = 0.0
         q_cool = 0.0
         t_send = t_a
+        dt_fan = self.dt_fan
         for _ in range(n_sub):
             w_sup = w
             if mode == OFF:
@@ -276,25 +301,26 @@ class SupermarketModel:
             else:
                 x = x_min if mode != NIGHT else 0.0
                 t_mix = x * t_out + (1.0 - x) * t_a
+                t_nc = t_mix + dt_fan  # supply temperature with both coils idle (fan heat only)
                 if mode == HEAT or mode == NIGHT:
                     e = setpoint - t_a
-                    hi = t_mix + q_hmax / mcp
+                    hi = t_nc + q_hmax / mcp
                     if hi > tmax:
                         hi = tmax
-                    lo = t_mix
+                    lo = t_nc
                     if hi < lo:
                         hi = lo
                 elif mode == COOL:
                     e = setpoint - t_a
-                    lo = t_mix - q_cmax / mcp
+                    lo = t_nc - q_cmax / mcp
                     if lo < tmin:
                         lo = tmin
-                    hi = t_mix
+                    hi = t_nc
                     if lo > hi:
                         lo = hi
                 else:
                     e = 0.0
-                    lo = hi = t_mix
+                    lo = hi = t_nc
                 if mode == HEAT or mode == COOL or mode == NIGHT:
                     base = setpoint + kp * e
                     # clamping anti-windup: the integral term stays inside the actuator range
@@ -304,32 +330,33 @@ class SupermarketModel:
                     elif base + integ < lo:
                         integ = lo - base
                     cmd = base + integ
-                    if mode == COOL and t_out < t_a and cmd < t_mix:
+                    if mode == COOL and t_out < t_a and cmd < t_nc:
                         # integrated economizer: raise the outdoor-air share to approach cmd freely
-                        xe = (cmd - t_a) / (t_out - t_a)
+                        xe = (cmd - dt_fan - t_a) / (t_out - t_a)
                         xe = x_min if xe < x_min else (econ_max if xe > econ_max else xe)
                         x = xe
                         t_mix = x * t_out + (1.0 - x) * t_a
-                        hi = t_mix
+                        t_nc = t_mix + dt_fan
+                        hi = t_nc
                     t_send = hi if cmd > hi else (lo if cmd < lo else cmd)
                 elif mode == VENT_ECO and t_out < t_a:
                     xe = (MIXED_AIR_LOW_LIMIT - t_a) / (t_out - t_a)
                     xe = x_min if xe < x_min else (econ_max if xe > econ_max else xe)
                     x = xe
                     t_mix = x * t_out + (1.0 - x) * t_a
-                    t_send = t_mix
+                    t_send = t_mix + dt_fan
                 else:
-                    t_send = t_mix
+                    t_send = t_nc
                 w_mix = x * w_out + (1.0 - x) * w
                 w_sup = w_mix
-                if t_send > t_mix:
-                    q_heat += mcp * (t_send - t_mix)
-                elif t_send < t_mix:
-                    ws = w_sat(t_send + bypass)
+                if t_send > t_nc:
+                    q_heat += mcp * (t_send - t_nc)
+                elif t_send < t_nc:
+                    ws = w_sat(t_send - dt_fan + bypass)  # the coil's leaving air, before the fan
                     if ws < w_mix:
                         w_sup = ws
                         q_cool += m_sup * (w_mix - ws) * H_FG
-                    q_cool += mcp * (t_mix - t_send)
+                    q_cool += mcp * (t_nc - t_send)
             # implicit air node, explicit mass node
             t_a_new = (c_a_dt * t_a + q_air_const + h_inf * t_out + h_ms * t_m + mcp * t_send) / (c_a_dt + ca0)
             t_m = t_m + (h_ms * (t_a - t_m) + q_mass_const - h_mass_out * t_m) / c_m_dt

@@ -10,10 +10,13 @@ import numpy as np
 
 from . import calendar as cal
 from .params import (
+    CHICAGO_HALF_SWING,
+    DOE_SLAB_GROUND_TEMPERATURES,
     SimParams,
 )
 from .physics import (
     humidity_ratio,
+    slab_ground_temperature,
 )
 from .prices import PriceTables, price_arrays
 from .schema import _OBS_HIGH
@@ -70,7 +73,7 @@ class _YearData:
                 )
         self.elec = elec.tolist()
         self.gas = gas.tolist()
-        self.t_ground = _ground_temperature(w.t_out, params)
+        self.t_ground = _ground_temperature(w.t_out, params, year)
         self.dates = cal.day_dates(year)
         self.n_days = len(self.dates)
         if w.n_days != self.n_days:
@@ -82,9 +85,14 @@ class _YearData:
 _YEAR_CACHE: dict = {}
 
 
-def _ground_temperature(t_out: np.ndarray, params: SimParams) -> list:
-    """Daily ground temperature under the slab (Kusuda-Achenbach), C, one value per day."""
+def _ground_temperature(t_out: np.ndarray, params: SimParams, year: int) -> list:
+    """Daily ground temperature under the slab, C, one value per day: the EnergyPlus backend's rule
+    (``ground_model="slab"``) or the Kusuda-Achenbach wave (``"kusuda"``)."""
     b = params.building
+    if b.ground_model == "slab":
+        g = DOE_SLAB_GROUND_TEMPERATURES
+        damping = 0.5 * (max(g) - min(g)) / CHICAGO_HALF_SWING
+        return slab_ground_temperature(t_out, year, sum(g) / len(g), damping)
     daily = t_out.reshape(-1, SLOTS_PER_DAY).mean(axis=1)
     n = len(daily)
     w = 2.0 * np.pi / n
@@ -102,7 +110,7 @@ def _year_data(zone, year, weather, prices: PriceTables, params: SimParams) -> _
     if weather is not None:
         return _YearData(zone, year, weather, prices, params)
     b = params.building
-    key = (zone, year, prices.key(), b.ground_depth, b.soil_diffusivity, b.ground_temp_offset)
+    key = (zone, year, prices.key(), b.ground_model, b.ground_depth, b.soil_diffusivity, b.ground_temp_offset)
     yd = _YEAR_CACHE.get(key)
     if yd is None:
         if len(_YEAR_CACHE) > 8:

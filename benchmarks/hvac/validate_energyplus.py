@@ -32,6 +32,7 @@ import numpy as np
 from hvac_gym.controllers import PIConstController
 from hvac_gym.energyplus import HVACSupermarketEplusEnv
 from hvac_gym.env import ACTION_NAMES, I_SEASON, HVACSupermarketEnv
+from hvac_gym.schema import comfort_penalty
 
 YEAR = 2017
 CV_TARGET, NMBE_TARGET = 30.0, 10.0  # %, ASHRAE Guideline 14 hourly calibration criteria
@@ -63,7 +64,7 @@ POLICIES = {
 def run_year(env, policy, days: int | None) -> dict:
     """Roll ``policy`` through the opening days; per-step Sales temperature, energy and reward."""
     n_days = len(env.episode_days) if days is None else min(days, len(env.episode_days))
-    t_in, gas, el, rew, day_idx = [], [], [], [], []
+    t_in, gas, el, rew, day_idx, cost, winter = [], [], [], [], [], [], []
     obs, _ = env.reset(seed=0)
     for k in range(n_days):
         if k:
@@ -76,6 +77,8 @@ def run_year(env, policy, days: int | None) -> dict:
             el.append(info["electric_kwh"])
             rew.append(r)
             day_idx.append(k)
+            cost.append(info["cost_eur"])
+            winter.append(info["winter"])
             done = term or trunc
     return {
         "t_in": np.array(t_in),
@@ -83,7 +86,42 @@ def run_year(env, policy, days: int | None) -> dict:
         "el": np.array(el),
         "reward": np.array(rew),
         "day": np.array(day_idx),
+        "cost": np.array(cost),
+        "winter": np.array(winter, dtype=bool),
     }
+
+
+def mean_return(trace: dict, params) -> float:
+    """Mean episode return of ``trace`` under the reward of ``params`` (its cost weight and comfort bands),
+    recomputed from the recorded cost and Sales temperature, so that a cached EnergyPlus trace is scored with
+    the current comfort rule."""
+    r = params.reward
+    pen = np.array(
+        [comfort_penalty(t, r.winter_band if w else r.summer_band)[1] for t, w in zip(trace["t_in"], trace["winter"])]
+    )
+    rewards = -r.lam * trace["cost"] - pen
+    return float(rewards.sum() / (int(trace["day"].max()) + 1))
+
+
+def _energyplus_year(zone: str, name: str, policy, days: int | None, cache: str | None) -> dict:
+    """The EnergyPlus trace of ``policy`` (:func:`run_year`), read from / written to ``cache`` if given."""
+    path = None
+    if cache is not None:
+        os.makedirs(cache, exist_ok=True)
+        tag = name.replace(" ", "_").replace("/", "-")
+        path = os.path.join(cache, f"{zone}_{tag}_{YEAR}_{'all' if days is None else days}.npz")
+        if os.path.exists(path):
+            with np.load(path) as f:
+                return {k: f[k] for k in f.files}
+    env = HVACSupermarketEplusEnv(zone=zone, year=YEAR)
+    try:
+        trace = run_year(env, policy, days)
+    finally:
+        env.close()
+    if path is not None:
+        np.savez(path + ".tmp.npz", **trace)
+        os.replace(path + ".tmp.npz", path)
+    return trace
 
 
 def g14(measured: np.ndarray, simulated: np.ndarray) -> dict:
@@ -117,6 +155,13 @@ def main() -> None:
     p.add_argument("--zones", nargs="+", default=["E", "B"])
     p.add_argument("--days", type=int, default=None, help="only the first N opening days (quick check)")
     p.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    p.add_argument(
+        "--energyplus-cache",
+        default=None,
+        help="folder of saved EnergyPlus traces (<zone>_<policy>.npz): read when present, written otherwise. "
+        "The EnergyPlus side of these policies does not depend on the RC model's physical parameters, so RC "
+        "calibration runs can reuse it",
+    )
     args = p.parse_args()
     os.makedirs(args.out, exist_ok=True)
     results = {}
@@ -127,18 +172,16 @@ def main() -> None:
             rc_env = HVACSupermarketEnv(zone=zone, year=YEAR)
             rc = run_year(rc_env, pol, args.days)
             t_rc = time.perf_counter() - t0
-            ep_env = HVACSupermarketEplusEnv(zone=zone, year=YEAR)
             t0 = time.perf_counter()
-            ep = run_year(ep_env, pol, args.days)
+            ep = _energyplus_year(zone, name, pol, args.days, args.energyplus_cache)
             t_ep = time.perf_counter() - t0
-            ep_env.close()
             n_days = int(ep["day"].max()) + 1
             res = {
                 "hourly_t_sales": g14(hourly(ep["t_in"], ep["day"]), hourly(rc["t_in"], rc["day"])),
                 "daily_gas": g14(daily(ep["gas"], ep["day"]), daily(rc["gas"], rc["day"])),
                 "daily_electricity": g14(daily(ep["el"], ep["day"]), daily(rc["el"], rc["day"])),
-                "return_rc": float(rc["reward"].sum() / n_days),
-                "return_energyplus": float(ep["reward"].sum() / n_days),
+                "return_rc": mean_return(rc, rc_env.params),
+                "return_energyplus": mean_return(ep, rc_env.params),
                 "gas_kwh_rc": float(rc["gas"].sum()),
                 "gas_kwh_energyplus": float(ep["gas"].sum()),
                 "electricity_kwh_rc": float(rc["el"].sum()),

@@ -54,8 +54,9 @@ from sb3_offline.datasets.core import DatasetError, OfflineDataset
 CONTROLLERS = ("pi-const", "fqi")
 #: the HVAC files' folder inside the sb3_offline cache (shared with the registry ids: one copy)
 CACHE_SUBDIR = "hvac"
-#: 3: ``next_action_masks`` stored, checksummed cache; 4: FQI with a shared V(s) + per-action residuals
-DATASET_VERSION = 4
+#: 3: ``next_action_masks`` stored, checksummed cache; 4: FQI with a shared V(s) + per-action residuals;
+#: 5: RC model recalibrated to EnergyPlus, comfort bands of EN ISO 7730 (issue 12)
+DATASET_VERSION = 5
 
 
 def default_cache_dir() -> Path:
