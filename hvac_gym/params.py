@@ -35,7 +35,7 @@ MAGNUS_A, MAGNUS_B, MAGNUS_C = 610.94, 17.625, 243.04
 #: IDF: Site:GroundTemperature:BuildingSurface of the shipped DOE file (Chicago), C, January..December: the
 #: temperature under the slab, which the DOE models hold near the indoor temperature.
 DOE_SLAB_GROUND_TEMPERATURES = (
-    19.4226, 19.6026, 19.972, 20.3669, 20.8242, 21.2199, 21.4906, 21.4489, 21.0756, 20.5351, 19.9413, 19.5104
+    19.527, 19.502, 19.536, 19.598, 20.002, 21.640, 22.225, 22.375, 21.449, 20.121, 19.802, 19.633
 )
 #: K, half the annual swing of Chicago's monthly outdoor temperature, against which the DOE values above swing
 #: by half their range (``hvac_gym.energyplus.idf.CHICAGO_HALF_SWING``, the same rule as the EnergyPlus backend).

@@ -424,10 +424,11 @@ def test_bad_kwargs_give_clear_errors(tmp_path):
 def test_param_overrides_reach_the_physics():
     env = HVACSupermarketEnv(zone="E", supply_flow=8.0, lam=1.0, winter_band=(15.0, 23.0))
     assert env.params.ahu.supply_flow == 8.0 and env.params.reward.lam == 1.0
-    assert env.model.fan_w == pytest.approx(8.0 / 1.2 * 1018.0 / 0.6)
-    assert HVACSupermarketEnv(zone="E").params.reward.summer_band == (19.7, 27.0)
-    assert HVACSupermarketEnv(zone="B").params.reward.summer_band == (18.0, 27.0)
-    assert HVACSupermarketEnv(zone="B", summer_band=(20.0, 26.0)).params.reward.summer_band == (20.0, 26.0)
+    assert env.model.fan_w == pytest.approx(8.0 / 1.2 * 1017.592 / 0.6006)  # IDF Fan:ConstantVolume PSZ-AC:4_Fan
+    # one comfort rule for both zones (EN ISO 7730 Table A.5, department store, category C)
+    assert HVACSupermarketEnv(zone="E").params.reward.summer_band == (20.0, 26.0)
+    assert HVACSupermarketEnv(zone="B").params.reward.summer_band == (20.0, 26.0)
+    assert HVACSupermarketEnv(zone="B", summer_band=(21.0, 25.0)).params.reward.summer_band == (21.0, 25.0)
 
 
 def test_maskable_ppo_sees_the_masks():

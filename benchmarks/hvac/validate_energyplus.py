@@ -1,4 +1,4 @@
-"""Validation of the fast RC model against EnergyPlus (issue 12, section 2, first cut).
+"""Validation of the fast RC model against EnergyPlus (issue 12, section 2).
 
 For 2017, zones E and B, PI-CONST and three constant-set-point policies, both engines run the same
 opening-hours year with the same weather, prices and actions. EnergyPlus is the reference ("measured"
@@ -15,9 +15,12 @@ Statistics (ASHRAE Guideline 14-2014, clause 5.2.11, with p = 1):
 
 Usage::
 
-    python benchmarks/hvac/validate_energyplus.py [--zones E B] [--days N]
+    python benchmarks/hvac/validate_energyplus.py [--zones E B] [--days N] [--out DIR] [--energyplus-cache DIR]
 
-Writes ``benchmarks/hvac/results/validation_energyplus.{json,md}`` and ``validation_energyplus_<zone>.png``.
+Writes ``validation_energyplus.{json,md}`` and ``validation_energyplus_<zone>.png`` to ``--out`` (default
+``benchmarks/hvac/results``; the committed validation of ``docs/hvac_validation.md`` is in
+``benchmarks/hvac/results/hvac_validation``). Returns are recomputed from each trace's cost and Sales
+temperature under the RC env's reward (one comfort rule for both engines).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import numpy as np
 from hvac_gym.controllers import PIConstController
 from hvac_gym.energyplus import HVACSupermarketEplusEnv
 from hvac_gym.env import ACTION_NAMES, I_SEASON, HVACSupermarketEnv
+from hvac_gym.calendar import half_year_means
 from hvac_gym.schema import comfort_penalty
 
 YEAR = 2017
@@ -91,16 +95,22 @@ def run_year(env, policy, days: int | None) -> dict:
     }
 
 
-def mean_return(trace: dict, params) -> float:
-    """Mean episode return of ``trace`` under the reward of ``params`` (its cost weight and comfort bands),
-    recomputed from the recorded cost and Sales temperature, so that a cached EnergyPlus trace is scored with
-    the current comfort rule."""
-    r = params.reward
+def returns_12m_6m(trace: dict, env) -> tuple[float, float]:
+    """Mean episode return of ``trace`` over the year and from 1 July on (the thesis's 12m / 6m), under the
+    reward of ``env`` (its cost weight and comfort bands), recomputed from the recorded cost and Sales
+    temperature, so that a cached EnergyPlus trace is scored with the current comfort rule.
+
+    :param trace: a :func:`run_year` trace
+    :param env: the RC env of the same zone and year (reward parameters, episode dates)
+    """
+    r = env.params.reward
     pen = np.array(
         [comfort_penalty(t, r.winter_band if w else r.summer_band)[1] for t, w in zip(trace["t_in"], trace["winter"])]
     )
     rewards = -r.lam * trace["cost"] - pen
-    return float(rewards.sum() / (int(trace["day"].max()) + 1))
+    days = np.unique(trace["day"])
+    per_day = [rewards[trace["day"] == d].sum() for d in days]
+    return half_year_means(per_day, [env.data.dates[env.episode_days[d]] for d in days])
 
 
 def _energyplus_year(zone: str, name: str, policy, days: int | None, cache: str | None) -> dict:
@@ -176,12 +186,15 @@ def main() -> None:
             ep = _energyplus_year(zone, name, pol, args.days, args.energyplus_cache)
             t_ep = time.perf_counter() - t0
             n_days = int(ep["day"].max()) + 1
+            ret_rc, ret_ep = returns_12m_6m(rc, rc_env), returns_12m_6m(ep, rc_env)
             res = {
                 "hourly_t_sales": g14(hourly(ep["t_in"], ep["day"]), hourly(rc["t_in"], rc["day"])),
                 "daily_gas": g14(daily(ep["gas"], ep["day"]), daily(rc["gas"], rc["day"])),
                 "daily_electricity": g14(daily(ep["el"], ep["day"]), daily(rc["el"], rc["day"])),
-                "return_rc": mean_return(rc, rc_env.params),
-                "return_energyplus": mean_return(ep, rc_env.params),
+                "return_rc": ret_rc[0],
+                "return_energyplus": ret_ep[0],
+                "return_6m_rc": ret_rc[1],
+                "return_6m_energyplus": ret_ep[1],
                 "gas_kwh_rc": float(rc["gas"].sum()),
                 "gas_kwh_energyplus": float(ep["gas"].sum()),
                 "electricity_kwh_rc": float(rc["el"].sum()),
@@ -219,14 +232,15 @@ def _write_md(results: dict, path: str) -> None:
         "CV(RMSE) / NMBE in % (ASHRAE Guideline 14, p = 1; hourly targets <= 30 % / within +-10 %).",
         "Energy: Sales unit, controlled hours only. Return: mean episode return.",
         "",
-        "| zone, policy | hourly T_sales | daily gas | daily electricity | return RC | return E+ |"
+        "| zone, policy | hourly T_sales | daily gas | daily electricity | 12m return RC / E+ | 6m return RC / E+ |"
         " gas kWh RC / E+ | electricity kWh RC / E+ |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for k, r in results.items():
         lines.append(
             f"| {k} | {_fmt(r['hourly_t_sales'])} | {_fmt(r['daily_gas'])} | {_fmt(r['daily_electricity'])} | "
-            f"{r['return_rc']:.2f} | {r['return_energyplus']:.2f} | "
+            f"{r['return_rc']:.2f} / {r['return_energyplus']:.2f} | "
+            f"{r['return_6m_rc']:.2f} / {r['return_6m_energyplus']:.2f} | "
             f"{r['gas_kwh_rc']:.0f} / {r['gas_kwh_energyplus']:.0f} | "
             f"{r['electricity_kwh_rc']:.0f} / {r['electricity_kwh_energyplus']:.0f} |"
         )
