@@ -35,7 +35,18 @@ MAGNUS_A, MAGNUS_B, MAGNUS_C = 610.94, 17.625, 243.04
 #: IDF: Site:GroundTemperature:BuildingSurface of the shipped DOE file (Chicago), C, January..December: the
 #: temperature under the slab, which the DOE models hold near the indoor temperature.
 DOE_SLAB_GROUND_TEMPERATURES = (
-    19.527, 19.502, 19.536, 19.598, 20.002, 21.640, 22.225, 22.375, 21.449, 20.121, 19.802, 19.633
+    19.527,
+    19.502,
+    19.536,
+    19.598,
+    20.002,
+    21.640,
+    22.225,
+    22.375,
+    21.449,
+    20.121,
+    19.802,
+    19.633,
 )
 #: K, half the annual swing of Chicago's monthly outdoor temperature, against which the DOE values above swing
 #: by half their range (``hvac_gym.energyplus.idf.CHICAGO_HALF_SWING``, the same rule as the EnergyPlus backend).
@@ -110,7 +121,7 @@ class BuildingParams:
     # "Sales Internal Mass" 4,649.88 m2 of Construction "InteriorFurnishings" (Material "Std Wood 6inch",
     # 0.15 m x 540 x 1210 = 98.0 kJ/(m2 K)) of which one side-half (the 0.075 m a daily wave reaches,
     # penetration depth sqrt(a P / pi) = 0.07 m) is active: 2,324.94 m2 x 98.0 kJ/(m2 K) more.
-    mass_capacity_per_area: float = (0.1016 * 2240.0 * 836.8 + 0.5 * 4649.88 / 2324.94 * 0.15 * 540.0 * 1210.0)
+    mass_capacity_per_area: float = 0.1016 * 2240.0 * 836.8 + 0.5 * 4649.88 / 2324.94 * 0.15 * 540.0 * 1210.0
     # Air-mass coupling, W/(m2 K) of floor area: the one parameter FITTED to EnergyPlus (the IDF has no value
     # for it: EnergyPlus couples the air to each surface by its own convection coefficient). ISO 13790's
     # 9.1 W/(m2 K) x A_m (A_m = 3 A_f, 27.3) includes the radiative exchange that a convective-only coupling
@@ -158,9 +169,10 @@ class BuildingParams:
     lights_closed: float = 0.05  # -, fraction of lighting left on at night (security lighting)
     # Refrigerated display cases remove sensible and latent heat from Sales: the seven IDF
     # Refrigeration:Case objects "Sales_Case:1..7" give EnergyPlus's "Refrigeration Zone Case and Walk In
-    # Sensible Cooling Rate" of Sales = 58 kW (25 W/m2) in the opening hours of 2017 (Bergamo; 54-64 kW by
-    # month) and 0.5 of that at night (night curtains; 28-33 kW), measured with
-    # ``benchmarks/hvac/energyplus_balance.py``.
+    # Sensible Cooling Rate" of Sales = 58.2 kW (25.0 W/m2) in the opening hours of 2017 in zone E (56.2 kW in B;
+    # 54-64 kW by month), measured with ``benchmarks/hvac/energyplus_balance.py``. Closed: 0.51 of the open value
+    # in the nights of January and July, 0.58 over the year; 0.5 is kept (a higher value makes the RC model's
+    # summer nights, already ~2 K warmer than EnergyPlus's at opening time, warmer still).
     refrigeration_sensible: float = 25.0  # W/m2 of Sales floor, while open
     refrigeration_dehum: float = 0.4e-3  # kg/s of moisture condensed on the cases (latent credit)
     refrigeration_night_factor: float = 0.5  # -, closed / open sensible case credit

@@ -97,7 +97,9 @@ def test_parameters_taken_from_the_idf_equal_its_fields():
     fan = idf.get("Fan:ConstantVolume", "PSZ-AC:4_Fan")
     assert (float(fan[3]), float(fan[4]), float(fan[7])) == (a.fan_efficiency, a.fan_pressure, a.fan_heat_fraction)
     assert float(idf.get("Coil:Heating:Fuel", "PSZ-AC:4_HeatC")[4]) == a.heating_efficiency
-    assert float(idf.get("Coil:Cooling:DX:TwoSpeed", "PSZ-AC:4_CoolC DXCoil")[5]) == pytest.approx(a.cop_rated, abs=1e-4)
+    assert float(idf.get("Coil:Cooling:DX:TwoSpeed", "PSZ-AC:4_CoolC DXCoil")[5]) == pytest.approx(
+        a.cop_rated, abs=1e-4
+    )
     glazing = idf.get("WindowMaterial:SimpleGlazingSystem", "NonRes Fixed Assembly Window")
     assert (float(glazing[2]), float(glazing[3])) == (b.window_u, b.window_shgc)
     assert float(idf.get("Lights", "Sales_Lights")[6]) == b.lights

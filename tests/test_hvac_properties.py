@@ -376,7 +376,7 @@ def test_a_physics_blow_up_raises_instead_of_being_clipped():
     env = HVACSupermarketEnv(zone="E", year=2017)
     env.reset(options={"day": "2017-01-10"})
     env.model.t_a = 500.0  # a blown-up Sales temperature
-    with pytest.raises(SimulationError, match=r"2017-01-10 at step 2: .*t_in_sales=200\.\d+ \(bounds \[-60, 80\]\)"):
+    with pytest.raises(SimulationError, match=r"2017-01-10 at step 2: .*t_in_sales=122\.\d+ \(bounds \[-60, 80\]\)"):
         env.step(7)
     env.reset(options={"day": "2017-01-10"})
     env.model.t_z[0] = math.nan

@@ -139,7 +139,9 @@ def hourly_means(con: sqlite3.Connection) -> dict:
     dic = con.execute("select ReportDataDictionaryIndex, KeyValue, Name from ReportDataDictionary").fetchall()
     times = dict(
         (i, (h, t))
-        for i, h, t in con.execute("select TimeIndex, Hour, DayType from Time where Interval = 60 and Month is not null")
+        for i, h, t in con.execute(
+            "select TimeIndex, Hour, DayType from Time where Interval = 60 and Month is not null"
+        )
     )
     out = {}
     for idx, key, name in dic:

@@ -32,10 +32,10 @@ import time
 
 import numpy as np
 
+from hvac_gym.calendar import half_year_means
 from hvac_gym.controllers import PIConstController
 from hvac_gym.energyplus import HVACSupermarketEplusEnv
 from hvac_gym.env import ACTION_NAMES, I_SEASON, HVACSupermarketEnv
-from hvac_gym.calendar import half_year_means
 from hvac_gym.schema import comfort_penalty
 
 YEAR = 2017
