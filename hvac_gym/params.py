@@ -170,9 +170,10 @@ class BuildingParams:
     # Refrigerated display cases remove sensible and latent heat from Sales: the seven IDF
     # Refrigeration:Case objects "Sales_Case:1..7" give EnergyPlus's "Refrigeration Zone Case and Walk In
     # Sensible Cooling Rate" of Sales = 58.2 kW (25.0 W/m2) in the opening hours of 2017 in zone E (56.2 kW in B;
-    # 54-64 kW by month), measured with ``benchmarks/hvac/energyplus_balance.py``. Closed: 0.51 of the open value
-    # in the nights of January and July, 0.58 over the year; 0.5 is kept (a higher value makes the RC model's
-    # summer nights, already ~2 K warmer than EnergyPlus's at opening time, warmer still).
+    # 54-64 kW by month), measured with ``benchmarks/hvac/energyplus_balance.py``. Closed (nights, closing
+    # days): 30.7 kW in E, 29.6 kW in B, 0.53 of the open value in both zones (0.51 in January and July nights);
+    # 0.5 is kept (a higher value makes the RC model's summer nights, already ~2 K warmer than EnergyPlus's at
+    # opening time, warmer still).
     refrigeration_sensible: float = 25.0  # W/m2 of Sales floor, while open
     refrigeration_dehum: float = 0.4e-3  # kg/s of moisture condensed on the cases (latent credit)
     refrigeration_night_factor: float = 0.5  # -, closed / open sensible case credit
