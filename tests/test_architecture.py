@@ -63,8 +63,6 @@ OPTIONAL = frozenset(
 #: (sb3_offline importing hvac_gym), "simulator->library" (the simulator importing sb3_offline).
 #: Shrink this list; never grow it.
 KNOWN_VIOLATIONS: set[tuple[str, str, str]] = {
-    # hvac_gym/controllers.py FQIController (FQI work in progress): scikit-learn imported lazily
-    ("hvac_gym.controllers", "sklearn.ensemble", "function"),
 }
 
 #: By design, not a debt: ``hvac_gym/__init__.py`` resolves the names of the bridge and the baselines

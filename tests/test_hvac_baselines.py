@@ -199,16 +199,13 @@ def test_default_cache_is_reused_for_other_cache_dirs(tmp_path, monkeypatch):
 
 
 def test_long_steps_log_progress_lines_with_rate_and_eta(caplog, monkeypatch):
-    import functools
     import logging
 
     import hvac_gym.controllers as controllers
     import hvac_gym.evaluation as evaluation
-    from sb3_offline.common.progress import ProgressLog
 
     # a zero interval makes every update a line (the default is one line every 10 s)
     monkeypatch.setattr(evaluation, "PROGRESS_INTERVAL_S", 0.0)
-    monkeypatch.setattr(controllers, "ProgressLog", functools.partial(ProgressLog, interval_s=0.0))
     with caplog.at_level(logging.INFO, logger="hvac_gym"):  # evaluation logs through the stdlib, not sb3_offline
         evaluate_year("pi-const", "B", 2017, n_episodes=3, controllable=False)
     lines = [r.getMessage() for r in caplog.records if r.name == "hvac_gym"]
@@ -221,9 +218,9 @@ def test_long_steps_log_progress_lines_with_rate_and_eta(caplog, monkeypatch):
     caplog.clear()
     agent = FQIController(n_estimators=2, n_iterations=2, refit_every=1, seed=0)
     env = HVACSupermarketEnv(zone="B", year=2016, start_date="2016-06-01", end_date="2016-06-01")
-    with caplog.at_level(logging.INFO, logger="sb3_offline.progress"):
+    with caplog.at_level(logging.INFO, logger=controllers.FQI_LOGGER_NAME):
         rollout(env, agent, learn=True)
-    fit = [r.getMessage() for r in caplog.records if r.name == "sb3_offline.progress.fqi"]
+    fit = [r.getMessage() for r in caplog.records if r.name == "hvac_gym.fqi"]
     assert fit[0] == "FQI fit (50 transitions, 2 iteration(s), 16 ensembles each): started (2 iterations)"
     assert any("1/2 iterations (50.0%)" in ln and "ETA" in ln for ln in fit) and "done, 2 iterations" in fit[-1]
 

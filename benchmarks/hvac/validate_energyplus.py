@@ -1,4 +1,4 @@
-"""Validation of the fast RC model against EnergyPlus (issue 12, section 2, first cut).
+"""Validation of the fast RC model against EnergyPlus (issue 12, section 2).
 
 For 2017, zones E and B, PI-CONST and three constant-set-point policies, both engines run the same
 opening-hours year with the same weather, prices and actions. EnergyPlus is the reference ("measured"
@@ -15,9 +15,12 @@ Statistics (ASHRAE Guideline 14-2014, clause 5.2.11, with p = 1):
 
 Usage::
 
-    python benchmarks/hvac/validate_energyplus.py [--zones E B] [--days N]
+    python benchmarks/hvac/validate_energyplus.py [--zones E B] [--days N] [--out DIR] [--energyplus-cache DIR]
 
-Writes ``benchmarks/hvac/results/validation_energyplus.{json,md}`` and ``validation_energyplus_<zone>.png``.
+Writes ``validation_energyplus.{json,md}`` and ``validation_energyplus_<zone>.png`` to ``--out`` (default
+``benchmarks/hvac/results``; the committed validation of ``docs/hvac_validation.md`` is in
+``benchmarks/hvac/results/hvac_validation``). Returns are recomputed from each trace's cost and Sales
+temperature under the RC env's reward (one comfort rule for both engines).
 """
 
 from __future__ import annotations
@@ -29,9 +32,11 @@ import time
 
 import numpy as np
 
+from hvac_gym.calendar import half_year_means
 from hvac_gym.controllers import PIConstController
 from hvac_gym.energyplus import HVACSupermarketEplusEnv
 from hvac_gym.env import ACTION_NAMES, I_SEASON, HVACSupermarketEnv
+from hvac_gym.schema import comfort_penalty
 
 YEAR = 2017
 CV_TARGET, NMBE_TARGET = 30.0, 10.0  # %, ASHRAE Guideline 14 hourly calibration criteria
@@ -63,7 +68,7 @@ POLICIES = {
 def run_year(env, policy, days: int | None) -> dict:
     """Roll ``policy`` through the opening days; per-step Sales temperature, energy and reward."""
     n_days = len(env.episode_days) if days is None else min(days, len(env.episode_days))
-    t_in, gas, el, rew, day_idx = [], [], [], [], []
+    t_in, gas, el, rew, day_idx, cost, winter = [], [], [], [], [], [], []
     obs, _ = env.reset(seed=0)
     for k in range(n_days):
         if k:
@@ -76,6 +81,8 @@ def run_year(env, policy, days: int | None) -> dict:
             el.append(info["electric_kwh"])
             rew.append(r)
             day_idx.append(k)
+            cost.append(info["cost_eur"])
+            winter.append(info["winter"])
             done = term or trunc
     return {
         "t_in": np.array(t_in),
@@ -83,7 +90,48 @@ def run_year(env, policy, days: int | None) -> dict:
         "el": np.array(el),
         "reward": np.array(rew),
         "day": np.array(day_idx),
+        "cost": np.array(cost),
+        "winter": np.array(winter, dtype=bool),
     }
+
+
+def returns_12m_6m(trace: dict, env) -> tuple[float, float]:
+    """Mean episode return of ``trace`` over the year and from 1 July on (the thesis's 12m / 6m), under the
+    reward of ``env`` (its cost weight and comfort bands), recomputed from the recorded cost and Sales
+    temperature, so that a cached EnergyPlus trace is scored with the current comfort rule.
+
+    :param trace: a :func:`run_year` trace
+    :param env: the RC env of the same zone and year (reward parameters, episode dates)
+    """
+    r = env.params.reward
+    pen = np.array(
+        [comfort_penalty(t, r.winter_band if w else r.summer_band)[1] for t, w in zip(trace["t_in"], trace["winter"])]
+    )
+    rewards = -r.lam * trace["cost"] - pen
+    days = np.unique(trace["day"])
+    per_day = [rewards[trace["day"] == d].sum() for d in days]
+    return half_year_means(per_day, [env.data.dates[env.episode_days[d]] for d in days])
+
+
+def _energyplus_year(zone: str, name: str, policy, days: int | None, cache: str | None) -> dict:
+    """The EnergyPlus trace of ``policy`` (:func:`run_year`), read from / written to ``cache`` if given."""
+    path = None
+    if cache is not None:
+        os.makedirs(cache, exist_ok=True)
+        tag = name.replace(" ", "_").replace("/", "-")
+        path = os.path.join(cache, f"{zone}_{tag}_{YEAR}_{'all' if days is None else days}.npz")
+        if os.path.exists(path):
+            with np.load(path) as f:
+                return {k: f[k] for k in f.files}
+    env = HVACSupermarketEplusEnv(zone=zone, year=YEAR)
+    try:
+        trace = run_year(env, policy, days)
+    finally:
+        env.close()
+    if path is not None:
+        np.savez(path + ".tmp.npz", **trace)
+        os.replace(path + ".tmp.npz", path)
+    return trace
 
 
 def g14(measured: np.ndarray, simulated: np.ndarray) -> dict:
@@ -117,6 +165,13 @@ def main() -> None:
     p.add_argument("--zones", nargs="+", default=["E", "B"])
     p.add_argument("--days", type=int, default=None, help="only the first N opening days (quick check)")
     p.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    p.add_argument(
+        "--energyplus-cache",
+        default=None,
+        help="folder of saved EnergyPlus traces (<zone>_<policy>.npz): read when present, written otherwise. "
+        "The EnergyPlus side of these policies does not depend on the RC model's physical parameters, so RC "
+        "calibration runs can reuse it",
+    )
     args = p.parse_args()
     os.makedirs(args.out, exist_ok=True)
     results = {}
@@ -127,18 +182,19 @@ def main() -> None:
             rc_env = HVACSupermarketEnv(zone=zone, year=YEAR)
             rc = run_year(rc_env, pol, args.days)
             t_rc = time.perf_counter() - t0
-            ep_env = HVACSupermarketEplusEnv(zone=zone, year=YEAR)
             t0 = time.perf_counter()
-            ep = run_year(ep_env, pol, args.days)
+            ep = _energyplus_year(zone, name, pol, args.days, args.energyplus_cache)
             t_ep = time.perf_counter() - t0
-            ep_env.close()
             n_days = int(ep["day"].max()) + 1
+            ret_rc, ret_ep = returns_12m_6m(rc, rc_env), returns_12m_6m(ep, rc_env)
             res = {
                 "hourly_t_sales": g14(hourly(ep["t_in"], ep["day"]), hourly(rc["t_in"], rc["day"])),
                 "daily_gas": g14(daily(ep["gas"], ep["day"]), daily(rc["gas"], rc["day"])),
                 "daily_electricity": g14(daily(ep["el"], ep["day"]), daily(rc["el"], rc["day"])),
-                "return_rc": float(rc["reward"].sum() / n_days),
-                "return_energyplus": float(ep["reward"].sum() / n_days),
+                "return_rc": ret_rc[0],
+                "return_energyplus": ret_ep[0],
+                "return_6m_rc": ret_rc[1],
+                "return_6m_energyplus": ret_ep[1],
                 "gas_kwh_rc": float(rc["gas"].sum()),
                 "gas_kwh_energyplus": float(ep["gas"].sum()),
                 "electricity_kwh_rc": float(rc["el"].sum()),
@@ -176,14 +232,15 @@ def _write_md(results: dict, path: str) -> None:
         "CV(RMSE) / NMBE in % (ASHRAE Guideline 14, p = 1; hourly targets <= 30 % / within +-10 %).",
         "Energy: Sales unit, controlled hours only. Return: mean episode return.",
         "",
-        "| zone, policy | hourly T_sales | daily gas | daily electricity | return RC | return E+ |"
+        "| zone, policy | hourly T_sales | daily gas | daily electricity | 12m return RC / E+ | 6m return RC / E+ |"
         " gas kWh RC / E+ | electricity kWh RC / E+ |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for k, r in results.items():
         lines.append(
             f"| {k} | {_fmt(r['hourly_t_sales'])} | {_fmt(r['daily_gas'])} | {_fmt(r['daily_electricity'])} | "
-            f"{r['return_rc']:.2f} | {r['return_energyplus']:.2f} | "
+            f"{r['return_rc']:.2f} / {r['return_energyplus']:.2f} | "
+            f"{r['return_6m_rc']:.2f} / {r['return_6m_energyplus']:.2f} | "
             f"{r['gas_kwh_rc']:.0f} / {r['gas_kwh_energyplus']:.0f} | "
             f"{r['electricity_kwh_rc']:.0f} / {r['electricity_kwh_energyplus']:.0f} |"
         )
