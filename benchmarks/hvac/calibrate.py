@@ -28,7 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _output import output_folder  # noqa: E402
 
 from hvac_gym.datasets import generate_dataset  # noqa: E402
-from hvac_gym.evaluation import evaluate_year, plot_action_heatmaps  # noqa: E402
+from hvac_gym.evaluation import evaluate_year  # noqa: E402
+from hvac_gym.offline.plots import plot_action_heatmaps  # noqa: E402
 
 THESIS = {
     "pi-const": {"E": (-328.63, -200.05), "B": (-118.44, -133.37)},

@@ -19,8 +19,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from _output import output_folder  # noqa: E402
 
-from hvac_gym.evaluation import YearResult, plot_action_heatmaps  # noqa: E402
+from hvac_gym.evaluation import YearResult  # noqa: E402
 from hvac_gym.offline.datasets import dataset_action_counts, generate_dataset  # noqa: E402
+from hvac_gym.offline.plots import plot_action_heatmaps  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

@@ -21,7 +21,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hvac_gym.evaluation import YearResult, plot_action_heatmaps  # noqa: E402
+from hvac_gym.evaluation import YearResult  # noqa: E402
+from hvac_gym.offline.plots import plot_action_heatmaps  # noqa: E402
 from sb3_offline.common.atomic import atomic_write_text  # noqa: E402
 
 from .protocols import get_protocol  # noqa: E402
