@@ -62,7 +62,7 @@ OPTIONAL = frozenset(
 #: kind: "function" (a function-level import that is not an optional dependency), "library->env"
 #: (sb3_offline importing hvac_gym), "simulator->library" (the simulator importing sb3_offline).
 #: Shrink this list; never grow it.
-KNOWN_VIOLATIONS: set[tuple[str, str, str]] = {}
+KNOWN_VIOLATIONS: set[tuple[str, str, str]] = set()  # empty: every known violation is fixed
 
 #: By design, not a debt: ``hvac_gym/__init__.py`` resolves the names of the bridge and the baselines
 #: (``generate_dataset``, ``evaluate_year``, ``FQIController``, ...) in a module ``__getattr__`` (PEP 562), so
