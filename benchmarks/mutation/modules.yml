@@ -37,7 +37,7 @@ hvac_reward_masks_actions:
   file: hvac_gym/schema.py
   # the reward, the feasibility masks and the handling of the requested action (moved out of env.py)
   functions: [action_mask, _mask_key, _mask_list, validate_action, comfort_penalty, step_reward]
-  tests: [tests/test_hvac_env.py, tests/test_hvac_properties.py]
+  tests: [tests/test_hvac_env.py, tests/test_hvac_properties.py, tests/test_hvac_schema_contracts.py]
 hvac_env_step:
   file: hvac_gym/env.py
   functions: [HVACSupermarketEnv.action_masks, HVACSupermarketEnv._mask_now, HVACSupermarketEnv.step]
