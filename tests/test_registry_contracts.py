@@ -98,7 +98,8 @@ def test_register_refuses_a_taken_id_unless_overwrite_and_keeps_every_field(cach
 def test_suggestions_are_the_closest_ids_best_first_and_at_most_n(cache):
     for name in ("hopper-medium-v2", "hopper-medium-expert-v2", "walker-medium-v2", "ant-random-v0"):
         registry.register_dataset(name, _Gen(name + ".npz"))
-    assert registry.suggest_ids("hoper-medium-v2") == ["hopper-medium-v2", "hopper-medium-expert-v2", "walker-medium-v2"]
+    best = ["hopper-medium-v2", "hopper-medium-expert-v2", "walker-medium-v2"]
+    assert registry.suggest_ids("hoper-medium-v2") == best
     assert registry.suggest_ids("hoper-medium-v2", n=1) == ["hopper-medium-v2"]
     assert registry.suggest_ids("hoper-medium-v2", n=2) == ["hopper-medium-v2", "hopper-medium-expert-v2"]
     assert registry.suggest_ids("zzzzzzzzzzzzzzzzzzzzzzzzzzzzzzzzzzzzzz") == []
@@ -264,7 +265,8 @@ def test_plugins_are_loaded_once_and_a_broken_one_is_skipped_with_a_warning(monk
 
     monkeypatch.setattr(registry.importlib.metadata, "entry_points", entry_points)
     monkeypatch.setattr(registry, "_plugins_loaded", False)
-    with pytest.warns(UserWarning, match=r"dataset plugin 'broken' \(pkg\.mod:broken\) failed to load: no module named"):
+    message = r"dataset plugin 'broken' \(pkg\.mod:broken\) failed to load: no module named"
+    with pytest.warns(UserWarning, match=message):
         registry.load_plugins()
     assert calls == ["good"] and asked == ["sb3_offline.datasets"]
     registry.load_plugins()

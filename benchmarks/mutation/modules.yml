@@ -32,7 +32,7 @@ datasets_validation:
 datasets_registry:
   file: sb3_offline/datasets/registry.py
   tests: [tests/test_datasets_core.py, tests/test_datasets_collect.py, tests/test_datasets_registry.py,
-          tests/test_datasets_validation.py]
+          tests/test_datasets_validation.py, tests/test_registry_contracts.py]
 hvac_reward_masks_actions:
   file: hvac_gym/schema.py
   # the reward, the feasibility masks and the handling of the requested action (moved out of env.py)
