@@ -104,7 +104,8 @@ def _check_finite(source: str, field: str, arr: np.ndarray) -> None:
             bad = ~np.isfinite(part)
             if bad.any():
                 i = _first_bad(bad)
-                i = (i + start) if isinstance(i, int) else (i[0] + start, *i[1:])
+                # a 0-d array's index is () (no row to offset)
+                i = (i + start) if isinstance(i, int) else (i[0] + start, *i[1:]) if i else i
                 raise DatasetError(source, field, "finite values", f"{arr[i].item()!r}", index=i)
 
 
