@@ -25,10 +25,11 @@ buffers:
 datasets_core:
   file: sb3_offline/datasets/core.py
   tests: [tests/test_datasets_core.py, tests/test_datasets_properties.py, tests/test_datasets_formats.py,
-          tests/test_datasets_validation.py]
+          tests/test_datasets_validation.py, tests/test_datasets_contracts.py]
 datasets_validation:
   file: sb3_offline/datasets/validation.py
-  tests: [tests/test_datasets_core.py, tests/test_datasets_properties.py, tests/test_datasets_validation.py]
+  tests: [tests/test_datasets_core.py, tests/test_datasets_properties.py, tests/test_datasets_validation.py,
+          tests/test_datasets_contracts.py]
 datasets_registry:
   file: sb3_offline/datasets/registry.py
   tests: [tests/test_datasets_core.py, tests/test_datasets_collect.py, tests/test_datasets_registry.py,
