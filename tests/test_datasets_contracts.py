@@ -8,6 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
+from gymnasium import spaces
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
@@ -230,3 +231,262 @@ def test_metadata_that_json_cannot_write_is_refused_naming_the_problem():
     err = _raises(v._json_check, "s.npz", {"x": object()})
     assert _parts(err)[:4] == ("s.npz", "metadata", None, "a JSON-serialisable dict")
     assert "not JSON serializable" in err.got
+
+
+# ------------------------------------------------------------------------------------------------ OfflineDataset
+N = 4
+
+
+def _base(**changes):
+    """Constructor arguments of a valid 4-transition, 2-feature, Discrete(3) dataset (one episode), changed."""
+    obs = np.arange(2 * (N + 1), dtype=np.float32).reshape(N + 1, 2)
+    kw = dict(observations=obs[:-1], actions=np.array([0, 1, 2, 1]), rewards=np.zeros(N))
+    kw.update(next_observations=obs[1:], terminals=np.array([0, 0, 0, 1]))
+    kw.update(changes)
+    return kw
+
+
+def _with(field: str, index, value, **changes):
+    kw = _base(**changes)
+    arr = np.array(kw[field], dtype=np.float64)
+    arr[index] = value
+    kw[field] = arr
+    return kw
+
+
+_MASKS_3 = np.ones((N, 3))
+_BOX1 = spaces.Box(-1, 1, (1,))
+_BOX3 = spaces.Box(-1, 1, (3,))
+_F3 = np.zeros((N, 3), dtype=np.float32)
+#: every construction error: (arguments, (source, field, index, expected, got))
+BAD = {
+    "obs_1d": (_base(observations=np.arange(4.0)),
+               ("observations", None, "an array of shape (N, *obs_shape)", "shape (4,)")),
+    "obs_empty": (_base(observations=np.zeros((0, 2)), next_observations=np.zeros((0, 2))),
+                  ("observations", None, "at least one transition", "0 transitions")),
+    "obs_no_features": (_base(observations=np.zeros((4, 0)), next_observations=np.zeros((4, 0))),
+                        ("observations", None, "at least one feature per observation", "shape (4, 0)")),
+    "obs_nan": (_with("observations", (2, 1), np.nan), ("observations", (2, 1), "finite values", "nan")),
+    "nobs_shape": (_base(next_observations=np.zeros((4, 3))),
+                   ("next_observations", None, "shape (4, 2)", "shape (4, 3)")),
+    "nobs_inf": (_with("next_observations", (3, 0), np.inf), ("next_observations", (3, 0), "finite values", "inf")),
+    "rew_shape": (_base(rewards=np.zeros(5)), ("rewards", None, "shape (4,)", "shape (5,)")),
+    "rew_2col": (_base(rewards=np.zeros((4, 2))), ("rewards", None, "shape (4,)", "shape (4, 2)")),
+    "rew_nan": (_with("rewards", 1, np.nan), ("rewards", 1, "finite values", "nan")),
+    "term_value": (_base(terminals=np.array([0, 2, 0, 1])),
+                   ("terminals", 1, "boolean values (bool, or 0/1)", "np.int64(2)")),
+    "term_shape": (_base(terminals=np.zeros(5)), ("terminals", None, "shape (4,)", "shape (5,)")),
+    "timeouts_shape": (_base(timeouts=np.zeros(3)), ("timeouts", None, "shape (4,)", "shape (3,)")),
+    "masks_shape": (_base(action_masks=np.ones((3, 3))),
+                    ("action_masks", None, "shape (4, n_actions)", "shape (3, 3)")),
+    "next_masks_shape": (_base(next_action_masks=np.ones((4,))),
+                         ("next_action_masks", None, "shape (4, n_actions)", "shape (4,)")),
+    "masks_mismatch": (_base(action_masks=_MASKS_3, next_action_masks=np.ones((4, 2))),
+                       ("next_action_masks", None, "shape (4, 3) (as action_masks)", "(4, 2)")),
+    "space_kind": (_base(action_space=spaces.MultiDiscrete([3])),
+                   ("action_space", None, "a Discrete or Box space", "MultiDiscrete([3])")),
+    "discrete_start": (_base(action_space=spaces.Discrete(3, start=1)),
+                       ("action_space", None,
+                        "a Discrete space with start=0 (shift the actions by -start and use Discrete(n))",
+                        "Discrete(3, start=1)")),
+    "disc_shape": (_base(actions=np.zeros((4, 2), dtype=np.int64)),
+                   ("actions", None, "shape (4,) of discrete actions", "shape (4, 2)")),
+    "disc_float_frac": (_base(actions=np.array([0.0, 1.0, 1.5, 2.0]), action_space=spaces.Discrete(3)),
+                        ("actions", 2, "integer-valued discrete actions", "np.float64(1.5)")),
+    "disc_float_nan": (_base(actions=np.array([0.0, np.nan, 1.0, 2.0]), action_space=spaces.Discrete(3)),
+                       ("actions", 1, "finite values", "nan")),
+    "disc_float_big": (_base(actions=np.array([0.0, 1.0, 2.0**60, 2.0]), action_space=spaces.Discrete(3)),
+                       ("actions", 2, "a valid discrete action", "np.float64(1.152921504606847e+18)")),
+    # 2**53 is still exactly representable: converted, then refused as outside the space
+    "disc_float_2p53": (_base(actions=np.array([0.0, 1.0, 2.0**53, 2.0]), action_space=spaces.Discrete(3)),
+                        ("actions", 2, "actions in [0, 3)", "9007199254740992")),
+    "box_shape": (_base(actions=np.zeros((4, 1, 1), dtype=np.float32)),
+                  ("actions", None, "shape (4, act_dim)", "shape (4, 1, 1)")),
+    "box_rows": (_base(actions=np.zeros((3, 2), dtype=np.float32)),
+                 ("actions", None, "shape (4, act_dim)", "shape (3, 2)")),
+    "box_nan": (_base(actions=np.array([[0.0], [0.0], [np.nan], [0.0]])), ("actions", (2, 0), "finite values", "nan")),
+    "infos_kind": (_base(infos=[1, 2]), ("infos", None, "a dict of arrays", "list")),
+    "infos_len": (_base(infos={"x": np.zeros(3)}), ("infos/x", None, "length 4", "shape (3,)")),
+    "infos_0d": (_base(infos={"x": np.float64(1.0)}), ("infos/x", None, "length 4", "shape ()")),
+    "infos_nan": (_base(infos={"x": np.array([0, 0, 0, np.nan])}), ("infos/x", 3, "finite values", "nan")),
+    "infos_str": (_base(infos={"x": np.array(["a"] * 4)}),
+                  ("infos/x", None, "a numeric or boolean array", "dtype <U1")),
+    "meta_kind": (_base(metadata=[("a", 1)]), ("metadata", None, "a dict", "list")),
+    "meta_n_bad": (_base(metadata={"n_actions": "abc"}), ("metadata/n_actions", None, "an integer", "'abc'")),
+    "meta_n_none": (_base(metadata={"n_actions": None}), ("metadata/n_actions", None, "an integer", "None")),
+    "meta_n_zero": (_base(metadata={"n_actions": 0}), ("metadata/n_actions", None, "a positive integer", "0")),
+    "neg_action": (_base(actions=np.array([0, -2, 1, -3])), ("actions", 3, "non-negative discrete actions", "-3")),
+    "corrupt_big": (_base(actions=np.array([0, 1, 64, 2])),
+                    ("actions", 2, "an action_space (or metadata['n_actions'] / action_masks): inferring n_actions = "
+                     "max + 1 = 65 from 4 distinct actions looks like a corrupt action", "action 64 (the largest)")),
+    "box_meta_bounds": (_base(actions=np.zeros((4, 2), dtype=np.float32),
+                              metadata={"action_low": [0, 0, 0], "action_high": 1}),
+                        ("metadata/action_low", None, "bounds of shape (2,)", "[0, 0, 0]")),
+    "box_meta_high_bad": (_base(actions=np.zeros((4, 2), dtype=np.float32),
+                                metadata={"action_low": 0, "action_high": [1, 2, 3]}),
+                          ("metadata/action_low", None, "bounds of shape (2,)", "0")),
+    "box_meta_long": (_base(actions=np.zeros((4, 2), dtype=np.float32),
+                            metadata={"action_low": list(range(100)), "action_high": 1}),
+                      ("metadata/action_low", None, "bounds of shape (2,)", repr(list(range(100)))[:100])),
+    "obs_space_kind": (_base(observation_space=spaces.Discrete(3)),
+                       ("observation_space", None, "a Box space", "Discrete(3)")),
+    "obs_space_shape": (_base(observation_space=spaces.Box(-1, 1, (3,))),
+                        ("observations", None, "observation shape (3,) (the space)", "(2,)")),
+    "actions_out_of_range": (_base(action_space=spaces.Discrete(2)), ("actions", 2, "actions in [0, 2)", "2")),
+    "next_mask_width": (_base(next_action_masks=np.ones((4, 2)), action_space=spaces.Discrete(3)),
+                        ("next_action_masks", None, "width 3 (the action space)", "width 2")),
+    "next_mask_empty": (_base(next_action_masks=np.array([[1, 1, 1], [0, 0, 0], [1, 1, 1], [0, 0, 0]])),
+                        ("next_action_masks", 1, "at least one allowed action in every non-terminal next state",
+                         "an all-False mask")),
+    "mask_width": (_base(action_masks=np.ones((4, 2)), action_space=spaces.Discrete(3)),
+                   ("action_masks", None, "width 3 (the action space)", "width 2")),
+    "mask_forbids_logged": (_base(action_masks=np.array([[1, 1, 1], [1, 1, 1], [1, 1, 0], [1, 1, 1]])),
+                            ("action_masks", 2, "the logged action to be allowed by its mask", "action 2 masked out")),
+    "box_space_shape": (_base(actions=np.zeros((4, 2), dtype=np.float32), action_space=_BOX3),
+                        ("actions", None, "float actions of shape (N, (3,)) for the Box",
+                         "dtype float32, shape (4, 2)")),
+    "box_out_of_bounds": (_base(actions=np.array([[0.0], [0.5], [1.5], [0.0]]), action_space=_BOX1),
+                          ("actions", (2, 0), "actions within [[-1.], [1.]]", "np.float32(1.5)")),
+    "box_below_bounds": (_base(actions=np.array([[0.0], [-1.0], [1.0], [-1.01]]), action_space=_BOX1),
+                         ("actions", (3, 0), "actions within [[-1.], [1.]]", "np.float32(-1.01)")),
+    "box_with_masks": (_base(actions=_F3, action_masks=_MASKS_3, action_space=_BOX3),
+                       ("action_masks", None, "no masks for a continuous action space", "masks")),
+    "box_with_next_masks": (_base(actions=_F3, next_action_masks=_MASKS_3, action_space=_BOX3),
+                            ("next_action_masks", None, "no masks for a continuous action space", "masks")),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_every_construction_error_names_source_field_index_expected_and_got(case):
+    kwargs, parts = BAD[case]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # feature-scale warnings of the tiny data are not the point here
+        err = _raises(OfflineDataset, **kwargs, source="run7.npz")
+    assert _parts(err) == ("run7.npz", *parts)
+
+
+def _ds(**changes) -> OfflineDataset:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return OfflineDataset(**_base(**changes))
+
+
+def test_coercions_of_a_valid_dataset():
+    ds = _ds(rewards=np.zeros((N, 1)), actions=np.array([[0], [1], [2], [1]]), terminals=[[0], [0], [0], [1]])
+    assert ds.rewards.shape == (N,) and ds.rewards.dtype == np.float32
+    assert ds.actions.tolist() == [0, 1, 2, 1] and ds.actions.dtype == np.int64
+    assert ds.terminals.tolist() == [False, False, False, True] and ds.timeouts.tolist() == [False] * N
+    assert ds.observations.dtype == ds.next_observations.dtype == np.float32
+    assert ds.action_space == spaces.Discrete(3) and ds.source == "<memory>" and ds.metadata == {}
+    assert ds.infos is None and ds.action_masks is None and ds.next_action_masks is None
+    assert ds.observation_space == spaces.Box(np.array([0, 1]), np.array([8, 9]), (2,), np.float32)
+    rew = _ds(rewards=np.array([[1.0], [2.0], [3.0], [4.0]])).rewards  # the one column is kept, not the first row
+    assert rew.tolist() == [1.0, 2.0, 3.0, 4.0]
+    acts = _ds(actions=np.array([[2], [1], [0], [1]]), action_space=spaces.Discrete(3)).actions
+    assert acts.tolist() == [2, 1, 0, 1]
+    floats = _ds(actions=np.array([[0.0], [1.0], [2.0], [1.0]]), action_space=spaces.Discrete(3)).actions
+    assert floats.tolist() == [0, 1, 2, 1] and floats.dtype == np.int64
+
+
+def test_infos_are_kept_per_key_as_contiguous_arrays_with_string_keys():
+    col = np.arange(8.0).reshape(4, 2)[:, 1]  # a strided view
+    ds = _ds(infos={5: col, "flag": np.array([True, False, True, False])})
+    assert set(ds.infos) == {"5", "flag"} and ds.infos["5"].flags.c_contiguous
+    assert ds.infos["5"].tolist() == [1.0, 3.0, 5.0, 7.0] and ds.infos["flag"].dtype == np.bool_
+    assert _ds(infos={}).infos == {}
+
+
+def test_discrete_or_box_is_decided_by_the_dtype_the_masks_or_the_space():
+    floats = np.array([0.0, 1.0, 2.0, 1.0])
+    assert _ds(actions=floats).action_space == spaces.Box(0.0, 2.0, (1,), np.float32)  # floats: a Box ...
+    assert _ds(actions=floats, action_masks=_MASKS_3).action_space == spaces.Discrete(3)  # ... unless masked
+    assert _ds(actions=floats, next_action_masks=_MASKS_3).action_space == spaces.Discrete(3)
+    assert _ds(actions=np.array([True, False, True, True])).action_space == spaces.Discrete(2)
+    assert _ds(actions=np.array([0, 1, 2, 1], dtype=np.uint8)).action_space == spaces.Discrete(3)
+    box = spaces.Box(-5, 5, (1,))
+    assert _ds(actions=np.array([0, 1, 2, 1]), action_space=box).actions.dtype == np.float32
+
+
+def test_number_of_discrete_actions_comes_from_masks_then_metadata_then_the_largest_action():
+    assert _ds(action_masks=np.ones((N, 5))).action_space.n == 5
+    assert _ds(next_action_masks=np.ones((N, 6))).action_space.n == 6
+    assert (
+        _ds(action_masks=np.ones((N, 5)), next_action_masks=np.ones((N, 5)), metadata={"n_actions": 9}).n_actions == 5
+    )
+    assert _ds(metadata={"n_actions": 7}).action_space.n == 7
+    assert _ds(metadata={"n_actions": "8"}).action_space.n == 8
+    assert _ds().action_space.n == 3
+    # up to 64 actions are trusted from max + 1; beyond, only when at least a quarter of them occur
+    assert _ds(actions=np.array([0, 1, 63, 2])).action_space.n == 64
+    seen = np.arange(17)
+    many = _base(actions=np.append(seen[:-1], 64)[: len(seen)])  # 17 distinct actions, max 64: 65 <= 4 * 17
+    n17 = len(many["actions"])
+    obs = np.arange(2 * (n17 + 1), dtype=np.float32).reshape(n17 + 1, 2)
+    many.update(observations=obs[:-1], next_observations=obs[1:], rewards=np.zeros(n17), terminals=np.zeros(n17))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert OfflineDataset(**many).action_space.n == 65
+        few = {**many, "actions": np.append(np.arange(15), [64, 64])}  # 16 distinct: 65 > 4 * 16
+        assert _raises(OfflineDataset, **few).field == "actions"
+
+
+def test_box_bounds_come_from_metadata_then_minus_one_one_then_the_data():
+    acts = np.array([[0.5, -1.0], [1.0, 0.0], [0.0, 0.0], [-0.5, 0.25]], dtype=np.float32)
+    assert _ds(actions=acts).action_space == spaces.Box(-1.0, 1.0, (2,), np.float32)  # |a| <= 1, edges included
+    wide = acts * 3
+    space = _ds(actions=wide).action_space
+    assert space.low.tolist() == [-1.5, -3.0] and space.high.tolist() == [3.0, 0.75]
+    meta = _ds(actions=wide, metadata={"action_low": -4, "action_high": [4, 5]}).action_space
+    assert meta.low.tolist() == [-4.0, -4.0] and meta.high.tolist() == [4.0, 5.0] and meta.dtype == np.float32
+    only_low = _ds(actions=wide, metadata={"action_low": -4}).action_space  # both bounds are needed
+    assert only_low.low.tolist() == [-1.5, -3.0]
+    only_high = _ds(actions=wide, metadata={"action_high": 9}).action_space
+    assert only_high.high.tolist() == [3.0, 0.75]
+
+
+def test_the_observation_space_spans_observations_and_next_observations():
+    obs = np.array([[0.0, 5.0], [1.0, 4.0], [2.0, 3.0], [3.0, 2.0]])
+    nobs = np.array([[1.0, 4.0], [2.0, 3.0], [3.0, 2.0], [-7.0, 9.0]])
+    space = _ds(observations=obs, next_observations=nobs).observation_space
+    assert space.low.tolist() == [-7.0, 2.0] and space.high.tolist() == [3.0, 9.0] and space.dtype == np.float32
+
+
+def test_validate_against_env_spaces_with_and_without_observation_bounds():
+    ds = _ds()  # observations 0..7, next observations 2..9
+    ds.validate(spaces.Box(-100, 100, (2,)), spaces.Discrete(3))
+    narrow = spaces.Box(0.0, 8.0, (2,), np.float32)
+    ds.validate(narrow, check_observation_bounds=False)  # bounds only checked on request
+    ds.validate(observation_space=narrow)
+    err = _raises(ds.validate, narrow, check_observation_bounds=True)
+    assert _parts(err) == ("<memory>", "next_observations", (3, 1), f"values inside {narrow}", "np.float32(9.0)")
+    low = spaces.Box(1.0, 100.0, (2,), np.float32)
+    err = _raises(ds.validate, low, check_observation_bounds=True)
+    assert _parts(err) == ("<memory>", "observations", (0, 0), f"values inside {low}", "np.float32(0.0)")
+    ds.validate(spaces.Box(0.0, 9.0, (2,), np.float32), check_observation_bounds=True)  # edges are inside
+    err = _raises(ds.validate, action_space=spaces.Discrete(2))
+    assert _parts(err) == ("<memory>", "actions", 2, "actions in [0, 2)", "2")
+    err = _raises(ds.validate, action_space=spaces.MultiBinary(3))
+    assert _parts(err) == ("<memory>", "action_space", None, "a Discrete or Box space", "MultiBinary(3)")
+    err = _raises(ds.validate, action_space=spaces.Box(-1, 1, (1,)))
+    assert _parts(err)[1:3] == ("actions", None) and err.got == "dtype int64, shape (4,)"
+    box = _ds(actions=np.zeros((N, 1)))
+    err = _raises(box.validate, action_space=spaces.Discrete(3))
+    assert _parts(err) == (
+        "<memory>",
+        "actions",
+        None,
+        "integer actions of shape (N,) for Discrete(3)",
+        "dtype float32, shape (4, 1)",
+    )
+
+
+def test_validate_with_a_shifted_discrete_env_space_uses_its_start():
+    ds = _ds(actions=np.array([1, 2, 3, 1]))
+    ds.validate(action_space=spaces.Discrete(3, start=1))
+    err = _raises(ds.validate, action_space=spaces.Discrete(3, start=2))
+    assert _parts(err) == ("<memory>", "actions", 0, "actions in [2, 5)", "1")
+
+
+def test_a_terminal_next_state_may_have_no_allowed_action():
+    masks = np.array([[1, 1, 1], [1, 0, 0], [0, 1, 0], [0, 0, 0]])
+    assert _ds(next_action_masks=masks).next_action_masks[3].tolist() == [False, False, False]
