@@ -490,3 +490,270 @@ def test_validate_with_a_shifted_discrete_env_space_uses_its_start():
 def test_a_terminal_next_state_may_have_no_allowed_action():
     masks = np.array([[1, 1, 1], [1, 0, 0], [0, 1, 0], [0, 0, 0]])
     assert _ds(next_action_masks=masks).next_action_masks[3].tolist() == [False, False, False]
+
+
+# ------------------------------------------------------------------------------------------------ episodes
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(1, 12),
+    st.data(),
+    st.sampled_from([(2,), (2, 2)]),
+)
+def test_episodes_end_after_a_done_or_at_a_seam_between_next_and_following_observation(n, data, shape):
+    term = np.array(data.draw(st.lists(st.booleans(), min_size=n, max_size=n)))
+    tout = np.array(data.draw(st.lists(st.booleans(), min_size=n, max_size=n)))
+    seams = data.draw(st.lists(st.booleans(), min_size=n, max_size=n))  # seams[i]: next_obs[i-1] != obs[i]
+    rewards = np.array(data.draw(st.lists(st.integers(-5, 5), min_size=n, max_size=n)), dtype=np.float64)
+    obs = np.arange(n * int(np.prod(shape)), dtype=np.float32).reshape(n, *shape)
+    nobs = np.roll(obs, -1, axis=0)
+    for i in range(1, n):
+        if seams[i]:
+            nobs[i - 1].flat[-1] += 0.5  # one differing entry is a seam
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = OfflineDataset(obs, np.zeros(n, dtype=np.int64), rewards, nobs, term, tout)
+    starts = [0] + [i for i in range(1, n) if term[i - 1] or tout[i - 1] or seams[i]]
+    stops = starts[1:] + [n]
+    bounds = ds.episode_bounds()
+    assert bounds.dtype == np.int64 and bounds.shape == (len(starts), 2)
+    assert bounds.tolist() == [[a, b] for a, b in zip(starts, stops, strict=True)]
+    assert ds.episode_starts.tolist() == starts and ds.n_episodes == len(starts)
+    assert ds.episodes() == [slice(a, b) for a, b in zip(starts, stops, strict=True)]
+    assert ds.episode_lengths().tolist() == [b - a for a, b in zip(starts, stops, strict=True)]
+    returns = [float(rewards[a:b].sum()) for a, b in zip(starts, stops, strict=True)]
+    assert ds.episode_returns().tolist() == returns and ds.episode_returns().dtype == np.float64
+    complete = [r for r, b in zip(returns, stops, strict=True) if term[b - 1] or tout[b - 1]]
+    assert ds.episode_returns(complete_only=True).tolist() == complete
+    assert ds.dones.tolist() == (term | tout).tolist()
+
+
+def _episodic(n_ep: int, length: int = 3, **changes) -> OfflineDataset:
+    n = n_ep * length
+    obs = np.arange(2 * (n + 1), dtype=np.float32).reshape(n + 1, 2)
+    term = np.arange(n) % length == length - 1
+    kw = dict(observations=obs[:-1], actions=np.arange(n) % 3, rewards=np.arange(n, dtype=np.float32))
+    kw.update(next_observations=obs[1:], terminals=term, infos={"step": np.arange(n)})
+    kw.update(changes)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return OfflineDataset(**kw)
+
+
+@pytest.mark.parametrize(("fraction", "n_val"), [(0.01, 1), (0.3, 3), (0.34, 3), (0.36, 4), (0.5, 5), (0.99, 9)])
+def test_split_draws_whole_episodes_at_least_one_each_side(fraction, n_val):
+    ds = _episodic(10)
+    train, val = ds.split(fraction, seed=3)
+    assert len(val) == 3 * n_val and len(train) == 3 * (10 - n_val)
+    assert val.n_episodes == n_val and train.n_episodes == 10 - n_val
+    steps = sorted(train.infos["step"].tolist() + val.infos["step"].tolist())
+    assert steps == list(range(30))  # a partition of the transitions ...
+    for part in (train, val):
+        assert all(b - a == 3 for a, b in part.episode_bounds())  # ... into whole episodes
+    again = ds.split(fraction, seed=3)[1]
+    assert again.infos["step"].tolist() == val.infos["step"].tolist()  # the seed fixes the draw
+
+
+def test_split_seeds_draw_different_episodes_and_bad_arguments_are_refused():
+    ds = _episodic(12)
+    draws = {tuple(ds.split(0.25, seed=s)[1].infos["step"][::3].tolist()) for s in range(6)}
+    assert len(draws) > 1
+    for bad in (0.0, 1.0, -0.1, 1.5):
+        with pytest.raises(ValueError, match=rf"val_fraction must be in \(0, 1\), got {bad}"):
+            ds.split(bad)
+    err = _raises(_episodic(1).split, 0.5)
+    assert _parts(err) == ("<memory>", "episodes", None, "at least 2 episodes to split", "1")
+
+
+def test_subset_keeps_every_field_and_the_source_unless_given():
+    masks = np.ones((6, 3))
+    ds = _episodic(2, source="orig.npz", action_masks=masks, next_action_masks=masks, timeouts=np.arange(6) == 4)
+    sub = ds.subset(slice(2, 5))
+    assert sub.source == "orig.npz" and len(sub) == 3
+    assert sub.infos["step"].tolist() == [2, 3, 4] and sub.timeouts.tolist() == [False, False, True]
+    assert sub.action_masks.shape == (3, 3) and sub.next_action_masks.shape == (3, 3)
+    assert sub.rewards.tolist() == [2.0, 3.0, 4.0] and sub.actions.tolist() == [2, 0, 1]
+    assert ds.subset(np.arange(6) < 2, source="head").source == "head"
+    plain = _ds().subset(slice(0, 2))
+    assert plain.infos is None and plain.action_masks is None
+
+
+def test_replace_refuses_unknown_fields_naming_them():
+    with pytest.raises(TypeError, match=r"OfflineDataset.replace\(\): unknown fields \['bogus', 'zz'\]; fields: \["):
+        _ds().replace(zz=1, bogus=2)
+    assert _ds().replace(source="new").source == "new"
+
+
+# ------------------------------------------------------------------------------------------------ statistics
+def test_summary_of_a_discrete_dataset():
+    obs = np.array([[0, 10], [1, 10], [2, 10], [3, 10], [4, 10], [5, 14]], dtype=np.float32)
+    nobs = np.array([[1, 10], [9, 9], [3, 10], [4, 10], [5, 14], [6, 14]], dtype=np.float32)
+    masks = np.array([[1, 1, 0, 1]] * 5 + [[1, 1, 1, 1]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = OfflineDataset(obs, [0, 1, 1, 3, 0, 0], [1, 2, 3, 4, 5, 6], nobs, [0, 1, 0, 0, 0, 1],
+                            [0, 0, 0, 1, 0, 0], action_masks=masks)  # fmt: skip
+    s = ds.summary()
+    assert s["size"] == 6 and s["episodes"] == 3 and s["terminals"] == 2 and s["timeouts"] == 1
+    assert s["episode_length"] == {"mean": 2.0, "min": 2, "max": 2}
+    assert s["returns"] == {"mean": 7.0, "std": pytest.approx(np.std([3, 7, 11])), "min": 3.0, "p25": 5.0,
+                            "median": 7.0, "p75": 9.0, "max": 11.0}  # fmt: skip
+    assert s["reward"] == {"mean": 3.5, "min": 1.0, "max": 6.0}
+    cov = s["action_coverage"]
+    assert cov["counts"] == [3, 2, 0, 1] and cov["fraction"] == [0.5, 2 / 6, 0.0, 1 / 6]
+    assert cov["unseen_actions"] == [2] and cov["allowed_fraction"] == [1.0, 1.0, 1 / 6, 1.0]
+    ranges = s["observation_ranges"]
+    assert ranges["min"] == [0.0, 10.0] and ranges["max"] == [5.0, 14.0]
+    assert ranges["mean"] == pytest.approx([2.5, 64 / 6]) and ranges["std"] == pytest.approx(obs.std(axis=0))
+    assert "allowed_fraction" not in _ds().summary()["action_coverage"]
+
+
+def test_summary_of_a_continuous_dataset():
+    acts = np.array([[0.5, -1.0], [1.0, 0.0], [0.0, 0.0], [-0.5, 0.2]], dtype=np.float32)
+    cov = _ds(actions=acts).summary()["action_coverage"]
+    assert cov["min"] == [-0.5, -1.0] and cov["max"] == [1.0, pytest.approx(0.2)]
+    assert cov["mean"] == pytest.approx([0.25, -0.2]) and cov["std"] == pytest.approx(acts.std(axis=0))
+    assert set(cov) == {"min", "max", "mean", "std"}
+
+
+def test_normalized_score_uses_the_reference_scores_of_the_metadata():
+    ds = _ds(metadata={"ref_min_score": -20, "ref_max_score": 80})
+    assert ds.normalized_score(30.0) == 50.0 and type(ds.normalized_score(30.0)) is float
+    assert ds.normalized_score(np.array([-20.0, 80.0, 180.0])).tolist() == [0.0, 100.0, 200.0]
+    for missing, meta in (("ref_min_score", {"ref_max_score": 1}), ("ref_max_score", {"ref_min_score": 0})):
+        err = _raises(_ds(metadata=meta, source="d.h5").normalized_score, 1.0)
+        assert _parts(err) == ("d.h5", f"metadata/{missing}", None, "a reference score", "missing")
+
+
+# ------------------------------------------------------------------------------------------------ to_dict, header, repr
+def test_to_dict_has_the_optional_keys_only_when_present():
+    assert list(_ds().to_dict()) == ["observations", "actions", "rewards", "next_observations", "terminals", "timeouts"]
+    ds = _ds(action_masks=_MASKS_3, next_action_masks=_MASKS_3, infos={"k": np.arange(4)})
+    d = ds.to_dict()
+    assert d["action_masks"] is ds.action_masks and d["next_action_masks"] is ds.next_action_masks
+    assert d["infos"] == ds.infos and d["infos"] is not ds.infos and d["observations"] is ds.observations
+
+
+def test_header_and_repr():
+    ds = _ds(metadata={"env_id": "X-v0"}, source="f.npz")
+    h = ds.header()
+    assert h["format"] == "sb3_offline.OfflineDataset" and h["version"] == 1 and h["metadata"] == {"env_id": "X-v0"}
+    assert h["action_space"] == {"type": "Discrete", "n": 3, "start": 0} or h["action_space"]["type"] == "Discrete"
+    assert h["observation_space"]["type"] == "Box" and len(h) == 5
+    assert repr(ds) == (
+        "OfflineDataset(n=4, episodes=1, obs=Box([0. 1.], [8. 9.], (2,), float32), act=Discrete(3), source='f.npz')"
+    )
+    assert len(ds) == 4 and ds.is_discrete and ds.n_actions == 3
+    box = _ds(actions=np.zeros((4, 2)))
+    assert not box.is_discrete and box.n_actions is None
+
+
+# ------------------------------------------------------------------------------------------------ feature scales
+def test_constant_and_extreme_features_are_named_with_the_metadata_names():
+    obs = np.array([[1.0, 0.0, 5.0], [1.0, 1e9, 5.0], [1.0, 2.0, 5.0], [1.0, 3.0, 5.0]])
+    names = {"observation_names": ["bias", "spike", "flat"]}
+    with pytest.warns(UserWarning) as record:
+        _raw = OfflineDataset(obs, [0, 1, 0, 1], np.zeros(4), obs + 0, [0, 0, 0, 1], metadata=names, source="s.npz")
+    messages = [str(w.message) for w in record]
+    assert messages[0] == (
+        "s.npz: 2 constant observation feature(s) (std 0 over 4 rows; they carry no information and normalisation "
+        "leaves them unscaled): observation feature 0 ('bias') = 1.0, observation feature 2 ('flat') = 5.0"
+    )
+    std = float(obs[:, 1].std())
+    assert messages[1] == (
+        f"s.npz: observation feature 1 ('spike') has an extreme std {std:.3g} (> 1e+06); most extreme value "
+        "1000000000.0 at index 1 (corrupt data?)"
+    )
+    assert len(messages) == 2 and record[0].filename == __file__
+
+
+@pytest.mark.parametrize("names", [["a", "b"], ["a", 2, "c"], "abc", None])
+def test_feature_names_are_used_only_when_they_fit(names):
+    obs = np.array([[1.0, 0.0, 5.0], [1.0, 1.0, 5.0]])
+    with pytest.warns(UserWarning) as record:
+        OfflineDataset(obs, [0, 1], [0, 0], obs + 0, [0, 1], metadata={"observation_names": names})
+    message = str(record[0].message)
+    if isinstance(names, list) and len(names) == 3:  # the string names are used, a non-string one is not
+        assert "observation feature 0 ('a') = 1.0, observation feature 2 ('c') = 5.0" in message
+        names[0] = 7
+        with pytest.warns(UserWarning, match=r"observation feature 0 = 1.0, observation feature 2 \('c'\) = 5.0"):
+            OfflineDataset(obs, [0, 1], [0, 0], obs + 0, [0, 1], metadata={"observation_names": names})
+    else:
+        assert "observation feature 0 = 1.0, observation feature 2 = 5.0" in message
+
+
+def test_no_scale_warning_for_a_single_row():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        OfflineDataset([[1.0, 1.0]], [0], [0], [[1.0, 1.0]], [1])
+
+
+# ------------------------------------------------------------------------------------------------ combination
+def test_concatenate_joins_every_field_in_order():
+    a = _episodic(1, source="a.npz", metadata={"who": "a"}, action_masks=np.ones((3, 3)), timeouts=[0, 0, 1])
+    b = _episodic(2, source="b.npz", metadata={"who": "b"}, action_masks=np.ones((6, 3)), timeouts=np.zeros(6))
+    b = b.replace(rewards=b.rewards + 100, infos={"step": b.infos["step"] + 10})
+    c = OfflineDataset.concatenate([a, b])
+    assert len(c) == 9 and c.source == "a.npz" and c.metadata == {"who": "a"}
+    assert c.rewards.tolist() == [0, 1, 2] + [100 + x for x in range(6)]
+    assert c.infos["step"].tolist() == [0, 1, 2] + [10 + x for x in range(6)]
+    assert c.timeouts.tolist() == [False, False, True] + [False] * 6 and c.terminals.sum() == 3
+    assert c.action_masks.shape == (9, 3) and c.next_action_masks is None
+    assert c.observation_space is a.observation_space and c.action_space is a.action_space
+    np.testing.assert_array_equal(c.next_observations, np.concatenate([a.next_observations, b.next_observations]))
+    np.testing.assert_array_equal(c.actions, np.concatenate([a.actions, b.actions]))
+    assert OfflineDataset.concatenate([a, b], metadata={"m": 1}).metadata == {"m": 1}
+    nm = _episodic(1, next_action_masks=np.ones((3, 3)))
+    joined = OfflineDataset.concatenate([nm, nm])
+    assert joined.next_action_masks.shape == (6, 3) and joined.action_masks is None
+
+
+def test_concatenate_refuses_mixes_naming_the_odd_dataset():
+    a = _episodic(1, action_masks=np.ones((3, 3)))
+    plain = _episodic(1, source="p.npz")
+    err = _raises(OfflineDataset.concatenate, [a, plain])
+    assert _parts(err) == ("p.npz", "action_masks", None, "masks in all or none of the datasets", "a mix")
+    nm = _episodic(1, next_action_masks=np.ones((3, 3)))
+    err = _raises(OfflineDataset.concatenate, [nm, plain])
+    assert _parts(err) == ("p.npz", "next_action_masks", None, "masks in all or none of the datasets", "a mix")
+    other = _episodic(1, infos={"other": np.arange(3)}, source="o.npz")
+    err = _raises(OfflineDataset.concatenate, [plain, other])
+    assert _parts(err) == ("o.npz", "infos", None, "the same info keys {'step'}", "{'other'}")
+    none = _episodic(1, infos=None, source="n.npz")
+    err = _raises(OfflineDataset.concatenate, [plain, none])
+    assert _parts(err) == ("n.npz", "infos", None, "the same info keys {'step'}", "None")
+    assert OfflineDataset.concatenate([none, none]).infos is None
+    err = _raises(OfflineDataset.concatenate, [])
+    assert _parts(err) == ("<memory>", "datasets", None, "at least one dataset", "none")
+
+
+# ------------------------------------------------------------------------------------------------ from_dict
+def test_from_dict_requires_a_mapping_with_every_required_key():
+    err = _raises(OfflineDataset.from_dict, [1, 2], source="x.pkl")
+    assert _parts(err) == ("x.pkl", "<root>", None, "a dict of arrays", "list")
+    data = _base()
+    del data["rewards"]
+    err = _raises(OfflineDataset.from_dict, data)
+    keys = "['actions', 'next_observations', 'observations', 'terminals']"
+    assert _parts(err) == ("<dict>", "rewards", None, "the key to be present", f"keys {keys}")
+
+
+def test_from_dict_passes_every_optional_key_and_merges_metadata():
+    data = _base(timeouts=[0, 1, 0, 0], action_masks=_MASKS_3, next_action_masks=_MASKS_3)
+    data["metadata"] = {"env_id": "E", "keep": 1}
+    data["infos/qpos"] = np.arange(4)
+    data["infos"] = {"qvel": np.arange(4) * 2, "qpos": np.arange(4) + 10}
+    box = spaces.Box(-100, 100, (2,), np.float32)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ds = OfflineDataset.from_dict(data, observation_space=box, source="d4rl.h5", metadata={"env_id": "F"})
+    assert ds.metadata == {"env_id": "F", "keep": 1} and ds.source == "d4rl.h5" and ds.observation_space == box
+    assert ds.timeouts.tolist() == [False, True, False, False]
+    assert ds.action_masks.shape == ds.next_action_masks.shape == (4, 3)
+    assert ds.infos["qpos"].tolist() == [10, 11, 12, 13] and ds.infos["qvel"].tolist() == [0, 2, 4, 6]
+    flat_only = {**_base(), "infos/qpos": np.arange(4)}
+    assert OfflineDataset.from_dict(flat_only).infos["qpos"].tolist() == [0, 1, 2, 3]
+    act_box = spaces.Box(-5, 5, (1,), np.float32)
+    assert OfflineDataset.from_dict(_base(), action_space=act_box).action_space == act_box
+    assert OfflineDataset.from_dict({**_base(), "metadata": "junk"}).metadata == {}
+    err = _raises(OfflineDataset.from_dict, {**_base(), "infos/a": np.arange(4), "infos": [1]})
+    assert (err.field, err.expected) == ("infos", "a dict of arrays")
