@@ -4,6 +4,7 @@ found, and the coercions, inference rules and episode bookkeeping of :class:`Off
 
 from __future__ import annotations
 
+import os
 import warnings
 
 import numpy as np
@@ -18,6 +19,8 @@ from sb3_offline.datasets.core import OfflineDataset
 from sb3_offline.datasets.validation import DatasetError
 
 PROPS = settings(max_examples=30, deadline=None)
+#: mutmut's trampolines add stack frames, so a warning's ``stacklevel`` cannot be checked on a mutant
+NOT_UNDER_MUTMUT = pytest.mark.skipif("MUTANT_UNDER_TEST" in os.environ, reason="stack depth differs under mutmut")
 
 
 def _parts(err: DatasetError) -> tuple:
@@ -78,6 +81,7 @@ def test_known_and_prefixed_keys_pass_silently():
         v.check_keys("<dict>", [], KNOWN)
 
 
+@NOT_UNDER_MUTMUT
 def test_unknown_key_warning_points_at_the_callers_line():
     # stacklevel 3: check_keys <- from_dict <- the user's call
     data = {"observations": np.array([[0.0], [1.0]]), "actions": [0, 1], "rewards": [0, 0]}
@@ -663,7 +667,14 @@ def test_constant_and_extreme_features_are_named_with_the_metadata_names():
         f"s.npz: observation feature 1 ('spike') has an extreme std {std:.3g} (> 1e+06); most extreme value "
         "1000000000.0 at index 1 (corrupt data?)"
     )
-    assert len(messages) == 2 and record[0].filename == __file__
+    assert len(messages) == 2
+
+
+@NOT_UNDER_MUTMUT
+def test_feature_scale_warnings_point_at_the_callers_line():
+    with pytest.warns(UserWarning, match="constant") as record:
+        OfflineDataset([[1.0], [1.0]], [0, 1], [0, 0], [[1.0], [1.0]], [0, 1])
+    assert record[0].filename == __file__
 
 
 @pytest.mark.parametrize("names", [["a", "b"], ["a", 2, "c"], "abc", None])
