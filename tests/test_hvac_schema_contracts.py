@@ -184,7 +184,7 @@ def test_turn_off_is_feasible_in_the_first_and_last_two_steps_only():
     env.reset(options={"day": _SUMMER_DAY})
     n_steps = env.unwrapped._n_steps
     feasible = []
-    for t in range(n_steps):
+    for _ in range(n_steps):
         mask = env.unwrapped.action_masks()
         info = env.step(TURN_OFF)[4]
         assert info["action_feasible"] == bool(mask[TURN_OFF])

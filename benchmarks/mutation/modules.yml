@@ -42,4 +42,4 @@ hvac_reward_masks_actions:
 hvac_env_step:
   file: hvac_gym/env.py
   functions: [HVACSupermarketEnv.action_masks, HVACSupermarketEnv._mask_now, HVACSupermarketEnv.step]
-  tests: [tests/test_hvac_env.py, tests/test_hvac_properties.py]
+  tests: [tests/test_hvac_env.py, tests/test_hvac_properties.py, tests/test_hvac_schema_contracts.py]
