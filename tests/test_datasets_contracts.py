@@ -685,7 +685,7 @@ def test_feature_names_are_used_only_when_they_fit(names):
     message = str(record[0].message)
     if isinstance(names, list) and len(names) == 3:  # the string names are used, a non-string one is not
         assert "observation feature 0 ('a') = 1.0, observation feature 2 ('c') = 5.0" in message
-        names[0] = 7
+        names = [7, *names[1:]]  # a copy: the parameter list is shared between runs in one process
         with pytest.warns(UserWarning, match=r"observation feature 0 = 1.0, observation feature 2 \('c'\) = 5.0"):
             OfflineDataset(obs, [0, 1], [0, 0], obs + 0, [0, 1], metadata={"observation_names": names})
     else:
