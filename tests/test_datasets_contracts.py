@@ -768,3 +768,9 @@ def test_from_dict_passes_every_optional_key_and_merges_metadata():
     assert OfflineDataset.from_dict({**_base(), "metadata": "junk"}).metadata == {}
     err = _raises(OfflineDataset.from_dict, {**_base(), "infos/a": np.arange(4), "infos": [1]})
     assert (err.field, err.expected) == ("infos", "a dict of arrays")
+
+
+@pytest.mark.parametrize(("convert", "field"), [(v._to_masks, "action_masks"), (v._to_bool, "terminals")])
+def test_non_numeric_bools_and_masks_name_the_source_and_the_field(convert, field):
+    err = _raises(convert, "m.npz", field, np.array([["a", "b"]] * 2), 2)
+    assert _parts(err) == ("m.npz", field, None, "a numeric or boolean array", "dtype <U1")
