@@ -774,3 +774,12 @@ def test_from_dict_passes_every_optional_key_and_merges_metadata():
 def test_non_numeric_bools_and_masks_name_the_source_and_the_field(convert, field):
     err = _raises(convert, "m.npz", field, np.array([["a", "b"]] * 2), 2)
     assert _parts(err) == ("m.npz", field, None, "a numeric or boolean array", "dtype <U1")
+
+
+def test_unknown_key_warning_is_not_attributed_to_the_validation_module():
+    # (the exact caller line is checked above; this part also holds under mutmut's extra frames)
+    data = {"observations": np.array([[0.0], [1.0]]), "actions": [0, 1], "rewards": [0, 0]}
+    data.update(next_observations=np.array([[1.0], [2.0]]), terminals=[0, 1], unrelated_stuff=[1, 2])
+    with pytest.warns(UserWarning, match="unrelated_stuff") as record:
+        OfflineDataset.from_dict(data)
+    assert record[0].filename != v.__file__
