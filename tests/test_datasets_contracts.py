@@ -783,3 +783,28 @@ def test_unknown_key_warning_is_not_attributed_to_the_validation_module():
     with pytest.warns(UserWarning, match="unrelated_stuff") as record:
         OfflineDataset.from_dict(data)
     assert record[0].filename != v.__file__
+
+
+def test_masks_are_checked_against_a_shifted_env_space_column_by_column():
+    masks = np.array([[0, 1, 1], [1, 1, 1], [1, 1, 1], [1, 1, 1]])  # column k: action start + k of the env
+    ds = _ds(actions=np.array([1, 2, 1, 2]), action_masks=masks)
+    err = _raises(ds.validate, action_space=spaces.Discrete(3, start=1))
+    assert _parts(err) == ("<memory>", "action_masks", 0, "the logged action to be allowed by its mask",
+                           "action 1 masked out")  # fmt: skip
+    _ds(actions=np.array([1, 2, 1, 2]), action_masks=np.ones((4, 3))).validate(action_space=spaces.Discrete(3, start=1))
+
+
+def test_a_single_action_and_the_edges_of_the_default_box():
+    assert _ds(actions=np.zeros(N, dtype=np.int64)).action_space == spaces.Discrete(1)
+    assert _ds(metadata={"n_actions": 3}, actions=np.zeros(N, dtype=np.int64)).action_space == spaces.Discrete(3)
+    just_out = _ds(actions=np.array([[1.5], [-0.5], [0.0], [1.0]])).action_space  # |a| > 1: the data's range
+    assert just_out.low.tolist() == [-0.5] and just_out.high.tolist() == [1.5]
+
+
+def test_observation_bounds_are_not_checked_unless_asked():
+    narrow = spaces.Box(0.0, 1.0, (2,), np.float32)  # the data go up to 9
+    ds = _ds(observation_space=narrow)
+    assert ds.observation_space is narrow
+    ds.validate()
+    with pytest.raises(DatasetError, match="values inside"):
+        ds.validate(check_observation_bounds=True)
