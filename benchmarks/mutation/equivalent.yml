@@ -31,3 +31,7 @@ datasets_validation:
   sb3_offline.datasets.validation.x__to_masks__mutmut_53: "ascontiguousarray(dtype=None): masks are already bool here (a bool input or the result of masks != 0)"
   sb3_offline.datasets.validation.x__to_masks__mutmut_55: "ascontiguousarray without dtype: masks are already bool here (a bool input or the result of masks != 0)"
   sb3_offline.datasets.validation.x__json_check__mutmut_18: "json.dumps(allow_nan=None): the encoder tests allow_nan for truth, None is false like False (NaN still refused, checked)"
+  sb3_offline.datasets.validation.x__check_finite__mutmut_9: "range step 1 instead of the chunk size: every chunk still starts at row 0 first, so the first non-finite value found and its index are the same (only slower)"
+  sb3_offline.datasets.validation.x__check_finite__mutmut_17: "max(len(arr), 2) instead of 1: the stop only differs for arrays of 0 or 1 rows, where range(0, 1 or 2, 65536) is [0] either way"
+  sb3_offline.datasets.validation.x__check_finite__mutmut_18: "0-d arrays loop over range(0, 2, 65536) instead of range(0, 1, 65536): both are [0]"
+  sb3_offline.datasets.validation.x__check_finite__mutmut_20: "the whole array instead of the chunk: the first chunk (start 0) then checks everything and finds the same first index (only slower)"
