@@ -32,7 +32,11 @@ datasets_validation:
           tests/test_datasets_contracts.py]
 datasets_registry:
   file: sb3_offline/datasets/registry.py
-  tests: [tests/test_datasets_core.py, tests/test_datasets_collect.py, tests/test_datasets_registry.py,
+  # test_datasets_collect.py: only its registry tests (the others do not reach the registry and take minutes;
+  # test_make_datasets_cli_quick_continuous needs benchmarks/lunarlander/, which the work folder lacks)
+  tests: [tests/test_datasets_core.py, tests/test_datasets_collect.py::test_registry_generate_cache_verify_regenerate,
+          tests/test_datasets_collect.py::test_hvac_ids_registered,
+          tests/test_datasets_collect.py::test_lunarlander_quick_via_registry, tests/test_datasets_registry.py,
           tests/test_datasets_validation.py, tests/test_registry_contracts.py]
 hvac_reward_masks_actions:
   file: hvac_gym/schema.py
