@@ -272,3 +272,48 @@ def test_plugins_are_loaded_once_and_a_broken_one_is_skipped_with_a_warning(monk
     registry.load_plugins()
     registry.list_datasets()
     assert calls == ["good"] and asked == ["sb3_offline.datasets"]  # later calls do nothing
+
+
+#: ids whose raw spelling is far from the query's (separators swapped, case changed) but equal without them
+_SEP_ID = "w" + "_" * 8 + "x" + "-" * 8 + "y"
+_SEP_QUERY = "W" + "-" * 8 + "X" + "_" * 8 + "Y"
+
+
+def test_suggestions_drop_case_and_every_separator_only_when_nothing_is_close():
+    # raw ratio 0.42 (< 0.5); without case, '-' and '_' both are "wxy": a match, however many separators
+    registry.register_dataset(_SEP_ID, _Gen("s.npz"))
+    registry.register_dataset(_SEP_ID + "abcde", _Gen("t.npz"))  # "wxyabcde": ratio 0.55 to "wxy", above 0.5
+    registry.register_dataset(_SEP_ID + "z", _Gen("u.npz"))  # "wxyz": 0.86
+    assert registry.suggest_ids(_SEP_QUERY) == [_SEP_ID, _SEP_ID + "z", _SEP_ID + "abcde"]
+    assert registry.suggest_ids(_SEP_QUERY, n=1) == [_SEP_ID]
+    assert registry.suggest_ids(_SEP_QUERY, n=2) == [_SEP_ID, _SEP_ID + "z"]
+
+
+def test_a_raw_match_at_the_cutoff_wins_over_the_normalised_comparison():
+    registry.register_dataset("ab-cd", _Gen("a.npz"))  # raw ratio to "ab-xyz": 0.55; without '-': 0.44
+    registry.register_dataset("abxyzq", _Gen("b.npz"))  # only close without separators ("abxyz" vs "abxyzq")
+    assert registry.suggest_ids("ab-xyz") == ["abxyzq", "ab-cd"]
+    assert registry.suggest_ids("ab-xyz", n=1) == ["abxyzq"]
+    registry._REGISTRY.pop("abxyzq")
+    assert registry.suggest_ids("ab-xyz") == ["ab-cd"]  # raw cutoff 0.5: kept although normalised it is 0.44
+
+
+def test_suggestions_default_to_three():
+    for name in ("toy-a-v0", "toy-b-v0", "toy-c-v0", "toy-d-v0", "toy-e-v0"):
+        registry.register_dataset(name, _Gen(name + ".npz"))
+    assert len(registry.suggest_ids("toy-z-v0")) == 3 and len(registry.suggest_ids("toy-z-v0", n=5)) == 5
+
+
+def test_unknown_id_error_text_in_full():
+    for name in ("toy-base-v0", "toy-base-v1", "zzz-other"):
+        registry.register_dataset(name, _Gen(name + ".npz"))
+    assert registry.unknown_id_error("toy-base-v0x").expected == (
+        "a registered dataset id (did you mean 'toy-base-v0' or 'toy-base-v1'? registered: toy-base-v0, toy-base-v1, "
+        "zzz-other), an existing file or directory, or the namespace/name id of a local Minari dataset"
+    )
+
+
+def test_description_defaults_to_empty():
+    registry.register_dataset("toy-desc-v0", _Gen("d.npz"))
+    assert registry._REGISTRY["toy-desc-v0"].description == ""
+    assert registry._REGISTRY["toy-desc-v0"].filename is None and registry._REGISTRY["toy-desc-v0"].group is None
