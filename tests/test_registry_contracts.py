@@ -317,3 +317,23 @@ def test_description_defaults_to_empty():
     registry.register_dataset("toy-desc-v0", _Gen("d.npz"))
     assert registry._REGISTRY["toy-desc-v0"].description == ""
     assert registry._REGISTRY["toy-desc-v0"].filename is None and registry._REGISTRY["toy-desc-v0"].group is None
+
+
+def test_a_file_generated_by_another_process_while_waiting_for_the_lock_is_loaded_not_regenerated(cache, monkeypatch):
+    gen = _Gen("toy-race-v0.npz")
+    registry.register_dataset("toy-race-v0", gen)
+    real_lock = registry.cache_lock
+
+    def lock_after_another_process_wrote_it(path):
+        lock = real_lock(path)
+        _tiny(reward=4.0).save(cache / "toy-race-v0.npz")  # the other process finished while this one waited
+        write_checksum(cache / "toy-race-v0.npz")
+        return lock
+
+    monkeypatch.setattr(registry, "cache_lock", lock_after_another_process_wrote_it)
+    box = spaces.Box(-100.0, 100.0, (2,), np.float32)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ds = registry.load_registered("toy-race-v0", observation_space=box)
+    assert gen.calls == [] and ds.observation_space == box
+    np.testing.assert_array_equal(ds.rewards, _tiny(4.0).rewards)
