@@ -41,3 +41,8 @@ hvac_env_step:
   hvac_gym.env.xǁHVACSupermarketEnvǁstep__mutmut_140: "guard i - 1 < len(t_out): true like i + 1 < len(t_out) for every slot step reaches (never within a day of the year's end)"
   hvac_gym.env.xǁHVACSupermarketEnvǁstep__mutmut_141: "guard i + 2 < len(t_out): true like i + 1 < len(t_out) for every slot step reaches (never within a day of the year's end)"
   hvac_gym.env.xǁHVACSupermarketEnvǁstep__mutmut_142: "guard i + 1 <= len(t_out): true like i + 1 < len(t_out) for every slot step reaches (never within a day of the year's end)"
+datasets_registry:
+  sb3_offline.datasets.registry.x__load_cached__mutmut_14: "warnings.warn(msg, None, ...): a None category is UserWarning, the category given"
+  sb3_offline.datasets.registry.x__load_cached__mutmut_17: "warnings.warn without the category argument: the default category is UserWarning, the one given"
+  sb3_offline.datasets.registry.x__load_cached__mutmut_24: "warnings.warn(msg, None, ...): a None category is UserWarning, the category given"
+  sb3_offline.datasets.registry.x__load_cached__mutmut_27: "warnings.warn without the category argument: the default category is UserWarning, the one given"
