@@ -4,6 +4,7 @@ cache lives, registration, id suggestions, what a cached file must pass to be us
 
 from __future__ import annotations
 
+import logging
 import warnings
 from pathlib import Path
 
@@ -337,3 +338,12 @@ def test_a_file_generated_by_another_process_while_waiting_for_the_lock_is_loade
         ds = registry.load_registered("toy-race-v0", observation_space=box)
     assert gen.calls == [] and ds.observation_space == box
     np.testing.assert_array_equal(ds.rewards, _tiny(4.0).rewards)
+
+
+def test_generation_logs_say_what_is_generated_where_and_count_files(cache, caplog):
+    registry.register_dataset("toy-said-v0", _Gen("toy-said-v0.npz"))
+    with caplog.at_level(logging.INFO, logger="sb3_offline.progress"):
+        registry.load_registered("toy-said-v0")
+    lines = [r.getMessage() for r in caplog.records if r.name == "sb3_offline.progress"]
+    desc = f"generating dataset toy-said-v0 (first use; cached in {cache / 'toy-said-v0.npz'})"
+    assert lines[0] == f"{desc}: started" and lines[-1].startswith(f"{desc}: done, 1 files in ")
