@@ -46,3 +46,4 @@ datasets_registry:
   sb3_offline.datasets.registry.x__load_cached__mutmut_17: "warnings.warn without the category argument: the default category is UserWarning, the one given"
   sb3_offline.datasets.registry.x__load_cached__mutmut_24: "warnings.warn(msg, None, ...): a None category is UserWarning, the category given"
   sb3_offline.datasets.registry.x__load_cached__mutmut_27: "warnings.warn without the category argument: the default category is UserWarning, the one given"
+  sb3_offline.datasets.registry.x_quick_mode__mutmut_6: "default 'XXXX' instead of '' for an unset variable: neither is one of the true words, so quick mode is off either way (checked)"
