@@ -808,3 +808,14 @@ def test_observation_bounds_are_not_checked_unless_asked():
     ds.validate()
     with pytest.raises(DatasetError, match="values inside"):
         ds.validate(check_observation_bounds=True)
+
+
+def test_save_and_the_load_classmethod_round_trip_with_loader_keywords(tmp_path):
+    ds = _ds(metadata={"env_id": "X-v0"})
+    ds.save(tmp_path / "d.npz")
+    box = spaces.Box(-100.0, 100.0, (2,), np.float32)
+    back = OfflineDataset.load(tmp_path / "d.npz", observation_space=box)
+    assert back.observation_space == box and back.metadata == {"env_id": "X-v0"}
+    np.testing.assert_array_equal(back.observations, ds.observations)
+    np.testing.assert_array_equal(back.actions, ds.actions)
+    assert OfflineDataset.load(str(tmp_path / "d.npz")).observation_space == ds.observation_space
