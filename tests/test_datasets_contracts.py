@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from sb3_offline.datasets import validation as v
-from sb3_offline.datasets.core import OfflineDataset
+from sb3_offline.datasets.core import OfflineDataset, d4rl_score
 from sb3_offline.datasets.validation import DatasetError
 
 PROPS = settings(max_examples=30, deadline=None)
@@ -819,3 +819,26 @@ def test_save_and_the_load_classmethod_round_trip_with_loader_keywords(tmp_path)
     np.testing.assert_array_equal(back.observations, ds.observations)
     np.testing.assert_array_equal(back.actions, ds.actions)
     assert OfflineDataset.load(str(tmp_path / "d.npz")).observation_space == ds.observation_space
+
+
+def test_split_defaults_and_the_smallest_splittable_dataset():
+    ds = _episodic(20)
+    default_val = ds.split()[1]
+    assert default_val.infos["step"].tolist() == ds.split(0.1, seed=0)[1].infos["step"].tolist()
+    assert default_val.n_episodes == 2  # 10 % of 20 episodes
+    train, val = _episodic(2).split(0.5)
+    assert train.n_episodes == val.n_episodes == 1
+
+
+def test_summary_counts_every_action_of_the_space_even_unseen_largest_ones():
+    cov = _ds(action_masks=np.ones((N, 5))).summary()["action_coverage"]  # actions 0, 1, 2, 1 of Discrete(5)
+    assert cov["counts"] == [1, 2, 1, 0, 0] and cov["unseen_actions"] == [3, 4]
+    assert cov["fraction"] == [0.25, 0.5, 0.25, 0.0, 0.0] and cov["allowed_fraction"] == [1.0] * 5
+
+
+def test_d4rl_score_in_float64_and_equal_references_refused():
+    out = d4rl_score(np.array([1.0, 2.0], dtype=np.float32), 0.0, 3.0)
+    assert out.dtype == np.float64 and out.tolist() == [100.0 / 3.0, 200.0 / 3.0]
+    assert d4rl_score(np.float32(1.0), 0.0, 3.0) == 100.0 / 3.0
+    with pytest.raises(ValueError, match=r"^expert_score and random_score must differ$"):
+        d4rl_score(1.0, 2.0, 2.0)
