@@ -47,3 +47,8 @@ datasets_registry:
   sb3_offline.datasets.registry.x__load_cached__mutmut_24: "warnings.warn(msg, None, ...): a None category is UserWarning, the category given"
   sb3_offline.datasets.registry.x__load_cached__mutmut_27: "warnings.warn without the category argument: the default category is UserWarning, the one given"
   sb3_offline.datasets.registry.x_quick_mode__mutmut_6: "default 'XXXX' instead of '' for an unset variable: neither is one of the true words, so quick mode is off either way (checked)"
+datasets_core:
+  sb3_offline.datasets.core.xǁOfflineDatasetǁ_feature_name__mutmut_8: "observations[1].size instead of [0].size: every row has the same size, and _feature_name is only called with 2 or more rows (_warn_feature_scales returns below 2)"
+  sb3_offline.datasets.core.xǁOfflineDatasetǁsummary__mutmut_78: "actions + start instead of - start: a dataset's own Discrete space always has start 0 (the constructor refuses another start and infers Discrete(n))"
+  sb3_offline.datasets.core.xǁOfflineDatasetǁsummary__mutmut_92: "unseen action a - start instead of + start: a dataset's own Discrete space always has start 0 (the constructor refuses another start)"
+  sb3_offline.datasets.core.xǁOfflineDatasetǁsummary__mutmut_136: "reshape(len, -2) instead of (len, -1): numpy treats any negative size as the unknown dimension, the same array"
