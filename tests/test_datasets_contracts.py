@@ -842,3 +842,28 @@ def test_d4rl_score_in_float64_and_equal_references_refused():
     assert d4rl_score(np.float32(1.0), 0.0, 3.0) == 100.0 / 3.0
     with pytest.raises(ValueError, match=r"^expert_score and random_score must differ$"):
         d4rl_score(1.0, 2.0, 2.0)
+
+
+def test_metadata_box_bounds_are_taken_as_float32_without_a_precision_warning():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # gymnasium warns when float64 bounds are cast down
+        space = OfflineDataset(
+            np.arange(8.0).reshape(4, 2), np.zeros((4, 2)), np.zeros(4), np.arange(8.0).reshape(4, 2) + 1, [0, 0, 0, 1],
+            metadata={"action_low": -0.1, "action_high": [0.1, 0.3]},
+        ).action_space  # fmt: skip
+    assert space.low.tolist() == [np.float32(-0.1)] * 2 and space.high.tolist() == [np.float32(0.1), np.float32(0.3)]
+
+
+def test_episode_returns_are_summed_in_float64():
+    ds = _ds(rewards=np.array([1e8, 1.0, 1.0, -1e8], dtype=np.float32))  # float32 sums would lose the two 1s
+    assert ds.episode_returns().tolist() == [2.0]
+
+
+def test_inferred_action_count_at_exactly_four_times_the_seen_actions_is_trusted():
+    acts = np.append(np.arange(16), 67)  # 17 distinct actions, max + 1 = 68 = 4 * 17: not "beyond" the factor
+    n = len(acts)
+    obs = np.arange(2 * (n + 1), dtype=np.float32).reshape(n + 1, 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = OfflineDataset(obs[:-1], acts, np.zeros(n), obs[1:], np.zeros(n))
+    assert ds.action_space == spaces.Discrete(68)
