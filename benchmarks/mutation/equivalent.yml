@@ -52,3 +52,8 @@ datasets_core:
   sb3_offline.datasets.core.xǁOfflineDatasetǁsummary__mutmut_78: "actions + start instead of - start: a dataset's own Discrete space always has start 0 (the constructor refuses another start and infers Discrete(n))"
   sb3_offline.datasets.core.xǁOfflineDatasetǁsummary__mutmut_92: "unseen action a - start instead of + start: a dataset's own Discrete space always has start 0 (the constructor refuses another start)"
   sb3_offline.datasets.core.xǁOfflineDatasetǁsummary__mutmut_136: "reshape(len, -2) instead of (len, -1): numpy treats any negative size as the unknown dimension, the same array"
+  sb3_offline.datasets.core.xǁOfflineDatasetǁ_infer_action_space__mutmut_132: "Box(...) without dtype=np.float32: gymnasium's Box default dtype is float32, and the bounds are float32 already"
+  sb3_offline.datasets.core.xǁOfflineDatasetǁepisode_bounds__mutmut_12: "starts[1:] = dones[:-1] instead of |=: starts[1:] is all False before this line, so both give dones[:-1]"
+  sb3_offline.datasets.core.xǁOfflineDatasetǁepisode_bounds__mutmut_27: "reshape(n - 1, -2) instead of (n - 1, -1): numpy treats any negative size as the unknown dimension, the same array"
+  sb3_offline.datasets.core.xǁOfflineDatasetǁepisode_bounds__mutmut_37: "reshape(n - 1, -2) instead of (n - 1, -1): numpy treats any negative size as the unknown dimension, the same array"
+  sb3_offline.datasets.core.xǁOfflineDatasetǁsplit__mutmut_51: "rng.choice(replace=None): numpy tests replace for truth, None is false like False (distinct episodes, checked)"
