@@ -867,3 +867,26 @@ def test_inferred_action_count_at_exactly_four_times_the_seen_actions_is_trusted
         warnings.simplefilter("ignore")
         ds = OfflineDataset(obs[:-1], acts, np.zeros(n), obs[1:], np.zeros(n))
     assert ds.action_space == spaces.Discrete(68)
+
+
+def test_a_constant_feature_is_found_whatever_its_float32_value():
+    obs = np.column_stack([np.full(7, 0.1), np.arange(7.0)])  # float32 0.1 x 7: a float32 std would be 7e-9, not 0
+    with pytest.warns(UserWarning, match=r"1 constant observation feature\(s\) .*observation feature 0 = "):
+        OfflineDataset(obs, np.zeros(7, dtype=np.int64), np.zeros(7), obs + 0, np.zeros(7))
+
+
+def test_an_extreme_std_is_beyond_1e6_and_names_the_value_farthest_from_the_median():
+    at_limit = np.column_stack([[-1e6, 1e6, -1e6, 1e6], np.arange(4.0)])  # std exactly 1e6: not reported
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        OfflineDataset(at_limit, [0, 1, 0, 1], np.zeros(4), at_limit + 0, [0, 0, 0, 1])
+    spread = np.column_stack([[1e7, 1e7, 1e7, -3e6], np.arange(4.0)])
+    with pytest.warns(UserWarning, match=r"most extreme value -3000000.0 at index 3 \(corrupt data\?\)"):
+        OfflineDataset(spread, [0, 1, 0, 1], np.zeros(4), spread + 0, [0, 0, 0, 1])
+
+
+def test_from_dict_names_its_source_in_key_errors_and_keeps_flat_infos_next_to_the_infos_dict():
+    err = _raises(OfflineDataset.from_dict, {**_base(), "timeout": np.zeros(4)}, source="x.h5")
+    assert (err.source, err.field) == ("x.h5", "timeout")
+    data = {**_base(), "infos/extra": np.arange(4), "infos": {"qvel": np.arange(4) * 2}}
+    assert sorted(OfflineDataset.from_dict(data).infos) == ["extra", "qvel"]
