@@ -890,3 +890,17 @@ def test_from_dict_names_its_source_in_key_errors_and_keeps_flat_infos_next_to_t
     assert (err.source, err.field) == ("x.h5", "timeout")
     data = {**_base(), "infos/extra": np.arange(4), "infos": {"qvel": np.arange(4) * 2}}
     assert sorted(OfflineDataset.from_dict(data).infos) == ["extra", "qvel"]
+
+
+@pytest.mark.parametrize("field", ["observations", "next_observations", "rewards", "actions"])
+def test_a_non_numeric_field_is_named_with_the_source(field):
+    kw = _base()
+    kw[field] = np.full(np.shape(kw[field]), "x")
+    err = _raises(OfflineDataset, **kw, source="s.csv")
+    assert _parts(err) == ("s.csv", field, None, "a numeric or boolean array", "dtype <U1")
+
+
+def test_actions_at_float64_env_bounds_are_compared_in_float32():
+    acts = np.array([[0.1], [-0.1], [0.0], [0.05]], dtype=np.float32)  # float32(0.1) is a bit above 0.1
+    ds = _ds(actions=acts)
+    ds.validate(action_space=spaces.Box(np.array([-0.1]), np.array([0.1]), dtype=np.float64))
