@@ -71,3 +71,4 @@ datasets_core:
   sb3_offline.datasets.core.xǁOfflineDatasetǁvalidate__mutmut_63: "'and' instead of 'or' in the Discrete dtype/ndim check: a dataset's actions are either int64 of shape (N,) or float32 of shape (N, d) (the constructor makes them so), so both tests are true or both false"
   sb3_offline.datasets.core.xǁOfflineDatasetǁfrom_dict__mutmut_46: "data.get('metadata', None) instead of {}: evaluated only when data['metadata'] is a Mapping, so the default is never used"
   sb3_offline.datasets.core.xǁOfflineDatasetǁfrom_dict__mutmut_48: "data.get('metadata') without a default: evaluated only when data['metadata'] is a Mapping, so the default is never used"
+  sb3_offline.datasets.core.xǁOfflineDatasetǁ__init____mutmut_234: "dtype kind tested against 'XXbiuXX' instead of 'biu': no numpy dtype has kind 'X', so the same kinds are discrete"
