@@ -904,3 +904,10 @@ def test_actions_at_float64_env_bounds_are_compared_in_float32():
     acts = np.array([[0.1], [-0.1], [0.0], [0.05]], dtype=np.float32)  # float32(0.1) is a bit above 0.1
     ds = _ds(actions=acts)
     ds.validate(action_space=spaces.Box(np.array([-0.1]), np.array([0.1]), dtype=np.float64))
+
+
+def test_float_discrete_actions_beyond_2_to_53_are_refused_before_conversion():
+    big = 2.0**53 + 2  # exactly representable, but past the range where every integer is
+    kw = _base(actions=np.array([0.0, big, 1.0, 2.0]), action_space=spaces.Discrete(3))
+    err = _raises(OfflineDataset, **kw)
+    assert _parts(err) == ("<memory>", "actions", 1, "a valid discrete action", f"{np.float64(big)!r}")
