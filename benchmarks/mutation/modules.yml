@@ -29,20 +29,25 @@ buffers:
 datasets_core:
   file: sb3_offline/datasets/core.py
   tests: [tests/test_datasets_core.py, tests/test_datasets_properties.py, tests/test_datasets_formats.py,
-          tests/test_datasets_validation.py]
+          tests/test_datasets_validation.py, tests/test_datasets_contracts.py]
 datasets_validation:
   file: sb3_offline/datasets/validation.py
-  tests: [tests/test_datasets_core.py, tests/test_datasets_properties.py, tests/test_datasets_validation.py]
+  tests: [tests/test_datasets_core.py, tests/test_datasets_properties.py, tests/test_datasets_validation.py,
+          tests/test_datasets_contracts.py]
 datasets_registry:
   file: sb3_offline/datasets/registry.py
-  tests: [tests/test_datasets_core.py, tests/test_datasets_collect.py, tests/test_datasets_registry.py,
-          tests/test_datasets_validation.py]
+  # test_datasets_collect.py: only its registry tests (the others do not reach the registry and take minutes;
+  # test_make_datasets_cli_quick_continuous needs benchmarks/lunarlander/, which the work folder lacks)
+  tests: [tests/test_datasets_core.py, tests/test_datasets_collect.py::test_registry_generate_cache_verify_regenerate,
+          tests/test_datasets_collect.py::test_hvac_ids_registered,
+          tests/test_datasets_collect.py::test_lunarlander_quick_via_registry, tests/test_datasets_registry.py,
+          tests/test_datasets_validation.py, tests/test_registry_contracts.py]
 hvac_reward_masks_actions:
   file: hvac_gym/schema.py
   # the reward, the feasibility masks and the handling of the requested action (moved out of env.py)
   functions: [action_mask, _mask_key, _mask_list, validate_action, comfort_penalty, step_reward]
-  tests: [tests/test_hvac_env.py, tests/test_hvac_properties.py]
+  tests: [tests/test_hvac_env.py, tests/test_hvac_properties.py, tests/test_hvac_schema_contracts.py]
 hvac_env_step:
   file: hvac_gym/env.py
   functions: [HVACSupermarketEnv.action_masks, HVACSupermarketEnv._mask_now, HVACSupermarketEnv.step]
-  tests: [tests/test_hvac_env.py, tests/test_hvac_properties.py]
+  tests: [tests/test_hvac_env.py, tests/test_hvac_properties.py, tests/test_hvac_schema_contracts.py]
