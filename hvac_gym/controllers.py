@@ -20,7 +20,7 @@ from .env import I_SEASON, I_STEPS_LEFT, I_TIMESTEP, N_ACTIONS, OBS_DIM, TURN_OF
 FQI_LOGGER_NAME = "hvac_gym.fqi"
 FQI_LOGGER = logging.getLogger(FQI_LOGGER_NAME)
 
-# PI-CONST constant seasonal setpoints (CALIBRATED within the action set; see hvac_gym/README.md).
+# PI-CONST constant seasonal setpoints (the thesis's rule: one heating and one cooling setpoint of the action set).
 PI_CONST_WINTER_ACTION = 4  # winter setpoint 17.0 C
 PI_CONST_SUMMER_ACTION = 10  # summer setpoint 25.0 C
 

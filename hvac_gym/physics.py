@@ -2,11 +2,11 @@
 
 Sales (agent-controlled) is a two-node network in the spirit of ISO 13790 / ISO 52016-1:
 
-* air node ``T_a`` (room air + light furnishings/goods, capacity ``C_a``) exchanging heat with the
+* air node ``T_a`` (room air, capacity ``C_a``) exchanging heat with the
   supply air ``m_sup c_p (T_send - T_a)``, infiltration and windows (outdoor), the mass node
   (``H_ms``), the five other zones (``G_j``), convective internal gains, the window solar gain share
   and the refrigerated display cases (a sensible heat sink);
-* mass node ``T_m`` (walls, slab, roof; capacity ``C_m``, time constant about one day) coupled to
+* mass node ``T_m`` (slab and half of the furnishings; capacity ``C_m``) coupled to
   the air node, the opaque envelope (outdoor), the ground, the radiative gains and solar.
 
 Integration: the physics is sub-stepped (``AHUParams.substeps``, default 5-minute sub-steps); the
@@ -27,7 +27,7 @@ supply-air limits. A PI loop with clamping anti-windup sets ``T_send`` so that
 ``HEAT``    winter setpoint: heating coil only (``T_mix <= T_send <= min(50 C, capacity)``)
 ``COOL``    summer setpoint: DX coil only + integrated economizer (outdoor air when cooler)
 ``VENT``    only ventilation (winter): fan on, minimum outdoor air, no coil
-``VENT_ECO`` only ventilation (summer): fan on, economizer to a 13 C mixed-air low limit, no coil
+``VENT_ECO`` only ventilation (summer): fan on, economizer to a 12.8 C mixed-air low limit, no coil
 ``OFF``     unit stopped: no fan, no outdoor air (infiltration only); ``T_send`` reads zone air
 ``NIGHT``   building set-back thermostat outside opening hours: heating with the outdoor-air
             damper closed (not an agent action)
@@ -105,7 +105,7 @@ class SupermarketModel:
         self.m_inf_off = b.infiltration_ach * v / 3600.0 * RHO_AIR
         self.m_inf_on = b.infiltration_ach_fan_on * v / 3600.0 * RHO_AIR
         self.m_air = RHO_AIR * v * 2.0  # kg, moisture capacity: air + ~1x hygroscopic buffering
-        self.t_ground = t_ground  # C, set per day by the environment (Kusuda-Achenbach)
+        self.t_ground = t_ground  # C, set per day by the env (under-slab T; Kusuda with ground_model='kusuda')
         self.m_sup = a.supply_flow
         self.x_oa_min = min(1.0, a.oa_per_area * b.sales_area * RHO_AIR / a.supply_flow)
         self.fan_w = a.supply_flow / RHO_AIR * a.fan_pressure / a.fan_efficiency

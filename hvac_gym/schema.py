@@ -1,4 +1,4 @@
-"""The observation / action schema of HVACSupermarket-v0: names, indices and bounds of the 26 observation
+"""The observation / action schema of HVACSupermarket-v0: names, indices and bounds of the 28 observation
 features, the 15 actions and their feasibility masks, action validation, the step reward and the observation
 range check (thesis section 5.2). The env (:mod:`hvac_gym.env`) re-exports every name.
 """
