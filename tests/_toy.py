@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
+import pandas as pd
+import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.logger import configure
 
 
 def random_discrete_data(n: int = 512, obs_dim: int = 4, n_actions: int = 3, seed: int = 0) -> dict:
@@ -134,3 +139,20 @@ def masked_env_data(n: int = 400, seed: int = 0) -> dict:
     data["actions"] = data["actions"].astype(np.int64)
     data["action_masks"] = np.asarray(masks, dtype=bool)
     return data
+
+
+def fix_critics(model, q1: float, q2: float) -> None:
+    """Both critics of a TD3BC / TD4BC model (and their targets) constant: Q_1 = q1, Q_2 = q2 everywhere
+    (zero last-layer weights, the value as bias)."""
+    with th.no_grad():
+        for nets in (model.critic.q_networks, model.critic_target.q_networks):
+            for q, value in zip(nets, (q1, q2)):
+                q[-1].weight.zero_()
+                q[-1].bias.fill_(value)
+
+
+def train_log(model, folder, steps: int):
+    """Train ``steps`` offline steps logging every one to CSV in ``folder``; returns the log (pandas)."""
+    model.set_logger(configure(str(folder), ["csv"]))
+    model.learn_offline(steps, log_interval=steps)
+    return pd.read_csv(Path(folder) / "progress.csv")

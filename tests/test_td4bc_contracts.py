@@ -13,17 +13,24 @@ import json
 import zipfile
 
 import numpy as np
-import pandas as pd
 import pytest
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.logger import Logger, configure
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_offline import TD4BC
 from sb3_offline.td4bc.policies import MlpPolicy
 from sb3_offline.td4bc.td4bc import resolve_callable
-from tests._toy import MaskedEnv, masked_env_data, parity_mask, random_continuous_data, random_discrete_data
+from tests._toy import (
+    MaskedEnv,
+    fix_critics,
+    masked_env_data,
+    parity_mask,
+    random_continuous_data,
+    random_discrete_data,
+    train_log,
+)
 
 TINY = dict(policy_kwargs=dict(net_arch=[16, 16]), batch_size=32)
 #: the heads _create_heads builds from the policy, and the acting state; a save must not hold them
@@ -211,49 +218,17 @@ def test_q1_is_the_first_critic_at_the_given_actions():
 
 
 # ---------------------------------------------------------------------------- the update
-def _fixed_critics(model: TD4BC, q1: float, q2: float) -> None:
-    """Both critics (and their targets) constant: Q_1(s, .) = q1, Q_2(s, .) = q2 (zero last-layer weights)."""
-    with th.no_grad():
-        for nets in (model.critic.q_networks, model.critic_target.q_networks):
-            for q, value in zip(nets, (q1, q2)):
-                q[-1].weight.zero_()
-                q[-1].bias.fill_(value)
-
-
-def _log(model: TD4BC, tmp_path, steps: int) -> pd.DataFrame:
-    model.set_logger(configure(str(tmp_path), ["csv"]))
-    model.learn_offline(steps, log_interval=steps)
-    return pd.read_csv(tmp_path / "progress.csv")
-
-
-def test_without_bc_lambda_is_one_over_mean_abs_q_and_the_loss_is_the_rl_term(tmp_path):
-    model = _model(use_bc=False, alpha=7.0, learning_rate=1e-5, policy_delay=1)
-    _fixed_critics(model, 50.0, 60.0)
-    log = _log(model, tmp_path, 4)
-    np.testing.assert_allclose(log["train/rl_loss"], -1.0, rtol=1e-4)  # -lambda mean E_pi Q with Q > 0
-    np.testing.assert_allclose(log["train/lambda"] * log["train/q_pi_mean"], 1.0, rtol=1e-4)
-    np.testing.assert_allclose(log["train/actor_loss"], log["train/rl_loss"], rtol=1e-6)
-    assert (log["train/bc_loss"] > 0).all() and (log["train/bc_coef"] == 0.0).all()
 
 
 def test_with_bc_the_loss_is_alpha_scaled_rl_plus_cross_entropy_on_the_first_critic(tmp_path):
     model = _model(alpha=3.0, learning_rate=1e-5, policy_delay=1)
-    _fixed_critics(model, 50.0, -50.0)
-    log = _log(model, tmp_path, 2)
+    fix_critics(model, 50.0, -50.0)
+    log = train_log(model, tmp_path, 2)
     assert (log["train/q_mean"] > 40).all() and (log["train/q_pi_mean"] > 40).all()  # Q_1, not Q_2
     np.testing.assert_allclose(log["train/rl_loss"], -3.0, rtol=1e-4)  # -alpha with E_pi Q_1 > 0
     np.testing.assert_allclose(log["train/actor_loss"], log["train/rl_loss"] + log["train/bc_loss"], rtol=1e-5)
     # cross-entropy of a near-uniform initial policy over 3 actions: about log 3
     assert (abs(log["train/bc_loss"] - np.log(3)) < 0.3).all()
-
-
-def test_lambda_is_alpha_over_mean_abs_q_also_for_small_q(tmp_path):
-    # only a zero mean |E_pi Q| is guarded (clamped at 1e-8): |Q| = 0.01 gives lambda = alpha / 0.01
-    model = _model(alpha=2.0, learning_rate=0.0, policy_delay=1)
-    _fixed_critics(model, 0.01, 0.02)
-    log = _log(model, tmp_path, 2)
-    np.testing.assert_allclose(log["train/lambda"], 200.0, rtol=1e-4)
-    np.testing.assert_allclose(log["train/rl_loss"], -2.0, rtol=1e-4)
 
 
 def test_train_gives_the_target_the_masks_of_s_next_of_its_batch():
@@ -271,16 +246,6 @@ def test_train_gives_the_target_the_masks_of_s_next_of_its_batch():
     for masks, batch in zip(seen, batches):
         assert masks is not None and th.equal(masks, batch.next_action_masks)
         assert not masks.all()  # real masks (the parity masks of s'), not all-True
-
-
-def test_train_samples_the_default_batch_of_256():
-    model = _model()
-    sizes = []
-    sample = model.replay_buffer.sample
-    model.replay_buffer.sample = lambda batch_size: sizes.append(batch_size) or sample(batch_size)
-    model.set_logger(Logger(None, []))
-    model.train(gradient_steps=2)  # SB3 passes batch_size; called without, it is the paper's 256
-    assert sizes == [256, 256]
 
 
 # ---------------------------------------------------------------------------- acting online

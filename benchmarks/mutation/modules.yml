@@ -13,12 +13,13 @@
 td4bc:
   file: sb3_offline/td4bc/td4bc.py
   tests: [tests/test_algorithms.py, tests/test_training_edges.py, tests/test_save_resume.py, tests/test_hvac_td4bc.py,
-          tests/test_masks.py, tests/test_td4bc_contracts.py, -k,
+          tests/test_masks.py, tests/test_td4bc_contracts.py, tests/test_actor_update_contracts.py, -k,
           "not compiled and not td3bc and not TD3BC and not analytic_q"]
 td3bc:
   file: sb3_offline/td3bc/td3bc.py
   tests: [tests/test_algorithms.py, tests/test_training_edges.py, tests/test_save_resume.py,
-          tests/test_td3bc_contracts.py, -k, "(td3 or TD3) and not compiled"]
+          tests/test_td3bc_contracts.py, tests/test_actor_update_contracts.py, -k,
+          "(td3 or TD3) and not compiled"]
 offline_algorithm:
   file: sb3_offline/common/offline_algorithm.py
   tests: [tests/test_algorithms.py, tests/test_training_edges.py, tests/test_save_resume.py, tests/test_threads.py,
