@@ -203,7 +203,7 @@ def test_masks_accept_bools_and_0_1_and_name_the_first_other_value():
     assert v._to_masks("s", "action_masks", ints.astype(bool), 2).dtype == np.bool_
     bad = np.array([[1, 0, 1], [0, 2, 3]])
     err = _raises(v._to_masks, "m.h5", "next_action_masks", bad, 2)
-    assert _parts(err) == ("m.h5", "next_action_masks", (1, 1), "boolean values", "np.int64(2)")
+    assert _parts(err) == ("m.h5", "next_action_masks", (1, 1), "boolean values (bool, or 0/1)", "np.int64(2)")
 
 
 @pytest.mark.parametrize("shape", [(2,), (3, 4), (2, 0), (2, 2, 2)])
