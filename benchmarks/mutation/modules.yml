@@ -21,7 +21,8 @@ offline_algorithm:
           -k, "not compiled"]
 buffers:
   file: sb3_offline/common/buffers.py
-  tests: [tests/test_algorithms.py, tests/test_training_edges.py, tests/test_save_resume.py, -k, "not compiled"]
+  tests: [tests/test_buffers_contracts.py, tests/test_algorithms.py, tests/test_training_edges.py, tests/test_save_resume.py,
+          -k, "not compiled"]
 datasets_core:
   file: sb3_offline/datasets/core.py
   tests: [tests/test_datasets_core.py, tests/test_datasets_properties.py, tests/test_datasets_formats.py,
