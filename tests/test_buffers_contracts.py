@@ -418,7 +418,8 @@ def test_fields_are_the_stored_rows_only():
     buffer = _buffer(capacity=16)
     buffer.extend(**_rows(3))
     shapes = {k: tuple(v.shape) for k, v in buffer.fields().items()}
-    assert shapes == {"observations": (3, 3), "next_observations": (3, 3), "actions": (3,), "rewards": (3,), "dones": (3,)}
+    assert shapes == {"observations": (3, 3), "next_observations": (3, 3), "actions": (3,), "rewards": (3,),
+                      "dones": (3,)}  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- state_dict / load_state_dict
