@@ -17,8 +17,8 @@ td3bc:
           "(td3 or TD3) and not compiled"]
 offline_algorithm:
   file: sb3_offline/common/offline_algorithm.py
-  tests: [tests/test_algorithms.py, tests/test_training_edges.py, tests/test_save_resume.py, tests/test_threads.py,
-          -k, "not compiled"]
+  tests: [tests/test_offline_algorithm_contracts.py, tests/test_algorithms.py, tests/test_training_edges.py,
+          tests/test_save_resume.py, tests/test_threads.py, -k, "not compiled"]
 buffers:
   file: sb3_offline/common/buffers.py
   tests: [tests/test_buffers_contracts.py, tests/test_algorithms.py, tests/test_training_edges.py, tests/test_save_resume.py,
