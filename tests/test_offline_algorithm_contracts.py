@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
 from stable_baselines3.common.logger import Logger, configure
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.save_util import load_from_zip_file
@@ -653,9 +653,7 @@ def test_offline_progress_bar_is_added_only_when_asked():
     bars = [c for c in callback.callbacks if isinstance(c, GradientStepProgressBar)]
     assert len(bars) == 1 and bars[0].model is model
     _, plain = model._setup_offline_learn(5, None, True, "run", False)
-    assert not isinstance(plain, CallbackList) or not any(
-        isinstance(c, GradientStepProgressBar) for c in plain.callbacks
-    )
+    assert not isinstance(plain, CallbackList) or not any(isinstance(c, ProgressBarCallback) for c in plain.callbacks)
 
 
 # ---------------------------------------------------------------------------- finetune
@@ -821,3 +819,197 @@ def test_base_class_hooks_are_abstract_or_neutral():
         OfflineAlgorithm._q1(model, None, None)
     assert OfflineAlgorithm._dataset_mask_fn(model) is None and OfflineAlgorithm._finetune_noise(model) is None
     assert OfflineAlgorithm._acting_state(model) == {} and OfflineAlgorithm._set_acting_state(model, {}) is None
+
+
+# ---------------------------------------------------------------------------- more edges
+def test_env_action_space_is_checked_and_dataset_gets_the_model_spaces():
+    class ShiftedEnv(MaskedEnv):
+        def __init__(self) -> None:
+            super().__init__()
+            self.action_space = spaces.Discrete(4, start=1)
+
+    with pytest.raises(ValueError, match="starts at 0"):
+        TD4BC("MlpPolicy", ShiftedEnv(), **TINY)
+    env = MaskedEnv()
+    model = TD4BC.load_dataset(masked_env_data(64), env=env, **TINY)
+    assert model._dataset.observation_space == env.observation_space
+    assert model._dataset.action_space == env.action_space
+    given = spaces.Box(-7, 7, (4,))
+    explicit = TD4BC.load_dataset(random_discrete_data(32), observation_space=given, action_space=spaces.Discrete(3),
+                                  **TINY)  # fmt: skip
+    assert explicit._dataset.observation_space == given and explicit.observation_space == given
+
+
+def test_cuda_random_state_is_saved_and_restored_on_cuda(monkeypatch):
+    model = _td4()
+    got, put = [], []
+    monkeypatch.setattr(oa.th.cuda, "get_rng_state", lambda device: got.append(device) or "cuda-state")
+    monkeypatch.setattr(oa.th.cuda, "set_rng_state", lambda state, device: put.append((state, device)))
+    model.device = th.device("cuda", 0)
+    state = model._get_resume_state()
+    assert state["cuda"] == "cuda-state" and got == [th.device("cuda", 0)]
+    model._set_resume_state(state)
+    assert put == [("cuda-state", th.device("cuda", 0))]
+    model.device = th.device("cpu")
+    model._set_resume_state(state)  # saved on a GPU, resumed on the CPU: the CUDA state is skipped
+    assert len(put) == 1 and "cuda" not in model._get_resume_state()
+
+
+def test_replay_buffer_file_without_suffix_is_read_as_it_is(tmp_path):
+    model = _td4()
+    stream = io.BytesIO()
+    model.save_replay_buffer(stream)
+    (tmp_path / "rb").write_bytes(stream.getvalue())  # an existing file with no suffix: not rb.pkl
+    other = TD4BC("MlpPolicy", observation_space=model.observation_space, action_space=model.action_space, **TINY)
+    other.load_replay_buffer(tmp_path / "rb")
+    assert other.replay_buffer.size == 64
+
+
+def test_attach_dataset_keeps_a_known_dataset_id():
+    model = TD3BC("MlpPolicy", observation_space=OBS4, action_space=BOX2, **TINY)
+    model.dataset_source = "registered/id-v0"
+    model.attach_dataset(random_continuous_data(32))
+    assert model.dataset_source == "registered/id-v0"
+
+
+def test_buffer_size_equal_to_the_dataset_is_enough():
+    assert _td3(n=64, buffer_size=64).replay_buffer.size == 64
+
+
+def test_dict_observations_are_left_to_sb3():
+    model = _td3()
+    with pytest.raises(Exception) as info:
+        model.predict({"obs": np.zeros(4, np.float32)})
+    assert "does not fit the observation space" not in str(info.value)
+
+
+def test_first_offline_call_without_reset_still_gets_episode_buffers():
+    model = _td3()
+    model.ep_info_buffer = model.ep_success_buffer = None
+    model.learn_offline(2, reset_num_timesteps=False)
+    assert model.ep_info_buffer is not None and model.ep_info_buffer.maxlen == 100
+    assert model.ep_success_buffer is not None and model.num_timesteps == 2
+
+
+def test_verbose_models_log_to_stdout(capsys):
+    from stable_baselines3.common.logger import HumanOutputFormat
+
+    loud = _td3(verbose=1)
+    loud.learn_offline(1, log_interval=0)
+    assert any(isinstance(f, HumanOutputFormat) for f in loud.logger.output_formats)
+    quiet = _td3(verbose=0)
+    quiet.learn_offline(1, log_interval=0)
+    assert not any(isinstance(f, HumanOutputFormat) for f in quiet.logger.output_formats)
+
+
+def test_no_sb3_progress_bar_offline_or_in_finetune(monkeypatch):
+    import stable_baselines3.common.base_class as base_class
+
+    class NoBar(BaseCallback):
+        def __init__(self, *a, **kw) -> None:
+            raise AssertionError("SB3's own progress bar was requested")
+
+    monkeypatch.setattr(base_class, "ProgressBarCallback", NoBar)
+    _td3().learn_offline(2)
+    env = MaskedEnv(episode_length=5)
+    TD4BC.load_dataset(masked_env_data(64), env=env, **TINY).finetune(env, total_timesteps=2)
+
+
+def test_set_num_threads_gets_the_request_the_policy_and_the_batch_size(monkeypatch):
+    calls = []
+    monkeypatch.setattr(oa, "set_num_threads", lambda *a: calls.append(a))
+    model = _td3(batch_size=5)
+    model.learn(1, num_threads=3)
+    assert calls == [(3, model.policy, 5), (None, model.policy, 5)]
+    model.learn_offline(1, num_threads=2)
+    assert calls[-1] == (2, model.policy, 5)
+    online = TD3BC("MlpPolicy", "Pendulum-v1", learning_starts=1, **TINY)
+    online.learn(2, num_threads=4)
+    assert calls[-1] == (4, online.policy, 8)
+
+
+def test_finetune_clears_a_stale_pending_step_and_logs_per_episode(tmp_path):
+    env = MaskedEnv(episode_length=5)
+    model = TD4BC.load_dataset(masked_env_data(64), env=env, tensorboard_log=str(tmp_path), **TINY)
+    model._pending_step = {"stale": True}
+    at_start = []
+
+    class Start(BaseCallback):
+        def _on_training_start(self) -> None:
+            at_start.append(self.model._pending_step)
+
+        def _on_step(self) -> bool:
+            return True
+
+    logger = _Records()
+    model.set_logger(logger)
+    model.finetune(env, total_timesteps=10, callback=Start(), log_interval=1)
+    assert at_start == [None]
+    assert len(logger.dumps) == 2  # two episodes of 5 steps, a dump after each
+    model.finetune(env, total_timesteps=10)
+    assert logger.dumps == [5, 10, 20]  # default: every 4 episodes (the 4th ends at step 20)
+    fresh = TD4BC.load_dataset(masked_env_data(64), env=env, tensorboard_log=str(tmp_path), **TINY)
+    fresh.finetune(env, total_timesteps=2)
+    assert (tmp_path / "finetune_1").is_dir()
+
+
+def test_finetune_progress_bar_is_the_gradient_step_bar(monkeypatch):
+    made = []
+
+    class Spy(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            made.append(self)
+
+        def _on_step(self) -> bool:
+            return True
+
+    monkeypatch.setattr(oa, "GradientStepProgressBar", Spy)
+    env = MaskedEnv(episode_length=5)
+    model = TD4BC.load_dataset(masked_env_data(64), env=env, **TINY)
+    model.finetune(env, total_timesteps=2)
+    assert made == []
+    model.finetune(env, total_timesteps=2, progress_bar=True)
+    assert len(made) == 1 and made[0].n_calls == 2
+
+
+def test_finetune_keeps_only_the_infos_that_storing_reads():
+    class Extra(gym.Wrapper):
+        def step(self, action):
+            obs, r, term, trunc, info = super().step(action)
+            return obs, r, term, trunc, {**info, "is_success": True, "junk": object()}
+
+    env = Extra(MaskedEnv(episode_length=3))
+    model = TD4BC.load_dataset(masked_env_data(64), env=env, **TINY)
+    kept = []
+
+    class Look(BaseCallback):
+        def _on_step(self) -> bool:
+            kept.append(self.model._pending_step)
+            return True
+
+    model.finetune(env, total_timesteps=3, callback=Look())
+    assert set(kept[0]) == {"buffer_actions", "new_obs", "rewards", "dones", "infos", "acting_state"}
+    assert set(kept[0]["infos"][0]) == {"is_success", "TimeLimit.truncated"}
+    assert set(kept[2]["infos"][0]) == {"is_success", "terminal_observation", "TimeLimit.truncated", "episode"}
+    assert kept[2]["dones"].tolist() == [True] and kept[0]["acting_state"] == model._acting_state()
+    np.testing.assert_array_equal(kept[1]["new_obs"], kept[1]["new_obs"])
+    assert oa._STORED_INFO_KEYS == ("terminal_observation", "TimeLimit.truncated", "episode", "is_success")
+
+
+def test_td3bc_finetune_restores_its_action_noise():
+    env = gym.make("Pendulum-v1", max_episode_steps=5)
+    obs = np.stack([env.observation_space.sample() for _ in range(64)]).astype(np.float32)
+    data = dict(observations=obs, actions=np.zeros((64, 1), np.float32), rewards=np.zeros(64, np.float32),
+                next_observations=obs, terminals=np.zeros(64, bool))  # fmt: skip
+    model = TD3BC.load_dataset(data, env=env, **TINY)
+    assert model.action_noise is None
+    noises = []
+
+    class Look(BaseCallback):
+        def _on_step(self) -> bool:
+            noises.append(self.model.action_noise)
+            return True
+
+    model.finetune(env, total_timesteps=2, callback=Look())
+    assert noises[0] is not None and model.action_noise is None
