@@ -669,3 +669,54 @@ def test_inferred_next_masks_shift_within_episodes_and_warn_with_the_count():
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # every episode ends in a terminal: nothing unknown, no warning
         dataset_masks(only_terminals, 4)
+
+
+# ---------------------------------------------------------------------------- devices (meta stands for a GPU)
+def test_tensors_live_on_the_buffer_device_not_the_default_device():
+    with th.device("meta"):  # factory functions default to "meta" here: the buffer must name its own device
+        buffer = _buffer(with_masks=True, capacity=2)
+        forbid = np.ones((1, 4), bool)
+        forbid[0, 1] = False
+        buffer.extend(**_rows(1), action_masks=forbid)
+        buffer.extend(**_rows(3, 1))
+    assert {v.device.type for v in buffer._data.values()} == {"cpu"}
+    assert buffer._data["action_masks"].shape == (4, 4)
+
+
+def test_from_dataset_and_to_move_the_rows_to_the_device():
+    data = _dataset(6)
+    meta = TensorReplayBuffer.from_dataset(data, OBS, DISCRETE, device="meta")
+    assert meta.device.type == "meta" and meta._borrowed_rows == 0  # copied to the device: nothing shared
+    assert {v.device.type for v in meta._data.values()} == {"meta"}
+    cpu = TensorReplayBuffer.from_dataset(data, OBS, DISCRETE)
+    assert cpu._borrowed_rows == 6
+    cpu.to("meta")
+    assert cpu.device.type == "meta" and cpu._borrowed_rows == 0
+    assert {v.device.type for v in cpu._data.values()} == {"meta"}
+
+
+# ---------------------------------------------------------------------------- more state_dict edges
+def test_a_state_with_only_mask_fields_names_every_expected_field():
+    state = _filled().state_dict()
+    state["fields"] = {k: v for k, v in state["fields"].items() if k in ("action_masks", "next_action_masks")}
+    with pytest.raises(ValueError, match=r"expected \['action_masks', 'actions', 'dones', 'next_action_masks',"):
+        _buffer(with_masks=True).load_state_dict(state)
+
+
+def test_masks_used_comes_from_the_state_and_from_an_attached_dataset():
+    plain_source = TensorReplayBuffer.from_dataset(_dataset(6, masks=False), OBS, DISCRETE)
+    plain_source.extend(**_rows(2, 100))
+    plain_target = TensorReplayBuffer.from_dataset(_dataset(6, masks=False), OBS, DISCRETE)
+    plain_target.load_state_dict(plain_source.state_dict(include_offline=False))
+    assert not plain_target.masks_used and plain_target.sample(4).action_masks is None
+    flagged = _filled().state_dict()
+    flagged["masks_used"] = False  # the state's own flag wins for a whole buffer
+    target = _buffer(with_masks=True)
+    target.load_state_dict(flagged)
+    assert not target.masks_used
+    one_source = TensorReplayBuffer.from_dataset(_dataset(1, masks=False), OBS, DISCRETE)
+    one_source.extend(**_rows(2, 100))
+    one_target = TensorReplayBuffer.from_dataset(_dataset(1), OBS, DISCRETE)  # a single offline row, masked
+    assert one_target.masks_used
+    one_target.load_state_dict(one_source.state_dict(include_offline=False))
+    assert one_target.masks_used and one_target.size == 3
