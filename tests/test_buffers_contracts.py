@@ -720,3 +720,15 @@ def test_masks_used_comes_from_the_state_and_from_an_attached_dataset():
     assert one_target.masks_used
     one_target.load_state_dict(one_source.state_dict(include_offline=False))
     assert one_target.masks_used and one_target.size == 3
+
+
+def test_scale_box_actions_of_a_float64_multidimensional_box_is_float32_arithmetic():
+    rng = np.random.default_rng(0)
+    low = rng.uniform(-3, 0, (2, 3))
+    high = low + rng.uniform(0.1, 3, (2, 3))
+    space = spaces.Box(low, high, dtype=np.float64)
+    actions = rng.uniform(low, high, (2000, 2, 3)).reshape(2000, 6).astype(np.float32)
+    low32, high32 = space.low.astype(np.float32).reshape(-1), space.high.astype(np.float32).reshape(-1)
+    expected = (actions - low32) / (high32 - low32) * np.float32(2) - np.float32(1)  # every step in float32
+    assert expected.dtype == np.float32
+    np.testing.assert_array_equal(scale_box_actions(actions, space), expected)
