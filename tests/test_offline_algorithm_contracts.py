@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import pathlib
+import warnings
 from types import SimpleNamespace
 
 import gymnasium as gym
@@ -1013,3 +1014,162 @@ def test_td3bc_finetune_restores_its_action_noise():
 
     model.finetune(env, total_timesteps=2, callback=Look())
     assert noises[0] is not None and model.action_noise is None
+
+
+# ---------------------------------------------------------------------------- whole messages
+def _message(fn, error=ValueError) -> str:
+    with pytest.raises(error) as info:
+        fn()
+    return str(info.value)
+
+
+def test_error_messages_in_full():
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+
+    assert _message(lambda: TD3BC("MlpPolicy", observation_space=OBS4, **TINY)) == (
+        "TD3BC needs an env, a dataset or explicit observation_space and action_space to know its spaces."
+    )
+    assert _message(lambda: TD3BC("MlpPolicy", observation_space=OBS4, action_space=spaces.Discrete(3), **TINY)) == (
+        f"TD3BC supports action spaces {(spaces.Box,)}, got {spaces.Discrete(3)}"
+    )
+    shifted = spaces.Discrete(3, start=1)
+    assert _message(lambda: TD4BC("MlpPolicy", observation_space=OBS4, action_space=shifted, **TINY)) == (
+        f"TD4BC needs a Discrete action space that starts at 0, got {shifted} (start=1): shift the actions to 0..n-1 "
+        "(e.g. with a gymnasium ActionWrapper and `a - start` in the dataset)."
+    )
+    kwargs = dict(policy_kwargs=dict(net_arch=[8], features_extractor_class=FlattenExtractor), batch_size=8)
+    assert _message(lambda: TD3BC("MlpPolicy", observation_space=OBS4, action_space=BOX2, **kwargs)) == (
+        "TD3BC: features extractor FlattenExtractor (policy.actor) is not supported: training bypasses the features "
+        "extractor (it runs the MLP heads on states normalised with the dataset statistics), so a custom one would "
+        "only act in predict. Leave features_extractor_class at its default (NormalizedFlattenExtractor) and "
+        "preprocess observations in the env/dataset instead."
+    )
+    model = _td3()
+    assert _message(lambda: model.attach_dataset(random_continuous_data(8))) == (
+        "attach_dataset needs an empty buffer; this model's buffer already holds data."
+    )
+    assert _message(lambda: _td3(n=64, buffer_size=10)) == (
+        "TD3BC: buffer_size=10 is smaller than the dataset (64 transitions from <dict>): 54 rows would be dropped. "
+        "Use buffer_size=None (no cap) or >= 64."
+    )
+
+    class Sourceless:
+        def __len__(self) -> int:
+            return 12
+
+    small = TD3BC("MlpPolicy", observation_space=OBS4, action_space=BOX2, buffer_size=10, **TINY)
+    assert _message(lambda: small._load_into_buffer(Sourceless())) == (
+        "TD3BC: buffer_size=10 is smaller than the dataset (12 transitions from the dataset): 2 rows would be "
+        "dropped. Use buffer_size=None (no cap) or >= 12."
+    )
+    assert _message(lambda: model.predict(np.zeros(5, np.float32))) == (
+        f"TD3BC.predict: observation of shape (5,) does not fit the observation space "
+        f"{oa.describe_space(model.observation_space)}: expected (4,) or (n_envs, 4)"
+    )
+    image = TD4BC("MlpPolicy", observation_space=spaces.Box(0, 1, (2, 3)), action_space=spaces.Discrete(2), **TINY)
+    assert _message(lambda: image.predict(np.zeros((3, 3), np.float32))).endswith(": expected (2, 3) or (n_envs, 2, 3)")
+    empty = TD3BC("MlpPolicy", observation_space=OBS4, action_space=BOX2, **TINY)
+    assert _message(lambda: empty.learn(2)) == "TD3BC.learn() needs an env when the model holds no dataset."
+    assert _message(lambda: empty.learn_offline(2)) == "TD3BC.learn_offline() needs a model built with a dataset."
+
+
+def test_finetune_and_space_messages_in_full():
+    env = MaskedEnv()
+    model = TD4BC.load_dataset(masked_env_data(64), env=env, **TINY)
+    assert _message(lambda: model.finetune(env)) == "finetune needs total_timesteps (or resume=True)"
+    assert _message(lambda: model.finetune(env, resume=True)) == (
+        "finetune(resume=True) needs a model loaded from a checkpoint saved during finetune"
+    )
+    model._finetune_session = dict(total=10, start=0, end=10, eps=(0.2, 0.02, 1), conservative=True)
+    assert _message(lambda: model.finetune(env, total_timesteps=5, resume=True)) == (
+        "the interrupted finetune ran total_timesteps=10, got 5"
+    )
+    model._last_obs = None
+    assert _message(lambda: model.finetune(env, resume=True)) == (
+        "finetune(resume=True) continues from the saved last observation: load the checkpoint with "
+        "force_reset=False and an env restored to the state it had at the checkpoint"
+    )
+    box = TD3BC.load_dataset(random_continuous_data(64), **TINY)
+    wider = gym.make("Pendulum-v1")
+    d = oa.describe_space
+    assert _message(lambda: box._adopt_env_spaces(wider)) == (
+        f"env spaces do not match the model's (env vs model): observations {d(wider.observation_space)} vs "
+        f"{d(box.observation_space)}; actions {d(wider.action_space)} vs {d(box.action_space)}"
+    )
+    bounds = _SpacesEnv(box.observation_space, spaces.Box(-2, 2, (2,)))
+    assert _message(lambda: box._adopt_env_spaces(bounds)) == (
+        f"env spaces do not match the model's (env vs model): actions {d(bounds.action_space)} vs "
+        f"{d(box.action_space)} (same shape, different bounds)"
+    )
+
+
+def test_missing_optimizer_states_warning_in_full():
+    model = _td3()
+    with pytest.warns(UserWarning) as record:
+        model.set_parameters({"policy": model.policy.state_dict()})
+    assert str(record[0].message) == (
+        "actor.optimizer, critic.optimizer not in the saved parameters (a file saved by an older sb3-offline): "
+        "those optimizers start afresh, so training does not continue exactly"
+    )
+    assert record[0].filename == __file__ or not record[0].filename.endswith("offline_algorithm.py")
+    only_actor = {"policy": model.policy.state_dict(), "actor.optimizer": model.actor.optimizer.state_dict()}
+    with pytest.warns(UserWarning, match=r"^critic.optimizer not in the saved parameters"):
+        model.set_parameters(only_actor)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model.set_parameters({**only_actor, "critic.optimizer": model.critic.optimizer.state_dict()})
+        model.set_parameters({"actor.optimizer": model.actor.optimizer.state_dict()}, exact_match=False)
+
+
+def test_logged_counters_are_kept_out_of_tensorboard():
+    model = _td3()
+    logger = _Records()
+    model.set_logger(logger)
+    model._n_updates = 3
+    model._record_train_stats()
+    assert logger.name_to_excluded["train/n_updates"] == ("tensorboard",)
+    model.learn_offline(2, log_interval=2)
+    assert logger.dumps == [2]
+
+
+def test_default_evaluation_settings(monkeypatch):
+    made = []
+
+    class Spy(BaseCallback):
+        def __init__(self, env, **kw) -> None:
+            super().__init__()
+            made.append((env, kw))
+
+        def _on_step(self) -> bool:
+            return True
+
+    monkeypatch.setattr(oa, "EvalCallback", Spy)
+    model = _td3(verbose=0)
+    model.learn_offline(1, eval_env="the env")
+    assert made == [("the env", dict(n_eval_episodes=10, eval_freq=5000, verbose=0))]
+
+
+def test_learn_and_learn_offline_default_thread_request(monkeypatch):
+    calls = []
+    monkeypatch.setattr(oa, "set_num_threads", lambda *a: calls.append(a[0]))
+    model = _td3()
+    model.learn(1)
+    model.learn_offline(1)
+    assert calls == ["auto", None, "auto"]
+
+
+def test_load_passes_its_arguments_to_sb3(monkeypatch, tmp_path):
+    model = _td3()
+    model.save(tmp_path / "m.zip")
+    calls = []
+    real = oa.OffPolicyAlgorithm.load.__func__
+
+    def spy(cls, *args, **kwargs):
+        calls.append((args, kwargs))
+        return real(cls, *args, **kwargs)
+
+    monkeypatch.setattr(oa.OffPolicyAlgorithm, "load", classmethod(spy))
+    TD3BC.load(tmp_path / "m.zip")
+    assert calls[-1] == ((tmp_path / "m.zip", None, "auto", None, False, True), {})
+    TD3BC.load(tmp_path / "m.zip", device="cpu", custom_objects={"gamma": 0.3}, force_reset=False, seed=0)
+    assert calls[-1] == ((tmp_path / "m.zip", None, "cpu", {"gamma": 0.3}, False, False), {"seed": 0})
