@@ -732,3 +732,36 @@ def test_scale_box_actions_of_a_float64_multidimensional_box_is_float32_arithmet
     expected = (actions - low32) / (high32 - low32) * np.float32(2) - np.float32(1)  # every step in float32
     assert expected.dtype == np.float32
     np.testing.assert_array_equal(scale_box_actions(actions, space), expected)
+
+
+def test_scale_box_actions_of_float64_actions_rounds_them_to_float32_first():
+    space = spaces.Box(np.float32(0.1), np.float32(0.7), (1,))
+    actions = np.random.default_rng(1).uniform(0.1, 0.7, (5000, 1))  # float64, as a dataset might hold them
+    low, high = np.float32(0.1), np.float32(0.7)
+    expected = (actions.astype(np.float32) - low) / (high - low) * np.float32(2) - np.float32(1)
+    np.testing.assert_array_equal(scale_box_actions(actions, space), expected)
+
+
+class _CountingNumpy:
+    """numpy, with the rows of every ``subtract`` call counted (for the chunking of scale_box_actions)."""
+
+    def __init__(self) -> None:
+        self.rows: list[int] = []
+
+    def __getattr__(self, name):
+        return getattr(np, name)
+
+    def subtract(self, x, *args, **kwargs):
+        if x is not kwargs.get("out"):  # the pass reading the actions (not the in-place "- 1" on the output)
+            self.rows.append(len(x))
+        return np.subtract(x, *args, **kwargs)
+
+
+def test_scale_box_actions_passes_over_each_row_once_chunk_by_chunk(monkeypatch):
+    counting = _CountingNumpy()
+    monkeypatch.setattr(buffers_module, "np", counting)
+    monkeypatch.setattr(buffers_module, "CHUNK_ROWS", 4)
+    actions = np.linspace(0, 4, 10, dtype=np.float32).reshape(10, 1)
+    out = scale_box_actions(actions, spaces.Box(0.0, 4.0, (1,)))
+    np.testing.assert_allclose(out[:, 0], actions[:, 0] / 2 - 1, rtol=1e-6)
+    assert counting.rows == [4, 4, 2]
