@@ -1173,3 +1173,17 @@ def test_load_passes_its_arguments_to_sb3(monkeypatch, tmp_path):
     assert calls[-1] == ((tmp_path / "m.zip", None, "auto", None, False, True), {})
     TD3BC.load(tmp_path / "m.zip", device="cpu", custom_objects={"gamma": 0.3}, force_reset=False, seed=0)
     assert calls[-1] == ((tmp_path / "m.zip", None, "cpu", {"gamma": 0.3}, False, False), {"seed": 0})
+
+
+def test_set_parameters_from_a_file_and_exact_match_by_default(tmp_path):
+    model = _td3(seed=1)
+    other = _td3(seed=2)
+    model.save(tmp_path / "m.zip")
+    other.set_parameters(str(tmp_path / "m.zip"))
+    for a, b in zip(model.policy.parameters(), other.policy.parameters()):
+        assert th.equal(a, b)
+    optimizers = {"actor.optimizer": model.actor.optimizer.state_dict(),
+                  "critic.optimizer": model.critic.optimizer.state_dict()}  # fmt: skip
+    with pytest.raises(ValueError):  # no "policy": SB3's exact match refuses it
+        other.set_parameters(optimizers)
+    other.set_parameters(optimizers, exact_match=False)
