@@ -19,7 +19,8 @@ offline_algorithm:
   file: sb3_offline/common/offline_algorithm.py
   # the base class's contract tests, the save/resume tests, and the training-level tests that state a behaviour of
   # the base class (learn/learn_offline/finetune/save); the rest of the training suite calls the same code without
-  # stating more about it, and would cost minutes per surviving mutant (rl-zoo3 and SIGKILL tests: slow, left out)
+  # stating more about it, and would cost minutes per surviving mutant (rl-zoo3 and SIGKILL tests: slow, left out;
+  # the slow learning tests of test_algorithms.py are covered here by the contract tests' exact checks)
   tests: [
           tests/test_offline_algorithm_contracts.py,
           tests/test_save_resume.py,
@@ -28,15 +29,12 @@ offline_algorithm:
           tests/test_algorithms.py::test_normalisation_statistics_come_from_dataset,
           tests/test_algorithms.py::test_learn_offline_drives_sb3_callbacks_once_per_gradient_step,
           tests/test_algorithms.py::test_logger_records_thesis_quantities,
-          tests/test_algorithms.py::test_finetune_appends_online_data_and_keeps_offline,
           tests/test_algorithms.py::test_finetune_epsilon_decays_linearly_then_holds,
           tests/test_algorithms.py::test_naive_finetune_drops_bc_term,
           tests/test_algorithms.py::test_no_env_no_dataset_is_a_clear_error,
           tests/test_algorithms.py::test_finetune_adopts_env_spaces_when_built_from_data_alone,
           tests/test_algorithms.py::test_learn_offline_eval_env_and_early_stopping,
           tests/test_algorithms.py::test_sb3_progress_bar_callback_counts_gradient_steps_offline,
-          tests/test_algorithms.py::test_td4_online_without_dataset_learns_through_sb3_learn,
-          tests/test_algorithms.py::test_validation_td_error_is_finite_and_drops_with_training,
           tests/test_training_edges.py::test_custom_features_extractor_is_rejected,
           tests/test_training_edges.py::test_discrete_action_space_must_start_at_zero,
           tests/test_training_edges.py::test_targets_are_polyak_averaged_at_rate_tau,
