@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import pathlib
 import warnings
+from collections import deque
 from types import SimpleNamespace
 
 import gymnasium as gym
@@ -1187,3 +1188,74 @@ def test_set_parameters_from_a_file_and_exact_match_by_default(tmp_path):
     with pytest.raises(ValueError):  # no "policy": SB3's exact match refuses it
         other.set_parameters(optimizers)
     other.set_parameters(optimizers, exact_match=False)
+
+
+def _pendulum_model() -> TD3BC:
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    env = DummyVecEnv([lambda: gym.make("Pendulum-v1", max_episode_steps=5)])
+    obs = np.random.default_rng(0).uniform(-1, 1, (64, 3)).astype(np.float32)
+    data = dict(observations=obs, actions=np.zeros((64, 1), np.float32), rewards=np.zeros(64, np.float32),
+                next_observations=obs, terminals=np.zeros(64, bool))  # fmt: skip
+    model = TD3BC.load_dataset(data, env=env, **TINY)
+    model._last_obs = model.env.reset()
+    model.ep_info_buffer, model.ep_success_buffer = deque(maxlen=100), deque(maxlen=100)  # as SB3's learn sets them
+    model.set_logger(_Records())
+    return model
+
+
+class _RecordingNoise:
+    def __init__(self) -> None:
+        self.resets: list[dict] = []
+
+    def __call__(self) -> np.ndarray:
+        return np.zeros(1, np.float32)
+
+    def reset(self, **kwargs) -> None:
+        self.resets.append(kwargs)
+
+
+def test_complete_pending_step_does_what_the_interrupted_step_would_have_done():
+    model = _pendulum_model()
+    model._total_timesteps, model.num_timesteps, model._n_updates = 10, 5, 0
+    model.action_noise = _RecordingNoise()
+    new_obs = np.full((1, 3), 0.5, np.float32)
+    info = {"episode": {"r": 3.0, "l": 5, "t": 0.1}, "terminal_observation": new_obs[0], "TimeLimit.truncated": True}
+    model._pending_step = dict(buffer_actions=np.array([[0.25]], np.float32), new_obs=new_obs,
+                               rewards=np.array([2.0], np.float32), dones=np.array([True]), infos=[info],
+                               acting_state={})  # fmt: skip
+    model._complete_pending_step()
+    assert model._pending_step is None
+    buffer = model.replay_buffer.fields()
+    assert model.replay_buffer.size == 65 and buffer["rewards"][64] == 2.0 and buffer["actions"][64, 0] == 0.25
+    assert buffer["dones"][64] == 0.0  # a time-out: stored as not done
+    assert [e["r"] for e in model.ep_info_buffer] == [3.0] and model._episode_num == 1
+    assert model.action_noise.resets == [{}]  # one env: reset without indices
+    assert model._n_updates == 1 and model._current_progress_remaining == pytest.approx(0.5)
+    np.testing.assert_array_equal(model._last_obs, new_obs)
+    model._complete_pending_step()  # nothing pending: nothing happens
+    assert model.replay_buffer.size == 65 and model._n_updates == 1
+
+
+def test_complete_pending_step_resets_the_noise_of_the_finished_env_only(monkeypatch):
+    model = _pendulum_model()  # TD3BC takes one env: two envs' step stored through a stand-in
+    stored = []
+    monkeypatch.setattr(model, "_store_transition", lambda buffer, actions, obs, rewards, dones, infos: stored.append(
+        (buffer, actions, obs, rewards, dones, infos)))  # fmt: skip
+    model._total_timesteps, model.num_timesteps = 10, 4
+    model.learning_starts, model.gradient_steps = 4, 3  # no update yet at step 4
+    model.action_noise = _RecordingNoise()
+    new_obs = np.zeros((2, 3), np.float32)
+    infos = [{}, {"terminal_observation": new_obs[1], "TimeLimit.truncated": False}]
+    model._pending_step = dict(buffer_actions=np.zeros((2, 1), np.float32), new_obs=new_obs,
+                               rewards=np.zeros(2, np.float32), dones=np.array([False, True]), infos=infos)  # fmt: skip
+    model._complete_pending_step()  # an older checkpoint: the acting state was kept in the step itself
+    assert model.action_noise.resets == [{"indices": [1]}] and model._episode_num == 1
+    assert model._n_updates == 0 and len(stored) == 1
+    buffer, actions, obs, rewards, dones, infos = stored[0]
+    assert buffer is model.replay_buffer and obs is new_obs and dones.tolist() == [False, True] and infos is not None
+    model.num_timesteps = 5
+    model._pending_step = dict(buffer_actions=np.zeros((2, 1), np.float32), new_obs=new_obs,
+                               rewards=np.zeros(2, np.float32), dones=np.zeros(2, bool), infos=[{}, {}])  # fmt: skip
+    model._complete_pending_step()
+    assert model._n_updates == 3  # past learning_starts: gradient_steps updates
