@@ -1259,3 +1259,17 @@ def test_complete_pending_step_resets_the_noise_of_the_finished_env_only(monkeyp
                                rewards=np.zeros(2, np.float32), dones=np.zeros(2, bool), infos=[{}, {}])  # fmt: skip
     model._complete_pending_step()
     assert model._n_updates == 3  # past learning_starts: gradient_steps updates
+
+
+def test_finetune_on_a_new_env_starts_from_its_reset():
+    class Marked(MaskedEnv):
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            self._obs = np.array([4.0, 4.0], np.float32)
+            return self._obs.copy(), {}
+
+    first = MaskedEnv(episode_length=50)
+    model = TD4BC.load_dataset(masked_env_data(64), env=first, **TINY)
+    model.finetune(first, total_timesteps=3)
+    model.finetune(Marked(episode_length=50), total_timesteps=1)
+    np.testing.assert_array_equal(model.replay_buffer.fields()["observations"][67].numpy(), [4.0, 4.0])
