@@ -4,6 +4,7 @@ with a dataset, save/load validation and Box action scaling. No training here: e
 
 from __future__ import annotations
 
+import signal
 import warnings
 
 import numpy as np
@@ -765,3 +766,156 @@ def test_scale_box_actions_passes_over_each_row_once_chunk_by_chunk(monkeypatch)
     out = scale_box_actions(actions, spaces.Box(0.0, 4.0, (1,)))
     np.testing.assert_allclose(out[:, 0], actions[:, 0] / 2 - 1, rtol=1e-6)
     assert counting.rows == [4, 4, 2]
+
+
+# ---------------------------------------------------------------------------- whole messages, hangs, odd inputs
+def _message(fn, error=ValueError) -> str:
+    with pytest.raises(error) as info:
+        fn()
+    return str(info.value)
+
+
+def test_error_messages_in_full():
+    full = _buffer(max_size=3)
+    full.extend(**_rows(3), offline=True)
+    assert _message(lambda: full.extend(**_rows(1, 10))) == (
+        "The buffer is full of offline data (max_size=3, offline rows=3) and evict_offline=False: raise max_size or "
+        "allow eviction."
+    )
+    assert _message(lambda: _buffer(max_size=2).extend(**_rows(3), offline=True)) == (
+        "max_size=2 cannot hold 3 offline rows: 1 would be dropped."
+    )
+    online = _buffer()
+    online.extend(**_rows(1))
+    assert _message(lambda: online.extend(**_rows(1), offline=True)) == (
+        "Offline data must be added before any online transition."
+    )
+    assert _message(lambda: _buffer().sample(1)) == "Cannot sample from an empty replay buffer."
+    assert _message(lambda: online.add_dataset(_dataset(4))) == "add_dataset needs an empty buffer; this one holds 1 rows."
+    assert _message(lambda: _buffer(max_size=3).add_dataset(_dataset(4))) == (
+        "buffer_size=3 is smaller than the dataset (4 transitions): 1 rows would be dropped. Use buffer_size=None "
+        "(no cap) or >= 4."
+    )
+    state = _filled().state_dict()
+    target = _buffer(with_masks=True, max_size=8)
+    load = target.load_state_dict
+    assert _message(lambda: load({})) == "not a saved TensorReplayBuffer (no format tag 'sb3_offline.TensorReplayBuffer')"
+    assert _message(lambda: load({**state, "version": 7})) == "replay buffer format version 7, expected 1"
+    assert _message(lambda: load({**state, "obs_dim": 5})) == "saved replay buffer has obs_dim=5, this model's buffer 3"
+    assert _message(lambda: load({**state, "first_row": 2})) == (
+        "saved replay buffer bookkeeping is inconsistent: size=9, n_offline=6, first_row=2"
+    )
+    assert _message(lambda: load(state)) == "saved replay buffer holds 9 rows, more than this model's buffer_size=8"
+    no_rewards = {**state, "fields": {k: v for k, v in state["fields"].items() if k != "rewards"}}
+    assert _message(lambda: _buffer(with_masks=True).load_state_dict(no_rewards)) == (
+        f"saved replay buffer fields {sorted(no_rewards['fields'])}, expected {sorted(state['fields'])}"
+    )
+    short = {**state, "fields": {**state["fields"], "rewards": th.zeros(8)}}
+    assert _message(lambda: _buffer(with_masks=True).load_state_dict(short)) == (
+        "saved replay buffer field 'rewards' has shape (8,), expected (9,)"
+    )
+    online_state = _filled().state_dict(include_offline=False)
+    assert _message(lambda: _buffer(with_masks=True).load_state_dict(online_state)) == (
+        "the saved replay buffer holds only online rows, after 6 offline rows: attach the same dataset (6 rows) to an "
+        "otherwise empty buffer first (this buffer: 0 offline rows, 0 online rows), or save with include_offline=True"
+    )
+
+
+def test_dataset_mask_messages_in_full():
+    data = _dataset(5, masks=False)
+    data.action_masks = np.ones((5, 3), bool)
+    assert _message(lambda: dataset_masks(data, 4), DatasetError) == (
+        "<memory>: field 'action_masks', index -: expected bool masks of shape (5, 4), got shape (5, 3)"
+    )
+    forbid = _dataset(4, masks=False, actions=np.array([0, 1, 1, 0], np.int64))
+
+    def no_one(obs):
+        masks = np.ones((len(obs), 4), bool)
+        masks[:, 1] = False
+        return masks
+
+    assert _message(lambda: dataset_masks(forbid, 4, no_one), DatasetError) == (
+        "<memory>: field 'action_mask_fn', index 1: expected masks that allow every logged action, got action 1 "
+        "forbidden; 2 of 4 rows (50.0 %) have a logged action the function forbids"
+    )
+    with pytest.warns(UserWarning) as record:
+        dataset_masks(_dataset(4), 4)
+    assert str(record[0].message) == (
+        "<memory>: 1 episode(s) end without a terminal (time-out, seam between stitched runs or the last row) and "
+        "their next-state mask is unknown: every action counts as feasible in those targets. Store "
+        "next_action_masks in the dataset or pass action_mask_fn."
+    )
+
+
+@pytest.fixture
+def deadline():
+    """Fails a test that runs longer than 20 s (a growth loop that never ends) instead of letting it hang."""
+    if not hasattr(signal, "SIGALRM"):
+        yield
+        return
+
+    def fail(signum, frame):
+        raise TimeoutError("the buffer operation did not finish within 20 s")
+
+    previous = signal.signal(signal.SIGALRM, fail)
+    signal.alarm(20)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def test_growth_terminates_and_shares_nothing_afterwards(deadline):
+    buffer = _buffer(capacity=1)
+    buffer.extend(**_rows(3))
+    buffer.extend(**_rows(20, 3))
+    assert buffer.capacity == 32 and buffer.size == 23 and buffer._borrowed_rows == 0
+    evicting = _buffer(capacity=2, max_size=4, evict_offline=True)
+    evicting.extend(**_rows(4), offline=True)  # grown to the cap: new storage, nothing borrowed
+    assert evicting._borrowed_rows == 0
+    pointers = {k: v.data_ptr() for k, v in evicting._data.items()}
+    evicting.extend(**_rows(1, 10))  # overwrites row 0 in place: no copy of the storage
+    assert {k: v.data_ptr() for k, v in evicting._data.items()} == pointers
+
+
+def test_ring_with_several_free_rows_and_a_ring_of_one_row():
+    buffer = _buffer(max_size=5)
+    buffer.extend(**_rows(2), offline=True)
+    buffer.extend(**_rows(1, 100))
+    buffer.extend(**_rows(3, 200))  # two free rows (3, 4), then the ring from the oldest online row (2)
+    assert buffer.size == 5 and buffer._next_online == 1
+    np.testing.assert_array_equal(buffer.fields()["rewards"].numpy(), [0.5, 1.5, 202.5, 200.5, 201.5])
+    single = _buffer(max_size=3)
+    single.extend(**_rows(2), offline=True)
+    single.extend(**_rows(1, 10))
+    single.extend(**_rows(1, 20))  # a ring of a single online row
+    np.testing.assert_array_equal(single.fields()["rewards"].numpy(), [0.5, 1.5, 20.5])
+
+
+def test_add_of_no_envs_and_extend_of_array_likes():
+    buffer = _buffer()
+    buffer.add(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.zeros(0, bool), [])
+    assert buffer.size == 0
+
+    class ArrayLike:  # only the numpy protocol, as some array wrappers offer
+        def __init__(self, values) -> None:
+            self.values = np.asarray(values)
+
+        def __array__(self, dtype=None, copy=None):
+            return self.values if dtype is None else self.values.astype(dtype)
+
+        def __len__(self) -> int:
+            return len(self.values)
+
+    rows = _rows(2)
+    buffer.extend(ArrayLike(rows["observations"]), ArrayLike(rows["actions"]), ArrayLike(rows["rewards"]),
+                  ArrayLike(rows["next_observations"]), ArrayLike(rows["dones"]))  # fmt: skip
+    assert buffer.fields()["rewards"].tolist() == [0.5, 1.5]
+
+
+def test_extend_takes_tensors_already_on_the_device():
+    buffer = _buffer(capacity=4).to("meta")
+    meta = {k: th.as_tensor(v).to("meta") for k, v in _rows(2).items()}
+    buffer.extend(**meta)
+    assert buffer.size == 2 and buffer._data["rewards"].device.type == "meta"
