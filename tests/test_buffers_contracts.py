@@ -791,7 +791,9 @@ def test_error_messages_in_full():
         "Offline data must be added before any online transition."
     )
     assert _message(lambda: _buffer().sample(1)) == "Cannot sample from an empty replay buffer."
-    assert _message(lambda: online.add_dataset(_dataset(4))) == "add_dataset needs an empty buffer; this one holds 1 rows."
+    assert _message(lambda: online.add_dataset(_dataset(4))) == (
+        "add_dataset needs an empty buffer; this one holds 1 rows."
+    )
     assert _message(lambda: _buffer(max_size=3).add_dataset(_dataset(4))) == (
         "buffer_size=3 is smaller than the dataset (4 transitions): 1 rows would be dropped. Use buffer_size=None "
         "(no cap) or >= 4."
@@ -799,7 +801,9 @@ def test_error_messages_in_full():
     state = _filled().state_dict()
     target = _buffer(with_masks=True, max_size=8)
     load = target.load_state_dict
-    assert _message(lambda: load({})) == "not a saved TensorReplayBuffer (no format tag 'sb3_offline.TensorReplayBuffer')"
+    assert _message(lambda: load({})) == (
+        "not a saved TensorReplayBuffer (no format tag 'sb3_offline.TensorReplayBuffer')"
+    )
     assert _message(lambda: load({**state, "version": 7})) == "replay buffer format version 7, expected 1"
     assert _message(lambda: load({**state, "obs_dim": 5})) == "saved replay buffer has obs_dim=5, this model's buffer 3"
     assert _message(lambda: load({**state, "first_row": 2})) == (
