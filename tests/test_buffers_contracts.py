@@ -923,3 +923,29 @@ def test_extend_takes_tensors_already_on_the_device():
     meta = {k: th.as_tensor(v).to("meta") for k, v in _rows(2).items()}
     buffer.extend(**meta)
     assert buffer.size == 2 and buffer._data["rewards"].device.type == "meta"
+
+
+def test_writes_and_samples_do_not_depend_on_the_default_device():
+    # under a "meta" default device, a tensor made without the buffer's device is a meta tensor, and writes from
+    # it or through it are silently dropped: the stored values show whether every tensor names the buffer's device
+    forbid = np.ones((2, 4), bool)
+    forbid[:, 2] = False
+    buffer = _buffer(with_masks=True, max_size=3)
+    buffer.extend(**_rows(3), action_masks=forbid[:1].repeat(3, 0), next_action_masks=forbid[:1].repeat(3, 0))
+    with th.device("meta"):
+        buffer.extend(**_rows(1, 10))  # the ring overwrites row 0; its masks are now unknown: all-True
+        th.manual_seed(0)
+        batch = buffer.sample(64)
+    fields = buffer.fields()
+    assert fields["rewards"].tolist() == [10.5, 1.5, 2.5] and fields["observations"][0].tolist() == [10.0] * 3
+    assert fields["actions"][0] == 10 % 4 and fields["next_observations"][0, 0] == 1010.0
+    assert fields["action_masks"][0].all() and fields["next_action_masks"][0].all()
+    assert not fields["action_masks"][1].all()
+    assert batch.rewards.device.type == "cpu" and set(batch.rewards.tolist()) <= {10.5, 1.5, 2.5}
+    np.testing.assert_array_equal(batch.observations[:, 0].numpy(), (batch.rewards - 0.5).numpy())
+
+
+def test_adopted_copies_are_c_contiguous():
+    fortran = np.asfortranarray(np.arange(12, dtype=np.float64).reshape(4, 3))
+    tensor = _buffer()._adopt(fortran, th.float32)
+    assert tensor.is_contiguous() and tensor.tolist() == fortran.tolist()
