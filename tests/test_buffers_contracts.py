@@ -949,3 +949,61 @@ def test_adopted_copies_are_c_contiguous():
     fortran = np.asfortranarray(np.arange(12, dtype=np.float64).reshape(4, 3))
     tensor = _buffer()._adopt(fortran, th.float32)
     assert tensor.is_contiguous() and tensor.tolist() == fortran.tolist()
+
+
+class _DuckDataset:
+    """The least a dataset needs for the buffer: columns of shape (n, 1) where the buffer wants (n,), no ``source``
+    and no mask attributes (anything with these fields and ``episode_bounds`` works, not only OfflineDataset)."""
+
+    def __init__(self, n: int = 6) -> None:
+        rng = np.random.default_rng(0)
+        self.observations = rng.normal(size=(n, 3)).astype(np.float32)
+        self.next_observations = rng.normal(size=(n, 3)).astype(np.float32)
+        self.actions = (np.arange(n) % 3).astype(np.int64).reshape(n, 1)
+        self.rewards = np.arange(n, dtype=np.float32).reshape(n, 1)
+        self.terminals = (np.arange(n) == n - 1).reshape(n, 1)
+
+    def __len__(self) -> int:
+        return len(self.observations)
+
+    def episode_bounds(self) -> np.ndarray:
+        return np.array([[0, len(self)]])
+
+
+def test_duck_typed_datasets_with_column_vectors():
+    data = _DuckDataset()
+    buffer = TensorReplayBuffer.from_dataset(data, OBS, DISCRETE)
+    fields = buffer.fields()
+    assert fields["actions"].shape == (6,) and fields["actions"].tolist() == [0, 1, 2, 0, 1, 2]
+    assert fields["rewards"].shape == (6,) and fields["dones"].tolist() == [0, 0, 0, 0, 0, 1]
+    assert not buffer.masks_used
+
+    def no_one(obs):
+        masks = np.ones((len(obs), 4), bool)
+        masks[:, 1] = False
+        return masks
+
+    assert _message(lambda: dataset_masks(data, 4, no_one), DatasetError) == (
+        "<dataset>: field 'action_mask_fn', index 1: expected masks that allow every logged action, got action 1 "
+        "forbidden; 2 of 6 rows (33.3 %) have a logged action the function forbids"
+    )
+    assert _message(lambda: dataset_masks(data, 4, lambda obs: np.ones((2, 4), bool)), DatasetError) == (
+        "<dataset>: field 'action_mask_fn', index -: expected bool masks of shape (6, 4), got shape (2, 4)"
+    )
+
+
+def test_a_mask_function_without_next_state_masks_leaves_them_all_true():
+    data = _dataset(6, masks=False, actions=np.zeros(6, np.int64))
+    calls = []
+
+    def first_only(obs):  # masks for the states, None for the next states
+        calls.append(len(obs))
+        if len(calls) > 1:
+            return None
+        masks = np.ones((len(obs), 4), bool)
+        masks[:, 3] = False
+        return masks
+
+    buffer = TensorReplayBuffer.from_dataset(data, OBS, DISCRETE, action_mask_fn=first_only)
+    assert buffer.masks_used and not buffer.fields()["action_masks"][:, 3].any()
+    assert buffer.fields()["next_action_masks"].all()
