@@ -1007,3 +1007,24 @@ def test_a_mask_function_without_next_state_masks_leaves_them_all_true():
     buffer = TensorReplayBuffer.from_dataset(data, OBS, DISCRETE, action_mask_fn=first_only)
     assert buffer.masks_used and not buffer.fields()["action_masks"][:, 3].any()
     assert buffer.fields()["next_action_masks"].all()
+
+
+def test_inferred_next_masks_with_float_terminals_and_next_state_mask_messages():
+    data = _DuckDataset()
+    data.terminals = data.terminals.astype(np.float64)  # 0.0 / 1.0: read as bool
+    data.action_masks = np.ones((6, 4), bool)
+    data.action_masks[::2, 3] = False
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the one episode ends in a terminal: no unknown next mask
+        masks, next_masks = dataset_masks(data, 4)
+    np.testing.assert_array_equal(next_masks[:-1], data.action_masks[1:])
+    calls = []
+
+    def bad_next(obs):
+        calls.append(1)
+        return np.ones((6, 4), bool) if len(calls) == 1 else np.ones((6, 2), bool)
+
+    assert _message(lambda: dataset_masks(_DuckDataset(), 4, bad_next), DatasetError) == (
+        "<dataset>: field 'action_mask_fn(next_observations)', index -: expected bool masks of shape (6, 4), "
+        "got shape (6, 2)"
+    )
