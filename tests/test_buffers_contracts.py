@@ -27,6 +27,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:.*next-state mask is unknown:Use
 
 OBS = spaces.Box(-1, 1, (3,))
 DISCRETE = spaces.Discrete(4)
+BOX2_ACTIONS = spaces.Box(-1, 1, (2,))
 
 
 def _rows(n: int, start: int = 0, obs_dim: int = 3) -> dict[str, np.ndarray]:
@@ -1027,4 +1028,28 @@ def test_inferred_next_masks_with_float_terminals_and_next_state_mask_messages()
     assert _message(lambda: dataset_masks(_DuckDataset(), 4, bad_next), DatasetError) == (
         "<dataset>: field 'action_mask_fn(next_observations)', index -: expected bool masks of shape (6, 4), "
         "got shape (6, 2)"
+    )
+
+
+def test_fields_are_float32_whatever_the_default_dtype():
+    previous = th.get_default_dtype()
+    th.set_default_dtype(th.float64)
+    try:
+        fields = TensorReplayBuffer(OBS, BOX2_ACTIONS, capacity=2)._data
+    finally:
+        th.set_default_dtype(previous)
+    assert {name: v.dtype for name, v in fields.items()} == dict.fromkeys(fields, th.float32)
+
+
+def test_box_action_field_lives_on_the_buffer_device():
+    with th.device("meta"):
+        buffer = TensorReplayBuffer(OBS, BOX2_ACTIONS, capacity=2)
+    assert {v.device.type for v in buffer._data.values()} == {"cpu"}
+
+
+def test_stored_next_action_masks_of_the_wrong_shape_message_in_full():
+    data = _dataset(5)
+    data.next_action_masks = np.ones((5, 2), bool)
+    assert _message(lambda: dataset_masks(data, 4), DatasetError) == (
+        "<memory>: field 'next_action_masks', index -: expected bool masks of shape (5, 4), got shape (5, 2)"
     )

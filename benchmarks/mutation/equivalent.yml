@@ -34,3 +34,4 @@ buffers:
   "sb3_offline.common.buffers.xǁTensorReplayBufferǁadd_dataset__mutmut_94": "dtype dropped from np.ones: as mutmut_92"
   "sb3_offline.common.buffers.xǁTensorReplayBufferǁ_adopt__mutmut_20": "the CPU test compares with 'XXcpuXX': a CPU tensor then goes through .to(cpu), which returns the same tensor (no copy, see mutmut_17)"
   "sb3_offline.common.buffers.xǁTensorReplayBufferǁ_adopt__mutmut_21": "the CPU test compares with 'CPU': as mutmut_20"
+  "sb3_offline.common.buffers.xǁTensorReplayBufferǁ__init____mutmut_18": "action_dim always from np.prod(action_space.shape): a Discrete space's shape is (), and np.prod(()) is 1, the value of the discrete branch"
