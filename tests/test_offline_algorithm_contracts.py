@@ -1273,3 +1273,8 @@ def test_finetune_on_a_new_env_starts_from_its_reset():
     model.finetune(first, total_timesteps=3)
     model.finetune(Marked(episode_length=50), total_timesteps=1)
     np.testing.assert_array_equal(model.replay_buffer.fields()["observations"][67].numpy(), [4.0, 4.0])
+
+
+def test_an_env_with_an_unsupported_action_space_is_refused_by_sb3s_check():
+    with pytest.raises(AssertionError, match=r"only supports .*Box.* as action spaces but Discrete\(2\)"):
+        TD3BC("MlpPolicy", "CartPole-v1", **TINY)
