@@ -22,7 +22,7 @@ from stable_baselines3.common.logger import Logger, configure
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.save_util import load_from_zip_file
 
-from sb3_offline import TD3BC, TD4BC
+from sb3_offline import TD3BC, TD4BC, DatasetError
 from sb3_offline.common import offline_algorithm as oa
 from sb3_offline.common.callbacks import GradientStepProgressBar
 from sb3_offline.common.offline_algorithm import DEFAULT_OFFLINE_LOG_INTERVAL, RESUME_STATE_KEY, OfflineAlgorithm
@@ -56,10 +56,12 @@ class _Records(Logger):
     def __init__(self) -> None:
         super().__init__(folder=None, output_formats=[])
         self.values: dict[str, list] = {}
+        self.excluded: dict[str, object] = {}
         self.dumps: list[int] = []
 
     def record(self, key, value, exclude=None) -> None:
         self.values.setdefault(key, []).append(value)
+        self.excluded[key] = exclude
         super().record(key, value, exclude)
 
     def dump(self, step: int = 0) -> None:
@@ -508,11 +510,13 @@ def test_gradient_steps_per_second_counts_this_call_only(monkeypatch):
     logger = _Records()
     model.set_logger(logger)
     model.learn_offline(5, log_interval=0)
-    clock = iter([0, 10**9])  # the start of the call, then 1 s later at the dump
+    clock = iter([5 * 10**9, 7 * 10**9])  # the start of the call, then 2 s later at the dump
     monkeypatch.setattr(oa, "time", SimpleNamespace(time_ns=lambda: next(clock)))
     model.learn_offline(3, log_interval=4, reset_num_timesteps=False)
-    assert logger.values["time/gradient_steps_per_s"] == [3] and logger.values["time/time_elapsed"] == [1]
+    # 3 steps (5 -> 8) in 2 s
+    assert logger.values["time/gradient_steps_per_s"] == [1] and logger.values["time/time_elapsed"] == [2]
     assert logger.dumps == [8]
+    assert logger.excluded["time/time_elapsed"] == "tensorboard" == logger.excluded["time/total_timesteps"]
 
 
 # ---------------------------------------------------------------------------- learn / learn_offline
@@ -1278,3 +1282,82 @@ def test_finetune_on_a_new_env_starts_from_its_reset():
 def test_an_env_with_an_unsupported_action_space_is_refused_by_sb3s_check():
     with pytest.raises(AssertionError, match=r"only supports .*Box.* as action spaces but Discrete\(2\)"):
         TD3BC("MlpPolicy", "CartPole-v1", **TINY)
+
+
+def test_predict_passes_state_and_deterministic_to_sb3():
+    model = _td4(n=64)
+    obs = np.zeros((200, 4), np.float32)
+    _, state = model.predict(obs[:1], state=("kept",))
+    assert state == ("kept",)  # a non-recurrent policy hands the state back
+    th.manual_seed(0)
+    sampled = model.predict(obs)[0]  # by default: sampled from the policy
+    assert len(set(sampled.tolist())) > 1
+    greedy = model.predict(obs, deterministic=True)[0]
+    assert len(set(greedy.tolist())) == 1
+    greedy_again = model.predict(obs, None, None, True)[0]
+    np.testing.assert_array_equal(greedy_again, greedy)
+
+
+def test_completing_a_pending_step_sets_the_acting_state_and_counts_success(monkeypatch):
+    model = _pendulum_model()
+    model._total_timesteps, model.num_timesteps, model._episode_num = 10, 5, 3
+    seen = []
+    monkeypatch.setattr(model, "_set_acting_state", lambda state: seen.append(state))
+    new_obs = np.zeros((1, 3), np.float32)
+    info = {"terminal_observation": new_obs[0], "TimeLimit.truncated": False, "is_success": True}
+    step = dict(buffer_actions=np.zeros((1, 1), np.float32), new_obs=new_obs, rewards=np.zeros(1, np.float32),
+                dones=np.array([True]), infos=[info], acting_state={"saved": 1})  # fmt: skip
+    model._pending_step = dict(step)
+    model._complete_pending_step()
+    assert seen == [{"saved": 1}] and model._episode_num == 4 and list(model.ep_success_buffer) == [True]
+    old = {k: v for k, v in step.items() if k != "acting_state"}  # an older checkpoint: the state in the step
+    model._pending_step = dict(old)
+    model._complete_pending_step()
+    assert seen[-1] == old and model._episode_num == 5
+
+
+def test_validation_td_error_checks_the_data_against_the_model_spaces():
+    model = _td4()
+    bad_action = random_discrete_data(16)
+    bad_action["actions"][3] = 3  # the model has 3 actions
+    with pytest.raises(DatasetError):
+        model.validation_td_error(bad_action)
+    bad_obs = random_discrete_data(16, obs_dim=5)
+    with pytest.raises(DatasetError):
+        model.validation_td_error(bad_obs)
+
+
+def test_validation_td_error_uses_masks_the_device_and_one_row(monkeypatch):
+    from tests._toy import parity_mask
+
+    data = masked_env_data(40)
+    data.pop("action_masks")  # masks from the model's action_mask_fn
+    model = TD4BC.load_dataset(data, env=MaskedEnv(), action_mask_fn=parity_mask, target_policy="expectation", **TINY)
+    seen = []
+    real = oa.TensorReplayBuffer.from_dataset.__func__
+
+    def spy(cls, *args, **kwargs):
+        seen.append(kwargs)
+        return real(cls, *args, **kwargs)
+
+    monkeypatch.setattr(oa.TensorReplayBuffer, "from_dataset", classmethod(spy))
+    got = model.validation_td_error(data)
+    assert seen[-1]["device"] == model.device and seen[-1]["action_mask_fn"] is not None
+    buffer = real(oa.TensorReplayBuffer, oa.as_dataset(data, observation_space=model.observation_space,
+                  action_space=model.action_space), model.observation_space, model.action_space,
+                  action_mask_fn=model._dataset_mask_fn())  # fmt: skip
+    f = buffer.fields()
+    assert "next_action_masks" in f and not f["next_action_masks"].all()
+    with th.no_grad():
+        y = model._target_q(model._normalize(f["next_observations"]), f["rewards"], f["dones"],
+                            f["next_action_masks"])  # fmt: skip
+        expected = float(((model._q1(model._normalize(f["observations"]), f["actions"]) - y) ** 2).mean())
+    assert got == pytest.approx(expected, rel=1e-5)
+    one = {k: (v[:1] if isinstance(v, np.ndarray) else v) for k, v in data.items()}
+    single = model.validation_td_error(one)
+    f1 = {k: v[:1] for k, v in f.items()}
+    with th.no_grad():
+        y1 = model._target_q(model._normalize(f1["next_observations"]), f1["rewards"], f1["dones"],
+                             f1["next_action_masks"])  # fmt: skip
+        e1 = float(((model._q1(model._normalize(f1["observations"]), f1["actions"]) - y1) ** 2).sum())
+    assert single == pytest.approx(e1, rel=1e-5)
