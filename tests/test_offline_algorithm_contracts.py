@@ -1361,3 +1361,18 @@ def test_validation_td_error_uses_masks_the_device_and_one_row(monkeypatch):
                              f1["next_action_masks"])  # fmt: skip
         e1 = float(((model._q1(model._normalize(f1["observations"]), f1["actions"]) - y1) ** 2).sum())
     assert single == pytest.approx(e1, rel=1e-5)
+
+
+def test_load_replay_buffer_maps_to_the_model_device_and_refuses_code(monkeypatch, tmp_path):
+    import pickle
+
+    model = _td4()
+    model.save_replay_buffer(tmp_path / "rb.pkl")
+    calls = []
+    real_load = th.load
+    monkeypatch.setattr(oa.th, "load", lambda *a, **kw: calls.append(kw) or real_load(*a, **kw))
+    model.load_replay_buffer(tmp_path / "rb.pkl")
+    assert calls == [dict(map_location=model.device, weights_only=True)]
+    (tmp_path / "code.pkl").write_bytes(pickle.dumps({"format": "x", "path": pathlib.PurePosixPath("a")}))
+    message = _message(lambda: model.load_replay_buffer(tmp_path / "code.pkl"))
+    assert message.startswith(f"{tmp_path / 'code.pkl'} is not a replay buffer saved by TD4BC.save_replay_buffer: ")

@@ -35,3 +35,7 @@ buffers:
   "sb3_offline.common.buffers.xǁTensorReplayBufferǁ_adopt__mutmut_20": "the CPU test compares with 'XXcpuXX': a CPU tensor then goes through .to(cpu), which returns the same tensor (no copy, see mutmut_17)"
   "sb3_offline.common.buffers.xǁTensorReplayBufferǁ_adopt__mutmut_21": "the CPU test compares with 'CPU': as mutmut_20"
   "sb3_offline.common.buffers.xǁTensorReplayBufferǁ__init____mutmut_18": "action_dim always from np.prod(action_space.shape): a Discrete space's shape is (), and np.prod(()) is 1, the value of the discrete branch"
+offline_algorithm:
+  "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁload_replay_buffer__mutmut_1": "default of truncate_last_traj (SB3's HerReplayBuffer option, documented as without effect here): the argument is never read"
+  "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁpredict__mutmut_5": "episode_start passed as None: SB3's BasePolicy.predict ignores episode_start (it only matters to recurrent policies, which TD3BC/TD4BC never are)"
+  "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁvalidation_td_error__mutmut_1": "default batch_size 4096 -> 4097: only how many held-out rows are evaluated at once changes; the summed squared errors are the same (test_validation_td_error_is_the_mean_squared_td_error_over_every_batch checks 4096, 5 and 1 agree)"
