@@ -1376,3 +1376,27 @@ def test_load_replay_buffer_maps_to_the_model_device_and_refuses_code(monkeypatc
     (tmp_path / "code.pkl").write_bytes(pickle.dumps({"format": "x", "path": pathlib.PurePosixPath("a")}))
     message = _message(lambda: model.load_replay_buffer(tmp_path / "code.pkl"))
     assert message.startswith(f"{tmp_path / 'code.pkl'} is not a replay buffer saved by TD4BC.save_replay_buffer: ")
+
+
+def test_env_action_space_of_another_dtype_with_the_same_bounds_is_adopted():
+    model = TD3BC.load_dataset(random_continuous_data(32), action_space=spaces.Box(-1, 1, (2,), np.float32), **TINY)
+    env = _SpacesEnv(spaces.Box(-4, 4, (4,), np.float32), spaces.Box(-1, 1, (2,), np.float64))
+    assert env.action_space != model.action_space  # Box equality includes the dtype
+    model._adopt_env_spaces(env)
+    assert model.action_space == env.action_space and model.observation_space == env.observation_space
+    other_high = _SpacesEnv(env.observation_space, spaces.Box(np.array([-1, -1]), np.array([1, 2]), dtype=np.float64))
+    with pytest.raises(ValueError, match="same shape, different bounds"):
+        TD3BC.load_dataset(random_continuous_data(32), **TINY)._adopt_env_spaces(other_high)
+
+
+def test_attach_dataset_checks_the_data_and_refuses_a_buffer_with_one_row():
+    model = TD4BC("MlpPolicy", observation_space=OBS4, action_space=spaces.Discrete(3), **TINY)
+    bad_action = random_discrete_data(16)
+    bad_action["actions"][3] = 3
+    with pytest.raises(DatasetError):
+        model.attach_dataset(bad_action)
+    with pytest.raises(DatasetError):
+        model.attach_dataset(random_discrete_data(16, obs_dim=5))
+    model.replay_buffer.extend(**{k: v[:1] for k, v in _online_rows().items()})
+    with pytest.raises(ValueError, match="attach_dataset needs an empty buffer"):
+        model.attach_dataset(random_discrete_data(16))
