@@ -20,6 +20,7 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
 from stable_baselines3.common.logger import Logger, configure
 from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from sb3_offline import TD3BC, TD4BC, DatasetError
@@ -1008,8 +1009,8 @@ def test_td3bc_finetune_restores_its_action_noise():
     obs = np.stack([env.observation_space.sample() for _ in range(64)]).astype(np.float32)
     data = dict(observations=obs, actions=np.zeros((64, 1), np.float32), rewards=np.zeros(64, np.float32),
                 next_observations=obs, terminals=np.zeros(64, bool))  # fmt: skip
-    model = TD3BC.load_dataset(data, env=env, **TINY)
-    assert model.action_noise is None
+    own = NormalActionNoise(np.zeros(1), 0.05 * np.ones(1))
+    model = TD3BC.load_dataset(data, env=env, action_noise=own, **TINY)
     noises = []
 
     class Look(BaseCallback):
@@ -1018,7 +1019,7 @@ def test_td3bc_finetune_restores_its_action_noise():
             return True
 
     model.finetune(env, total_timesteps=2, callback=Look())
-    assert noises[0] is not None and model.action_noise is None
+    assert noises[0] is not own and model.action_noise is own
 
 
 # ---------------------------------------------------------------------------- whole messages
@@ -1400,3 +1401,38 @@ def test_attach_dataset_checks_the_data_and_refuses_a_buffer_with_one_row():
     model.replay_buffer.extend(**{k: v[:1] for k, v in _online_rows().items()})
     with pytest.raises(ValueError, match="attach_dataset needs an empty buffer"):
         model.attach_dataset(random_discrete_data(16))
+
+
+def test_load_cleans_the_temporaries_of_the_file_it_reads(tmp_path):
+    from sb3_offline.common.atomic import TMP_MARKER
+
+    model = _td3()
+    model.save(tmp_path / "m.zip")
+    zip_orphan = tmp_path / f".m{TMP_MARKER}{2**22 + 1}-deadbeef.zip"
+    plain_orphan = tmp_path / f".m{TMP_MARKER}{2**22 + 1}-deadbeef"
+    zip_orphan.write_bytes(b"torn")
+    plain_orphan.write_bytes(b"torn")
+    TD3BC.load(tmp_path / "m")  # reads m.zip: its temporaries go, those of a file named "m" stay
+    assert not zip_orphan.exists() and plain_orphan.exists()
+    (tmp_path / "m").write_bytes((tmp_path / "m.zip").read_bytes())
+    plain_orphan.write_bytes(b"torn")
+    TD3BC.load(tmp_path / "m")  # "m" exists now and is read: its temporaries go
+    assert not plain_orphan.exists()
+
+
+def test_a_file_without_resume_state_loads():
+    model = _td3()
+    stream = io.BytesIO()
+    OffPolicyAlgorithm.save(model, stream)  # SB3's own save: no resume state in the file
+    stream.seek(0)
+    loaded = TD3BC.load(stream)
+    assert loaded.gamma == model.gamma
+
+
+def test_finetune_continues_on_the_models_own_env():
+    env = MaskedEnv(episode_length=50)
+    model = TD4BC.load_dataset(masked_env_data(64), env=env, **TINY)
+    model.finetune(env, total_timesteps=3)
+    model.finetune(model.env, total_timesteps=1)  # the model's own env: the episode goes on, no reset
+    fields = model.replay_buffer.fields()
+    np.testing.assert_array_equal(fields["observations"][67].numpy(), fields["next_observations"][66].numpy())

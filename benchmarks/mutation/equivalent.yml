@@ -40,3 +40,6 @@ offline_algorithm:
   "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁpredict__mutmut_5": "episode_start passed as None: SB3's BasePolicy.predict ignores episode_start (it only matters to recurrent policies, which TD3BC/TD4BC never are)"
   "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁvalidation_td_error__mutmut_1": "default batch_size 4096 -> 4097: only how many held-out rows are evaluated at once changes; the summed squared errors are the same (test_validation_td_error_is_the_mean_squared_td_error_over_every_batch checks 4096, 5 and 1 agree)"
   "sb3_offline.common.offline_algorithm.xǁ_StepRecorderǁ__init____mutmut_1": "default of complete_pending (False -> True) of the private callback: its one caller, finetune, always passes complete_pending=resume"
+  "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁfinetune__mutmut_129": "callback=None becomes [None]: it is wrapped in ConvertCallback(None), whose _on_step returns True and does nothing, so the callbacks behave the same"
+  "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁfinetune__mutmut_143": "progress_bar=None instead of False for SB3's learn: SB3 only tests it for truth, None and False both add no bar"
+  "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁfinetune__mutmut_150": "progress_bar=False dropped: SB3's learn defaults to False"
