@@ -1436,3 +1436,12 @@ def test_finetune_continues_on_the_models_own_env():
     model.finetune(model.env, total_timesteps=1)  # the model's own env: the episode goes on, no reset
     fields = model.replay_buffer.fields()
     np.testing.assert_array_equal(fields["observations"][67].numpy(), fields["next_observations"][66].numpy())
+
+
+def test_resume_state_without_a_buffer_generator_leaves_the_buffer_generator_alone():
+    model = _td4()
+    state = model._get_resume_state()
+    model.replay_buffer.generator = th.Generator().manual_seed(9)
+    expected = th.Generator().manual_seed(9)
+    model._set_resume_state(state)  # saved before the buffer had a generator: nothing to restore
+    assert th.equal(th.rand(2, generator=model.replay_buffer.generator), th.rand(2, generator=expected))
