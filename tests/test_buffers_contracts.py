@@ -1053,3 +1053,11 @@ def test_stored_next_action_masks_of_the_wrong_shape_message_in_full():
     assert _message(lambda: dataset_masks(data, 4), DatasetError) == (
         "<memory>: field 'next_action_masks', index -: expected bool masks of shape (5, 4), got shape (5, 2)"
     )
+
+
+def test_appended_rows_do_not_depend_on_the_default_device():
+    buffer = _buffer(capacity=8)
+    buffer.extend(**_rows(2))
+    with th.device("meta"):  # row indices made without the buffer's device would be meta: the write would be lost
+        buffer.extend(**_rows(2, 2))
+    assert buffer.fields()["rewards"].tolist() == [0.5, 1.5, 2.5, 3.5]
