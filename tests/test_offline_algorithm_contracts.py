@@ -1445,3 +1445,34 @@ def test_resume_state_without_a_buffer_generator_leaves_the_buffer_generator_alo
     expected = th.Generator().manual_seed(9)
     model._set_resume_state(state)  # saved before the buffer had a generator: nothing to restore
     assert th.equal(th.rand(2, generator=model.replay_buffer.generator), th.rand(2, generator=expected))
+
+
+def test_td3bc_predict_hands_the_state_back():
+    model = _td3()
+    assert model.predict(np.zeros(4, np.float32), state=("kept",))[1] == ("kept",)
+    assert model.predict(np.zeros(4, np.float32), ("kept",), None, True)[1] == ("kept",)
+
+
+def test_learn_offline_adds_no_progress_bar_unless_asked_and_passes_globals(monkeypatch):
+    made = []
+
+    class Spy(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            made.append(self)
+
+        def _on_step(self) -> bool:
+            return True
+
+    monkeypatch.setattr(oa, "GradientStepProgressBar", Spy)
+    seen = []
+
+    class Globals(BaseCallback):
+        def _on_training_start(self) -> None:
+            seen.append(self.globals)
+
+        def _on_step(self) -> bool:
+            return True
+
+    _td3().learn_offline(1, callback=Globals())
+    assert made == [] and isinstance(seen[0], dict) and "OfflineAlgorithm" in seen[0]
