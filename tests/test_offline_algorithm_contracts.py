@@ -1476,3 +1476,30 @@ def test_learn_offline_adds_no_progress_bar_unless_asked_and_passes_globals(monk
 
     _td3().learn_offline(1, callback=Globals())
     assert made == [] and isinstance(seen[0], dict) and "OfflineAlgorithm" in seen[0]
+
+
+def test_model_mask_function_reaches_the_offline_buffer():
+    from tests._toy import parity_mask
+
+    data = masked_env_data(40)
+    data.pop("action_masks")
+    model = TD4BC.load_dataset(data, env=MaskedEnv(), action_mask_fn=parity_mask, **TINY)
+    assert model.replay_buffer.masks_used
+    np.testing.assert_array_equal(
+        model.replay_buffer.fields()["action_masks"].numpy(), parity_mask(data["observations"])
+    )
+
+
+def test_training_end_is_signalled_when_a_callback_stops_training():
+    events = []
+
+    class StopAtTwo(BaseCallback):
+        def _on_step(self) -> bool:
+            return self.num_timesteps < 2
+
+        def _on_training_end(self) -> None:
+            events.append(self.num_timesteps)
+
+    model = _td3()
+    model.learn_offline(10, callback=StopAtTwo())
+    assert events == [2] and model.num_timesteps == 2

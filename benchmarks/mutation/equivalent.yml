@@ -69,3 +69,8 @@ offline_algorithm:
   "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁ_setup_offline_learn__mutmut_28": "progress_bar=None instead of False for SB3's _init_callback: only tested for truth, no bar either way"
   "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁ_setup_offline_learn__mutmut_30": "progress_bar dropped from _init_callback: SB3's default is False"
   "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁset_parameters__mutmut_39": "device=None for SB3's set_parameters: it only uses device to read a path, and params is always a dict here (see mutmut_42)"
+  "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁ_setup_model__mutmut_14": "initial buffer capacity 1024 instead of 1 with a dataset: add_dataset replaces that allocation by the dataset's own rows (capacity = len(dataset)) right after; only a transient allocation differs"
+  "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁ_setup_model__mutmut_17": "initial buffer capacity 2 instead of 1 with a dataset: as mutmut_14"
+  "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁ_gradient_step__mutmut_1": "zero_grad(set_to_none=None): gradients are zeroed instead of dropped, and the backward right after writes the same gradients into every parameter of the optimizer (all of them are in the loss), so the step is the same"
+  "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁ_gradient_step__mutmut_2": "zero_grad(set_to_none=False): as mutmut_1"
+  "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁ_set_normalization_from__mutmut_8": "reshape(n, -1) -> reshape(n, -2): numpy 2 treats any negative size as the one unknown dimension"
