@@ -74,3 +74,4 @@ offline_algorithm:
   "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁ_gradient_step__mutmut_1": "zero_grad(set_to_none=None): gradients are zeroed instead of dropped, and the backward right after writes the same gradients into every parameter of the optimizer (all of them are in the loss), so the step is the same"
   "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁ_gradient_step__mutmut_2": "zero_grad(set_to_none=False): as mutmut_1"
   "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁ_set_normalization_from__mutmut_8": "reshape(n, -1) -> reshape(n, -2): numpy 2 treats any negative size as the one unknown dimension"
+  "sb3_offline.common.offline_algorithm.xǁOfflineAlgorithmǁ__init____mutmut_33": "sde_support=None instead of False: SB3 only tests it for truth, so gSDE stays unsupported either way"
