@@ -40,6 +40,7 @@ import inspect
 import json
 import logging
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -570,10 +571,15 @@ def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int
 
 
 def __getattr__(name: str) -> Any:
-    """Names that moved out of this module fail with a message that says where they are now."""
-    if name == "plot_action_heatmaps":  # drawn with sb3_offline's panel plotter, so it lives in the bridge
-        raise AttributeError(
-            "hvac_gym.evaluation.plot_action_heatmaps moved to hvac_gym.offline.plots.plot_action_heatmaps "
-            "(also available as hvac_gym.plot_action_heatmaps)"
+    """``plot_action_heatmaps`` moved to the bridge (it draws with sb3_offline's panel plotter): the old path
+    still works, with a ``DeprecationWarning``; importing this module alone never imports sb3_offline."""
+    if name == "plot_action_heatmaps":
+        from .offline import plots  # deprecated alias: the bridge is imported only on this old path
+
+        warnings.warn(
+            "hvac_gym.evaluation.plot_action_heatmaps moved to hvac_gym.offline.plots.plot_action_heatmaps",
+            DeprecationWarning,
+            stacklevel=2,
         )
+        return plots.plot_action_heatmaps
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

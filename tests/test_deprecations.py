@@ -61,14 +61,13 @@ def test_io_atomic_path_still_writes_atomically_with_a_warning(tmp_path):
     assert target.read_bytes() == b"payload"
 
 
-def test_hvac_heatmaps_old_path_names_the_new_one():
+def test_hvac_heatmaps_old_path_warns_and_gives_the_bridge_function():
     import hvac_gym
-    from hvac_gym import evaluation
     from hvac_gym.offline import plots
 
-    with pytest.raises(AttributeError, match=r"moved to hvac_gym\.offline\.plots\.plot_action_heatmaps"):
-        evaluation.plot_action_heatmaps  # noqa: B018
-    assert hvac_gym.plot_action_heatmaps is plots.plot_action_heatmaps
+    with pytest.warns(DeprecationWarning, match=r"moved to hvac_gym\.offline\.plots\.plot_action_heatmaps"):
+        from hvac_gym.evaluation import plot_action_heatmaps
+    assert plot_action_heatmaps is plots.plot_action_heatmaps is hvac_gym.plot_action_heatmaps
 
 
 def test_count_panels_reject_counts_of_the_wrong_shape():

@@ -3,14 +3,16 @@ with the library's panel plotter, so the two packages share one heatmap implemen
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from sb3_offline.datasets.plots import plot_count_panels
 
 from ..env import ACTION_NAMES
-from ..evaluation import N_TIMESTEPS, YearResult
+
+if TYPE_CHECKING:  # only for the annotation: evaluation's old name for this function imports this module
+    from ..evaluation import YearResult
 
 __all__ = ["plot_action_heatmaps"]
 
@@ -27,10 +29,11 @@ def plot_action_heatmaps(result: YearResult, path: Any = None, title: str | None
     :param title: the figure title (default: zone and year)
     :returns: a plain :class:`matplotlib.figure.Figure`
     """
+    panels = {season: np.asarray(result.action_counts[season]) for season in SEASONS}
     return plot_count_panels(
-        {season: result.action_counts[season] for season in SEASONS},
+        panels,
         [f"{i}: {name}" for i, name in enumerate(ACTION_NAMES)],
-        np.arange(1, N_TIMESTEPS + 1),
+        np.arange(1, panels["winter"].shape[1] + 1),  # time-steps of the day, 1-based
         normalize=None,
         panel_names={season: season for season in SEASONS},
         xlabel="time-step of the day",
