@@ -94,4 +94,5 @@ hvac_reward_masks_actions:
 hvac_env_step:
   file: hvac_gym/env.py
   functions: [HVACSupermarketEnv.action_masks, HVACSupermarketEnv._mask_now, HVACSupermarketEnv.step]
-  tests: [tests/test_hvac_env.py, tests/test_hvac_properties.py, tests/test_hvac_schema_contracts.py]
+  # test_hvac_kpis.py states the reward split, the night cost and the episode KPIs that step() now writes
+  tests: [tests/test_hvac_env.py, tests/test_hvac_properties.py, tests/test_hvac_schema_contracts.py, tests/test_hvac_kpis.py]
