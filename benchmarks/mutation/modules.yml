@@ -26,7 +26,7 @@ offline_algorithm:
   # the base class (learn/learn_offline/finetune/save); the rest of the training suite calls the same code without
   # stating more about it, and would cost minutes per surviving mutant (rl-zoo3 and SIGKILL tests: slow, left out;
   # the slow learning tests of test_algorithms.py are covered here by the contract tests' exact checks)
-  tests: [
+  tests: [tests/test_deprecations.py, 
           tests/test_offline_algorithm_contracts.py,
           tests/test_save_resume.py,
           tests/test_algorithms.py::test_save_load_predicts_identically_without_dataset,
