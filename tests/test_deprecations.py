@@ -20,16 +20,20 @@ def _model() -> TD4BC:
 
 def test_learn_offline_takes_total_timesteps_like_learn_and_total_steps_with_a_warning():
     new = _model().learn_offline(total_timesteps=5, log_interval=0)
-    with pytest.warns(DeprecationWarning, match="total_timesteps"):
+    with pytest.warns(DeprecationWarning) as record:
         old = _model().learn_offline(total_steps=5, log_interval=0)
+    messages = [str(w.message) for w in record if w.category is DeprecationWarning]
+    assert messages == ["learn_offline(total_steps=...) is deprecated: the argument is total_timesteps, as in learn()"]
     assert new.num_timesteps == old.num_timesteps == 5
     for a, b in zip(new.policy.state_dict().values(), old.policy.state_dict().values(), strict=True):
         assert a.equal(b)  # the same five gradient steps
     assert _model().learn_offline(3, log_interval=0).num_timesteps == 3  # positional, as before
-    with pytest.raises(TypeError, match="both"):
+    with pytest.raises(TypeError) as both:
         _model().learn_offline(total_timesteps=1, total_steps=1)
-    with pytest.raises(TypeError, match="total_timesteps"):
+    assert str(both.value) == "learn_offline() got both total_timesteps and its deprecated name total_steps"
+    with pytest.raises(TypeError) as missing:
         _model().learn_offline()
+    assert str(missing.value) == "learn_offline() missing 1 required argument: 'total_timesteps'"
 
 
 @pytest.mark.parametrize(
