@@ -960,7 +960,8 @@ def test_finetune_clears_a_stale_pending_step_and_logs_per_episode(tmp_path):
     assert (tmp_path / "finetune_0").is_dir()  # SB3's numbering when a run continues (reset_num_timesteps=False)
 
 
-def test_finetune_progress_bar_is_the_gradient_step_bar(monkeypatch):
+def _spy_progress_bars(monkeypatch) -> list:
+    """Replace the gradient-step progress bar by a spy callback; returns the list of the bars made."""
     made = []
 
     class Spy(BaseCallback):
@@ -972,6 +973,11 @@ def test_finetune_progress_bar_is_the_gradient_step_bar(monkeypatch):
             return True
 
     monkeypatch.setattr(oa, "GradientStepProgressBar", Spy)
+    return made
+
+
+def test_finetune_progress_bar_is_the_gradient_step_bar(monkeypatch):
+    made = _spy_progress_bars(monkeypatch)
     env = MaskedEnv(episode_length=5)
     model = TD4BC.load_dataset(masked_env_data(64), env=env, **TINY)
     model.finetune(env, total_timesteps=2)
@@ -1454,17 +1460,7 @@ def test_td3bc_predict_hands_the_state_back():
 
 
 def test_learn_offline_adds_no_progress_bar_unless_asked_and_passes_globals(monkeypatch):
-    made = []
-
-    class Spy(BaseCallback):
-        def __init__(self) -> None:
-            super().__init__()
-            made.append(self)
-
-        def _on_step(self) -> bool:
-            return True
-
-    monkeypatch.setattr(oa, "GradientStepProgressBar", Spy)
+    made = _spy_progress_bars(monkeypatch)
     seen = []
 
     class Globals(BaseCallback):
