@@ -183,6 +183,45 @@ def _compact(name: str, limits: str, open_value, staffed_value, closed_value, su
     return f
 
 
+def _design_day(
+    idf: IDF, name: str, month: int, kind: str, db: float, db_range: float, wb: float, p_atm: float, clearness: float
+) -> None:
+    """One ``SizingPeriod:DesignDay`` on the 21st of ``month`` (ASHRAE clear sky, wet-bulb humidity condition).
+
+    :param db: maximum dry bulb, C; ``db_range``: its daily range, K; ``wb``: the humidity-condition wet bulb, C
+    :param p_atm: barometric pressure, Pa; ``clearness``: the ASHRAE sky clearness (0 for the heating day)
+    """
+    idf.add(
+        "SizingPeriod:DesignDay",
+        name,
+        month,
+        21,
+        kind,
+        db,
+        db_range,
+        "",
+        "",
+        "Wetbulb",
+        wb,
+        "",
+        "",
+        "",
+        "",
+        p_atm,
+        DESIGN_WIND,
+        0,
+        "No",
+        "No",
+        "No",
+        "ASHRAEClearSky",
+        "",
+        "",
+        "",
+        "",
+        clearness,
+    )
+
+
 def design_conditions(t_out: np.ndarray, rh_out: np.ndarray) -> dict:
     """Design conditions from one year of 15-minute weather (ASHRAE Fundamentals ch. 14 definitions).
 
@@ -308,62 +347,19 @@ def build_idf(
     dc = design_conditions(np.asarray(t_out), np.asarray(rh_out))
     idf.remove("SizingPeriod:DesignDay")
     p_atm = 101325.0 * (1.0 - 2.25577e-5 * site.altitude) ** 5.25588  # Pa, ASHRAE Fundamentals ch. 1 eq. 3
-    idf.add(
-        "SizingPeriod:DesignDay",
-        f"{site.name} Ann Htg 99.6% Condns DB",
-        1,
-        21,
-        "WinterDesignDay",
-        dc["heat_db"],
-        0.0,
-        "",
-        "",
-        "Wetbulb",
-        dc["heat_db"],
-        "",
-        "",
-        "",
-        "",
-        p_atm,
-        DESIGN_WIND,
-        0,
-        "No",
-        "No",
-        "No",
-        "ASHRAEClearSky",
-        "",
-        "",
-        "",
-        "",
-        0.0,
+    # ASHRAE 99.6 % heating (dry bulb, no daily range, clear sky 0) and 0.4 % cooling (dry bulb => mean wet bulb)
+    _design_day(
+        idf, f"{site.name} Ann Htg 99.6% Condns DB", 1, "WinterDesignDay", dc["heat_db"], 0.0, dc["heat_db"], p_atm, 0.0
     )
-    idf.add(
-        "SizingPeriod:DesignDay",
+    _design_day(
+        idf,
         f"{site.name} Ann Clg .4% Condns DB=>MWB",
         7,
-        21,
         "SummerDesignDay",
         dc["cool_db"],
         dc["cool_range"],
-        "",
-        "",
-        "Wetbulb",
         dc["cool_wb"],
-        "",
-        "",
-        "",
-        "",
         p_atm,
-        DESIGN_WIND,
-        0,
-        "No",
-        "No",
-        "No",
-        "ASHRAEClearSky",
-        "",
-        "",
-        "",
-        "",
         1.0,
     )
     monthly = monthly_means(np.asarray(t_out), year)
