@@ -319,6 +319,14 @@ def test_protocols_keep_the_design_and_change_only_sizes():
         get_protocol("fast")
 
 
+def test_protocol_description_names_every_milestone_exactly():
+    from benchmarks.thesis.protocols import QUICK, SMOKE, THESIS
+
+    assert "HVAC TD4-BC at 1k/2.5k/5k/7.5k/15k steps" in QUICK.describe()
+    assert "HVAC TD4-BC at 10k/25k/50k/75k/150k steps" in THESIS.describe()
+    assert "HVAC TD4-BC at 20/40/60/80/120 steps" in SMOKE.describe()
+
+
 def test_plan_counts_what_is_left_and_shares_runs_between_tables(smoke, tmp_path):
     from benchmarks.thesis.plan import plan
     from benchmarks.thesis.protocols import QUICK

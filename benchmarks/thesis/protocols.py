@@ -99,7 +99,7 @@ class Protocol:
 
     def describe(self) -> str:
         """One line for logs and reports."""
-        hvac = "/".join(f"{s // 1000}k" if s >= 1000 else str(s) for s in self.hvac_steps)
+        hvac = "/".join(f"{s / 1000:g}k" if s >= 1000 else str(s) for s in self.hvac_steps)
         return (
             f"protocol {self.name}: seeds {list(self.seeds)}; LunarLander {self.lunar_steps} gradient steps, "
             f"evaluation every {self.eval_freq} steps ({self.n_eval_episodes} episodes), score = mean of the "
