@@ -29,12 +29,15 @@ CASES = {
     "td4bc-masked": (TD4BC, masked_env_data, {}),
     "td4bc-mask-fn": (TD4BC, masked_env_data, {"action_mask_fn": parity_mask}),
     "td4bc-expectation": (TD4BC, random_discrete_data, {"target_policy": "expectation"}),
+    "td4bc-no-bc": (TD4BC, masked_env_data, {"use_bc": False}),
+    # Tanh hidden layers: the networks StackedMLP.backward does not handle, differentiated by autograd
+    "td4bc-tanh": (TD4BC, random_discrete_data, {"policy_kwargs": dict(net_arch=[16, 16], activation_fn=th.nn.Tanh)}),
     "td3bc": (TD3BC, random_continuous_data, {}),
 }
 
 
 def _single(algo, data, seed, alpha, lr, steps, **kwargs):
-    model = algo.load_dataset(data, seed=seed, alpha=alpha, learning_rate=lr, **TINY, **kwargs)
+    model = algo.load_dataset(data, seed=seed, alpha=alpha, learning_rate=lr, **{**TINY, **kwargs})
     model.set_logger(configure(None, []))
     return model.learn_offline(steps, log_interval=0)
 
@@ -59,7 +62,7 @@ def test_batched_runs_equal_single_runs(case):
     algo, make_data, extra = CASES[case]
     data = make_data()
     steps = 13  # not a multiple of policy_delay: the last step is a critic-only step
-    result = train_many(algo, data, SEEDS, steps, alpha=ALPHAS, learning_rate=RATES, **TINY, **extra)
+    result = train_many(algo, data, SEEDS, steps, alpha=ALPHAS, learning_rate=RATES, **{**TINY, **extra})
     assert len(result.models) == len(SEEDS)
     if case == "td4bc-masked":
         assert result.models[0].replay_buffer.masks_used  # the masked path really ran
@@ -173,6 +176,29 @@ def test_stacked_adam_equals_torch_adam_with_weight_decay():
     for k in range(3):
         for p, s in zip(stacked, singles[k]):
             np.testing.assert_allclose(p[k].numpy(), s.detach().numpy(), atol=1e-6)
+
+
+def test_stacked_mlp_backward_equals_autograd():
+    th.manual_seed(0)
+
+    def net(relu_last: bool) -> th.nn.Sequential:
+        layers = [th.nn.Linear(3, 5), th.nn.ReLU(), th.nn.Linear(5, 4), th.nn.ReLU(), th.nn.Linear(4, 2)]
+        return th.nn.Sequential(*layers, *([th.nn.ReLU()] if relu_last else []))
+
+    for relu_last in (False, True):
+        stacked = StackedMLP([net(relu_last) for _ in range(3)])
+        assert stacked.relu_only
+        x, grad_out = th.randn(3, 7, 3), th.randn(3, 7, 2)
+        out, saved = stacked.forward_saved(x)
+        reference = stacked(x)
+        assert th.equal(out, reference) and not out.requires_grad
+        expected = th.autograd.grad(reference, stacked.parameters(), grad_out)
+        given = grad_out.clone()
+        for got, want in zip(stacked.backward(saved, grad_out), expected, strict=True):
+            np.testing.assert_allclose(got.numpy(), want.numpy(), atol=1e-6, rtol=0)
+        assert th.equal(grad_out, given)  # the caller's gradient is not masked in place
+    tanh = th.nn.Sequential(th.nn.Linear(3, 5), th.nn.Tanh(), th.nn.Linear(5, 2))
+    assert not StackedMLP([tanh]).relu_only
 
 
 def test_stacked_mlp_rejects_layers_it_cannot_stack():

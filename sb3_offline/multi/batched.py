@@ -122,6 +122,57 @@ class StackedMLP:
         self.weights = list(tensors[0::2])
         self.biases = list(tensors[1::2])
 
+    @property
+    def relu_only(self) -> bool:
+        """Whether every layer is followed by one ``nn.ReLU`` or by nothing: the networks that
+        :meth:`forward_saved` and :meth:`backward` differentiate without autograd."""
+        return all(len(acts) == 0 or (len(acts) == 1 and type(acts[0]) is nn.ReLU) for acts in self.activations)
+
+    def forward_saved(self, x: th.Tensor) -> tuple[th.Tensor, list[th.Tensor]]:
+        """Forward pass of all members without autograd, keeping what :meth:`backward` needs (only for
+        :attr:`relu_only` networks; the same arithmetic as :func:`mlp_forward`, so the same output bits).
+
+        :param x: member-major input (M, B, in)
+        :return: the output (M, B, out), not tracked by autograd, and the saved tensors: every layer's input, then
+            the output
+        """
+        saved = [x]
+        with th.no_grad():
+            for weight, bias, acts in zip(self.weights, self.biases, self.activations):
+                x = th.bmm(x, weight).add_(bias.unsqueeze(1))
+                if acts:
+                    x = x.relu_()
+                saved.append(x)
+        return x, saved
+
+    def backward(self, saved: list[th.Tensor], grad_out: th.Tensor) -> list[th.Tensor]:
+        """Gradients of ``sum(grad_out * output)`` with respect to :meth:`parameters`, from :meth:`forward_saved`.
+
+        The backward pass autograd would run (``BmmBackward``, ``ReluBackward``: the same kernels in the same
+        order), without building a graph, without the gradient of the input, and with the ReLU masks applied in
+        place on the fresh input gradients: what dominates a small-network step on a CPU is memory traffic and
+        per-operation overhead, not the matrix products.
+
+        :param saved: the saved tensors of :meth:`forward_saved`
+        :param grad_out: gradient of the loss with respect to the output (M, B, out)
+        :return: ``[dW_0, db_0, dW_1, db_1, ...]``, weights in the stacked (M, in, out) layout
+        """
+        n = len(self.weights)
+        grads: list[th.Tensor] = [grad_out] * (2 * n)
+        grad = grad_out
+        with th.no_grad():
+            for i in reversed(range(n)):
+                if self.activations[i]:  # ReLU: zero where its output is 0, in place unless it is the caller's
+                    if grad is grad_out:
+                        grad = th.ops.aten.threshold_backward(grad, saved[i + 1], 0)
+                    else:
+                        th.ops.aten.threshold_backward.grad_input(grad, saved[i + 1], 0, grad_input=grad)
+                grads[2 * i] = th.bmm(saved[i].transpose(1, 2), grad)
+                grads[2 * i + 1] = grad.sum(dim=1)
+                if i > 0:
+                    grad = th.bmm(grad, self.weights[i].transpose(1, 2))
+        return grads
+
     def __call__(self, x: th.Tensor, members: slice | None = None) -> th.Tensor:
         """Forward pass of all members, or of ``members`` only (a slice: views, no copy): (M, B, in) -> (M, B, out)."""
         if members is None:

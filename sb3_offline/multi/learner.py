@@ -191,12 +191,17 @@ class BatchedLearner:
         self.q_target = StackedMLP(
             [p[3][c] for c in range(self.n_critics) for p in parts], requires_grad=False, compile_fn=compile_fn
         )
+        #: differentiate the critics and TD4-BC's actor without autograd: the loss gradients in closed form, then
+        #: StackedMLP.backward (ReLU networks; compiled networks keep autograd through their compiled forward)
+        self.manual_backward = not compile_train and self.q.relu_only and (self.pi.relu_only or not self.discrete)
         adam = _adam_settings(first)
         self.actor_adam = StackedAdam(self.pi.parameters(), **adam)
         self.critic_adam = StackedAdam(self.q.parameters(), **adam)
         self.alpha = th.tensor([float(m.alpha) for m in models], dtype=th.float32, device=self.device)
         self._constant_lr = all(not callable(m.learning_rate) for m in models)
         self._lr = self._learning_rates(1.0)
+        self._critic_lr_of: th.Tensor | None = None
+        self._critic_lr_cache = self._lr
         self._stat_sums = {
             "critic": th.zeros(len(CRITIC_STATS), len(models), device=self.device),
             "actor": th.zeros(len(ACTOR_STATS), len(models), device=self.device),
@@ -305,22 +310,55 @@ class BatchedLearner:
             self._stat_sums["actor"] += actor_stats
             self._stat_counts["actor"] += 1
 
-    def _critic_step(self, current_q: th.Tensor, target_q: th.Tensor) -> th.Tensor:
-        """Critic update from ``Q_i(s, a)`` (C, K, B) and ``y`` (K, B); returns the stats (2, K)."""
-        mse = (current_q - target_q.unsqueeze(0)).square().mean(dim=2)  # (C, K): F.mse_loss of each critic
-        critic_loss = mse.sum(dim=0)  # sum_i mean (Q_i(s, a) - y)^2, per run
-        grads = th.autograd.grad(critic_loss.sum(), self.q.parameters())
-        lr = self._lr if self.n_critics == 1 else self._lr.repeat(self.n_critics)  # critic-major members
-        self.critic_adam.step(grads, lr, self._lr_values * self.n_critics)
+    def _critic_lr(self) -> th.Tensor:
+        """The learning rate of every critic member (C K,), critic-major like the members."""
+        if self._critic_lr_of is not self._lr:
+            self._critic_lr_of, self._critic_lr_cache = self._lr, th.cat([self._lr] * self.n_critics)
+        return self._critic_lr_cache
+
+    def _critic_step(
+        self,
+        current_q: th.Tensor,
+        target_q: th.Tensor,
+        grads_of: Callable[[th.Tensor], list[th.Tensor]] | None = None,
+    ) -> th.Tensor:
+        """Critic update from ``Q_i(s, a)`` (C, K, B) and ``y`` (K, B); returns the stats (2, K).
+
+        :param grads_of: None: autograd through ``current_q``; else ``grads_of(dL/dQ_i(s, a))`` (C, K, B) returns
+            the critics' parameter gradients (:meth:`StackedMLP.backward`)
+        """
+        diff = current_q - target_q.unsqueeze(0)
+        critic_loss = diff.square().mean(dim=2).sum(dim=0)  # sum_i mean (Q_i(s, a) - y)^2 (F.mse_loss), per run
+        if grads_of is None:
+            grads = th.autograd.grad(critic_loss.sum(), self.q.parameters())
+        else:  # d/dQ_i(s, a) of mean_b (Q_i(s, a) - y)^2 is 2 (Q_i(s, a) - y) / B
+            grads = grads_of(diff.mul_(2.0 / self.batch_size))
+        self.critic_adam.step(grads, self._critic_lr(), self._lr_values * self.n_critics)
         return th.stack([critic_loss.detach(), current_q[0].detach().mean(dim=1)])
 
-    def _actor_step(self, q_pi: th.Tensor, bc_loss: th.Tensor) -> th.Tensor:
-        """Actor update from ``E_pi Q`` / ``Q_1(s, pi(s))`` (K, B) and the BC loss (K,); returns the stats (5, K)."""
+    def _lambda(self, q_pi: th.Tensor) -> th.Tensor:
+        """``lambda = alpha / mean |E_pi Q|`` per run (K,), detached; without BC ``1 / mean |E_pi Q|``."""
         scale = self.alpha if self.use_bc else th.ones_like(self.alpha)
-        lmbda = scale / q_pi.abs().mean(dim=1).detach().clamp_min(LAMBDA_EPS)
+        return scale / q_pi.abs().mean(dim=1).detach().clamp_min(LAMBDA_EPS)
+
+    def _actor_step(
+        self,
+        q_pi: th.Tensor,
+        bc_loss: th.Tensor,
+        grads_of: Callable[[th.Tensor], list[th.Tensor]] | None = None,
+    ) -> th.Tensor:
+        """Actor update from ``E_pi Q`` / ``Q_1(s, pi(s))`` (K, B) and the BC loss (K,); returns the stats (5, K).
+
+        :param grads_of: None: autograd through ``q_pi`` and ``bc_loss``; else ``grads_of(lambda)`` returns the
+            actor's parameter gradients
+        """
+        lmbda = self._lambda(q_pi)
         rl_loss = -lmbda * q_pi.mean(dim=1)
         actor_loss = rl_loss + bc_loss if self.use_bc else rl_loss
-        grads = th.autograd.grad(actor_loss.sum(), self.pi.parameters())
+        if grads_of is None:
+            grads = th.autograd.grad(actor_loss.sum(), self.pi.parameters())
+        else:
+            grads = grads_of(lmbda)
         self.actor_adam.step(grads, self._lr, self._lr_values)
         return th.stack([t.detach() for t in (actor_loss, rl_loss, bc_loss, q_pi.mean(dim=1), lmbda)])
 
@@ -337,7 +375,7 @@ class BatchedLearner:
         k, c = self.n_active, self.n_critics
         with th.no_grad():
             next_logits = apply_mask(self.pi_target(next_obs), next_masks)
-            next_q = self.q_target(next_obs.repeat(c, 1, 1)).view(c, k, self.batch_size, -1).amin(dim=0)
+            next_q = self.q_target(th.cat([next_obs] * c)).view(c, k, self.batch_size, -1).amin(dim=0)
             if self.target_policy == "sample":
                 # a~ ~ softmax(logits) by the Gumbel-max trick, as in TD4BC._target_q
                 gumbel = -th.log(-th.log(uniform.clamp_min(1e-20)))
@@ -346,20 +384,44 @@ class BatchedLearner:
             else:
                 next_v = (th.softmax(next_logits, dim=2) * next_q).sum(dim=2)
             target_q = rewards + (1.0 - dones) * self.gamma * next_v
-        q_all = self.q(obs.repeat(c, 1, 1))  # (C K, B, n)
-        current_q = q_all.gather(2, actions.repeat(c, 1).unsqueeze(2)).view(c, k, self.batch_size)
-        return self._critic_step(current_q, target_q)
+        index = th.cat([actions] * c).unsqueeze(2)  # (C K, B, 1): the logged action of every member's batch
+        if not self.manual_backward:
+            q_all = self.q(th.cat([obs] * c))  # (C K, B, n)
+            return self._critic_step(q_all.gather(2, index).view(c, k, self.batch_size), target_q)
+        q_all, saved = self.q.forward_saved(th.cat([obs] * c))
+
+        def grads_of(d_current: th.Tensor) -> list[th.Tensor]:  # dL/dQ(s, .) is dL/dQ(s, a) at a, else 0
+            return self.q.backward(saved, th.zeros_like(q_all).scatter_(2, index, d_current.view(c * k, -1, 1)))
+
+        return self._critic_step(q_all.gather(2, index).view(c, k, self.batch_size), target_q, grads_of)
 
     def _td4bc_actor(self, obs: th.Tensor, actions: th.Tensor, masks: th.Tensor | None) -> th.Tensor:
         k = self.n_active
-        logits = apply_mask(self.pi(obs), masks)
+        if self.manual_backward:
+            raw_logits, saved = self.pi.forward_saved(obs)
+        else:
+            raw_logits = self.pi(obs)
+        logits = apply_mask(raw_logits, masks)
         probs = th.softmax(logits, dim=2)
         with th.no_grad():
             q1_all = self.q(obs, members=slice(0, k))
         q_pi = (probs * q1_all).sum(dim=2)  # E_pi Q (K, B)
         n = logits.shape[2]
         bc_loss = F.cross_entropy(logits.reshape(-1, n), actions.reshape(-1), reduction="none").view(k, -1).mean(1)
-        return self._actor_step(q_pi, bc_loss)
+        if not self.manual_backward:
+            return self._actor_step(q_pi, bc_loss)
+
+        def grads_of(lmbda: th.Tensor) -> list[th.Tensor]:
+            # d/dlogits of -lambda mean_b E_pi Q: -lambda / B * pi (Q_1 - E_pi Q) (softmax's Jacobian)
+            d_logits = (q1_all - q_pi.unsqueeze(2)).mul_(probs).mul_((-lmbda / self.batch_size).view(k, 1, 1))
+            if self.use_bc:  # d/dlogits of mean_b CE(logits, a): (pi - onehot(a)) / B
+                minus = th.full_like(q_pi, -1.0 / self.batch_size).unsqueeze(2)
+                d_logits.add_(probs, alpha=1.0 / self.batch_size).scatter_add_(2, actions.unsqueeze(2), minus)
+            # masked logits get no gradient, as through apply_mask's masked_fill: their pi is exactly 0 (MASKED_LOGIT)
+            # and the logged actions are feasible
+            return self.pi.backward(saved, d_logits)
+
+        return self._actor_step(q_pi, bc_loss, grads_of)
 
     def _td3bc_critic(
         self,
@@ -374,11 +436,17 @@ class BatchedLearner:
             next_pi = self.pi_target(next_obs)
             noise = (normal * self.target_policy_noise).clamp(-self.target_noise_clip, self.target_noise_clip)
             next_action = (next_pi + noise).clamp(-1.0, 1.0)
-            next_sa = th.cat([next_obs, next_action], dim=2).repeat(c, 1, 1)
+            next_sa = th.cat([th.cat([next_obs, next_action], dim=2)] * c)
             next_q = self.q_target(next_sa).view(c, k, self.batch_size).amin(dim=0)
             target_q = rewards + (1.0 - dones) * self.gamma * next_q
-        current_q = self.q(obs_actions.repeat(c, 1, 1)).view(c, k, self.batch_size)
-        return self._critic_step(current_q, target_q)
+        if not self.manual_backward:
+            return self._critic_step(self.q(th.cat([obs_actions] * c)).view(c, k, self.batch_size), target_q)
+        q_out, saved = self.q.forward_saved(th.cat([obs_actions] * c))  # (C K, B, 1)
+
+        def grads_of(d_current: th.Tensor) -> list[th.Tensor]:
+            return self.q.backward(saved, d_current.view(c * k, -1, 1))
+
+        return self._critic_step(q_out.view(c, k, self.batch_size), target_q, grads_of)
 
     def _td3bc_actor(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         k = self.n_active
