@@ -58,6 +58,20 @@ def mlp_forward(
     return x
 
 
+def add_bias_(x: th.Tensor, bias: th.Tensor, acts: Sequence[Any]) -> th.Tensor:
+    """``x`` (M, B, out) plus ``bias`` (M, out), then the activations ``acts``, in place, outside autograd.
+
+    A lone ReLU on a CPU tensor is fused with the addition (``aten::_add_relu_``: one pass over ``x`` instead of
+    two, the same bits as ``x.add_(bias).relu_()``).
+    """
+    if len(acts) == 1 and type(acts[0]) is nn.ReLU and x.device.type == "cpu":
+        return th.ops.aten._add_relu_(x, bias.unsqueeze(1))
+    x = x.add_(bias.unsqueeze(1))
+    for act in acts:
+        x = x.relu_() if type(act) is nn.ReLU else act(x)
+    return x
+
+
 class StackedMLP:
     """M copies of an ``nn.Sequential`` of ``nn.Linear`` layers and parameter-free elementwise activations
     (ReLU, Tanh, ...), their parameters stacked along a leading member dimension.
@@ -84,6 +98,7 @@ class StackedMLP:
             self.biases = [th.stack([net[i].bias for net in layers]).clone() for i in range(len(layers[0]))]
         for p in self.parameters():
             p.requires_grad_(requires_grad)
+        self.compiled = compile_fn is not None
         self._forward = mlp_forward if compile_fn is None else compile_fn(own_code_copy(mlp_forward))
 
     @staticmethod
@@ -139,9 +154,7 @@ class StackedMLP:
         saved = [x]
         with th.no_grad():
             for weight, bias, acts in zip(self.weights, self.biases, self.activations):
-                x = th.bmm(x, weight).add_(bias.unsqueeze(1))
-                if acts:
-                    x = x.relu_()
+                x = add_bias_(th.bmm(x, weight), bias, acts)
                 saved.append(x)
         return x, saved
 
@@ -175,9 +188,14 @@ class StackedMLP:
 
     def __call__(self, x: th.Tensor, members: slice | None = None) -> th.Tensor:
         """Forward pass of all members, or of ``members`` only (a slice: views, no copy): (M, B, in) -> (M, B, out)."""
-        if members is None:
-            return self._forward(x, self.weights, self.biases, self.activations)
-        return self._forward(x, [w[members] for w in self.weights], [b[members] for b in self.biases], self.activations)
+        weights, biases = self.weights, self.biases
+        if members is not None:
+            weights, biases = [w[members] for w in weights], [b[members] for b in biases]
+        if self.compiled or th.is_grad_enabled():
+            return self._forward(x, weights, biases, self.activations)
+        for weight, bias, acts in zip(weights, biases, self.activations):  # eager, no autograd: fused bias + ReLU
+            x = add_bias_(th.bmm(x, weight), bias, acts)
+        return x
 
     def write_member(self, member: int, module: nn.Sequential) -> None:
         """Copies member ``member``'s weights into ``module`` (same architecture)."""
@@ -222,6 +240,7 @@ class StackedAdam:
         self.n_steps = 0
         self.fused = self.params[0].device.type in FUSED_ADAM_DEVICES
         self._scratch: list[th.Tensor] | None = None
+        self._step: th.Tensor | None = None  # the step count the fused kernel reads (a float32 scalar tensor)
 
     def step(self, grads: Sequence[th.Tensor], lr: th.Tensor, lr_values: Sequence[float] | None = None) -> None:
         """One Adam step of every member.
@@ -242,7 +261,9 @@ class StackedAdam:
 
     def _fused_step(self, grads: list[th.Tensor], lr: th.Tensor, lr_values: Sequence[float]) -> None:
         # the kernel reads the step count of each parameter (it does not increment it): one tensor serves all
-        steps = [th.tensor(float(self.n_steps), device=self.params[0].device)] * len(self.params)
+        if self._step is None or self._step.device != self.params[0].device:
+            self._step = th.zeros((), device=self.params[0].device)
+        steps = [self._step.fill_(float(self.n_steps))] * len(self.params)
         common = dict(amsgrad=False, beta1=self.beta1, beta2=self.beta2, eps=self.eps, maximize=False)
         with th.no_grad():
             if len(set(lr_values)) == 1:
