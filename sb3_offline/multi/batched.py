@@ -65,7 +65,7 @@ def add_bias_(x: th.Tensor, bias: th.Tensor, acts: Sequence[Any]) -> th.Tensor:
     two, the same bits as ``x.add_(bias).relu_()``).
     """
     if len(acts) == 1 and type(acts[0]) is nn.ReLU and x.device.type == "cpu":
-        return th.ops.aten._add_relu_(x, bias.unsqueeze(1))
+        return th._add_relu_(x, bias.unsqueeze(1))
     x = x.add_(bias.unsqueeze(1))
     for act in acts:
         x = x.relu_() if type(act) is nn.ReLU else act(x)

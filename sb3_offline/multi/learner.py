@@ -286,7 +286,8 @@ class BatchedLearner:
             self._lr = self._learning_rates(progress_remaining)
         self.n_updates += 1
         cols = self._cols
-        rows = self.table[idx]  # (K, B, width): one gather for every float field
+        flat = idx.reshape(-1)
+        rows = self.table.index_select(0, flat).view(*idx.shape, -1)  # (K, B, width): one gather for every field
         obs, next_obs = rows[..., cols["obs"]], rows[..., cols["next_obs"]]
         rewards, dones = rows[..., cols["reward"]], rows[..., cols["done"]]
         actor_step = self.n_updates % self.policy_delay == 0
@@ -294,7 +295,7 @@ class BatchedLearner:
             actions = self.discrete_actions[idx]
             masks = next_masks = None
             if self.mask_table is not None:
-                masks, next_masks = self.mask_table[idx].chunk(2, dim=2)
+                masks, next_masks = self.mask_table.index_select(0, flat).view(*idx.shape, -1).chunk(2, dim=2)
             critic_stats = self._td4bc_critic(obs, actions, rewards, next_obs, dones, next_masks, noise)
             actor_stats = self._td4bc_actor(obs, actions, masks) if actor_step else None
         else:
