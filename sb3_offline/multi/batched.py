@@ -162,9 +162,9 @@ class StackedMLP:
         """Gradients of ``sum(grad_out * output)`` with respect to :meth:`parameters`, from :meth:`forward_saved`.
 
         The backward pass autograd would run (``BmmBackward``, ``ReluBackward``: the same kernels in the same
-        order), without building a graph, without the gradient of the input, and with the ReLU masks applied in
-        place on the fresh input gradients: what dominates a small-network step on a CPU is memory traffic and
-        per-operation overhead, not the matrix products.
+        order, so the same bits), without building a graph, without the gradient of the network's input, and with
+        the ReLU masks applied in place on the fresh input gradients. The matrix products are the same; what it
+        saves is the autograd bookkeeping per operation and a new tensor per ReLU.
 
         :param saved: the saved tensors of :meth:`forward_saved`
         :param grad_out: gradient of the loss with respect to the output (M, B, out)
