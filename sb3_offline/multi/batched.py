@@ -58,6 +58,20 @@ def mlp_forward(
     return x
 
 
+def add_bias_(x: th.Tensor, bias: th.Tensor, acts: Sequence[Any]) -> th.Tensor:
+    """``x`` (M, B, out) plus ``bias`` (M, out), then the activations ``acts``, in place, outside autograd.
+
+    A lone ReLU on a CPU tensor is fused with the addition (``aten::_add_relu_``: one pass over ``x`` instead of
+    two, the same bits as ``x.add_(bias).relu_()``).
+    """
+    if len(acts) == 1 and type(acts[0]) is nn.ReLU and x.device.type == "cpu":
+        return th._add_relu_(x, bias.unsqueeze(1))
+    x = x.add_(bias.unsqueeze(1))
+    for act in acts:
+        x = x.relu_() if type(act) is nn.ReLU else act(x)
+    return x
+
+
 class StackedMLP:
     """M copies of an ``nn.Sequential`` of ``nn.Linear`` layers and parameter-free elementwise activations
     (ReLU, Tanh, ...), their parameters stacked along a leading member dimension.
@@ -84,6 +98,7 @@ class StackedMLP:
             self.biases = [th.stack([net[i].bias for net in layers]).clone() for i in range(len(layers[0]))]
         for p in self.parameters():
             p.requires_grad_(requires_grad)
+        self.compiled = compile_fn is not None
         self._forward = mlp_forward if compile_fn is None else compile_fn(own_code_copy(mlp_forward))
 
     @staticmethod
@@ -122,11 +137,65 @@ class StackedMLP:
         self.weights = list(tensors[0::2])
         self.biases = list(tensors[1::2])
 
+    @property
+    def relu_only(self) -> bool:
+        """Whether every layer is followed by one ``nn.ReLU`` or by nothing: the networks that
+        :meth:`forward_saved` and :meth:`backward` differentiate without autograd."""
+        return all(len(acts) == 0 or (len(acts) == 1 and type(acts[0]) is nn.ReLU) for acts in self.activations)
+
+    def forward_saved(self, x: th.Tensor) -> tuple[th.Tensor, list[th.Tensor]]:
+        """Forward pass of all members without autograd, keeping what :meth:`backward` needs (only for
+        :attr:`relu_only` networks; the same arithmetic as :func:`mlp_forward`, so the same output bits).
+
+        :param x: member-major input (M, B, in)
+        :return: the output (M, B, out), not tracked by autograd, and the saved tensors: every layer's input, then
+            the output
+        """
+        saved = [x]
+        with th.no_grad():
+            for weight, bias, acts in zip(self.weights, self.biases, self.activations):
+                x = add_bias_(th.bmm(x, weight), bias, acts)
+                saved.append(x)
+        return x, saved
+
+    def backward(self, saved: list[th.Tensor], grad_out: th.Tensor) -> list[th.Tensor]:
+        """Gradients of ``sum(grad_out * output)`` with respect to :meth:`parameters`, from :meth:`forward_saved`.
+
+        The backward pass autograd would run (``BmmBackward``, ``ReluBackward``: the same kernels in the same
+        order, so the same bits), without building a graph, without the gradient of the network's input, and with
+        the ReLU masks applied in place on the fresh input gradients. The matrix products are the same; what it
+        saves is the autograd bookkeeping per operation and a new tensor per ReLU.
+
+        :param saved: the saved tensors of :meth:`forward_saved`
+        :param grad_out: gradient of the loss with respect to the output (M, B, out)
+        :return: ``[dW_0, db_0, dW_1, db_1, ...]``, weights in the stacked (M, in, out) layout
+        """
+        n = len(self.weights)
+        grads: list[th.Tensor] = [grad_out] * (2 * n)
+        grad = grad_out
+        with th.no_grad():
+            for i in reversed(range(n)):
+                if self.activations[i]:  # ReLU: zero where its output is 0, in place unless it is the caller's
+                    if grad is grad_out:
+                        grad = th.ops.aten.threshold_backward(grad, saved[i + 1], 0)
+                    else:
+                        th.ops.aten.threshold_backward.grad_input(grad, saved[i + 1], 0, grad_input=grad)
+                grads[2 * i] = th.bmm(saved[i].transpose(1, 2), grad)
+                grads[2 * i + 1] = grad.sum(dim=1)
+                if i > 0:
+                    grad = th.bmm(grad, self.weights[i].transpose(1, 2))
+        return grads
+
     def __call__(self, x: th.Tensor, members: slice | None = None) -> th.Tensor:
         """Forward pass of all members, or of ``members`` only (a slice: views, no copy): (M, B, in) -> (M, B, out)."""
-        if members is None:
-            return self._forward(x, self.weights, self.biases, self.activations)
-        return self._forward(x, [w[members] for w in self.weights], [b[members] for b in self.biases], self.activations)
+        weights, biases = self.weights, self.biases
+        if members is not None:
+            weights, biases = [w[members] for w in weights], [b[members] for b in biases]
+        if self.compiled or th.is_grad_enabled():
+            return self._forward(x, weights, biases, self.activations)
+        for weight, bias, acts in zip(weights, biases, self.activations):  # eager, no autograd: fused bias + ReLU
+            x = add_bias_(th.bmm(x, weight), bias, acts)
+        return x
 
     def write_member(self, member: int, module: nn.Sequential) -> None:
         """Copies member ``member``'s weights into ``module`` (same architecture)."""
@@ -171,6 +240,7 @@ class StackedAdam:
         self.n_steps = 0
         self.fused = self.params[0].device.type in FUSED_ADAM_DEVICES
         self._scratch: list[th.Tensor] | None = None
+        self._step: th.Tensor | None = None  # the step count the fused kernel reads (a float32 scalar tensor)
 
     def step(self, grads: Sequence[th.Tensor], lr: th.Tensor, lr_values: Sequence[float] | None = None) -> None:
         """One Adam step of every member.
@@ -191,7 +261,9 @@ class StackedAdam:
 
     def _fused_step(self, grads: list[th.Tensor], lr: th.Tensor, lr_values: Sequence[float]) -> None:
         # the kernel reads the step count of each parameter (it does not increment it): one tensor serves all
-        steps = [th.tensor(float(self.n_steps), device=self.params[0].device)] * len(self.params)
+        if self._step is None or self._step.device != self.params[0].device:
+            self._step = th.zeros((), device=self.params[0].device)
+        steps = [self._step.fill_(float(self.n_steps))] * len(self.params)
         common = dict(amsgrad=False, beta1=self.beta1, beta2=self.beta2, eps=self.eps, maximize=False)
         with th.no_grad():
             if len(set(lr_values)) == 1:
