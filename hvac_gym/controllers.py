@@ -83,6 +83,10 @@ class FQIController:
     :param epsilon_decay_episodes: episodes of the linear decay from ``epsilon_start`` to ``epsilon``
     :param max_samples: fit on at most this many transitions (random subset), None for all
     :param advantage: regress Q as a shared ``V(s)`` plus per-action residuals (see above)
+    :param season_epsilon: count the epsilon decay in episodes of the current season (the observation's
+        season flag: winter and summer set points are different actions) instead of all episodes, so the
+        actions of a season first met after the decay are explored as those of the first season were
+        (opt-in; docs/fqi.md)
     :param seed: seeds exploration and the trees
     :param n_jobs: scikit-learn jobs per ensemble
     """
@@ -100,6 +104,7 @@ class FQIController:
         epsilon_decay_episodes: int = 60,
         max_samples: int | None = 40_000,
         advantage: bool = True,
+        season_epsilon: bool = False,
         seed: int = 0,
         n_jobs: int = 1,
     ):
@@ -114,14 +119,21 @@ class FQIController:
         self.epsilon_decay_episodes = epsilon_decay_episodes
         self.max_samples = max_samples
         self.advantage = advantage
+        self.season_epsilon = season_epsilon
         self.n_jobs = n_jobs
         self.rng = np.random.default_rng(seed)
         self.seed = seed
         self.model = None  # per action: an ensemble (of Q, or of the residual Q - V) or None
         self.value_model = None  # the shared V(s) ensemble (advantage=True)
         self.episodes = 0
+        self.season_episodes = [0, 0]  # finished episodes in summer, in winter (the season flag of their steps)
+        self._episode_winter: bool | None = None  # season of the episode being observed
         self._obs, self._act, self._rew, self._next, self._done, self._next_mask = [], [], [], [], [], []
         self._default_q = 0.0
+
+    def __setstate__(self, state: dict) -> None:
+        # agents pickled before the per-season exploration counter: the defaults (plain schedule)
+        self.__dict__.update({"season_epsilon": False, "season_episodes": [0, 0], "_episode_winter": None, **state})
 
     # ------------------------------------------------------------------ Q function
     def state_values(self, obs) -> np.ndarray:
@@ -171,16 +183,24 @@ class FQIController:
         return np.int64(self.greedy(o, action_masks)), state
 
     # ------------------------------------------------------------------ online learning
-    def current_epsilon(self) -> float:
+    def current_epsilon(self, obs=None) -> float:
+        """The exploration rate now: linear from ``epsilon_start`` to ``epsilon`` over ``epsilon_decay_episodes``
+        finished episodes (with ``season_epsilon``, finished episodes of the season of ``obs``).
+
+        :param obs: the observation about to be acted on (its season flag; used with ``season_epsilon``)
+        """
         if self.epsilon_decay_episodes <= 0:
             return self.epsilon
-        frac = min(1.0, self.episodes / self.epsilon_decay_episodes)
+        n = self.episodes
+        if self.season_epsilon and obs is not None:
+            n = self.season_episodes[int(np.asarray(obs).reshape(-1)[I_SEASON] > 0.5)]
+        frac = min(1.0, n / self.epsilon_decay_episodes)
         return self.epsilon_start + frac * (self.epsilon - self.epsilon_start)
 
     def act(self, obs, mask=None) -> int:
         """Epsilon-greedy action among the feasible ones (the behaviour policy while training)."""
         mask = action_mask(obs) if mask is None else np.asarray(mask, dtype=bool)
-        if self.model is None or self.rng.random() < self.current_epsilon():
+        if self.model is None or self.rng.random() < self.current_epsilon(obs):
             return int(self.rng.choice(np.flatnonzero(mask)))
         return self.greedy(obs, mask)
 
@@ -191,9 +211,13 @@ class FQIController:
         self._next.append(np.asarray(next_obs, dtype=np.float32))
         self._done.append(bool(done))
         self._next_mask.append(action_mask(next_obs) if next_mask is None else np.asarray(next_mask, dtype=bool))
+        self._episode_winter = bool(self._obs[-1][I_SEASON] > 0.5)
 
     def end_episode(self) -> None:
         self.episodes += 1
+        if self._episode_winter is not None:
+            self.season_episodes[int(self._episode_winter)] += 1
+            self._episode_winter = None
         if self.episodes % self.refit_every == 0:
             self.fit(self.warm_iterations if self.model is not None else self.n_iterations)
 

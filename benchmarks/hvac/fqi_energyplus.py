@@ -1,71 +1,235 @@
-"""FQI against PI-CONST on both engines: the FQI agent trained online through 2016 on the RC model, acting
-greedily (frozen, no learning) through 2017 on the RC model and on EnergyPlus, next to PI-CONST on both.
+"""FQI against PI-CONST on both engines: the FQI agent trained online through 2016 (on the RC model or on
+EnergyPlus), acting greedily (frozen, no learning) through 2017, next to PI-CONST on the same engines.
 
-This is the EnergyPlus half of issue 12 section 4 within a CPU budget: the agent is not retrained on
-EnergyPlus (an online 2016 run on EnergyPlus costs the same 52 refits as on the RC model plus the EnergyPlus
-year); it tests whether the policy learnt on the fast model still beats PI-CONST on the reference engine.
+* ``--train-engine rc`` (default): the agent trained on the RC model acts through 2017 on the RC model and
+  on EnergyPlus (does the policy learnt on the fast model still beat PI-CONST on the reference engine?).
+  Writes ``report[zone]["fqi_frozen_rc" | "fqi_frozen_energyplus" | "pi_const_rc" | "pi_const_energyplus"]``.
+* ``--train-engine energyplus``: the agent is trained online through 2016 on EnergyPlus itself (52 refits
+  and the EnergyPlus year; cached, so a rerun skips it) and acts greedily through 2017 on EnergyPlus (and, for
+  reference, on the RC model). Also reported: its 2016 return while it learnt against PI-CONST's 2016 return
+  on EnergyPlus (the training year, where FQI settings are to be compared), and per month of both years the
+  difference FQI minus PI-CONST with its energy and comfort parts, and FQI's 2017 action counts by season.
+  Writes ``report[zone]["trained_energyplus"]`` (``"trained_energyplus-<option tag>"`` with ``--fqi-option``).
 
 Usage::
 
-    SB3_OFFLINE_CACHE=DIR python benchmarks/hvac/fqi_energyplus.py --zones E B [--energyplus-cache DIR] [--out DIR]
+    SB3_OFFLINE_CACHE=DIR python benchmarks/hvac/fqi_energyplus.py --zones E B [--train-engine energyplus]
+        [--seed 0] [--fqi-option season_epsilon=true] [--energyplus-cache DIR] [--out DIR]
 
-The agent comes from the HVAC dataset cache (``hvac_gym.offline.datasets.load_fqi_agent``; trained there if
-missing, which takes tens of minutes per zone). PI-CONST's EnergyPlus traces are read from
+The agents and the 2016 datasets come from the HVAC dataset cache (``hvac_gym.offline.datasets``; trained
+there if missing: minutes to tens of minutes per zone). PI-CONST's 2017 EnergyPlus traces are read from
 ``--energyplus-cache`` when ``validate_energyplus.py`` wrote them. Writes ``fqi_energyplus.json`` to ``--out``
-(default ``benchmarks/hvac/results/hvac_validation``).
+(default ``benchmarks/hvac/results/hvac_validation``), rewritten after every zone (other rows kept).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from validate_energyplus import POLICIES, YEAR, _energyplus_year, returns_12m_6m, run_year  # noqa: E402
 
+from hvac_gym.calendar import half_year_means  # noqa: E402
 from hvac_gym.energyplus import HVACSupermarketEplusEnv  # noqa: E402
-from hvac_gym.env import HVACSupermarketEnv  # noqa: E402
-from hvac_gym.offline.datasets import load_fqi_agent  # noqa: E402
+from hvac_gym.env import ACTION_NAMES, HVACSupermarketEnv  # noqa: E402
+from hvac_gym.offline.datasets import generate_dataset, load_fqi_agent  # noqa: E402
+from hvac_gym.schema import comfort_penalty  # noqa: E402
+
+TRAIN_YEAR = 2016  # the thesis's training year (section 5.2.3); 2017 (YEAR) is the test year
 
 
-def main() -> None:
+def _rounded(x: float) -> float:
+    return round(float(x), 4)
+
+
+def run_year_actions(env, policy) -> dict:
+    """:func:`validate_energyplus.run_year` of ``policy`` over the whole period plus the action of every step."""
+    actions = []
+
+    def acting(obs):
+        a = int(policy(obs))
+        actions.append(a)
+        return a
+
+    trace = run_year(env, acting, None)
+    trace["action"] = np.asarray(actions, dtype=np.int64)
+    return trace
+
+
+def monthly_parts(per_day_energy, per_day_comfort, dates) -> dict:
+    """Per month ``{month: [return, energy part, comfort part]}``: means over that month's episodes.
+
+    :param per_day_energy: energy part of each episode's return (``-lambda * cost``), shape (n_days,)
+    :param per_day_comfort: comfort part (minus the comfort penalties), shape (n_days,)
+    :param dates: the date of each episode
+    """
+    e = np.asarray(per_day_energy, dtype=float)
+    c = np.asarray(per_day_comfort, dtype=float)
+    months = np.array([d.month for d in dates])
+    return {int(m): [_rounded(x[months == m].mean()) for x in (e + c, e, c)] for m in np.unique(months)}
+
+
+def trace_parts(trace: dict, rc_env) -> tuple[np.ndarray, np.ndarray, list]:
+    """Per-episode energy and comfort parts of a :func:`run_year` trace under ``rc_env``'s reward (as
+    :func:`validate_energyplus.returns_12m_6m`) and the episode dates."""
+    r = rc_env.params.reward
+    pen = np.array(
+        [comfort_penalty(t, r.winter_band if w else r.summer_band)[1] for t, w in zip(trace["t_in"], trace["winter"])]
+    )
+    days = np.unique(trace["day"])
+    energy = np.array([-r.lam * trace["cost"][trace["day"] == d].sum() for d in days])
+    comfort = np.array([-pen[trace["day"] == d].sum() for d in days])
+    return energy, comfort, [rc_env.data.dates[rc_env.episode_days[d]] for d in days]
+
+
+def dataset_parts(ds) -> tuple[np.ndarray, np.ndarray, list]:
+    """Per-episode energy and comfort parts of a generated HVAC dataset and the episode dates."""
+    ep = np.asarray(ds.infos["episode"])
+    n = int(ep.max()) + 1
+    rewards = np.asarray(ds.rewards, dtype=float)
+    comfort = -np.bincount(ep, weights=np.asarray(ds.infos["comfort_penalty"], dtype=float), minlength=n)
+    total = np.bincount(ep, weights=rewards, minlength=n)
+    dates = [np.datetime64(d).astype(object) for d in ds.metadata["episode_dates"]]
+    return total - comfort, comfort, dates
+
+
+def diff_months(a: dict, b: dict) -> dict:
+    """``a - b`` per month and part (both from :func:`monthly_parts`)."""
+    return {m: [_rounded(x - y) for x, y in zip(a[m], b[m], strict=True)] for m in a}
+
+
+def season_counts(trace: dict) -> dict:
+    """``{"winter" | "summer": {action name: steps}}`` of a :func:`run_year_actions` trace (actions used only)."""
+    out = {}
+    for season, sel in (("winter", trace["winter"]), ("summer", ~trace["winter"])):
+        counts = np.bincount(trace["action"][sel], minlength=len(ACTION_NAMES))
+        out[season] = {ACTION_NAMES[a]: int(k) for a, k in enumerate(counts) if k}
+    return out
+
+
+def parse_fqi_options(items: list[str]) -> dict:
+    """``["key=value", ...]`` -> FQIController keyword arguments (values parsed as JSON, else kept as text)."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--fqi-option expects key=value, got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+def rc_trained_rows(zone: str, energyplus_cache: str | None) -> dict:
+    """The RC-trained agent (the dataset cache's ``fqi`` agent of ``zone``) on both engines, PI-CONST too."""
+    rc_env = HVACSupermarketEnv(zone=zone, year=YEAR)
+    agent = load_fqi_agent(zone, TRAIN_YEAR, 0)
+    t0 = time.perf_counter()
+    fqi_rc = returns_12m_6m(run_year(rc_env, agent, None), rc_env)
+    ep_env = HVACSupermarketEplusEnv(zone=zone, year=YEAR)
+    try:
+        fqi_ep = returns_12m_6m(run_year(ep_env, agent, None), rc_env)
+    finally:
+        ep_env.close()
+    pi_rc = returns_12m_6m(run_year(HVACSupermarketEnv(zone=zone, year=YEAR), POLICIES["PI-CONST"], None), rc_env)
+    pi_ep = returns_12m_6m(_energyplus_year(zone, "PI-CONST", POLICIES["PI-CONST"], None, energyplus_cache), rc_env)
+    return {
+        "fqi_frozen_rc": {"12m": fqi_rc[0], "6m": fqi_rc[1]},
+        "fqi_frozen_energyplus": {"12m": fqi_ep[0], "6m": fqi_ep[1]},
+        "pi_const_rc": {"12m": pi_rc[0], "6m": pi_rc[1]},
+        "pi_const_energyplus": {"12m": pi_ep[0], "6m": pi_ep[1]},
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+
+
+def energyplus_trained_row(zone: str, seed: int, fqi_kwargs: dict, energyplus_cache: str | None) -> dict:
+    """The agent trained online through 2016 on EnergyPlus, frozen through 2017, against PI-CONST (see the
+    module docstring for the fields)."""
+    rc_env = HVACSupermarketEnv(zone=zone, year=YEAR)
+    t0 = time.perf_counter()
+    kw = {"fqi_kwargs": fqi_kwargs} if fqi_kwargs else {}
+    ds = generate_dataset(zone, "fqi", TRAIN_YEAR, seed, None, verbose=1, backend="energyplus", **kw)
+    agent = load_fqi_agent(zone, TRAIN_YEAR, seed, backend="energyplus", **kw)
+    pi16 = generate_dataset(zone, "pi-const", TRAIN_YEAR, seed, None, backend="energyplus")
+    t_train = time.perf_counter() - t0
+    ep_env = HVACSupermarketEplusEnv(zone=zone, year=YEAR)
+    try:
+        fqi_trace = run_year_actions(ep_env, agent)
+    finally:
+        ep_env.close()
+    pi_trace = _energyplus_year(zone, "PI-CONST", POLICIES["PI-CONST"], None, energyplus_cache)
+    fqi_on_rc = returns_12m_6m(run_year(HVACSupermarketEnv(zone=zone, year=YEAR), agent, None), rc_env)
+    fqi17, pi17 = returns_12m_6m(fqi_trace, rc_env), returns_12m_6m(pi_trace, rc_env)
+    f16_e, f16_c, f16_d = dataset_parts(ds)
+    p16_e, p16_c, p16_d = dataset_parts(pi16)
+    f16, p16 = half_year_means(f16_e + f16_c, f16_d), half_year_means(p16_e + p16_c, p16_d)
+    m_fqi17 = monthly_parts(*trace_parts(fqi_trace, rc_env))
+    m_pi17 = monthly_parts(*trace_parts(pi_trace, rc_env))
+    return {
+        "seed": seed,
+        "fqi_options": fqi_kwargs,
+        "fqi_frozen_energyplus": {"12m": fqi17[0], "6m": fqi17[1]},
+        "pi_const_energyplus": {"12m": pi17[0], "6m": pi17[1]},
+        "fqi_frozen_rc": {"12m": fqi_on_rc[0], "6m": fqi_on_rc[1]},
+        "train_2016_fqi_energyplus": {"12m": f16[0], "6m": f16[1]},
+        "train_2016_pi_const_energyplus": {"12m": p16[0], "6m": p16[1]},
+        "train_2016_seconds": ds.metadata["generation_seconds"],
+        "monthly_2016_fqi_minus_pi_const": diff_months(
+            monthly_parts(f16_e, f16_c, f16_d), monthly_parts(p16_e, p16_c, p16_d)
+        ),
+        "monthly_2017_fqi_minus_pi_const": diff_months(m_fqi17, m_pi17),
+        "monthly_2017_fqi": m_fqi17,
+        "monthly_fields": ["return", "energy part", "comfort part"],
+        "actions_2017_fqi": season_counts(fqi_trace),
+        "actions_2016_fqi": {
+            ACTION_NAMES[a]: int(k) for a, k in enumerate(np.bincount(ds.actions, minlength=len(ACTION_NAMES))) if k
+        },
+        "seconds": round(time.perf_counter() - t0, 1),
+        "seconds_after_training": round(time.perf_counter() - t0 - t_train, 1),
+    }
+
+
+def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--zones", nargs="+", default=["E", "B"])
+    p.add_argument("--train-engine", default="rc", choices=["rc", "energyplus"], help="engine FQI is trained on")
+    p.add_argument("--seed", type=int, default=0, help="seed of the EnergyPlus-trained agent (env and FQI)")
+    p.add_argument("--fqi-option", nargs="*", default=[], help="FQIController key=value (EnergyPlus-trained)")
     p.add_argument("--energyplus-cache", default=None, help="folder of validate_energyplus.py's EnergyPlus traces")
     p.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "hvac_validation"))
-    args = p.parse_args()
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    fqi_kwargs = parse_fqi_options(args.fqi_option)
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "fqi_energyplus.json")
-    report = json.loads(Path(path).read_text()) if os.path.exists(path) else {}
     for zone in args.zones:
-        rc_env = HVACSupermarketEnv(zone=zone, year=YEAR)
-        agent = load_fqi_agent(zone, 2016, 0)
-        t0 = time.perf_counter()
-        fqi_rc = returns_12m_6m(run_year(rc_env, agent, None), rc_env)
-        ep_env = HVACSupermarketEplusEnv(zone=zone, year=YEAR)
-        try:
-            fqi_ep = returns_12m_6m(run_year(ep_env, agent, None), rc_env)
-        finally:
-            ep_env.close()
-        pi_rc = returns_12m_6m(run_year(HVACSupermarketEnv(zone=zone, year=YEAR), POLICIES["PI-CONST"], None), rc_env)
-        pi_ep = returns_12m_6m(
-            _energyplus_year(zone, "PI-CONST", POLICIES["PI-CONST"], None, args.energyplus_cache), rc_env
-        )
-        report[zone] = {
-            "fqi_frozen_rc": {"12m": fqi_rc[0], "6m": fqi_rc[1]},
-            "fqi_frozen_energyplus": {"12m": fqi_ep[0], "6m": fqi_ep[1]},
-            "pi_const_rc": {"12m": pi_rc[0], "6m": pi_rc[1]},
-            "pi_const_energyplus": {"12m": pi_ep[0], "6m": pi_ep[1]},
-            "seconds": round(time.perf_counter() - t0, 1),
-        }
-        print(zone, json.dumps(report[zone]), flush=True)
-        with open(path, "w") as f:
+        if args.train_engine == "rc":
+            key, row = None, rc_trained_rows(zone, args.energyplus_cache)
+        else:
+            tag = "-".join(f"{k}={v}" for k, v in sorted(fqi_kwargs.items()))
+            key = "trained_energyplus" + (f"-{tag}" if tag else "") + (f"-seed{args.seed}" if args.seed else "")
+            row = energyplus_trained_row(zone, args.seed, fqi_kwargs, args.energyplus_cache)
+        print(zone, key, json.dumps(row), flush=True)
+        # read again just before writing: another run of this script may have written its zone meanwhile
+        report = json.loads(Path(path).read_text()) if os.path.exists(path) else {}
+        if key is None:
+            report[zone] = {**report.get(zone, {}), **row}
+        else:
+            report.setdefault(zone, {})[key] = row
+        tmp = path + ".tmp"
+        with open(tmp, "w") as f:
             json.dump(report, f, indent=1)
+        os.replace(tmp, path)
 
 
 if __name__ == "__main__":

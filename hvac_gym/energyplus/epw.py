@@ -11,6 +11,7 @@ radiation, is derived from the daily clearness (1 - measured / clear-sky irradia
 
 from __future__ import annotations
 
+import calendar
 import warnings
 
 import numpy as np
@@ -70,7 +71,9 @@ def write_epw(weather: Weather, path: str, ground_monthly: list[float] | None = 
         f"DESIGN CONDITIONS,1,hvac_gym,,Heating,{dc['heat_db']:.1f},Cooling,{dc['cool_db']:.1f},{dc['cool_wb']:.1f}",
         "TYPICAL/EXTREME PERIODS,0",
         "GROUND TEMPERATURES,1,0.5,,,," + ",".join(f"{g:.2f}" for g in ground),
-        "HOLIDAYS/DAYLIGHT SAVINGS,No,0,0,0",
+        # the leap-year flag: with "No", EnergyPlus skips the file's February 29 and numbers a leap year's days
+        # from March on one short of the calendar (the agent's slots and the weekdays came out a day late)
+        f"HOLIDAYS/DAYLIGHT SAVINGS,{'Yes' if calendar.isleap(year) else 'No'},0,0,0",
         f"COMMENTS 1,hvac_gym weather for zone {weather.zone} year {year} ({weather.source})",
         "COMMENTS 2,15-minute records; radiation from Erbs decomposition; constant wind",
         f"DATA PERIODS,1,{RECORDS_PER_HOUR},Data,{local[0].strftime('%A')},1/1/{year},12/31/{year}",

@@ -83,7 +83,14 @@ def _kwargs_tag(env_kwargs: dict) -> str:
 
 
 def cache_path(
-    zone: str, controller: str, year: int = 2016, seed: int = 0, cache_dir=None, backend: str = "rc", **env_kwargs
+    zone: str,
+    controller: str,
+    year: int = 2016,
+    seed: int = 0,
+    cache_dir=None,
+    backend: str = "rc",
+    fqi_kwargs: dict | None = None,
+    **env_kwargs,
 ) -> Path:
     """The cached file of one HVAC dataset (nothing is created): ``<cache_dir>/hvac-<zone>-<controller>-<year>-
     seed<seed>[-<hash of env_kwargs>]-v<DATASET_VERSION>.npz``. (A registry id's file: ``sb3_offline.datasets.
@@ -95,11 +102,17 @@ def cache_path(
     :param seed: the generation seed
     :param cache_dir: the folder (default :func:`default_cache_dir`)
     :param backend: ``"rc"`` or ``"energyplus"`` (hashed into the name, except ``"rc"``)
+    :param fqi_kwargs: non-default :class:`~hvac_gym.controllers.FQIController` arguments of an ``"fqi"``
+        dataset (hashed into the name when given; ``None`` or ``{}``: the default agent's file)
     :param env_kwargs: extra ``HVACSupermarketEnv`` arguments (hashed into the name)
     """
     c = _check_controller(controller)
     if check_backend(backend) != "rc":
         env_kwargs = {**env_kwargs, "backend": backend}
+    if fqi_kwargs:
+        if c != "fqi":
+            raise ValueError(f"fqi_kwargs apply to the 'fqi' controller only, got controller {controller!r}")
+        env_kwargs = {**env_kwargs, "fqi_kwargs": dict(fqi_kwargs)}
     d = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     return d / f"hvac-{zone}-{c}-{year}-seed{seed}{_kwargs_tag(env_kwargs)}-v{DATASET_VERSION}.npz"
 
@@ -219,16 +232,31 @@ def _wrap(data: dict, metadata: dict, env: HVACSupermarketEnv):
 
 
 def fqi_agent_path(
-    zone: str, year: int = 2016, seed: int = 0, cache_dir=None, backend: str = "rc", **env_kwargs
+    zone: str,
+    year: int = 2016,
+    seed: int = 0,
+    cache_dir=None,
+    backend: str = "rc",
+    fqi_kwargs: dict | None = None,
+    **env_kwargs,
 ) -> Path:
     """The cached FQI agent next to its dataset (arguments as :func:`cache_path`)."""
-    return cache_path(zone, "fqi", year, seed, cache_dir, backend, **env_kwargs).with_suffix(".agent.pkl")
+    return cache_path(zone, "fqi", year, seed, cache_dir, backend, fqi_kwargs, **env_kwargs).with_suffix(".agent.pkl")
 
 
 def train_fqi(
     zone: str, year: int = 2016, seed: int = 0, fqi_kwargs=None, verbose: int = 0, backend: str = "rc", **env_kwargs
 ):
-    """Train FQI online through ``year`` (returns ``(agent, rollout dict, env)``) on ``backend``."""
+    """Train FQI online through ``year`` on ``backend``: returns ``(agent, rollout dict, env)``.
+
+    :param zone: "E" or "B"
+    :param year: the simulated year
+    :param seed: seeds the env's first reset and FQI's exploration and trees
+    :param fqi_kwargs: :class:`~hvac_gym.controllers.FQIController` arguments (default: its defaults)
+    :param verbose: 1 logs the mean return of every 30 episodes
+    :param backend: ``"rc"`` or ``"energyplus"``
+    :param env_kwargs: env arguments
+    """
     env = make_env(backend, zone=zone, year=year, **env_kwargs)
     agent = FQIController(seed=seed, **(fqi_kwargs or {}))
     data = rollout(env, agent, learn=True, seed=seed, verbose=verbose)
@@ -236,12 +264,19 @@ def train_fqi(
 
 
 def load_fqi_agent(
-    zone: str, year: int = 2016, seed: int = 0, cache_dir=None, backend: str = "rc", **env_kwargs
+    zone: str,
+    year: int = 2016,
+    seed: int = 0,
+    cache_dir=None,
+    backend: str = "rc",
+    fqi_kwargs: dict | None = None,
+    **env_kwargs,
 ) -> FQIController:
-    """The FQI agent trained online through ``year`` (trained and cached on first use)."""
-    path = fqi_agent_path(zone, year, seed, cache_dir, backend, **env_kwargs)
+    """The FQI agent trained online through ``year`` (trained and cached on first use; arguments as
+    :func:`generate_dataset`)."""
+    path = fqi_agent_path(zone, year, seed, cache_dir, backend, fqi_kwargs, **env_kwargs)
     if not path.exists():
-        generate_dataset(zone, "fqi", year, seed, cache_dir, backend=backend, **env_kwargs)
+        generate_dataset(zone, "fqi", year, seed, cache_dir, backend=backend, fqi_kwargs=fqi_kwargs, **env_kwargs)
     with open(path, "rb") as f:
         return pickle.load(f)
 
@@ -279,6 +314,7 @@ def generate_dataset(
     verbose: int = 0,
     regenerate: bool = False,
     backend: str = "rc",
+    fqi_kwargs: dict | None = None,
     **env_kwargs,
 ):
     """The ``controller`` dataset ("pi-const" or "fqi") of ``zone`` for ``year`` as an
@@ -292,20 +328,27 @@ def generate_dataset(
     :param verbose: 1 prints FQI's learning progress
     :param regenerate: generate afresh even when a verified copy is cached
     :param backend: the building engine, ``"rc"`` or ``"energyplus"`` (part of the cached file's name)
+    :param fqi_kwargs: FQI's non-default :class:`~hvac_gym.controllers.FQIController` arguments (``"fqi"``
+        only; part of the cached file's name when given)
     :param env_kwargs: extra ``HVACSupermarketEnv`` arguments (part of the cached file's name)
     """
     c = _check_controller(controller)
-    path = cache_path(zone, c, year, seed, cache_dir, backend, **env_kwargs)
+    fqi_kwargs = dict(fqi_kwargs or {})
+    path = cache_path(zone, c, year, seed, cache_dir, backend, fqi_kwargs, **env_kwargs)
     with cache_lock(path):
-        return _generate_locked(path, zone, c, year, seed, cache_dir, verbose, regenerate, backend, **env_kwargs)
+        return _generate_locked(
+            path, zone, c, year, seed, cache_dir, verbose, regenerate, backend, fqi_kwargs, **env_kwargs
+        )
 
 
-def _generate_locked(path: Path, zone, c, year, seed, cache_dir, verbose, regenerate, backend, **env_kwargs):
+def _generate_locked(
+    path: Path, zone, c, year, seed, cache_dir, verbose, regenerate, backend, fqi_kwargs, **env_kwargs
+):
     if not regenerate:
         ds = _load_verified(path)
         if ds is not None:
             return ds
-        default = cache_path(zone, c, year, seed, None, backend, **env_kwargs)
+        default = cache_path(zone, c, year, seed, None, backend, fqi_kwargs, **env_kwargs)
         ds = _load_verified(default) if cache_dir is not None and default != path else None
         if ds is not None:  # already generated (and verified) in the default cache: reuse it
             ds.save(path)
@@ -317,7 +360,7 @@ def _generate_locked(path: Path, zone, c, year, seed, cache_dir, verbose, regene
             return ds
     t0 = time.perf_counter()
     if c == "fqi":
-        agent, data, env = train_fqi(zone, year, seed, verbose=verbose, backend=backend, **env_kwargs)
+        agent, data, env = train_fqi(zone, year, seed, fqi_kwargs, verbose, backend, **env_kwargs)
     else:
         env = make_env(backend, zone=zone, year=year, **env_kwargs)
         agent = PIConstController()
@@ -332,6 +375,7 @@ def _generate_locked(path: Path, zone, c, year, seed, cache_dir, verbose, regene
         "year": int(year),
         "controller": c,
         "seed": int(seed),
+        **({"fqi_kwargs": {k: _jsonable(v) for k, v in fqi_kwargs.items()}} if fqi_kwargs else {}),
         "n_episodes": len(data["episode_returns"]),
         "behavior_return_12m": m12,
         "behavior_return_6m": None if np.isnan(m6) else m6,
@@ -348,7 +392,7 @@ def _generate_locked(path: Path, zone, c, year, seed, cache_dir, verbose, regene
     ds = _wrap(data, metadata, env)
     path.parent.mkdir(parents=True, exist_ok=True)
     if c == "fqi":  # the agent first: a dataset whose checksum is written always has its agent
-        agent_path = fqi_agent_path(zone, year, seed, cache_dir, backend, **env_kwargs)
+        agent_path = fqi_agent_path(zone, year, seed, cache_dir, backend, fqi_kwargs, **env_kwargs)
         with atomic_write(agent_path) as tmp, open(tmp, "wb") as f:
             pickle.dump(agent, f)
     ds.save(path)
