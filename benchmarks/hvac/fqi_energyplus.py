@@ -8,13 +8,14 @@ EnergyPlus), acting greedily (frozen, no learning) through 2017, next to PI-CONS
   and the EnergyPlus year; cached, so a rerun skips it) and acts greedily through 2017 on EnergyPlus (and, for
   reference, on the RC model). Also reported: its 2016 return while it learnt against PI-CONST's 2016 return
   on EnergyPlus (the training year, where FQI settings are to be compared), and per month of both years the
-  difference FQI minus PI-CONST with its energy and comfort parts, and FQI's 2017 action counts by season.
+  difference FQI minus PI-CONST with its energy and comfort parts, FQI's 2017 action counts by season, and
+  the final agent's greedy return over 2016 (``--add-greedy-2016`` adds only that to rows already written).
   Writes ``report[zone]["trained_energyplus"]`` (``"trained_energyplus-<option tag>"`` with ``--fqi-option``).
 
 Usage::
 
     SB3_OFFLINE_CACHE=DIR python benchmarks/hvac/fqi_energyplus.py --zones E B [--train-engine energyplus]
-        [--seed 0] [--fqi-option season_epsilon=true] [--energyplus-cache DIR] [--out DIR]
+        [--seed 0] [--fqi-option season_epsilon=true] [--add-greedy-2016] [--energyplus-cache DIR] [--out DIR]
 
 The agents and the 2016 datasets come from the HVAC dataset cache (``hvac_gym.offline.datasets``; trained
 there if missing: minutes to tens of minutes per zone). PI-CONST's 2017 EnergyPlus traces are read from
@@ -152,6 +153,22 @@ def rc_trained_rows(zone: str, energyplus_cache: str | None) -> dict:
     }
 
 
+def greedy_2016(zone: str, seed: int, fqi_kwargs: dict) -> dict:
+    """The EnergyPlus-trained agent acting greedily (frozen) through its own training year 2016 on EnergyPlus:
+    the in-sample return of the final policy, without the exploration of the learning run (a training-year
+    figure to compare FQI settings on, next to the learning return; 2017 stays the test year)."""
+    kw = {"fqi_kwargs": fqi_kwargs} if fqi_kwargs else {}
+    agent = load_fqi_agent(zone, TRAIN_YEAR, seed, backend="energyplus", **kw)
+    rc_env = HVACSupermarketEnv(zone=zone, year=TRAIN_YEAR)
+    ep_env = HVACSupermarketEplusEnv(zone=zone, year=TRAIN_YEAR)
+    try:
+        trace = run_year(ep_env, agent, None)
+    finally:
+        ep_env.close()
+    m12, m6 = returns_12m_6m(trace, rc_env)
+    return {"12m": m12, "6m": m6, "monthly": monthly_parts(*trace_parts(trace, rc_env))}
+
+
 def energyplus_trained_row(zone: str, seed: int, fqi_kwargs: dict, energyplus_cache: str | None) -> dict:
     """The agent trained online through 2016 on EnergyPlus, frozen through 2017, against PI-CONST (see the
     module docstring for the fields)."""
@@ -194,6 +211,7 @@ def energyplus_trained_row(zone: str, seed: int, fqi_kwargs: dict, energyplus_ca
         "actions_2016_fqi": {
             ACTION_NAMES[a]: int(k) for a, k in enumerate(np.bincount(ds.actions, minlength=len(ACTION_NAMES))) if k
         },
+        "greedy_2016_fqi_energyplus": greedy_2016(zone, seed, fqi_kwargs),
         "seconds": round(time.perf_counter() - t0, 1),
         "seconds_after_training": round(time.perf_counter() - t0 - t_train, 1),
     }
@@ -205,6 +223,11 @@ def main(argv=None) -> None:
     p.add_argument("--train-engine", default="rc", choices=["rc", "energyplus"], help="engine FQI is trained on")
     p.add_argument("--seed", type=int, default=0, help="seed of the EnergyPlus-trained agent (env and FQI)")
     p.add_argument("--fqi-option", nargs="*", default=[], help="FQIController key=value (EnergyPlus-trained)")
+    p.add_argument(
+        "--add-greedy-2016",
+        action="store_true",
+        help="only add the greedy 2016 return to existing EnergyPlus-trained rows (agents from the cache)",
+    )
     p.add_argument("--energyplus-cache", default=None, help="folder of validate_energyplus.py's EnergyPlus traces")
     p.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "hvac_validation"))
     args = p.parse_args(argv)
@@ -218,7 +241,16 @@ def main(argv=None) -> None:
         else:
             tag = "-".join(f"{k}={v}" for k, v in sorted(fqi_kwargs.items()))
             key = "trained_energyplus" + (f"-{tag}" if tag else "") + (f"-seed{args.seed}" if args.seed else "")
-            row = energyplus_trained_row(zone, args.seed, fqi_kwargs, args.energyplus_cache)
+            if args.add_greedy_2016:
+                report = json.loads(Path(path).read_text()) if os.path.exists(path) else {}
+                if key not in report.get(zone, {}):
+                    raise SystemExit(f"{path} has no row {zone}/{key} to add the greedy 2016 return to")
+                t0 = time.perf_counter()
+                greedy = greedy_2016(zone, args.seed, fqi_kwargs)
+                row = {**report[zone][key], "greedy_2016_fqi_energyplus": greedy}
+                row["seconds_greedy_2016"] = round(time.perf_counter() - t0, 1)
+            else:
+                row = energyplus_trained_row(zone, args.seed, fqi_kwargs, args.energyplus_cache)
         print(zone, key, json.dumps(row), flush=True)
         # read again just before writing: another run of this script may have written its zone meanwhile
         report = json.loads(Path(path).read_text()) if os.path.exists(path) else {}
