@@ -105,3 +105,25 @@ def test_fqi_trains_online_on_energyplus_after_february_29_and_is_cached(tmp_pat
     # the agent learnt from EnergyPlus's transitions: its replay memory is the dataset
     np.testing.assert_array_equal(np.stack(agent._obs), ds.observations)
     np.testing.assert_allclose(agent._rew, ds.rewards, rtol=1e-6)
+
+
+def test_benchmark_month_parts_and_options():
+    import datetime as dt
+    import importlib
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "hvac"))
+    try:
+        bench = importlib.import_module("fqi_energyplus")
+    finally:
+        sys.path.pop(0)
+    dates = [dt.date(2017, 1, 2), dt.date(2017, 1, 3), dt.date(2017, 2, 1)]
+    a = bench.monthly_parts([-2.0, -4.0, -1.0], [0.0, -2.0, -5.0], dates)
+    assert a == {1: [-4.0, -3.0, -1.0], 2: [-6.0, -1.0, -5.0]}  # per month: mean return, energy, comfort
+    b = bench.monthly_parts([-1.0, -1.0, -1.0], [0.0, 0.0, 0.0], dates)
+    assert bench.diff_months(a, b) == {1: [-3.0, -2.0, -1.0], 2: [-5.0, 0.0, -5.0]}
+    assert bench.parse_fqi_options(["gamma=0.99", "season_epsilon=true"]) == {"gamma": 0.99, "season_epsilon": True}
+    for bad in (["gamma"], ["gamma=fast"]):
+        with pytest.raises(SystemExit, match="--fqi-option"):
+            bench.parse_fqi_options(bad)

@@ -118,17 +118,16 @@ def season_counts(trace: dict) -> dict:
 
 
 def parse_fqi_options(items: list[str]) -> dict:
-    """``["key=value", ...]`` -> FQIController keyword arguments (values parsed as JSON, else kept as text)."""
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"--fqi-option expects key=value, got {item!r}")
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
-    return out
+    """``["key=value", ...]`` -> FQIController keyword arguments (FQI's settings are numbers and booleans:
+    each value is JSON, e.g. ``gamma=0.99``, ``season_epsilon=true``)."""
+    pairs = [item.partition("=") for item in items]
+    bad = [item for item, (key, sep, value) in zip(items, pairs, strict=True) if not (key and sep and value)]
+    if bad:
+        raise SystemExit(f"--fqi-option expects key=value, got {bad[0]!r}")
+    try:
+        return {key: json.loads(value) for key, _, value in pairs}
+    except json.JSONDecodeError as exc:
+        raise SystemExit(f"--fqi-option values are JSON (0.99, true), got {items}: {exc}") from exc
 
 
 def rc_trained_rows(zone: str, energyplus_cache: str | None) -> dict:
