@@ -72,7 +72,7 @@ def write_epw(weather: Weather, path: str, ground_monthly: list[float] | None = 
         "TYPICAL/EXTREME PERIODS,0",
         "GROUND TEMPERATURES,1,0.5,,,," + ",".join(f"{g:.2f}" for g in ground),
         # the leap-year flag: with "No", EnergyPlus skips the file's February 29 and numbers a leap year's days
-        # from March on one short of the calendar (the agent's slots and the weekdays came out a day late)
+        # from March on one short, so it ran a day ahead of the env (the next day's weather and dated holidays)
         f"HOLIDAYS/DAYLIGHT SAVINGS,{'Yes' if calendar.isleap(year) else 'No'},0,0,0",
         f"COMMENTS 1,hvac_gym weather for zone {weather.zone} year {year} ({weather.source})",
         "COMMENTS 2,15-minute records; radiation from Erbs decomposition; constant wind",
