@@ -36,6 +36,12 @@ USAGE = f"""usage: sb3-offline-zoo {{{",".join(SCRIPTS)}}} [options]
                                           (e.g. HVACSupermarket-v0-B-pi-const in hyperparams/td4bc.yml)
             --n-seeds N                   -optimize: score each trial by the mean over N seeds trained
                                           in one batch (sb3_offline.train_many; default 1)
+            --datasets A,B,C              -optimize: score each trial by the sum over these datasets
+                                          (ids or paths) of the objective, each a batch of --n-seeds
+            --final-evals K               -optimize, online objective: a seed's score is the mean of its
+                                          last K evaluations (default 1, rl-zoo3's)
+            --save-models DIR             -optimize: save every seed's final model of every trial to
+                                          DIR/trial_<n>/[<dataset>/]seed_<s>.zip
             --threads {{auto,N}}            torch CPU threads (default auto: at most the idle cores;
                                           rl-zoo3's --num-threads or OMP_NUM_THREADS win when given)
           without --conf-file, td3bc/td4bc read the package's own hyperparams/<algo>.yml
@@ -54,6 +60,9 @@ def _extra_parser() -> argparse.ArgumentParser:
     parser.add_argument("--conf-key", default=None)
     parser.add_argument("--n-seeds", type=int, default=1)
     parser.add_argument("--threads", default="auto")
+    parser.add_argument("--datasets", default="")
+    parser.add_argument("--final-evals", type=int, default=1)
+    parser.add_argument("--save-models", default=None)
     return parser
 
 
@@ -73,9 +82,14 @@ def train(argv: Sequence[str]) -> None:
         max_retry=None if extra.max_retry is not None and extra.max_retry < 0 else extra.max_retry,
         conf_key=extra.conf_key,
         n_seeds=extra.n_seeds,
+        datasets=tuple(name.strip() for name in extra.datasets.split(",") if name.strip()),
+        final_evals=extra.final_evals,
+        save_models=extra.save_models,
     )
     if extra.n_seeds < 1:
         raise SystemExit(f"--n-seeds must be >= 1, got {extra.n_seeds}")
+    if extra.final_evals < 1:
+        raise SystemExit(f"--final-evals must be >= 1, got {extra.final_evals}")
     if extra.sampler is not None and extra.sampler != "grid":
         rest += ["--sampler", extra.sampler]
     manager = functools.partial(OfflineExperimentManager, zoo_options=options)

@@ -41,7 +41,7 @@ from rl_zoo3.utils import ALGOS
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_offline.datasets import as_dataset, registry
-from sb3_offline.zoo.multiseed import multiseed_objective
+from sb3_offline.zoo.multiseed import dataset_label, multiseed_objective
 from sb3_offline.zoo.samplers import grid_sampler
 from sb3_offline.zoo.storage import make_storage
 
@@ -88,6 +88,18 @@ class ZooOptions:
     conf_key: str | None = None
     #: seeds per trial, trained in one batch; the trial's value is the mean over them (see ``multiseed``).
     n_seeds: int = 1
+    #: datasets whose objectives are summed (``--datasets a,b,c``); empty: the ``dataset`` hyperparameter.
+    datasets: tuple[str, ...] = ()
+    #: online objective: each seed's score is the mean of its last ``final_evals`` evaluations.
+    final_evals: int = 1
+    #: folder where every seed's final model of every trial is saved (``--save-models``); None: not saved.
+    save_models: str | None = None
+
+    @property
+    def batched(self) -> bool:
+        """Whether trials run through :func:`~sb3_offline.zoo.multiseed.multiseed_objective` (rl-zoo3's and
+        the single-model offline objective know none of these options)."""
+        return self.n_seeds > 1 or bool(self.datasets) or self.final_evals != 1 or self.save_models is not None
 
 
 def _closest(name: str, choices: list[str], n: int = 3) -> str:
@@ -205,6 +217,13 @@ class OfflineExperimentManager(ExperimentManager):
             self.trial_id = _TrialId(self.trial_id)
         if self.zoo_options.objective == "offline" and self.algo not in OFFLINE_ALGOS:
             raise ValueError(f"--objective offline needs an offline algorithm ({OFFLINE_ALGOS}), not {self.algo!r}")
+        if self.zoo_options.batched and not self.is_offline:
+            raise ValueError(
+                f"--n-seeds, --datasets, --final-evals and --save-models need an offline algorithm "
+                f"({OFFLINE_ALGOS}), not {self.algo!r}"
+            )
+        #: ``[(label, dataset)]`` of ``--datasets``, resolved once by :meth:`hyperparameters_optimization`
+        self.trial_datasets: list[tuple[str, Any]] = []
 
     @property
     def is_offline(self) -> bool:
@@ -277,12 +296,19 @@ class OfflineExperimentManager(ExperimentManager):
         return super()._preprocess_normalization(hyperparams)
 
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> Any:
-        if self.is_offline and hyperparams.get("dataset") is None and not self.continue_training:
+        if (
+            self.is_offline
+            and hyperparams.get("dataset") is None
+            and not self.continue_training
+            and not self.zoo_options.datasets
+        ):
             raise ValueError(
                 f"{self.algo} trains from a dataset, but the hyperparameters for {self.env_name.gym_id} in "
                 f"{self.config} have no 'dataset' key. Add one to the YAML entry or pass it on the command "
                 "line: -params dataset:\"'path/to/data.npz'\" (a path or a registered dataset id)."
             )
+        for index, name in enumerate(self.zoo_options.datasets):
+            check_dataset_reference(name, f"--datasets, item {index}")
         if self.is_offline and hyperparams.get("dataset") is not None:
             where = f"hyperparameter 'dataset' of {self.zoo_options.conf_key or self.env_name.gym_id} in {self.config}"
             check_dataset_reference(hyperparams["dataset"], where + " or -params")
@@ -334,7 +360,7 @@ class OfflineExperimentManager(ExperimentManager):
     def objective(self, trial: optuna.Trial) -> float:
         # which worker ran the trial: shows the distribution over machines in the report
         trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
-        if self.zoo_options.n_seeds > 1 and self.is_offline:
+        if self.zoo_options.batched and self.is_offline:
             return multiseed_objective(self, trial, self.zoo_options.n_seeds)
         if self.zoo_options.objective == "offline":
             return self.offline_objective(trial)
@@ -389,9 +415,14 @@ class OfflineExperimentManager(ExperimentManager):
                 stacklevel=2,
             )
         self.tensorboard_log = None
-        if self.is_offline and "dataset" in self._hyperparams:
+        if self.is_offline and "dataset" in self._hyperparams and not self.zoo_options.datasets:
             # resolve (generate, download, read) the dataset once, not once per trial
             self._hyperparams["dataset"] = load_dataset(self._hyperparams["dataset"])
+        self.trial_datasets = [
+            (dataset_label(name, i), load_dataset(name)) for i, name in enumerate(self.zoo_options.datasets)
+        ]
+        if len({label for label, _ in self.trial_datasets}) != len(self.trial_datasets):
+            raise ValueError(f"--datasets names a dataset twice: {', '.join(self.zoo_options.datasets)}")
 
         sampler = self._create_sampler(self.sampler)
         pruner = self._create_pruner(self.pruner)
@@ -414,6 +445,8 @@ class OfflineExperimentManager(ExperimentManager):
         if "command" not in study.user_attrs:
             study.set_user_attr("command", " ".join(sys.orig_argv))
             study.set_user_attr("objective", self.zoo_options.objective)
+            if self.zoo_options.datasets:
+                study.set_user_attr("datasets", list(self.zoo_options.datasets))
             for key in sorted(self._hyperparams):
                 study.set_user_attr(key, str(self._hyperparams[key]))
 

@@ -5,17 +5,27 @@ than the difference between configurations. With ``--n-seeds N`` each trial trai
 configuration at once with :func:`sb3_offline.train_many` and its value is the mean of the per-seed
 objectives:
 
-* ``--objective online``: each seed's mean return at the last evaluation (rl-zoo3's objective), every
-  evaluation played by all N policies in lockstep on ``N x --eval-episodes`` environments; the mean over
-  seeds of every evaluation is reported to the pruner;
+* ``--objective online``: each seed's mean return at the last evaluation (rl-zoo3's objective), or over the
+  last K evaluations with ``--final-evals K`` (the thesis scores the final 10), every evaluation played by
+  all N policies in lockstep on ``N x --eval-episodes`` environments; the mean over seeds of every
+  evaluation is reported to the pruner;
 * ``--objective offline``: minus each seed's critic TD error on the held-out episodes, reported once at
   the end (no environment is reset or stepped).
+
+``--datasets a,b,c`` scores a trial on several datasets of the same environment: the value is the *sum* over
+the datasets of the objective above, each dataset trained as one batch of the same N seeds with the same
+hyperparameters (the thesis picks alpha and the learning rate by the total over random / medium / expert,
+Tables 6.1-6.2). Only the sum is reported to the pruner, once at the end; the per-dataset values are the
+user attribute ``value_per_dataset``. ``--save-models FOLDER`` keeps every seed's final model
+(:func:`model_path`), e.g. to rank trials later by an online evaluation the objective did not use.
 
 Seeds of trial ``t`` are ``seed + t * N + i`` (``i < N``), so no two trials share a seed.
 """
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -43,19 +53,37 @@ def _plain_envs(venv: VecEnv) -> DummyVecEnv:
     return venv
 
 
-def multiseed_objective(manager: Any, trial: optuna.Trial, n_seeds: int) -> float:
-    """The mean over ``n_seeds`` seeds, trained in one batch, of rl-zoo3's objective for one trial.
+def dataset_label(reference: Any, index: int) -> str:
+    """A short name of a ``dataset`` reference for user attributes and file names: the id or file stem of a
+    string/path, ``dataset<index>`` for anything else (a dict of arrays, a loaded dataset)."""
+    if isinstance(reference, str | os.PathLike):
+        name = os.fspath(reference)
+        return Path(name).stem if Path(name).suffix else name
+    return f"dataset{index}"
 
-    :param manager: the :class:`~sb3_offline.zoo.exp_manager.OfflineExperimentManager` running the study
-    :param trial: the Optuna trial (its sampled hyperparameters apply to every seed)
-    :param n_seeds: seeds per trial
+
+def multiseed_objective(manager: Any, trial: optuna.Trial, n_seeds: int) -> float:
+    """The mean over ``n_seeds`` seeds, trained in one batch, of rl-zoo3's objective for one trial; with
+    ``--datasets`` the sum of that mean over the datasets (the same seeds and hyperparameters on each).
+
+    :param manager: the :class:`~sb3_offline.zoo.exp_manager.OfflineExperimentManager` running the study; its
+        ``trial_datasets`` (``[(label, dataset), ...]``, set by ``hyperparameters_optimization``) are the
+        datasets, else the ``dataset`` hyperparameter
+    :param trial: the Optuna trial (its sampled hyperparameters apply to every seed and dataset)
+    :param n_seeds: seeds per trial (and per dataset)
     """
     if n_seeds < 1:
         raise ValueError(f"--n-seeds must be >= 1, got {n_seeds}")
-    algo_class = ALGOS[manager.algo]
+    options = manager.zoo_options
+    n_evaluations = max(int(manager.n_evaluations or 1), 1)
+    if options.objective == "online" and options.final_evals > n_evaluations:
+        raise ValueError(
+            f"--final-evals {options.final_evals} needs as many evaluations, --n-evaluations is {n_evaluations}"
+        )
     kwargs = manager._hyperparams.copy()
     kwargs.update(HYPERPARAMS_SAMPLER[manager.algo](trial, manager.n_actions, 1, {}))
-    dataset = as_dataset(kwargs.pop("dataset"))
+    reference = kwargs.pop("dataset", None)
+    datasets = getattr(manager, "trial_datasets", None) or [(dataset_label(reference, 0), reference)]
     seeds = trial_seeds(manager.seed, trial.number, n_seeds)
     trial.set_user_attr("seeds", seeds)
     env = manager.create_envs(1, no_log=True)
@@ -68,24 +96,65 @@ def multiseed_objective(manager: Any, trial: optuna.Trial, n_seeds: int) -> floa
         verbose=manager.verbose if manager.verbose >= 2 else 0,
         **kwargs,
     )
+    if len(datasets) == 1:
+        return _dataset_objective(manager, trial, datasets[0], seeds, common, report=True, prefix="")
+    values = {}
+    for label, dataset in datasets:
+        values[label] = _dataset_objective(
+            manager, trial, (label, dataset), seeds, common, report=False, prefix=f"{label}/"
+        )
+    trial.set_user_attr("value_per_dataset", values)
+    total = float(sum(values.values()))
+    trial.report(total, 1)
+    return total
+
+
+def _dataset_objective(
+    manager: Any,
+    trial: optuna.Trial,
+    labelled: tuple[str, Any],
+    seeds: list[int],
+    common: dict[str, Any],
+    report: bool,
+    prefix: str,
+) -> float:
+    """One dataset's objective for one trial: the mean over ``seeds`` (one batch) of each seed's score.
+
+    :param manager: the experiment manager
+    :param trial: the Optuna trial
+    :param labelled: ``(label, dataset reference)``
+    :param seeds: the trial's seeds
+    :param common: keyword arguments of every run (spaces, device, the sampled and the YAML hyperparameters)
+    :param report: report to the pruner (single dataset); with several datasets only the sum is reported
+    :param prefix: prefix of the user attributes (``"<label>/"`` with several datasets)
+    """
+    algo_class = ALGOS[manager.algo]
+    options = manager.zoo_options
+    label, reference = labelled
+    dataset = as_dataset(reference)
     n_evaluations = max(int(manager.n_evaluations or 1), 1)
     eval_freq = max(int(manager.n_timesteps / n_evaluations), 1)
-    if manager.zoo_options.objective == "offline":
-        train_set, val_set = dataset.split(manager.zoo_options.val_fraction, seed=manager.seed)
+    if options.objective == "offline":
+        train_set, val_set = dataset.split(options.val_fraction, seed=manager.seed)
         result = _train(algo_class, train_set, seeds, manager.n_timesteps, trial, **common)
+        _save_models(options.save_models, trial, label if prefix else None, seeds, result.models)
         errors = [float(model.validation_td_error(val_set)) for model in result.models]
-        trial.set_user_attr("validation_td_error_per_seed", errors)
+        trial.set_user_attr(f"{prefix}validation_td_error_per_seed", errors)
         if not np.all(np.isfinite(errors)):
             raise optuna.exceptions.TrialPruned()
         score = -float(np.mean(errors))
-        trial.set_user_attr("validation_td_error", -score)
-        trial.report(score, 1)
+        trial.set_user_attr(f"{prefix}validation_td_error", -score)
+        if report:
+            trial.report(score, 1)
         return score
 
+    n_seeds = len(seeds)
     eval_env = _plain_envs(manager.create_envs(n_seeds * manager.n_eval_episodes, eval_env=True, no_log=True))
     pruned = []
 
     def on_eval(step: int, evaluations: list[dict[str, list[Any]]]) -> bool:
+        if not report:
+            return True
         mean = float(np.mean([e["mean_return"][-1] for e in evaluations]))
         trial.report(mean, len(evaluations[0]["steps"]))
         if trial.should_prune():
@@ -109,14 +178,44 @@ def multiseed_objective(manager: Any, trial: optuna.Trial, n_seeds: int) -> floa
     eval_env.close()
     if pruned:
         raise optuna.exceptions.TrialPruned()
-    finals = [e["mean_return"][-1] for e in result.evaluations if e["mean_return"]]
-    if len(finals) != n_seeds:
+    _save_models(options.save_models, trial, label if prefix else None, seeds, result.models)
+    k = options.final_evals
+    if any(len(e["mean_return"]) < k for e in result.evaluations):
         raise ValueError(
-            f"--n-seeds needs at least one evaluation per seed: -n {manager.n_timesteps} gradient steps with "
-            f"--n-evaluations {n_evaluations} gives none"
+            f"--n-seeds needs at least {k} evaluation(s) per seed (--final-evals): -n {manager.n_timesteps} "
+            f"gradient steps with --n-evaluations {n_evaluations} gives "
+            f"{min(len(e['mean_return']) for e in result.evaluations)}"
         )
-    trial.set_user_attr("mean_return_per_seed", finals)
-    return float(np.mean(finals))
+    finals = [float(np.mean(e["mean_return"][-k:])) for e in result.evaluations]
+    trial.set_user_attr(f"{prefix}mean_return_per_seed", finals)
+    if all("d4rl_score" in e for e in result.evaluations):
+        trial.set_user_attr(
+            f"{prefix}d4rl_score_per_seed", [float(np.mean(e["d4rl_score"][-k:])) for e in result.evaluations]
+        )
+    score = float(np.mean(finals))
+    if prefix:
+        trial.set_user_attr(f"{prefix}mean_return", score)
+    return score
+
+
+def model_path(folder: str | os.PathLike[str], trial_number: int, seed: int, label: str | None = None) -> Path:
+    """Where ``--save-models FOLDER`` puts the model of one seed of one trial:
+    ``FOLDER/trial_<n>/seed_<s>.zip``, or ``FOLDER/trial_<n>/<label>/seed_<s>.zip`` with several datasets."""
+    trial_folder = Path(folder) / f"trial_{trial_number}"
+    return (trial_folder / label if label else trial_folder) / f"seed_{seed}.zip"
+
+
+def _save_models(
+    folder: str | None, trial: optuna.Trial, label: str | None, seeds: list[int], models: list[Any]
+) -> None:
+    """Save every seed's final model under ``folder`` (see :func:`model_path`); nothing when ``folder`` is None."""
+    if folder is None:
+        return
+    for seed, model in zip(seeds, models, strict=True):
+        path = model_path(folder, trial.number, seed, label)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        model.save(path)
+    trial.set_user_attr("model_folder", str(model_path(folder, trial.number, seeds[0]).parent))
 
 
 def _train(algo_class: type, dataset: Any, seeds: list[int], total_steps: int, trial: optuna.Trial, **kwargs: Any):
