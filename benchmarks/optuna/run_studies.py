@@ -240,14 +240,23 @@ def open_study(study: Study, protocol: Protocol, out: Path) -> optuna.Study:
     handle = optuna.create_study(storage=storage, study_name=study.name, direction="maximize", load_if_exists=True)
     if not handle.trials:
         handle.enqueue_trial(yaml_params(study), user_attrs={"enqueued": "YAML / thesis values"})
-        handle.set_user_attr("protocol", protocol_line(protocol))
+    handle.set_user_attr("protocol", protocol_line(protocol, study))  # that of the latest run of the driver
     return handle
 
 
-def protocol_line(protocol: Protocol) -> str:
+def protocol_line(protocol: Protocol, study: Study | None = None) -> str:
+    """The protocol in words (a study user attribute, read by report.py)."""
+    if study is not None and study.objective == "offline":
+        score = "score = minus the critics' TD error on 10 % held-out episodes"
+    else:
+        score = (
+            f"{protocol.n_evaluations} evaluations x {protocol.eval_episodes} episodes, score = mean return of the "
+            f"last {protocol.final_evals}"
+        )
+    if study is not None and study.datasets:
+        score += f", summed over {', '.join(study.datasets)}"
     return (
-        f"{protocol.steps} gradient steps, {protocol.n_evaluations} evaluations x {protocol.eval_episodes} episodes, "
-        f"score = mean of the last {protocol.final_evals}, {protocol.n_seeds} seeds per trial in one batch, "
+        f"{protocol.steps} gradient steps, {score}, {protocol.n_seeds} seeds per trial in one batch, "
         f"TPE ({protocol.n_startup_trials} startup trials) seeded {protocol.seed}"
     )
 
