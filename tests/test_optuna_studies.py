@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import importlib.util
+import json
 from pathlib import Path
 
 import numpy as np
 import optuna
+import pandas as pd
 import pytest
+from scipy.stats import spearmanr
 
 from sb3_offline import TD4BC
 from sb3_offline.datasets import as_dataset
@@ -15,6 +19,7 @@ from sb3_offline.zoo.multiseed import model_path
 from sb3_offline.zoo.storage import make_storage
 from sb3_offline.zoo.testing import write_random_dataset, write_tiny_config
 
+REPO = Path(__file__).resolve().parents[1]
 ENV = "CartPole-v1"
 SEED = 3
 
@@ -106,3 +111,50 @@ def test_bad_datasets_option_fails_before_training(data: tuple[Path, Path], tmp_
         _study(tmp_path, "missing", "--datasets", f"{data[0]},{tmp_path / 'nope.npz'}", dataset=data[0])
     with pytest.raises(ValueError, match="names a dataset twice"):
         _study(tmp_path, "twice", "--datasets", f"{data[0]},{data[0]}", dataset=data[0])
+
+
+def _report_module():
+    """benchmarks/optuna/report.py (a script folder, not a package)."""
+    spec = importlib.util.spec_from_file_location("optuna_report", REPO / "benchmarks" / "optuna" / "report.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_report_from_a_journal_alone(tmp_path: Path) -> None:
+    report = _report_module()
+    storage = make_storage(str(tmp_path / "s.log"))
+    study = optuna.create_study(storage=storage, study_name="s", direction="maximize")
+    dist = {
+        "alpha": optuna.distributions.FloatDistribution(1, 10),
+        "learning_rate": optuna.distributions.FloatDistribution(1e-6, 1e-3, log=True),
+        "policy_delay": optuna.distributions.IntDistribution(1, 4),
+    }
+    # trial 0: the YAML values; per-seed scores summed over two datasets (value = mean over seeds of the sums)
+    per_dataset = {"a": [1.0, 3.0], "b": [10.0, 14.0]}  # seed totals 11 and 17 -> value 14, std 4.24
+    values = [14.0, 15.0, 30.0, 2.0]
+    for number, value in enumerate(values):
+        attrs = {f"{k}/mean_return_per_seed": [s + number for s in v] for k, v in per_dataset.items()}
+        attrs["value_per_dataset"] = {k: float(np.mean(v)) + number for k, v in per_dataset.items()}
+        if number == 0:
+            attrs["enqueued"] = "YAML"
+        params = {"alpha": 5.0 + number, "learning_rate": 3e-4 / (1 + number), "policy_delay": 1 + number % 3}
+        study.add_trial(optuna.trial.create_trial(params=params, distributions=dist, value=value, user_attrs=attrs))
+    # online returns (mean over seeds -6, -4, -9, -1): the best offline trial (2) is the worst online
+    online = [(0, 0, -5.0), (0, 1, -7.0), (1, 2, -4.0), (2, 3, -9.0), (3, 4, -1.0)]
+    (tmp_path / "s-online.csv").write_text(
+        "trial,seed,mean_12m,mean_6m,seconds\n" + "".join(f"{t},{s},{r},nan,1\n" for t, s, r in online)
+    )
+    assert report.main(["--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "s-summary.json").read_text())
+    assert summary["best_trial"] == 2 and summary["yaml_trial"] == 0
+    assert summary["yaml_seed_std"] == pytest.approx(np.std([11.0, 17.0], ddof=1))
+    assert summary["lead_over_yaml"] == pytest.approx(16.0) and summary["within_noise"] is False  # 16 > 4.24
+    rho = summary["online"]["spearman_rho"]
+    assert rho == pytest.approx(spearmanr(values, [-6.0, -4.0, -9.0, -1.0])[0])
+    assert summary["online"]["offline_choice_online_rank"] == 4  # trial 2 (-9) is beaten by -6, -4 and -1: last
+    frame = pd.read_csv(tmp_path / "s-trials.csv")
+    assert list(frame["per_seed"])[0] == "11 17" and list(frame["online_2017"]) == [-6.0, -4.0, -9.0, -1.0]
+    assert set(summary["importances"]) == {"alpha", "learning_rate", "policy_delay"}
+    assert (tmp_path / "s-history.png").stat().st_size > 0 and (tmp_path / "s-importance.png").stat().st_size > 0
+    assert "| s | " in (tmp_path / "README.md").read_text()

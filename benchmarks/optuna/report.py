@@ -133,7 +133,7 @@ def plots(study: optuna.Study, out: Path, has_importance: bool) -> list[str]:
     if has_importance:
         evaluator = optuna.importance.FanovaImportanceEvaluator(seed=0)
         ax = optuna.visualization.matplotlib.plot_param_importances(study, evaluator=evaluator)
-        ax.set_title(f"{study.study_name}: parameter importances (fANOVA)")
+        ax.set_title(f"{study.study_name}: parameter importances (fANOVA)", loc="left")
         ax.figure.tight_layout()
         ax.figure.savefig(out / f"{study.study_name}-importance.png", dpi=110)
         plt.close(ax.figure)
