@@ -158,3 +158,9 @@ def test_report_from_a_journal_alone(tmp_path: Path) -> None:
     assert set(summary["importances"]) == {"alpha", "learning_rate", "policy_delay"}
     assert (tmp_path / "s-history.png").stat().st_size > 0 and (tmp_path / "s-importance.png").stat().st_size > 0
     assert "| s | " in (tmp_path / "README.md").read_text()
+
+
+def test_timeout_starts_no_trial_after_it(data: tuple[Path, Path], tmp_path: Path) -> None:
+    extra = ["--objective", "offline", "--timeout", "0.001"]  # over once the first trial has run
+    trials = _study(tmp_path, "timeout", *extra, n_trials=3, dataset=data[0])
+    assert [t.state.name for t in trials] == ["COMPLETE"]  # the running trial finished, no second one started

@@ -160,6 +160,7 @@ def compare_yaml(frame: pd.DataFrame) -> dict[str, Any]:
         y = yaml_rows.iloc[0]
         noise = float(np.nanmax([best["seed_std"], y["seed_std"]]))
         result.update(yaml_trial=int(y["trial"]), yaml_value=float(y["value"]), yaml_seed_std=float(y["seed_std"]))
+        result["yaml_params"] = {p: (int(y[p]) if p == "policy_delay" else float(y[p])) for p in PARAMS}
         result["lead_over_yaml"] = float(best["value"] - y["value"])
         result["within_noise"] = bool(result["lead_over_yaml"] <= noise)
     return result

@@ -89,6 +89,7 @@ class Protocol:
     :param n_startup_trials: TPE's random trials before it models the results (the enqueued YAML trial counts)
     :param seed: seed of the TPE sampler and base of the trials' seeds (trial t: seed + 3t + i)
     :param online_episodes: cap on the 2017 days of the HVAC online ranking (None: every opening day)
+    :param no_new_trials_after: UTC time after which the zoo starts no new trial (a running one finishes)
     """
 
     steps: int = 5000  # benchmarks/thesis/protocols.py QUICK.lunar_steps
@@ -99,6 +100,7 @@ class Protocol:
     n_startup_trials: int = 3
     seed: int = 0
     online_episodes: int | None = None
+    no_new_trials_after: dt.datetime | None = None
 
 
 @dataclass(frozen=True)
@@ -217,6 +219,9 @@ def zoo_command(study: Study, protocol: Protocol, n_trials: int, out: Path, extr
         argv += ["--datasets", ",".join(study.datasets)]
     if study.hvac_zone is not None:
         argv += ["--save-models", str(models_folder(study, out))]
+    if protocol.no_new_trials_after is not None:
+        seconds = (protocol.no_new_trials_after - dt.datetime.now(dt.UTC)).total_seconds()
+        argv += ["--timeout", str(max(round(seconds), 1))]
     params = [f"dataset:'{study.dataset}'"] if study.dataset else []
     rest = list(extra)
     if "-params" in rest:  # merge with the driver's: rl-zoo3 keeps only the last -params
@@ -406,6 +411,16 @@ def _online_child(study: Study, protocol: Protocol, out: Path) -> None:
                 )
 
 
+def _utc_time(value: str | None) -> dt.datetime | None:
+    """The next UTC moment at ``HH:MM`` (later today, else tomorrow); None for None."""
+    if value is None:
+        return None
+    hour, minute = (int(v) for v in value.split(":"))
+    now = dt.datetime.now(dt.UTC)
+    moment = now.replace(hour=hour, minute=minute, second=0, microsecond=0)
+    return moment if moment > now else moment + dt.timedelta(days=1)
+
+
 def _now() -> str:
     return dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
 
@@ -427,6 +442,12 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[argparse.Namespace, l
     parser.add_argument("--n-startup-trials", type=int, default=Protocol.n_startup_trials)
     parser.add_argument("--seed", type=int, default=Protocol.seed)
     parser.add_argument("--online-episodes", type=int, default=None, help="cap on 2017 days (smoke runs)")
+    parser.add_argument(
+        "--no-new-trials-after",
+        default=None,
+        metavar="HH:MM",
+        help="UTC time after which no trial starts (today or tomorrow)",
+    )
     parser.add_argument("--wait", type=float, default=0.0, help="seconds to wait for datasets being generated")
     parser.add_argument("--out", type=Path, default=RESULTS, help="results folder (journals, CSVs)")
     parser.add_argument("--online-child", default=None, help=argparse.SUPPRESS)
@@ -445,6 +466,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.n_startup_trials,
         args.seed,
         args.online_episodes,
+        _utc_time(args.no_new_trials_after),
     )
     if args.online_child:
         _online_child(STUDIES[args.online_child], protocol, args.out)

@@ -42,6 +42,8 @@ USAGE = f"""usage: sb3-offline-zoo {{{",".join(SCRIPTS)}}} [options]
                                           last K evaluations (default 1, rl-zoo3's)
             --save-models DIR             -optimize: save every seed's final model of every trial to
                                           DIR/trial_<n>/[<dataset>/]seed_<s>.zip
+            --timeout S                   -optimize: start no new trial after S seconds (a running one
+                                          finishes; Optuna's timeout)
             --threads {{auto,N}}            torch CPU threads (default auto: at most the idle cores;
                                           rl-zoo3's --num-threads or OMP_NUM_THREADS win when given)
           without --conf-file, td3bc/td4bc read the package's own hyperparams/<algo>.yml
@@ -63,6 +65,7 @@ def _extra_parser() -> argparse.ArgumentParser:
     parser.add_argument("--datasets", default="")
     parser.add_argument("--final-evals", type=int, default=1)
     parser.add_argument("--save-models", default=None)
+    parser.add_argument("--timeout", type=float, default=None)
     return parser
 
 
@@ -85,6 +88,7 @@ def train(argv: Sequence[str]) -> None:
         datasets=tuple(name.strip() for name in extra.datasets.split(",") if name.strip()),
         final_evals=extra.final_evals,
         save_models=extra.save_models,
+        timeout=extra.timeout,
     )
     if extra.n_seeds < 1:
         raise SystemExit(f"--n-seeds must be >= 1, got {extra.n_seeds}")

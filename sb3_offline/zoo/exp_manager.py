@@ -94,6 +94,8 @@ class ZooOptions:
     final_evals: int = 1
     #: folder where every seed's final model of every trial is saved (``--save-models``); None: not saved.
     save_models: str | None = None
+    #: seconds after which no new trial is started (Optuna's ``timeout``; a running trial finishes); None: no limit.
+    timeout: float | None = None
 
     @property
     def batched(self) -> bool:
@@ -457,11 +459,18 @@ class OfflineExperimentManager(ExperimentManager):
                     study.optimize(
                         self.objective,
                         n_jobs=self.n_jobs,
+                        timeout=self.zoo_options.timeout,
                         callbacks=[MaxTrialsCallback(self.max_total_trials, states=counted)],
                         gc_after_trial=True,
                     )
             else:
-                study.optimize(self.objective, n_jobs=self.n_jobs, n_trials=self.n_trials, gc_after_trial=True)
+                study.optimize(
+                    self.objective,
+                    n_jobs=self.n_jobs,
+                    n_trials=self.n_trials,
+                    timeout=self.zoo_options.timeout,
+                    gc_after_trial=True,
+                )
         except KeyboardInterrupt:
             pass
         self.write_report(study)
