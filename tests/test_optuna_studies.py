@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import re
 from pathlib import Path
 
 import numpy as np
 import optuna
 import pandas as pd
 import pytest
+import yaml
 from scipy.stats import spearmanr
 
 from sb3_offline import TD4BC
@@ -153,6 +155,7 @@ def test_report_from_a_journal_alone(tmp_path: Path) -> None:
     rho = summary["online"]["spearman_rho"]
     assert rho == pytest.approx(spearmanr(values, [-6.0, -4.0, -9.0, -1.0])[0])
     assert summary["online"]["offline_choice_online_rank"] == 4  # trial 2 (-9) is beaten by -6, -4 and -1: last
+    assert (summary["online"]["yaml_online_2017"], summary["online"]["yaml_online_rank"]) == (-6.0, 3)
     frame = pd.read_csv(tmp_path / "s-trials.csv")
     assert list(frame["per_seed"])[0] == "11 17" and list(frame["online_2017"]) == [-6.0, -4.0, -9.0, -1.0]
     assert set(summary["importances"]) == {"alpha", "learning_rate", "policy_delay"}
@@ -164,3 +167,30 @@ def test_timeout_starts_no_trial_after_it(data: tuple[Path, Path], tmp_path: Pat
     extra = ["--objective", "offline", "--timeout", "0.001"]  # over once the first trial has run
     trials = _study(tmp_path, "timeout", *extra, n_trials=3, dataset=data[0])
     assert [t.state.name for t in trials] == ["COMPLETE"]  # the running trial finished, no second one started
+
+
+#: a YAML line whose value an Optuna study decided: ``key: value  # ... [O] <study>: confirmed|tuned|kept ...``;
+#: ``kept``: an offline-objective study whose best trial beat the thesis's values offline but not online
+OPTUNA_TAG = re.compile(r"^\s+(alpha|learning_rate|policy_delay):.*#.*\[O\] ([\w.-]+): (confirmed|tuned|kept)\b")
+
+
+def test_yaml_values_tagged_with_an_optuna_study_are_that_studys() -> None:
+    results = REPO / "benchmarks" / "results" / "optuna"
+    tagged = 0
+    for name in ("td3bc.yml", "td4bc.yml"):
+        for line in (REPO / "hyperparams" / name).read_text().splitlines():
+            match = OPTUNA_TAG.match(line)
+            if not match:
+                continue
+            key, study, verdict = match.groups()
+            summary = json.loads((results / f"{study}-summary.json").read_text())
+            (value,) = yaml.safe_load(line.strip()).values()
+            if verdict == "kept":  # the offline choice does not beat the thesis's values in the online 2017 return
+                online = summary["online"]
+                assert online["yaml_online_2017"] >= online["offline_choice_online_2017"], f"{name}: {line.strip()}"
+            else:  # confirmed: the thesis's value kept, the best trial's lead is within the seeds' spread
+                assert summary["within_noise"] is (verdict == "confirmed"), f"{name}: {line.strip()}"
+            expected = summary["best_params" if verdict == "tuned" else "yaml_params"][key]
+            assert value == pytest.approx(expected, rel=5e-3), f"{name}: {line.strip()}"  # 3 significant digits
+            tagged += 1
+    assert tagged >= 3  # at least one study's three hyperparameters

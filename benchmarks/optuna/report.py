@@ -176,7 +176,16 @@ def online_ranking(frame: pd.DataFrame) -> dict[str, Any]:
     chosen = done.loc[done["value"].idxmax()]
     online_rank = int((done["online_2017"] > chosen["online_2017"]).sum()) + 1
     best_online = done.loc[done["online_2017"].idxmax()]
+    yaml_rows = done[done["yaml"]]
+    yaml_online = {}
+    if not yaml_rows.empty:
+        y = yaml_rows.iloc[0]
+        yaml_online = {
+            "yaml_online_2017": float(y["online_2017"]),
+            "yaml_online_rank": int((done["online_2017"] > y["online_2017"]).sum()) + 1,
+        }
     return {
+        **yaml_online,
         "n": len(done),
         "spearman_rho": float(rho),
         "p_value": float(p),
@@ -258,6 +267,11 @@ def readme(summaries: list[dict[str, Any]]) -> str:
                 f"({o['offline_choice_online_2017']:.2f}; the online best, trial {o['online_best_trial']}: "
                 f"{o['online_best_2017']:.2f})."
             )
+            if "yaml_online_2017" in o:
+                lines.append(
+                    f"The YAML's (thesis's) values rank {o['yaml_online_rank']} of {o['n']} online "
+                    f"({o['yaml_online_2017']:.2f})."
+                )
         lines += ["", f"Trials: [{s['study']}-trials.md]({s['study']}-trials.md)."]
         lines += [f"![{p}]({p})" for p in s["plots"]]
     return "\n".join(lines) + "\n"
