@@ -7,7 +7,9 @@
 # entries HVACSupermarket-v0-{E,B}-{fqi,pi-const}, selected with --conf-key (rl-zoo3 keys entries by env id).
 # Sources: [T61] thesis Table 6.1 (grid alpha x lr; best alpha 5, lr 3e-4), [T62] Table 6.2 (p-freq 3 best,
 #          lr 3e-4 kept for its lower variance), [T] thesis text, [P] TD3-BC paper defaults the thesis keeps
-#          ("all other hyperparameters are set following the TD3-BC paper settings", §6.1.2), [S] SPEC.md.
+#          ("all other hyperparameters are set following the TD3-BC paper settings", §6.1.2), [S] SPEC.md,
+#          [O] an Optuna study of benchmarks/optuna/run_studies.py (benchmarks/results/optuna/<study>-summary.json):
+#          quick protocol, 5k gradient steps per seed (not the thesis's 1M), 3 seeds a trial; see docs/zoo.md.
 # Do NOT add `normalize:` (VecNormalize): the algorithm normalises observations with the dataset's mean/std.
 
 LunarLander-v3:
@@ -49,6 +51,13 @@ HVACSupermarket-v0-E-fqi:                  # the same as HVACSupermarket-v0, by 
 HVACSupermarket-v0-E-pi-const:             # zone E, PI-CONST rule-based dataset (3 distinct actions, §5.2.3)
   <<: *hvac
   dataset: hvac-E-pi-const-2016-v0         # [T] §5.2.3: PI-CONST controller during 2016
+  # Study hvac-e-pi-const-offline (8 trials, offline objective = minus the held-out TD error): its best trial
+  # (alpha 5.94, lr 1.40e-4, p-freq 3: TD error 0.142, seed std 0.039) beats the thesis values offline (0.296,
+  # seed std 0.120) but not online: greedy 2017 returns -82.87 vs -78.11 (the thesis values rank 1 of 8), and the
+  # offline objective barely ranks the trials online (Spearman 0.10 over 8). So the thesis values are kept.
+  alpha: 5.0                               # [T61]; [O] hvac-e-pi-const-offline: kept (offline best 5.94)
+  learning_rate: !!float 3e-4              # [T61] / [T62]; [O] hvac-e-pi-const-offline: kept (offline best 1.40e-4)
+  policy_delay: 3                          # [T62]; [O] hvac-e-pi-const-offline: kept (offline best 3)
 
 HVACSupermarket-v0-B-fqi:                  # zone B (Catania), FQI dataset
   <<: *hvac
