@@ -96,9 +96,10 @@ def test_yaml_hold_thesis_values_and_comment_every_key() -> None:
     td4 = _yaml_entries("td4bc.yml")
     assert set(td4) == {
         ENV,
+        f"{ENV}-quick",  # the Optuna quick study's values (tests/test_optuna_studies.py checks them)
         *(f"HVACSupermarket-v0{s}" for s in ("", "-E-fqi", "-E-pi-const", "-B-fqi", "-B-pi-const")),
     }
-    for entry in td4.values():
+    for entry in (v for k, v in td4.items() if k != f"{ENV}-quick"):
         assert (entry["alpha"], entry["learning_rate"], entry["policy_delay"]) == (5.0, 3e-4, 3)
     hvac = {k: v for k, v in td4.items() if k.startswith("HVAC")}
     assert {(e["env_kwargs"]["zone"], e["dataset"]) for e in hvac.values()} == {

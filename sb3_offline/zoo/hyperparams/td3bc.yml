@@ -4,18 +4,21 @@
 #          [P] Fujimoto & Gu 2021, Table/Appendix C; [S] product brief SPEC.md §2-3.
 # Do NOT add `normalize:` (rl-zoo3's VecNormalize): observations are normalised with the frozen dataset's
 # mean/std by the algorithm itself (normalize_observations); the CLI refuses a VecNormalize request.
+# [O] study lunar-continuous-medium-td3bc (benchmarks/results/optuna/; quick protocol: 6 trials x 3 seeds x 5k
+#     gradient steps, not the thesis's 1M, on lunarlander-continuous-medium-thesis-v0): no TPE trial beat these
+#     values (mean return 95.1, seed std 7.4; the next best 18.0), so the study confirmed them.
 # Other datasets: -params dataset:"'lunarlander-continuous-random-v0'" (or a path to an .npz / .hdf5).
 
 LunarLanderContinuous-v3:
   n_timesteps: !!float 1e6                   # [T] §6.1.1: trained for 1 million gradient steps
   policy: MlpPolicy                          # [P] deterministic actor + twin critics
   dataset: lunarlander-continuous-medium-v0  # [S] §3 / [T] §5.1.3: medium dataset (random, expert: -params)
-  alpha: 2.5                                 # [T] §6.1.1 / [P]: RL-BC balance, lambda = alpha / mean|Q|
-  learning_rate: !!float 3e-4                # [P] Adam 3e-4 for actor and critics
+  alpha: 2.5                                 # [T] §6.1.1 / [P]: RL-BC balance; [O] lunar-continuous-medium-td3bc: confirmed
+  learning_rate: !!float 3e-4                # [P] Adam 3e-4; [O] lunar-continuous-medium-td3bc: confirmed
   batch_size: 256                            # [P] mini-batch 256
   tau: 0.005                                 # [P] Polyak coefficient
   gamma: 0.99                                # [P] discount
-  policy_delay: 2                            # [P] actor/target update every 2 critic updates
+  policy_delay: 2                            # [P] every 2 critic updates; [O] lunar-continuous-medium-td3bc: confirmed
   target_policy_noise: 0.2                   # [P] target policy smoothing noise N(0, 0.2)
   target_noise_clip: 0.5                     # [P] noise clipped to [-0.5, 0.5]
   normalize_observations: true               # [P] states normalised with dataset mean/std (+1e-3)

@@ -12,7 +12,7 @@
 #          quick protocol, 5k gradient steps per seed (not the thesis's 1M), 3 seeds a trial; see docs/zoo.md.
 # Do NOT add `normalize:` (VecNormalize): the algorithm normalises observations with the dataset's mean/std.
 
-LunarLander-v3:
+LunarLander-v3: &lunar
   n_timesteps: !!float 1e6                 # [T] §6.1.2: same protocol as TD3-BC, 1M gradient steps
   policy: MlpPolicy                        # [T] §4.3: categorical actor (logits) + twin critics Q(s, .)
   dataset: lunarlander-discrete-medium-v0  # [S] §3 / [T] §5.1.3: medium dataset (random, expert: -params)
@@ -25,6 +25,18 @@ LunarLander-v3:
   gamma: 0.99                              # [P] discount
   normalize_observations: true             # [P] states normalised with dataset mean/std (+1e-3)
   policy_kwargs: "dict(net_arch=[256, 256])"  # [P] 256-256 ReLU MLPs
+  # [O] study lunar-discrete-medium (4 trials, 5k steps, lunarlander-discrete-medium-thesis-v0) preferred alpha 1.18,
+  # lr 2.53e-5, p-freq 1 (mean return 214.4, seed std 24.7) to these values (186.8, seed std 7.3) -- a lead just
+  # over one seed std after 5k of the 1M steps; not evidence for the 1M-step protocol, so this entry keeps the
+  # thesis's values and the tuned ones are the entry LunarLander-v3-quick.
+
+LunarLander-v3-quick:                      # the 5k-step quick protocol: --conf-key LunarLander-v3-quick
+  <<: *lunar
+  n_timesteps: 5000                        # [O] the quick protocol of the study (thesis runner's quick: 5k steps)
+  dataset: lunarlander-discrete-medium-thesis-v0  # [O] the study's dataset (thesis-matched medium, Table 5.4)
+  alpha: 1.18                              # [O] lunar-discrete-medium: tuned, best of 4 trials (thesis 5.0)
+  learning_rate: !!float 2.53e-5           # [O] lunar-discrete-medium: tuned, best value 214.4 (thesis 3e-4: 186.8)
+  policy_delay: 1                          # [O] lunar-discrete-medium: tuned (thesis 3)
 
 # HVAC (§6.2): the LunarLander-tuned values are kept "for the rest of the experiments" (§6.1.2); the number
 # of gradient steps is the best of Table 6.4 (50k; 10k/25k/75k/150k via -n).
