@@ -7,10 +7,12 @@
 # entries HVACSupermarket-v0-{E,B}-{fqi,pi-const}, selected with --conf-key (rl-zoo3 keys entries by env id).
 # Sources: [T61] thesis Table 6.1 (grid alpha x lr; best alpha 5, lr 3e-4), [T62] Table 6.2 (p-freq 3 best,
 #          lr 3e-4 kept for its lower variance), [T] thesis text, [P] TD3-BC paper defaults the thesis keeps
-#          ("all other hyperparameters are set following the TD3-BC paper settings", §6.1.2), [S] SPEC.md.
+#          ("all other hyperparameters are set following the TD3-BC paper settings", §6.1.2), [S] SPEC.md,
+#          [O] an Optuna study of benchmarks/optuna/run_studies.py (benchmarks/results/optuna/<study>-summary.json):
+#          quick protocol, 5k gradient steps per seed (not the thesis's 1M), 3 seeds a trial; see docs/zoo.md.
 # Do NOT add `normalize:` (VecNormalize): the algorithm normalises observations with the dataset's mean/std.
 
-LunarLander-v3:
+LunarLander-v3: &lunar
   n_timesteps: !!float 1e6                 # [T] §6.1.2: same protocol as TD3-BC, 1M gradient steps
   policy: MlpPolicy                        # [T] §4.3: categorical actor (logits) + twin critics Q(s, .)
   dataset: lunarlander-discrete-medium-v0  # [S] §3 / [T] §5.1.3: medium dataset (random, expert: -params)
@@ -23,6 +25,18 @@ LunarLander-v3:
   gamma: 0.99                              # [P] discount
   normalize_observations: true             # [P] states normalised with dataset mean/std (+1e-3)
   policy_kwargs: "dict(net_arch=[256, 256])"  # [P] 256-256 ReLU MLPs
+  # [O] study lunar-discrete-medium (4 trials, 5k steps, lunarlander-discrete-medium-thesis-v0) preferred alpha 1.18,
+  # lr 2.53e-5, p-freq 1 (mean return 214.4, seed std 24.7) to these values (186.8, seed std 7.3) -- a lead just
+  # over one seed std after 5k of the 1M steps; not evidence for the 1M-step protocol, so this entry keeps the
+  # thesis's values and the tuned ones are the entry LunarLander-v3-quick.
+
+LunarLander-v3-quick:                      # the 5k-step quick protocol: --conf-key LunarLander-v3-quick
+  <<: *lunar
+  n_timesteps: 5000                        # [O] the quick protocol of the study (thesis runner's quick: 5k steps)
+  dataset: lunarlander-discrete-medium-thesis-v0  # [O] the study's dataset (thesis-matched medium, Table 5.4)
+  alpha: 1.18                              # [O] lunar-discrete-medium: tuned, best of 4 trials (thesis 5.0)
+  learning_rate: !!float 2.53e-5           # [O] lunar-discrete-medium: tuned, best value 214.4 (thesis 3e-4: 186.8)
+  policy_delay: 1                          # [O] lunar-discrete-medium: tuned (thesis 3)
 
 # HVAC (§6.2): the LunarLander-tuned values are kept "for the rest of the experiments" (§6.1.2); the number
 # of gradient steps is the best of Table 6.4 (50k; 10k/25k/75k/150k via -n).
@@ -49,6 +63,13 @@ HVACSupermarket-v0-E-fqi:                  # the same as HVACSupermarket-v0, by 
 HVACSupermarket-v0-E-pi-const:             # zone E, PI-CONST rule-based dataset (3 distinct actions, §5.2.3)
   <<: *hvac
   dataset: hvac-E-pi-const-2016-v0         # [T] §5.2.3: PI-CONST controller during 2016
+  # Study hvac-e-pi-const-offline (8 trials, offline objective = minus the held-out TD error): its best trial
+  # (alpha 5.94, lr 1.40e-4, p-freq 3: TD error 0.142, seed std 0.039) beats the thesis values offline (0.296,
+  # seed std 0.120) but not online: greedy 2017 returns -82.87 vs -78.11 (the thesis values rank 1 of 8), and the
+  # offline objective barely ranks the trials online (Spearman 0.10 over 8). So the thesis values are kept.
+  alpha: 5.0                               # [T61]; [O] hvac-e-pi-const-offline: kept (offline best 5.94)
+  learning_rate: !!float 3e-4              # [T61] / [T62]; [O] hvac-e-pi-const-offline: kept (offline best 1.40e-4)
+  policy_delay: 3                          # [T62]; [O] hvac-e-pi-const-offline: kept (offline best 3)
 
 HVACSupermarket-v0-B-fqi:                  # zone B (Catania), FQI dataset
   <<: *hvac

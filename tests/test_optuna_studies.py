@@ -1,0 +1,196 @@
+"""The zoo options behind the Optuna studies of benchmarks/optuna: --datasets, --final-evals, --save-models."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import optuna
+import pandas as pd
+import pytest
+import yaml
+from scipy.stats import spearmanr
+
+from sb3_offline import TD4BC
+from sb3_offline.datasets import as_dataset
+from sb3_offline.zoo.__main__ import main
+from sb3_offline.zoo.multiseed import model_path
+from sb3_offline.zoo.storage import make_storage
+from sb3_offline.zoo.testing import write_random_dataset, write_tiny_config
+
+REPO = Path(__file__).resolve().parents[1]
+ENV = "CartPole-v1"
+SEED = 3
+
+optuna.logging.set_verbosity(optuna.logging.WARNING)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    folder = tmp_path_factory.mktemp("data")
+    return (
+        write_random_dataset(folder / "cart-a.npz", ENV, n=400, seed=0),
+        write_random_dataset(folder / "cart-b.npz", ENV, n=400, seed=1),
+    )
+
+
+def _study(
+    tmp_path: Path, name: str, *extra: str, n_trials: int = 1, steps: int = 30, dataset: Path
+) -> list[optuna.trial.FrozenTrial]:
+    """Run ``-optimize`` on the grid sampler (trial k = the same grid point in every study) and return the trials;
+    ``dataset`` is the YAML's (``-params dataset:...`` and ``--datasets`` override it)."""
+    conf = write_tiny_config(tmp_path / "tiny.yml", ENV, dataset)
+    storage = tmp_path / f"{name}.log"
+    argv = ["train", "--algo", "td4bc", "--env", ENV, "--conf-file", str(conf), "-n", str(steps), "--seed", str(SEED)]
+    argv += ["--eval-episodes", "2", "--num-threads", "1", "--verbose", "0", "-f", str(tmp_path / "logs")]
+    argv += ["-optimize", "--sampler", "grid", "--n-trials", str(n_trials), "--no-optim-plots", "--pruner", "none"]
+    assert main([*argv, *extra, "--storage", str(storage), "--study-name", name]) == 0
+    return optuna.load_study(study_name=name, storage=make_storage(str(storage))).trials
+
+
+@pytest.mark.parametrize("objective", ["offline", "online"])
+def test_multi_dataset_objective_is_the_sum_of_the_per_dataset_objectives(
+    data: tuple[Path, Path], tmp_path: Path, objective: str
+) -> None:
+    common = ["--objective", objective, "--n-seeds", "2", "--n-evaluations", "2"]
+    (both,) = _study(tmp_path, "both", *common, "--datasets", f"{data[0]},{data[1]}", dataset=data[1])
+    (one_a,) = _study(tmp_path, "a", *common, "--datasets", str(data[0]), dataset=data[1])
+    (one_b,) = _study(tmp_path, "b", *common, dataset=data[1])
+    assert both.params == one_a.params == one_b.params  # grid point 0 of the same grid order
+    assert both.user_attrs["seeds"] == one_a.user_attrs["seeds"] == one_b.user_attrs["seeds"] == [SEED, SEED + 1]
+    assert both.value == pytest.approx(one_a.value + one_b.value, rel=1e-6)
+    assert both.user_attrs["value_per_dataset"] == pytest.approx({"cart-a": one_a.value, "cart-b": one_b.value})
+    assert one_a.value != pytest.approx(one_b.value)  # the two datasets do give different objectives
+    key = "validation_td_error_per_seed" if objective == "offline" else "mean_return_per_seed"
+    assert both.user_attrs[f"cart-b/{key}"] == pytest.approx(one_b.user_attrs[key])
+    assert list(both.intermediate_values.values()) == [both.value]  # only the sum is reported
+
+
+def test_final_evals_scores_the_mean_of_the_last_evaluations(data: tuple[Path, Path], tmp_path: Path) -> None:
+    params = ["-params", f"dataset:'{data[0]}'"]  # the YAML's is data[1]
+    (trial,) = _study(
+        tmp_path,
+        "last3",
+        "--n-seeds",
+        "2",
+        "--n-evaluations",
+        "4",
+        "--final-evals",
+        "3",
+        *params,
+        steps=40,
+        dataset=data[1],
+    )
+    curve = [trial.intermediate_values[step] for step in sorted(trial.intermediate_values)]  # mean over seeds
+    assert len(curve) == 4
+    assert trial.value == pytest.approx(np.mean(curve[-3:]))  # linear: mean over seeds of the last-3 means
+    assert trial.value != pytest.approx(curve[-1])  # ... which is not rl-zoo3's last evaluation
+    with pytest.raises(ValueError, match="--final-evals 5 needs as many evaluations"):
+        _study(tmp_path, "too-many", "--n-evaluations", "4", "--final-evals", "5", *params, dataset=data[1])
+
+
+def test_saved_models_are_the_trained_ones(data: tuple[Path, Path], tmp_path: Path) -> None:
+    folder = tmp_path / "models"
+    extra = ["--objective", "offline", "--n-seeds", "2", "--save-models", str(folder)]
+    extra += ["-params", "target_policy:'expectation'"]  # a deterministic TD target ("sample" draws a')
+    trials = _study(tmp_path, "saved", *extra, n_trials=2, dataset=data[0])
+    _, val_set = as_dataset(data[0]).split(0.1, seed=SEED)  # the held-out episodes of --objective offline
+    for trial in trials:
+        assert trial.user_attrs["model_folder"] == str(folder / f"trial_{trial.number}")
+        for seed, error in zip(
+            trial.user_attrs["seeds"], trial.user_attrs["validation_td_error_per_seed"], strict=True
+        ):
+            model = TD4BC.load(model_path(folder, trial.number, seed))
+            assert model.alpha == pytest.approx(trial.params["alpha"])
+            assert float(model.validation_td_error(val_set)) == pytest.approx(error, rel=1e-5)
+
+
+def test_bad_datasets_option_fails_before_training(data: tuple[Path, Path], tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match=r"--datasets, item 1"):
+        _study(tmp_path, "missing", "--datasets", f"{data[0]},{tmp_path / 'nope.npz'}", dataset=data[0])
+    with pytest.raises(ValueError, match="names a dataset twice"):
+        _study(tmp_path, "twice", "--datasets", f"{data[0]},{data[0]}", dataset=data[0])
+
+
+def _report_module():
+    """benchmarks/optuna/report.py (a script folder, not a package)."""
+    spec = importlib.util.spec_from_file_location("optuna_report", REPO / "benchmarks" / "optuna" / "report.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_report_from_a_journal_alone(tmp_path: Path) -> None:
+    report = _report_module()
+    storage = make_storage(str(tmp_path / "s.log"))
+    study = optuna.create_study(storage=storage, study_name="s", direction="maximize")
+    dist = {
+        "alpha": optuna.distributions.FloatDistribution(1, 10),
+        "learning_rate": optuna.distributions.FloatDistribution(1e-6, 1e-3, log=True),
+        "policy_delay": optuna.distributions.IntDistribution(1, 4),
+    }
+    # trial 0: the YAML values; per-seed scores summed over two datasets (value = mean over seeds of the sums)
+    per_dataset = {"a": [1.0, 3.0], "b": [10.0, 14.0]}  # seed totals 11 and 17 -> value 14, std 4.24
+    values = [14.0, 15.0, 30.0, 2.0]
+    for number, value in enumerate(values):
+        attrs = {f"{k}/mean_return_per_seed": [s + number for s in v] for k, v in per_dataset.items()}
+        attrs["value_per_dataset"] = {k: float(np.mean(v)) + number for k, v in per_dataset.items()}
+        if number == 0:
+            attrs["enqueued"] = "YAML"
+        params = {"alpha": 5.0 + number, "learning_rate": 3e-4 / (1 + number), "policy_delay": 1 + number % 3}
+        study.add_trial(optuna.trial.create_trial(params=params, distributions=dist, value=value, user_attrs=attrs))
+    # online returns (mean over seeds -6, -4, -9, -1): the best offline trial (2) is the worst online
+    online = [(0, 0, -5.0), (0, 1, -7.0), (1, 2, -4.0), (2, 3, -9.0), (3, 4, -1.0)]
+    (tmp_path / "s-online.csv").write_text(
+        "trial,seed,mean_12m,mean_6m,seconds\n" + "".join(f"{t},{s},{r},nan,1\n" for t, s, r in online)
+    )
+    assert report.main(["--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "s-summary.json").read_text())
+    assert summary["best_trial"] == 2 and summary["yaml_trial"] == 0
+    assert summary["yaml_seed_std"] == pytest.approx(np.std([11.0, 17.0], ddof=1))
+    assert summary["lead_over_yaml"] == pytest.approx(16.0) and summary["within_noise"] is False  # 16 > 4.24
+    rho = summary["online"]["spearman_rho"]
+    assert rho == pytest.approx(spearmanr(values, [-6.0, -4.0, -9.0, -1.0])[0])
+    assert summary["online"]["offline_choice_online_rank"] == 4  # trial 2 (-9) is beaten by -6, -4 and -1: last
+    assert (summary["online"]["yaml_online_2017"], summary["online"]["yaml_online_rank"]) == (-6.0, 3)
+    frame = pd.read_csv(tmp_path / "s-trials.csv")
+    assert list(frame["per_seed"])[0] == "11 17" and list(frame["online_2017"]) == [-6.0, -4.0, -9.0, -1.0]
+    assert set(summary["importances"]) == {"alpha", "learning_rate", "policy_delay"}
+    assert (tmp_path / "s-history.png").stat().st_size > 0 and (tmp_path / "s-importance.png").stat().st_size > 0
+    assert "| s | " in (tmp_path / "README.md").read_text()
+
+
+def test_timeout_starts_no_trial_after_it(data: tuple[Path, Path], tmp_path: Path) -> None:
+    extra = ["--objective", "offline", "--timeout", "0.001"]  # over once the first trial has run
+    trials = _study(tmp_path, "timeout", *extra, n_trials=3, dataset=data[0])
+    assert [t.state.name for t in trials] == ["COMPLETE"]  # the running trial finished, no second one started
+
+
+#: a YAML line whose value an Optuna study decided: ``key: value  # ... [O] <study>: confirmed|tuned|kept ...``;
+#: ``kept``: an offline-objective study whose best trial beat the thesis's values offline but not online
+OPTUNA_TAG = re.compile(r"^\s+(alpha|learning_rate|policy_delay):.*#.*\[O\] ([\w.-]+): (confirmed|tuned|kept)\b")
+
+
+def test_yaml_values_tagged_with_an_optuna_study_are_that_studys() -> None:
+    results = REPO / "benchmarks" / "results" / "optuna"
+    tagged = 0
+    for name in ("td3bc.yml", "td4bc.yml"):
+        for line in (REPO / "hyperparams" / name).read_text().splitlines():
+            match = OPTUNA_TAG.match(line)
+            if not match:
+                continue
+            key, study, verdict = match.groups()
+            summary = json.loads((results / f"{study}-summary.json").read_text())
+            (value,) = yaml.safe_load(line.strip()).values()
+            if verdict == "kept":  # the offline choice does not beat the thesis's values in the online 2017 return
+                online = summary["online"]
+                assert online["yaml_online_2017"] >= online["offline_choice_online_2017"], f"{name}: {line.strip()}"
+            else:  # confirmed: the thesis's value kept, the best trial's lead is within the seeds' spread
+                assert summary["within_noise"] is (verdict == "confirmed"), f"{name}: {line.strip()}"
+            expected = summary["best_params" if verdict == "tuned" else "yaml_params"][key]
+            assert value == pytest.approx(expected, rel=5e-3), f"{name}: {line.strip()}"  # 3 significant digits
+            tagged += 1
+    assert tagged >= 3  # at least one study's three hyperparameters
