@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from sb3_offline import TD4BC
 from sb3_offline.datasets import as_dataset
 from sb3_offline.zoo.__main__ import main
 from sb3_offline.zoo.multiseed import model_path
+from sb3_offline.zoo.samplers import sample_offline_params
 from sb3_offline.zoo.storage import make_storage
 from sb3_offline.zoo.testing import write_random_dataset, write_tiny_config
 
@@ -194,3 +196,24 @@ def test_yaml_values_tagged_with_an_optuna_study_are_that_studys() -> None:
             assert value == pytest.approx(expected, rel=5e-3), f"{name}: {line.strip()}"  # 3 significant digits
             tagged += 1
     assert tagged >= 3  # at least one study's three hyperparameters
+
+
+def test_driver_enqueues_the_yaml_values_again_after_their_trial_failed(tmp_path):
+    spec = importlib.util.spec_from_file_location("optuna_run_studies", REPO / "benchmarks" / "optuna" / "run_studies.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up
+    spec.loader.exec_module(module)
+    study = module.STUDIES["lunar-discrete-medium"]
+    protocol = module.Protocol()
+    handle = module.open_study(study, protocol, tmp_path)
+    first = handle.ask()  # the enqueued YAML trial, then killed
+    expected = module.yaml_params(study)
+    assert {k: v for k, v in sample_offline_params(first, 0, 1, {}).items() if k in expected} == expected
+    handle.tell(first, state=optuna.trial.TrialState.FAIL)
+    handle = module.open_study(study, protocol, tmp_path)  # a rerun of the driver
+    waiting = [t for t in handle.trials if t.state == optuna.trial.TrialState.WAITING]
+    assert len(waiting) == 1
+    again = sample_offline_params(handle.ask(), 0, 1, {})
+    assert {k: v for k, v in again.items() if k in expected} == expected
+    handle = module.open_study(study, protocol, tmp_path)  # the re-enqueued trial is running: not again
+    assert not [t for t in handle.trials if t.state == optuna.trial.TrialState.WAITING]

@@ -243,7 +243,9 @@ def open_study(study: Study, protocol: Protocol, out: Path) -> optuna.Study:
     out.mkdir(parents=True, exist_ok=True)
     storage = make_storage(str(study.journal(out)))
     handle = optuna.create_study(storage=storage, study_name=study.name, direction="maximize", load_if_exists=True)
-    if not handle.trials:
+    live = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.WAITING, optuna.trial.TrialState.RUNNING)
+    if not any(t.user_attrs.get("enqueued") and t.state in live for t in handle.trials):
+        # also after the YAML trial failed (e.g. killed): the comparison with the thesis values needs it
         handle.enqueue_trial(yaml_params(study), user_attrs={"enqueued": "YAML / thesis values"})
     handle.set_user_attr("protocol", protocol_line(protocol, study))  # that of the latest run of the driver
     return handle
