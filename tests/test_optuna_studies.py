@@ -199,7 +199,8 @@ def test_yaml_values_tagged_with_an_optuna_study_are_that_studys() -> None:
 
 
 def test_driver_enqueues_the_yaml_values_again_after_their_trial_failed(tmp_path):
-    spec = importlib.util.spec_from_file_location("optuna_run_studies", REPO / "benchmarks" / "optuna" / "run_studies.py")
+    path = REPO / "benchmarks" / "optuna" / "run_studies.py"
+    spec = importlib.util.spec_from_file_location("optuna_run_studies", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module  # its dataclasses look their module up
     spec.loader.exec_module(module)
