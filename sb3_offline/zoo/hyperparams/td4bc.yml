@@ -28,7 +28,8 @@ LunarLander-v3: &lunar
   # [O] study lunar-discrete-medium (4 trials, 5k steps, lunarlander-discrete-medium-thesis-v0) preferred alpha 1.18,
   # lr 2.53e-5, p-freq 1 (mean return 214.4, seed std 24.7) to these values (186.8, seed std 7.3) -- a lead just
   # over one seed std after 5k of the 1M steps; not evidence for the 1M-step protocol, so this entry keeps the
-  # thesis's values and the tuned ones are the entry LunarLander-v3-quick.
+  # thesis's values and the tuned ones are the entry LunarLander-v3-quick. Study lunar-discrete-sum (4 complete
+  # trials, sum over random / medium / expert) had these thesis values best (-53.3, seed std 36.5).
 
 LunarLander-v3-quick:                      # the 5k-step quick protocol: --conf-key LunarLander-v3-quick
   <<: *lunar
