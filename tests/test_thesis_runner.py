@@ -158,6 +158,32 @@ def test_report_is_rebuilt_from_the_rows_alone(smoke, tmp_path):
     assert all((copy / "smoke" / "figures" / n).stat().st_size > 1000 for n in figures)
 
 
+def test_report_docs_rewrites_only_the_marked_block(smoke, tmp_path):
+    copy = tmp_path / "results"
+    (copy / "smoke").mkdir(parents=True)
+    (copy / "smoke" / "rows.jsonl").write_bytes((smoke["results"] / "smoke" / "rows.jsonl").read_bytes())
+    doc = tmp_path / "docs" / "thesis.md"
+    doc.parent.mkdir()
+    begin = "<!-- thesis-report smoke: begin (written by --report --docs; edits below are lost) -->"
+    end = "<!-- thesis-report smoke: end -->"
+    doc.write_text(f"# Prose kept\n\nabove\n\n{begin}\nstale table\n{end}\n\nbelow, kept\n")
+    args = ["--report", "--protocol", "smoke", "--results", str(copy), "--docs", str(doc), "6.3"]
+    assert main(args) == 0
+    text = doc.read_text()
+    assert text.startswith("# Prose kept\n\nabove\n\n" + begin) and text.endswith(end + "\n\nbelow, kept\n")
+    assert "stale table" not in text and "### Table 6.3" in text and "### Table 6.7" not in text
+    assert "26.48 ± 2.62" in text
+    links = [part.split(")")[0] for part in text.split("](")[1:]]
+    assert links and all((doc.parent / link).is_file() for link in links), links
+    assert main(args) == 0  # idempotent: one block, not two
+    assert doc.read_text().count(begin) == 1
+    unmarked = tmp_path / "plain.md"
+    unmarked.write_text("no markers\n")
+    with pytest.raises(SystemExit, match="plain.md: expected one"):
+        main(["--report", "--protocol", "smoke", "--results", str(copy), "--docs", str(unmarked), "6.3"])
+    assert unmarked.read_text() == "no markers\n"
+
+
 def test_interrupted_run_keeps_its_rows_and_resumes_from_its_checkpoint(smoke, tmp_path, monkeypatch):
     monkeypatch.setenv("SB3_OFFLINE_CACHE", str(smoke["cache"]))  # the datasets made by the smoke run
     monkeypatch.setattr(lunar, "batched_trainer", lambda: None)  # the one-by-one path (a batch: the test below)

@@ -12,6 +12,7 @@ import dataclasses
 import json
 import logging
 import sys
+from pathlib import Path
 from typing import Any
 
 import torch as th
@@ -55,6 +56,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("tables", nargs="*", help=f"tables to run: {', '.join(ALL_TABLES)} or 'all'")
     p.add_argument("--protocol", required=True, choices=sorted(PROTOCOLS))
     p.add_argument("--report", action="store_true", help="only rebuild report.md and the figures from the rows")
+    p.add_argument(
+        "--docs",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="MD",
+        help="with --report: also rewrite the tables between the protocol's thesis-report markers in this markdown "
+        "file (e.g. docs/thesis.md)",
+    )
     p.add_argument("--plan", action="store_true", help="only print the rows each table lacks and their CPU time")
     p.add_argument("--results", default=None, help="results folder (default benchmarks/results/thesis)")
     p.add_argument("--seeds", type=int, nargs="+", default=None, help="subset of the protocol's seeds")
@@ -99,8 +109,14 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         raise SystemExit(f"unknown table(s) {unknown}: expected {', '.join(ALL_TABLES)} or 'all'")
     if args.report:
-        path = Report(store).build(tuple(tables) or ALL_TABLES)
+        report = Report(store)
+        path = report.build(tuple(tables) or ALL_TABLES)
         print(f"wrote {path} and {store.folder / 'figures'}/")
+        for doc in args.docs:
+            try:
+                print(f"wrote {report.splice(doc, tuple(tables) or ALL_TABLES)}")
+            except (OSError, ValueError) as exc:
+                raise SystemExit(f"--docs: {exc}") from exc
         return 0
     if not tables:
         raise SystemExit("name the table(s) to run (or 'all'), or pass --report")

@@ -11,6 +11,7 @@ policy over 2017 (7-episode rolling mean) and winter / summer action heatmaps.
 from __future__ import annotations
 
 import datetime as dt
+import os
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -46,6 +47,8 @@ from .tables import (  # noqa: E402
     steps_label,
 )
 
+DOC_BEGIN = "<!-- thesis-report {protocol}: begin (written by --report --docs; edits below are lost) -->"
+DOC_END = "<!-- thesis-report {protocol}: end -->"
 SMOOTH_EPISODES = 7  # rolling mean of the return-delta curves (one shop week)
 TABLE_TITLES = {
     "6.1": "TD4-BC, alpha x learning rate (p-freq 2), D4RL score",
@@ -392,12 +395,10 @@ class Report:
             lines.insert(0, f"- {self.protocol.describe()}")
         return "\n".join(line for line in lines if line)
 
-    def build(self, tables: tuple[str, ...] = ALL_TABLES) -> Path:
-        """Writes ``report.md`` and the figures; returns the report's path."""
+    def markdown(self, tables: tuple[str, ...] = ALL_TABLES, figures_link: str = "figures", heading: str = "##") -> str:
+        """The tables (and links to their figures, under ``figures_link``) with the provenance, as markdown;
+        writes the figures."""
         parts = [
-            f"# Thesis chapter 6, protocol `{self.store.protocol}`"
-            + (f", `{self.store.tag}`" if self.store.tag else ""),
-            "",
             f"Rebuilt from the rows alone on {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC by "
             f"`python -m benchmarks.thesis --report --protocol {self.store.protocol}"
             + (f" --tag {self.store.tag}`." if self.store.tag else "`."),
@@ -413,13 +414,35 @@ class Report:
         for table in tables:
             body = self.lunar_table(table) if table in THESIS_LUNAR else self.hvac_table(table)
             figures = self.lunar_figures(table) if table in THESIS_LUNAR else self.hvac_figures(table)
-            parts += ["", f"## Table {table}: {TABLE_TITLES[table]}", "", body]
+            parts += ["", f"{heading} Table {table}: {TABLE_TITLES[table]}", "", body]
             if figures:
-                parts += ["", "Figures: " + ", ".join(f"[{p.stem}](figures/{p.name})" for p in figures)]
+                parts += ["", "Figures: " + ", ".join(f"[{p.stem}]({figures_link}/{p.name})" for p in figures)]
+        return "\n".join(parts) + "\n"
+
+    def build(self, tables: tuple[str, ...] = ALL_TABLES) -> Path:
+        """Writes ``report.md`` and the figures; returns the report's path."""
+        title = f"# Thesis chapter 6, protocol `{self.store.protocol}`" + (
+            f", `{self.store.tag}`" if self.store.tag else ""
+        )
         path = self.store.folder / "report.md"
         self.store.folder.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(path, "\n".join(parts) + "\n")
+        atomic_write_text(path, title + "\n\n" + self.markdown(tables))
         return path
+
+    def splice(self, doc: str | Path, tables: tuple[str, ...] = ALL_TABLES) -> Path:
+        """Replaces the text between ``DOC_BEGIN`` and ``DOC_END`` in the markdown file ``doc`` with the tables
+        (``###`` headings, figure links relative to ``doc``); the rest of the file is kept."""
+        doc = Path(doc)
+        text = doc.read_text()
+        begin, end = DOC_BEGIN.format(protocol=self.store.protocol), DOC_END.format(protocol=self.store.protocol)
+        if text.count(begin) != 1 or text.count(end) != 1 or text.index(begin) > text.index(end):
+            raise ValueError(f"{doc}: expected one {begin!r} line followed by one {end!r} line")
+        link = Path(os.path.relpath(self.figures, doc.resolve().parent)).as_posix()
+        head, rest = text.split(begin, 1)
+        tail = rest.split(end, 1)[1]
+        body = self.markdown(tables, figures_link=link, heading="###")
+        atomic_write_text(doc, head + begin + "\n\n" + body + "\n" + end + tail)
+        return doc
 
 
 def table_markdown(store: ResultStore, table: str) -> str:
