@@ -127,3 +127,57 @@ def test_benchmark_month_parts_and_options():
     for bad in (["gamma"], ["gamma=fast"]):
         with pytest.raises(SystemExit, match="--fqi-option"):
             bench.parse_fqi_options(bad)
+
+
+def _bench():
+    import importlib
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "hvac"))
+    try:
+        return importlib.import_module("fqi_energyplus")
+    finally:
+        sys.path.pop(0)
+
+
+def _trained_row(seed, options, greedy, frozen):
+    pair = lambda v: {"12m": v, "6m": v - 10.0}  # noqa: E731
+    return {
+        "seed": seed,
+        "fqi_options": options,
+        "train_2016_fqi_energyplus": pair(-110.0),
+        "train_2016_pi_const_energyplus": pair(-105.0),
+        "greedy_2016_fqi_energyplus": None if greedy is None else pair(greedy),
+        "fqi_frozen_energyplus": pair(frozen),
+        "pi_const_energyplus": pair(-122.0),
+        "fqi_frozen_rc": pair(-77.0),
+    }
+
+
+def test_selection_summary_picks_on_the_greedy_2016_return_among_settings_run_for_every_seed():
+    bench = _bench()
+    report = {
+        "B": {
+            "pi_const_rc": {"12m": -77.0, "6m": -88.0},  # not a trained row: ignored
+            "trained_energyplus": _trained_row(0, {}, -104.0, -125.0),
+            "trained_energyplus-season_epsilon=True": _trained_row(0, {"season_epsilon": True}, -103.0, -120.0),
+            # the best greedy return of seed 0, but run for seed 0 only: never selected
+            "trained_energyplus-gamma=0.99": _trained_row(0, {"gamma": 0.99}, -90.0, -200.0),
+            "trained_energyplus-seed1": _trained_row(1, {}, -103.0, -119.0),
+            "trained_energyplus-season_epsilon=True-seed1": _trained_row(1, {"season_epsilon": True}, -105.0, -124.0),
+        },
+        "E": {
+            "trained_energyplus": _trained_row(0, {}, None, -97.0),
+            "trained_energyplus-season_epsilon=True": _trained_row(0, {"season_epsilon": True}, -92.0, -95.0),
+        },
+    }
+    text = bench.selection_summary(report)
+    b, e = text.split("Zone E")
+    assert "| 0 | season_epsilon=True | -110.00 / -120.00 | -103.00 / -113.00 | -120.00 / -130.00" in b
+    assert b.count("**selected**") == 2 and "| 0 | gamma=0.99 |" in b and "not a candidate" in b
+    selected = [line.split(" | ")[1] for line in b.splitlines() if "**selected**" in line]
+    assert selected == ["season_epsilon=True", "default"]  # seed 0, seed 1
+    # the mean of the selected agents (-120, -119) against PI-CONST -122
+    assert "mean 2017 on EnergyPlus: -119.50 / -129.50 against PI-CONST -122.00 / -132.00 (+2.50 / +2.50)" in b
+    assert "**selected**" not in e and e.count("not ranked") == 2 and "Selected agents" not in e

@@ -216,6 +216,64 @@ def energyplus_trained_row(zone: str, seed: int, fqi_kwargs: dict, energyplus_ca
     }
 
 
+def _pair(d: dict | None) -> str:
+    return f"{d['12m']:.2f} / {d['6m']:.2f}" if d else "-"
+
+
+def _setting(row: dict) -> str:
+    return ", ".join(f"{k}={v}" for k, v in sorted(row["fqi_options"].items())) or "default"
+
+
+def selection_summary(report: dict) -> str:
+    """Markdown: per zone and seed, every EnergyPlus-trained FQI setting with its 2016 returns (learning,
+    greedy) and 2017 frozen returns. The candidates are the settings run for every seed of the zone; per seed,
+    the one with the best greedy 2016 12-month return is ``**selected**`` (the choice uses the training year
+    alone). Then the mean over seeds of the selected agents against PI-CONST."""
+    lines = []
+    for zone in sorted(report):
+        rows = [r for k, r in report[zone].items() if k.startswith("trained_energyplus") and isinstance(r, dict)]
+        if not rows:
+            continue
+        pi17, pi16 = rows[0]["pi_const_energyplus"], rows[0]["train_2016_pi_const_energyplus"]
+        seeds = sorted({int(r["seed"]) for r in rows})
+        per_seed = {seed: [r for r in rows if int(r["seed"]) == seed] for seed in seeds}
+        candidates = set.intersection(*({_setting(r) for r in mine} for mine in per_seed.values()))
+        lines += [
+            f"Zone {zone}, EnergyPlus (12m / 6m). PI-CONST: 2016 {_pair(pi16)}, 2017 {_pair(pi17)}. "
+            f"Candidates (run for every seed): {', '.join(sorted(candidates))}.",
+            "",
+            "| seed | setting | 2016 learning | 2016 greedy | 2017 frozen, EnergyPlus | 2017 frozen, RC | selected |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        selected = []
+        for seed, mine in per_seed.items():
+            ranked = [r for r in mine if _setting(r) in candidates]
+            best = None
+            if all(r.get("greedy_2016_fqi_energyplus") for r in ranked):
+                best = max(ranked, key=lambda r: r["greedy_2016_fqi_energyplus"]["12m"])
+                selected.append(best)
+            for r in sorted(mine, key=lambda r: (bool(r["fqi_options"]), _setting(r))):
+                if _setting(r) not in candidates:
+                    mark = "not a candidate"
+                else:
+                    mark = "**selected**" if r is best else ("" if best else "not ranked: no greedy 2016 return")
+                lines.append(
+                    f"| {seed} | {_setting(r)} | {_pair(r['train_2016_fqi_energyplus'])} | "
+                    f"{_pair(r.get('greedy_2016_fqi_energyplus'))} | {_pair(r['fqi_frozen_energyplus'])} | "
+                    f"{_pair(r.get('fqi_frozen_rc'))} | {mark} |"
+                )
+        if selected:
+            m12 = float(np.mean([r["fqi_frozen_energyplus"]["12m"] for r in selected]))
+            m6 = float(np.mean([r["fqi_frozen_energyplus"]["6m"] for r in selected]))
+            lines += [
+                "",
+                f"Selected agents ({len(selected)} seed(s)), mean 2017 on EnergyPlus: {m12:.2f} / {m6:.2f} "
+                f"against PI-CONST {_pair(pi17)} ({m12 - pi17['12m']:+.2f} / {m6 - pi17['6m']:+.2f}).",
+            ]
+        lines.append("")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--zones", nargs="+", default=["E", "B"])
@@ -227,6 +285,11 @@ def main(argv=None) -> None:
         action="store_true",
         help="only add the greedy 2016 return to existing EnergyPlus-trained rows (agents from the cache)",
     )
+    p.add_argument(
+        "--summary",
+        action="store_true",
+        help="only write fqi_energyplus_selection.md (the settings of each seed ranked on the greedy 2016 return)",
+    )
     p.add_argument("--energyplus-cache", default=None, help="folder of validate_energyplus.py's EnergyPlus traces")
     p.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "hvac_validation"))
     args = p.parse_args(argv)
@@ -234,6 +297,11 @@ def main(argv=None) -> None:
     fqi_kwargs = parse_fqi_options(args.fqi_option)
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "fqi_energyplus.json")
+    if args.summary:
+        text = selection_summary(json.loads(Path(path).read_text()))
+        Path(args.out, "fqi_energyplus_selection.md").write_text(text)
+        print(text)
+        return
     for zone in args.zones:
         if args.train_engine == "rc":
             key, row = None, rc_trained_rows(zone, args.energyplus_cache)
