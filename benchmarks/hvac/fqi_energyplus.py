@@ -44,6 +44,7 @@ from hvac_gym.energyplus import HVACSupermarketEplusEnv  # noqa: E402
 from hvac_gym.env import ACTION_NAMES, HVACSupermarketEnv  # noqa: E402
 from hvac_gym.offline.datasets import generate_dataset, load_fqi_agent  # noqa: E402
 from hvac_gym.schema import comfort_penalty  # noqa: E402
+from sb3_offline.common.atomic import atomic_write_text  # noqa: E402
 
 TRAIN_YEAR = 2016  # the thesis's training year (section 5.2.3); 2017 (YEAR) is the test year
 
@@ -299,7 +300,7 @@ def main(argv=None) -> None:
     path = os.path.join(args.out, "fqi_energyplus.json")
     if args.summary:
         text = selection_summary(json.loads(Path(path).read_text()))
-        Path(args.out, "fqi_energyplus_selection.md").write_text(text)
+        atomic_write_text(Path(args.out, "fqi_energyplus_selection.md"), text)
         print(text)
         return
     for zone in args.zones:
@@ -325,10 +326,7 @@ def main(argv=None) -> None:
             report[zone] = {**report.get(zone, {}), **row}
         else:
             report.setdefault(zone, {})[key] = row
-        tmp = path + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(report, f, indent=1)
-        os.replace(tmp, path)
+        atomic_write_text(path, json.dumps(report, indent=1))
 
 
 if __name__ == "__main__":

@@ -109,12 +109,12 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         raise SystemExit(f"unknown table(s) {unknown}: expected {', '.join(ALL_TABLES)} or 'all'")
     if args.report:
-        report = Report(store)
-        path = report.build(tuple(tables) or ALL_TABLES)
+        report, chosen = Report(store), tuple(tables) or ALL_TABLES
+        path = report.build(chosen)
         print(f"wrote {path} and {store.folder / 'figures'}/")
         for doc in args.docs:
             try:
-                print(f"wrote {report.splice(doc, tuple(tables) or ALL_TABLES)}")
+                print(f"wrote {report.splice(doc, chosen)}")
             except (OSError, ValueError) as exc:
                 raise SystemExit(f"--docs: {exc}") from exc
         return 0

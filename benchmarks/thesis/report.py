@@ -101,6 +101,7 @@ class Report:
         for rows in self.by_run.values():
             rows.sort(key=lambda r: int(r["seed"]))
         self.figures = store.folder / "figures"
+        self._drawn: dict[str, list[Path]] = {}  # table -> its figures, drawn once per report
         try:
             self.protocol = get_protocol(store.protocol)
         except ValueError:
@@ -395,6 +396,12 @@ class Report:
             lines.insert(0, f"- {self.protocol.describe()}")
         return "\n".join(line for line in lines if line)
 
+    def table_figures(self, table: str) -> list[Path]:
+        """The figures of ``table``, drawn on the first call (``build`` and every ``splice`` share them)."""
+        if table not in self._drawn:
+            self._drawn[table] = self.lunar_figures(table) if table in THESIS_LUNAR else self.hvac_figures(table)
+        return self._drawn[table]
+
     def markdown(self, tables: tuple[str, ...] = ALL_TABLES, figures_link: str = "figures", heading: str = "##") -> str:
         """The tables (and links to their figures, under ``figures_link``) with the provenance, as markdown;
         writes the figures."""
@@ -413,7 +420,7 @@ class Report:
         ]
         for table in tables:
             body = self.lunar_table(table) if table in THESIS_LUNAR else self.hvac_table(table)
-            figures = self.lunar_figures(table) if table in THESIS_LUNAR else self.hvac_figures(table)
+            figures = self.table_figures(table)
             parts += ["", f"{heading} Table {table}: {TABLE_TITLES[table]}", "", body]
             if figures:
                 parts += ["", "Figures: " + ", ".join(f"[{p.stem}]({figures_link}/{p.name})" for p in figures)]
