@@ -316,6 +316,60 @@ def test_a_killed_batch_resumes_from_its_last_checkpoint(smoke, tmp_path, monkey
     assert [r["resumed_from_step"] for r in store.rows()] == [100, 100]
 
 
+def test_an_unfinished_batch_is_reported_from_its_checkpoint_apart_from_the_table(smoke, tmp_path, monkeypatch, caplog):
+    """A batch killed after its first checkpoint: --plan and --report show how far it got and its score so far
+    (from the checkpoint), the table stays empty, and the finished rerun leaves no trace of it."""
+    from benchmarks.thesis.plan import plan
+    from benchmarks.thesis.progress import done_fraction, in_flight
+    from benchmarks.thesis.report import Report
+    from benchmarks.thesis.tables import THESIS_LUNAR
+
+    monkeypatch.setenv("SB3_OFFLINE_CACHE", str(smoke["cache"]))
+    real = sb3_offline.train_many
+
+    def killed(*args, **kwargs):
+        log = kwargs["on_eval"]
+
+        def on_eval(step, evaluations):
+            log(step, evaluations)
+            if step > SMOKE.checkpoint_freq:
+                raise KeyboardInterrupt  # stopped between the first checkpoint and the end
+
+        return real(*args, **{**kwargs, "on_eval": on_eval})
+
+    args = ["6.3", "--protocol", "smoke", "--results", str(tmp_path / "r"), "--max-runs", "2"]
+    store = ResultStore(tmp_path / "r", "smoke")
+    monkeypatch.setattr(sb3_offline, "train_many", killed)
+    with caplog.at_level("INFO", logger="benchmarks.thesis"), pytest.raises(KeyboardInterrupt):
+        main(args)
+    run = lunar_runs("6.3")[0]
+    assert f"{run.run_id} seeds [0, 1]: step {SMOKE.eval_freq}/{SMOKE.lunar_steps}, D4RL now" in caplog.text
+    assert store.rows() == []
+    (item,) = in_flight(store, ("6.3",))
+    assert item.run == run and item.seeds == (0, 1) and item.batched and item.step == SMOKE.checkpoint_freq
+    assert item.eval_steps.tolist() == [SMOKE.eval_freq, 2 * SMOKE.eval_freq] and item.d4rl.shape == (2, 2)
+    mean, std = item.so_far(SMOKE.final_evals)
+    assert mean == pytest.approx(item.d4rl.mean()) and std >= 0  # both evaluations count (fewer than 10)
+    assert item.thesis() == THESIS_LUNAR["6.3"]["TD3-BC"]["random"]
+
+    text = plan(store, ["6.3"], SMOKE, SMOKE.seeds)
+    assert f"in progress: {run.run_id} seeds [0, 1] at step {SMOKE.checkpoint_freq}/{SMOKE.lunar_steps}" in text
+    # the estimate counts only the steps a checkpointed run has left
+    assert done_fraction([item], run.run_id, 1, SMOKE.lunar_steps) == SMOKE.checkpoint_freq / SMOKE.lunar_steps
+    assert done_fraction([item], run.run_id, 2, SMOKE.lunar_steps) == 0.0
+
+    report = Report(store).build(("6.3",))
+    body = report.read_text()
+    assert "## Runs in progress" in body and f"| 6.3 | TD3-BC | random | 0, 1 | {SMOKE.checkpoint_freq}" in body
+    assert (store.folder / "figures" / "in-progress-smoke.png").stat().st_size > 0
+
+    monkeypatch.setattr(sb3_offline, "train_many", real)
+    assert main(args) == 0
+    assert [r["resumed_from_step"] for r in store.rows()] == [SMOKE.checkpoint_freq] * 2
+    assert in_flight(store, ("6.3",)) == []
+    assert "Runs in progress" not in Report(store).build(("6.3",)).read_text()
+
+
 def test_missing_full_size_dataset_is_announced_with_its_generation_time(tmp_path, monkeypatch, caplog):
     monkeypatch.setenv("SB3_OFFLINE_CACHE", str(tmp_path))
     asked = []

@@ -22,7 +22,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_offline import TD3BC, TD4BC, as_dataset
-from sb3_offline.common.progress import ProgressLog
+from sb3_offline.common.progress import ProgressLog, format_duration
 from sb3_offline.datasets import OfflineDataset, load_registered
 from sb3_offline.datasets.registry import dataset_path
 from sb3_offline_lunarlander import ENV_ID, dataset_id
@@ -224,6 +224,50 @@ def _curves_from_batched(evaluation: dict[str, list], log: dict[str, list], data
     return evals, train
 
 
+class EvalLog:
+    """``train_many``'s ``on_eval``: one log line per evaluation of a batch (step, D4RL score of every seed,
+    their running final-``final_evals`` mean, rate and ETA), so that a run of hours shows in its log file.
+
+    :param label: the batch's name in the lines
+    :param dataset: gives the D4RL reference scores
+    :param total_steps: gradient steps of the whole run
+    :param final_evals: evaluations averaged by the run's score
+    :param start_step: the step the batch (re)started from
+    :param clock: time source in seconds (tests)
+    """
+
+    def __init__(
+        self,
+        label: str,
+        dataset: OfflineDataset,
+        total_steps: int,
+        final_evals: int,
+        start_step: int = 0,
+        clock: Any = time.monotonic,
+    ) -> None:
+        self.label, self.dataset, self.total, self.final_evals = label, dataset, int(total_steps), int(final_evals)
+        self.start_step, self.clock, self.t0 = int(start_step), clock, clock()
+
+    def line(self, step: int, evaluations: list[dict[str, list]]) -> str:
+        """The line for the evaluation at ``step`` (``evaluations``: ``train_many``'s per-run records)."""
+        last = [float(self.dataset.normalized_score(ev["mean_return"][-1])) for ev in evaluations]
+        final = [
+            float(np.mean(self.dataset.normalized_score(np.asarray(ev["mean_return"][-self.final_evals :]))))
+            for ev in evaluations
+        ]
+        elapsed = self.clock() - self.t0
+        done = step - self.start_step
+        eta = elapsed / done * (self.total - step) if done > 0 else float("inf")
+        return (
+            f"{self.label}: step {step}/{self.total}, D4RL now {' '.join(f'{v:.1f}' for v in last)} "
+            f"(mean {np.mean(last):.1f}), mean of the last {self.final_evals} so far {np.mean(final):.1f} "
+            f"+- {np.std(final):.1f}; {done / max(elapsed, 1e-9):.1f} steps/s, ETA {format_duration(eta)}"
+        )
+
+    def __call__(self, step: int, evaluations: list[dict[str, list]]) -> None:
+        LOGGER.info("%s", self.line(step, evaluations))
+
+
 def batch_dir(store: ResultStore, run: LunarRun, seeds: list[int]) -> Path:
     """Checkpoint folder of one ``train_many`` batch (``batch_<step>_steps.pt``).
 
@@ -285,6 +329,9 @@ def run_batched(
                 checkpoint_path=folder,
                 resume_from=resume,
                 log_interval=protocol.log_freq,
+                on_eval=EvalLog(
+                    f"{run.run_id} seeds {seeds}", dataset, protocol.lunar_steps, protocol.final_evals, resumed_step
+                ),
                 batch_size=protocol.batch_size,
                 policy_kwargs=protocol.policy_kwargs,
                 device=device,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from .hvac import table_units
 from .lunar import lunar_runs
+from .progress import done_fraction, in_flight, plan_lines
 from .protocols import FinetuneConfig, Protocol
 from .store import ResultStore
 from .tables import HVAC_TABLES
@@ -37,8 +38,10 @@ def year_fraction(protocol: Protocol) -> float:
 
 
 def plan(store: ResultStore, tables: list[str], protocol: Protocol, seeds: tuple[int, ...]) -> str:
-    """One line per table: runs left and estimated CPU time (tables run in this order share their runs)."""
+    """One line per table: runs left and estimated CPU time (tables run in this order share their runs; a
+    LunarLander run with a checkpoint counts for the steps it has left), then the runs in progress."""
     done = set(store.done())
+    started = in_flight(store, tuple(tables))
     lines, total = [], 0.0
     for table in tables:
         if table in HVAC_TABLES:
@@ -56,10 +59,12 @@ def plan(store: ResultStore, tables: list[str], protocol: Protocol, seeds: tuple
         else:
             todo = [(r.run_id, s) for r in lunar_runs(table) for s in seeds if (r.run_id, s) not in done]
             todo = list(dict.fromkeys(todo))
-            seconds = len(todo) * lunar_run_seconds(protocol)
+            run_s = lunar_run_seconds(protocol)
+            seconds = sum(run_s * (1 - done_fraction(started, r, s, protocol.lunar_steps)) for r, s in todo)
             left = len(todo)
             done |= set(todo)
         total += seconds
         lines.append(f"Table {table}: {left} rows to do, ~{seconds / 3600:.2f} CPU-hours")
     lines.append(f"all: ~{total / 3600:.2f} CPU-hours (one torch thread per process; datasets not included)")
+    lines += plan_lines(started, protocol.lunar_steps)
     return "\n".join(lines)

@@ -26,6 +26,7 @@ from hvac_gym.evaluation import YearResult  # noqa: E402
 from hvac_gym.offline.plots import plot_action_heatmaps  # noqa: E402
 from sb3_offline.common.atomic import atomic_write_text  # noqa: E402
 
+from .progress import InFlight, in_flight  # noqa: E402
 from .protocols import get_protocol  # noqa: E402
 from .store import ResultStore, safe_name  # noqa: E402
 from .tables import (  # noqa: E402
@@ -396,6 +397,70 @@ class Report:
             lines.insert(0, f"- {self.protocol.describe()}")
         return "\n".join(line for line in lines if line)
 
+    # ------------------------------------------------------------------ runs still training
+    def in_progress(self, tables: tuple[str, ...]) -> tuple[list[InFlight], list[Path]]:
+        """The unfinished LunarLander runs of ``tables`` (from their checkpoints) and their figure, drawn once."""
+        key = "in-progress " + " ".join(tables)
+        items = in_flight(self.store, tables)
+        if key not in self._drawn:
+            self._drawn[key] = [self._in_progress_figure(items)] if items else []
+        return items, self._drawn[key]
+
+    def _in_progress_figure(self, items: list[InFlight]) -> Path:
+        fig, axes = plt.subplots(1, len(items), figsize=(4.2 * len(items), 3.6), squeeze=False)
+        for ax, item in zip(axes[0], items, strict=True):
+            if item.eval_steps.size:
+                mean, std = item.d4rl.mean(axis=0), item.d4rl.std(axis=0)
+                ax.plot(item.eval_steps, mean, label=f"ours, seeds {list(item.seeds)}")
+                ax.fill_between(item.eval_steps, mean - std, mean + std, alpha=0.2)
+            ref = item.thesis()
+            if ref is not None:
+                ax.axhline(ref[0], color="k", ls="--", lw=1, label=f"thesis final {ref[0]:.1f} ± {ref[1]:.1f}")
+                ax.axhspan(ref[0] - ref[1], ref[0] + ref[1], color="k", alpha=0.07)
+            if self.protocol is not None:
+                ax.set_xlim(0, self.protocol.lunar_steps)
+            ax.set_title(f"{item.run.algo} {item.run.quality} (step {item.step})", fontsize=9)
+            ax.set_xlabel("gradient step")
+            ax.legend(fontsize=7)
+        axes[0][0].set_ylabel("D4RL score")
+        fig.suptitle(f"Runs in progress ({self.store.protocol}): mean ± std over seeds, from their checkpoints")
+        fig.tight_layout()
+        path = self._fig(f"in-progress-{self.store.protocol}")
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        return path
+
+    def in_progress_markdown(self, tables: tuple[str, ...], figures_link: str, heading: str) -> list[str]:
+        """The "runs in progress" section (empty when every started run has its rows)."""
+        items, figures = self.in_progress(tables)
+        if not items:
+            return []
+        n_final = self.protocol.final_evals if self.protocol is not None else 10
+        total = self.protocol.lunar_steps if self.protocol is not None else None
+        lines = [
+            "",
+            f"{heading} Runs in progress",
+            "",
+            "Read from their last checkpoints; these are not table cells. A run's score is the mean of its "
+            f'last {n_final} evaluations at the end of training: the "so far" column is that mean over the '
+            "evaluations done until now, and the thesis's column is its final score.",
+            "",
+            "| table | config | data | seeds | step reached | D4RL, last evaluation | so far | thesis (final) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for item in items:
+            last = item.d4rl[:, -1] if item.d4rl.shape[1] else np.asarray([np.nan])
+            so_far = item.so_far(n_final)
+            reached = f"{item.step:,}" + (f" / {total:,}" if total else "") + f" ({item.saved_utc} UTC)"
+            lines.append(
+                f"| {item.table} | {item.label} | {item.run.quality} | {', '.join(map(str, item.seeds))} | {reached} "
+                f"| {_cell(float(last.mean()), float(last.std()), last.size, 0)} "
+                f"| {_cell(*so_far, len(item.seeds), 0)} | {_thesis_cell(item.thesis())} |"
+            )
+        if figures:
+            lines += ["", "Figure: " + ", ".join(f"[{p.stem}]({figures_link}/{p.name})" for p in figures)]
+        return lines
+
     def table_figures(self, table: str) -> list[Path]:
         """The figures of ``table``, drawn on the first call (``build`` and every ``splice`` share them)."""
         if table not in self._drawn:
@@ -424,6 +489,7 @@ class Report:
             parts += ["", f"{heading} Table {table}: {TABLE_TITLES[table]}", "", body]
             if figures:
                 parts += ["", "Figures: " + ", ".join(f"[{p.stem}]({figures_link}/{p.name})" for p in figures)]
+        parts += self.in_progress_markdown(tables, figures_link, heading)
         return "\n".join(parts) + "\n"
 
     def build(self, tables: tuple[str, ...] = ALL_TABLES) -> Path:
