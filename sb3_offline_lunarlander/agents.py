@@ -41,9 +41,17 @@ DDQN_HYPERPARAMS: dict[str, Any] = {
     "target_update_interval": 250,
     "train_freq": 4,
     "gradient_steps": -1,
-    "exploration_fraction": 0.12,
     "exploration_final_eps": TRAIN_EPSILON,
 }
+#: default env-step cap of behaviour-agent training (training stops earlier, at the expert threshold)
+DEFAULT_MAX_TIMESTEPS = 1_500_000
+#: env steps over which DDQN's epsilon falls linearly from 1 to TRAIN_EPSILON. RL-Zoo gives it as
+#: ``exploration_fraction: 0.12`` of a fixed-length run; ours stop at a threshold and ``learn()`` only gets a
+#: cap, so a fraction made the agent depend on the cap (the 2026-12-12 agent, cap 10^6, decayed over 120,000
+#: steps; the 2026-12-14 rerun, cap 1.5 x 10^6, over 180,000: their first 50 episodes took 4,836 and 4,675
+#: steps). Fixed in steps at 0.12 x DEFAULT_MAX_TIMESTEPS: the agents of the cached datasets, any cap.
+DDQN_EXPLORATION_STEPS = 180_000
+QUICK_EXPLORATION_STEPS = 120  # smoke tests: 0.12 x their 1,000-step cap
 #: RL-Zoo's ``hyperparams/td3.yml`` LunarLanderContinuous-v2 entry, with a 256-256 net instead of 400-300
 #: (400-300 ran at ~30 steps/s on the shared 2-core CPU; benchmarks/lunarlander/README.md)
 TD3_HYPERPARAMS: dict[str, Any] = {
@@ -177,17 +185,28 @@ class QualityCheckpoint(BaseCallback):
         return len(self.reached) < len(self.thresholds)
 
 
-def make_agent(variant: str, env: Any, seed: int, quick: bool = False) -> BaseAlgorithm:
+def make_agent(
+    variant: str, env: Any, seed: int, quick: bool = False, total_timesteps: int = DEFAULT_MAX_TIMESTEPS
+) -> BaseAlgorithm:
     """Behaviour agent with RL-Zoo LunarLander hyperparameters (tiny networks in ``quick`` mode).
 
     :param variant: "discrete" (DDQN) or "continuous" (TD3)
     :param env: the training env
     :param seed: the agent's seed
     :param quick: tiny networks, learning from step 100 (smoke tests)
+    :param total_timesteps: the ``total_timesteps`` its ``learn()`` will get: DDQN's epsilon decays over a
+        fixed number of env steps (:data:`DDQN_EXPLORATION_STEPS`), whatever this cap
     """
+    if total_timesteps <= 0:
+        raise ValueError(f"total_timesteps must be > 0, got {total_timesteps}")
     policy_kwargs = {"net_arch": QUICK_NET_ARCH if quick else NET_ARCH}
     if variant == "discrete":
-        kwargs = dict(DDQN_HYPERPARAMS, learning_starts=QUICK_LEARNING_STARTS if quick else 0)
+        decay = QUICK_EXPLORATION_STEPS if quick else DDQN_EXPLORATION_STEPS
+        kwargs = dict(
+            DDQN_HYPERPARAMS,
+            learning_starts=QUICK_LEARNING_STARTS if quick else 0,
+            exploration_fraction=decay / total_timesteps,  # SB3 counts it as a share of learn()'s total
+        )
         return DDQN("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, verbose=0, **kwargs)
     if variant == "continuous":
         n_act = env.action_space.shape[0]
@@ -229,7 +248,7 @@ def train_behaviour_agents(
     variant: str,
     agent_dir: str | Path,
     seed: int = 0,
-    max_timesteps: int = 1_500_000,
+    max_timesteps: int = DEFAULT_MAX_TIMESTEPS,
     quick: bool = False,
     verbose: int = 1,
     max_train_seconds: float | None = None,
@@ -252,7 +271,7 @@ def train_behaviour_agents(
     agent_dir.mkdir(parents=True, exist_ok=True)
     prefix = f"lunarlander-{variant}"
     env = make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs=env_kwargs(variant))
-    model = make_agent(variant, env, seed, quick=quick)
+    model = make_agent(variant, env, seed, quick=quick, total_timesteps=max_timesteps)
     cb = QualityCheckpoint(THRESHOLDS, agent_dir, prefix, max_seconds=max_train_seconds, total_timesteps=max_timesteps)
     cb.verbose = verbose
     t0 = time.time()

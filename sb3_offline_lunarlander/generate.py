@@ -31,6 +31,7 @@ from sb3_offline.datasets.core import DatasetError, OfflineDataset, d4rl_score
 from sb3_offline.datasets.io import load_npz
 
 from .agents import (
+    DEFAULT_MAX_TIMESTEPS,
     ENV_ID,
     THRESHOLDS,
     TRAIN_ACTION_NOISE,
@@ -417,7 +418,7 @@ def make_datasets(
     quick: bool = False,
     epsilon: float | None = None,
     n_envs: int = 16,
-    max_timesteps: int = 1_500_000,
+    max_timesteps: int = DEFAULT_MAX_TIMESTEPS,
     progress_bar: bool = True,
     verbose: int = 1,
     retrain: bool = False,

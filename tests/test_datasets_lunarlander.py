@@ -13,7 +13,7 @@ import pytest
 
 import sb3_offline_lunarlander as lunar
 from sb3_offline.datasets import as_dataset, registry
-from sb3_offline_lunarlander import generate
+from sb3_offline_lunarlander import agents, generate
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -90,3 +90,45 @@ def test_thesis_medium_via_registry_uses_its_exploration_and_the_default_referen
     text = report.table(tmp_path / "quick")  # the summaries of the family and of the thesis-matched medium
     row = next(line for line in text.splitlines() if "medium-thesis" in line)
     assert f"exploration {m['epsilon']:.3f}" in row and f"| {m['d4rl_score']:.2f} | 72.20 |" in row
+
+
+@pytest.mark.parametrize("variant", ["discrete", "continuous"])
+def test_behaviour_agent_training_is_reproducible_from_its_seed(tmp_path, variant):
+    """Two trainings of a behaviour agent with one seed give the same weights and returns: the DDQN of
+    2026-12-12 was not repeated by its 2026-12-14 rerun because that run rendered (``rgb_array``: exhaust
+    particles as Box2D bodies), not because training is nondeterministic."""
+    import torch as th
+
+    runs = []
+    for name in ("a", "b"):
+        folder = tmp_path / name
+        record = agents.train_behaviour_agents(variant, folder, seed=3, max_timesteps=600, quick=True, verbose=0)
+        model = agents.agent_class(variant).load(agents.agent_path(folder, variant, "expert"), device="cpu")
+        runs.append((record["expert"], [p.detach().clone() for p in model.policy.parameters()]))
+    (first, weights_a), (second, weights_b) = runs
+    assert first["timesteps"] == second["timesteps"] == 600
+    assert np.isfinite(first["mean_last_10"]) and first["mean_last_10"] == second["mean_last_10"]
+    assert all(th.equal(a, b) for a, b in zip(weights_a, weights_b, strict=True))
+    assert not all(th.equal(a, th.zeros_like(a)) for a in weights_a)
+
+
+@pytest.mark.parametrize("quick", [False, True])
+def test_ddqn_epsilon_decays_over_fixed_env_steps_whatever_the_training_cap(quick):
+    """SB3 counts ``exploration_fraction`` as a share of ``learn()``'s total; the behaviour agent's cap must not
+    change its exploration (a 10^6 cap had decayed over 120,000 steps, the default 1.5 x 10^6 over 180,000)."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    decay = agents.QUICK_EXPLORATION_STEPS if quick else agents.DDQN_EXPLORATION_STEPS
+    env = make_vec_env(agents.ENV_ID, n_envs=1, seed=0, env_kwargs=agents.env_kwargs("discrete"))
+    try:
+        for cap in (decay * 2, 1_000_000, agents.DEFAULT_MAX_TIMESTEPS, 3_000_000):
+            model = agents.make_agent("discrete", env, 0, quick=quick, total_timesteps=cap)
+            eps = [float(model.exploration_schedule(1 - t / cap)) for t in (0, decay // 2, decay, decay + 1)]
+            final = agents.TRAIN_EPSILON
+            assert eps == pytest.approx([1.0, (1.0 + final) / 2, final, final]), cap
+    finally:
+        env.close()
+    # the default cap gives RL-Zoo's fraction exactly: the agents of the cached datasets are unchanged
+    assert agents.DDQN_EXPLORATION_STEPS / agents.DEFAULT_MAX_TIMESTEPS == 0.12
+    with pytest.raises(ValueError, match="total_timesteps must be > 0"):
+        agents.make_agent("discrete", None, 0, total_timesteps=0)

@@ -32,6 +32,7 @@ from _output import output_folder  # noqa: E402
 import sb3_offline_lunarlander as lunarlander  # noqa: E402
 from sb3_offline.common.threads import add_threads_argument, set_num_threads  # noqa: E402
 from sb3_offline.datasets.registry import cache_dir  # noqa: E402
+from sb3_offline_lunarlander.agents import DEFAULT_MAX_TIMESTEPS  # noqa: E402
 from sb3_offline_lunarlander.generate import MEMBERS, collect_member, finalize, make_thesis_medium  # noqa: E402
 
 
@@ -48,7 +49,12 @@ def main(argv: list[str] | None = None) -> int:
         help="exploration while collecting medium/expert: epsilon (discrete) or Gaussian action-noise "
         "std (continuous); default: the agent's training-time exploration (0.1); 0 = greedy",
     )
-    p.add_argument("--max-timesteps", type=int, default=1_500_000, help="cap on behaviour-agent training")
+    p.add_argument(
+        "--max-timesteps",
+        type=int,
+        default=DEFAULT_MAX_TIMESTEPS,
+        help="cap on behaviour-agent training (DDQN's epsilon decays over 180,000 steps whatever the cap)",
+    )
     p.add_argument("--max-train-minutes", type=float, default=None, help="wall-clock cap on agent training")
     p.add_argument("--n-envs", type=int, default=16, help="parallel envs while collecting")
     p.add_argument("--out", type=Path, default=None, help="output directory (default: the registry cache)")
