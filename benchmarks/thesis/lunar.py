@@ -278,7 +278,8 @@ def batch_dir(store: ResultStore, run: LunarRun, seeds: list[int]) -> Path:
     return store.folder / "checkpoints" / safe_name(run.run_id) / f"batch-{'-'.join(map(str, seeds))}"
 
 
-def _latest_batch_checkpoint(folder: Path) -> tuple[Path | None, int]:
+def latest_batch_checkpoint(folder: Path) -> tuple[Path | None, int]:
+    """``(path, step)`` of the newest ``batch_<step>_steps.pt`` in ``folder``; ``(None, 0)`` when there is none."""
     found = []
     for path in folder.glob("batch_*_steps.pt"):
         try:
@@ -309,7 +310,7 @@ def run_batched(
             LOGGER.info("%s: a seed of %s is being run by another process", run.run_id, seeds)
             return False
         folder.mkdir(parents=True, exist_ok=True)
-        resume, resumed_step = _latest_batch_checkpoint(folder)
+        resume, resumed_step = latest_batch_checkpoint(folder)
         if resume is not None:
             LOGGER.info(
                 "%s seeds %s: resuming the batch from its checkpoint at step %d", run.run_id, seeds, resumed_step

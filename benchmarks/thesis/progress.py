@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
+from .lunar import latest_batch_checkpoint
 from .store import LOGGER, ResultStore, read_state, safe_name
 from .tables import THESIS_LUNAR, LunarRun, lunar_layout
 
@@ -74,19 +75,6 @@ def _utc(path: Path) -> str:
     return dt.datetime.fromtimestamp(path.stat().st_mtime, dt.UTC).strftime("%Y-%m-%d %H:%M")
 
 
-def _latest_batch(folder: Path) -> tuple[Path, int] | None:
-    found = []
-    for path in folder.glob("batch_*_steps.pt"):
-        try:
-            found.append((int(path.name.split("_")[1]), path))
-        except ValueError:
-            continue
-    if not found:
-        return None
-    step, path = max(found)
-    return path, step
-
-
 def _batch_seeds(folder: Path) -> tuple[int, ...] | None:
     """``batch-0-1-2`` -> ``(0, 1, 2)``; None for a name the runner does not write."""
     try:
@@ -96,10 +84,9 @@ def _batch_seeds(folder: Path) -> tuple[int, ...] | None:
 
 
 def _read_batch(folder: Path, table: str, label: str, run: LunarRun) -> InFlight | None:
-    latest, seeds = _latest_batch(folder), _batch_seeds(folder)
-    if latest is None or seeds is None:
+    (path, step), seeds = latest_batch_checkpoint(folder), _batch_seeds(folder)
+    if path is None or seeds is None:
         return None
-    path, step = latest
     try:
         ckpt = th.load(path, map_location="cpu", weights_only=True)
         evaluations = ckpt["evaluations"]
