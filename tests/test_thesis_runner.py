@@ -334,6 +334,8 @@ def test_an_unfinished_batch_is_reported_from_its_checkpoint_apart_from_the_tabl
             log(step, evaluations)
             if step > SMOKE.checkpoint_freq:
                 raise KeyboardInterrupt  # stopped between the first checkpoint and the end
+            if step == SMOKE.eval_freq:  # an older checkpoint, pruned once the one of step 100 exists
+                (Path(kwargs["checkpoint_path"]) / "batch_10_steps.pt").write_bytes(b"old")
 
         return real(*args, **{**kwargs, "on_eval": on_eval})
 
@@ -345,6 +347,8 @@ def test_an_unfinished_batch_is_reported_from_its_checkpoint_apart_from_the_tabl
     run = lunar_runs("6.3")[0]
     assert f"{run.run_id} seeds [0, 1]: step {SMOKE.eval_freq}/{SMOKE.lunar_steps}, D4RL now" in caplog.text
     assert store.rows() == []
+    folder = lunar.batch_dir(store, lunar_runs("6.3")[0], [0, 1])
+    assert [p.name for p in folder.glob("batch_*")] == [f"batch_{SMOKE.checkpoint_freq}_steps.pt"]
     (item,) = in_flight(store, ("6.3",))
     assert item.run == run and item.seeds == (0, 1) and item.batched and item.step == SMOKE.checkpoint_freq
     assert item.eval_steps.tolist() == [SMOKE.eval_freq, 2 * SMOKE.eval_freq] and item.d4rl.shape == (2, 2)

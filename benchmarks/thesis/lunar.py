@@ -233,6 +233,8 @@ class EvalLog:
     :param total_steps: gradient steps of the whole run
     :param final_evals: evaluations averaged by the run's score
     :param start_step: the step the batch (re)started from
+    :param checkpoints: the batch's checkpoint folder: after each evaluation, every checkpoint but the newest is
+        removed (one is ~17 MB with 5 seeds of 256-256 nets; a 10^6-step batch writes 20)
     :param clock: time source in seconds (tests)
     """
 
@@ -243,10 +245,11 @@ class EvalLog:
         total_steps: int,
         final_evals: int,
         start_step: int = 0,
+        checkpoints: Path | None = None,
         clock: Any = time.monotonic,
     ) -> None:
         self.label, self.dataset, self.total, self.final_evals = label, dataset, int(total_steps), int(final_evals)
-        self.start_step, self.clock, self.t0 = int(start_step), clock, clock()
+        self.start_step, self.checkpoints, self.clock, self.t0 = int(start_step), checkpoints, clock, clock()
 
     def line(self, step: int, evaluations: list[dict[str, list]]) -> str:
         """The line for the evaluation at ``step`` (``evaluations``: ``train_many``'s per-run records)."""
@@ -266,6 +269,11 @@ class EvalLog:
 
     def __call__(self, step: int, evaluations: list[dict[str, list]]) -> None:
         LOGGER.info("%s", self.line(step, evaluations))
+        if self.checkpoints is not None:
+            newest, _ = latest_batch_checkpoint(self.checkpoints)
+            for old in self.checkpoints.glob("batch_*_steps.pt"):
+                if old != newest:
+                    old.unlink(missing_ok=True)
 
 
 def batch_dir(store: ResultStore, run: LunarRun, seeds: list[int]) -> Path:
@@ -331,7 +339,12 @@ def run_batched(
                 resume_from=resume,
                 log_interval=protocol.log_freq,
                 on_eval=EvalLog(
-                    f"{run.run_id} seeds {seeds}", dataset, protocol.lunar_steps, protocol.final_evals, resumed_step
+                    f"{run.run_id} seeds {seeds}",
+                    dataset,
+                    protocol.lunar_steps,
+                    protocol.final_evals,
+                    resumed_step,
+                    checkpoints=folder,
                 ),
                 batch_size=protocol.batch_size,
                 policy_kwargs=protocol.policy_kwargs,
