@@ -390,8 +390,8 @@ class Report:
         times = sorted(r.get("finished_utc", "") for r in self.rows)
         lines = [
             f"- rows: {len(self.rows)} in `{self.store.rows_path.name}` ({times[0]} .. {times[-1]})" if times else "",
-            f"- commit(s): {', '.join(commits)}",
-            f"- machine(s): {'; '.join(machines)}",
+            f"- commit(s): {', '.join(commits)}" if self.rows else "- rows: none yet",
+            f"- machine(s): {'; '.join(machines)}" if machines else "",
         ]
         if self.protocol is not None:
             lines.insert(0, f"- {self.protocol.describe()}")
@@ -407,7 +407,7 @@ class Report:
         return items, self._drawn[key]
 
     def _in_progress_figure(self, items: list[InFlight]) -> Path:
-        fig, axes = plt.subplots(1, len(items), figsize=(4.2 * len(items), 3.6), squeeze=False)
+        fig, axes = plt.subplots(1, len(items), figsize=(max(6.5, 4.2 * len(items)), 3.8), squeeze=False)
         for ax, item in zip(axes[0], items, strict=True):
             if item.eval_steps.size:
                 mean, std = item.d4rl.mean(axis=0), item.d4rl.std(axis=0)
@@ -423,7 +423,7 @@ class Report:
             ax.set_xlabel("gradient step")
             ax.legend(fontsize=7)
         axes[0][0].set_ylabel("D4RL score")
-        fig.suptitle(f"Runs in progress ({self.store.protocol}): mean ± std over seeds, from their checkpoints")
+        fig.suptitle(f"Runs in progress ({self.store.protocol}), from their checkpoints: mean ± std over seeds")
         fig.tight_layout()
         path = self._fig(f"in-progress-{self.store.protocol}")
         fig.savefig(path, dpi=90)
