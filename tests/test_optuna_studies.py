@@ -218,3 +218,41 @@ def test_driver_enqueues_the_yaml_values_again_after_their_trial_failed(tmp_path
     assert {k: v for k, v in again.items() if k in expected} == expected
     handle = module.open_study(study, protocol, tmp_path)  # the re-enqueued trial is running: not again
     assert not [t for t in handle.trials if t.state == optuna.trial.TrialState.WAITING]
+
+
+def test_recheck_trains_best_and_yaml_values_longer_on_the_same_seeds(tmp_path, monkeypatch):
+    """benchmarks/optuna/recheck.py: one train_many batch per policy delay, both configs on the same seeds,
+    each seed scored by its last 5 of 10 evaluations, the result written next to the study's summary."""
+    path = REPO / "benchmarks" / "optuna" / "recheck.py"
+    spec = importlib.util.spec_from_file_location("optuna_recheck", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    best = {"alpha": 6.0, "learning_rate": 1e-3, "policy_delay": 1}
+    thesis = {"alpha": 2.5, "learning_rate": 3e-4, "policy_delay": 2}
+    summary = {"best_params": best, "yaml_params": thesis, "best_value": 170.0, "yaml_value": 95.0}
+    (tmp_path / "lunar-continuous-medium-td3bc-summary.json").write_text(json.dumps(summary))
+    calls = []
+
+    def fake_train_many(algo_class, dataset, seeds, total_steps, *, alpha, learning_rate, **kwargs):
+        calls.append((algo_class.__name__, list(seeds), alpha, learning_rate, kwargs["policy_delay"]))
+        assert kwargs["eval_freq"] == total_steps // 10 and kwargs["n_eval_episodes"] == 5
+        assert kwargs["policy_kwargs"] == {"net_arch": [256, 256]} and "dataset" not in kwargs
+        steps = list(range(kwargs["eval_freq"], total_steps + 1, kwargs["eval_freq"]))
+        # run k's return: 10 * alpha + seed in the last half, 0 before
+        evaluations = [
+            {"steps": steps, "mean_return": [0.0] * 5 + [10 * a + s] * 5} for a, s in zip(alpha, seeds, strict=True)
+        ]
+        return type("Result", (), {"evaluations": evaluations})()
+
+    monkeypatch.setattr(module, "train_many", fake_train_many)
+    monkeypatch.setattr(module, "as_dataset", lambda source: source)
+    result = module.recheck(module.STUDIES["lunar-continuous-medium-td3bc"], 1000, [0, 1], tmp_path)
+    assert calls == [("TD3BC", [0, 1], [6.0, 6.0], [1e-3, 1e-3], 1), ("TD3BC", [0, 1], [2.5, 2.5], [3e-4, 3e-4], 2)]
+    assert result["configs"]["best"]["per_seed"] == [60.0, 61.0]
+    assert result["configs"]["yaml"]["per_seed"] == [25.0, 26.0]
+    assert result["lead_of_best"] == pytest.approx(35.0) and result["best_still_ahead"] is True
+    written = json.loads((tmp_path / "lunar-continuous-medium-td3bc-recheck-1000.json").read_text())
+    assert written["configs"]["yaml"]["study_value"] == 95.0 and written["dataset"].endswith("thesis-v0")
+    with pytest.raises(ValueError, match="only online single-dataset"):
+        module.recheck(module.STUDIES["lunar-discrete-sum"], 1000, [0], tmp_path)
