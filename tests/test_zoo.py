@@ -91,7 +91,10 @@ def test_yaml_lunarlander_entries_construct_models(lunar_dataset: Path) -> None:
 
 
 def test_yaml_hold_thesis_values_and_comment_every_key() -> None:
-    td3 = _yaml_entries("td3bc.yml")["LunarLanderContinuous-v3"]
+    td3_entries = _yaml_entries("td3bc.yml")
+    # the quick entry holds the Optuna quick study's values (tests/test_optuna_studies.py checks them)
+    assert set(td3_entries) == {"LunarLanderContinuous-v3", "LunarLanderContinuous-v3-quick"}
+    td3 = td3_entries["LunarLanderContinuous-v3"]
     assert (td3["alpha"], td3["policy_delay"], td3["learning_rate"]) == (2.5, 2, 3e-4)
     td4 = _yaml_entries("td4bc.yml")
     assert set(td4) == {
@@ -107,7 +110,7 @@ def test_yaml_hold_thesis_values_and_comment_every_key() -> None:
     }
     from sb3_offline.datasets import registry
 
-    for entry in [td3, *td4.values()]:
+    for entry in [*td3_entries.values(), *td4.values()]:
         assert entry["dataset"] in registry.list_datasets()
     for name in ("td3bc.yml", "td4bc.yml"):
         for line in (HYPERPARAMS / name).read_text().splitlines():

@@ -112,6 +112,7 @@ def recheck(study: Study, steps: int, seeds: list[int], out: Path, device: str =
             eval_freq=eval_freq,
             n_eval_episodes=EVAL_EPISODES,
             eval_seed=0,
+            progress_bar=True,  # plain progress lines in a log file
             device=device,
             **{**shared_hyperparams(entry), "policy_delay": delay},
         )

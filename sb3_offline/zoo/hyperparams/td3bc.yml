@@ -4,22 +4,33 @@
 #          [P] Fujimoto & Gu 2021, Table/Appendix C; [S] product brief SPEC.md §2-3.
 # Do NOT add `normalize:` (rl-zoo3's VecNormalize): observations are normalised with the frozen dataset's
 # mean/std by the algorithm itself (normalize_observations); the CLI refuses a VecNormalize request.
-# [O] study lunar-continuous-medium-td3bc (benchmarks/results/optuna/; quick protocol: 6 trials x 3 seeds x 5k
-#     gradient steps, not the thesis's 1M, on lunarlander-continuous-medium-thesis-v0): no TPE trial beat these
-#     values (mean return 95.1, seed std 7.4; the next best 18.0), so the study confirmed them.
+# [O] study lunar-continuous-medium-td3bc (benchmarks/results/optuna/; quick protocol: 14 trials x 3 seeds x 5k
+#     gradient steps, not the thesis's 1M, on lunarlander-continuous-medium-thesis-v0). With 6 trials no TPE point
+#     had beaten the paper's values (95.1, seed std 7.4); trial 7 of 14 did: alpha 5.92, lr 9.93e-4, policy
+#     delay 1, mean return 172.3 (seed std 12.4). Its learning rate is at the top of the search range (1e-3):
+#     at 5k steps the fastest learner wins. That says nothing about 1M steps, so LunarLanderContinuous-v3
+#     keeps the paper's values and the tuned ones are the entry LunarLanderContinuous-v3-quick.
 # Other datasets: -params dataset:"'lunarlander-continuous-random-v0'" (or a path to an .npz / .hdf5).
 
-LunarLanderContinuous-v3:
+LunarLanderContinuous-v3: &lunar
   n_timesteps: !!float 1e6                   # [T] §6.1.1: trained for 1 million gradient steps
   policy: MlpPolicy                          # [P] deterministic actor + twin critics
   dataset: lunarlander-continuous-medium-v0  # [S] §3 / [T] §5.1.3: medium dataset (random, expert: -params)
-  alpha: 2.5                                 # [T] §6.1.1 / [P]: RL-BC balance; [O] lunar-continuous-medium-td3bc: confirmed
-  learning_rate: !!float 3e-4                # [P] Adam 3e-4; [O] lunar-continuous-medium-td3bc: confirmed
+  alpha: 2.5                                 # [T] §6.1.1 / [P]: RL-BC balance
+  learning_rate: !!float 3e-4                # [P] Adam 3e-4
   batch_size: 256                            # [P] mini-batch 256
   tau: 0.005                                 # [P] Polyak coefficient
   gamma: 0.99                                # [P] discount
-  policy_delay: 2                            # [P] every 2 critic updates; [O] lunar-continuous-medium-td3bc: confirmed
+  policy_delay: 2                            # [P] every 2 critic updates
   target_policy_noise: 0.2                   # [P] target policy smoothing noise N(0, 0.2)
   target_noise_clip: 0.5                     # [P] noise clipped to [-0.5, 0.5]
   normalize_observations: true               # [P] states normalised with dataset mean/std (+1e-3)
   policy_kwargs: "dict(net_arch=[256, 256])" # [P] 256-256 ReLU MLPs for actor and critics
+
+LunarLanderContinuous-v3-quick:              # the 5k-step quick protocol: --conf-key LunarLanderContinuous-v3-quick
+  <<: *lunar
+  n_timesteps: 5000                          # [O] the study's protocol (thesis runner's quick: 5k steps)
+  dataset: lunarlander-continuous-medium-thesis-v0  # [O] the study's dataset (Table 5.4's medium)
+  alpha: 5.92                                # [O] lunar-continuous-medium-td3bc: tuned, best of 14 trials (paper 2.5)
+  learning_rate: !!float 9.93e-4             # [O] lunar-continuous-medium-td3bc: tuned, 172.3 (paper 3e-4: 95.1)
+  policy_delay: 1                            # [O] lunar-continuous-medium-td3bc: tuned (paper 2)

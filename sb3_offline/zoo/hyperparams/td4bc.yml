@@ -25,19 +25,19 @@ LunarLander-v3: &lunar
   gamma: 0.99                              # [P] discount
   normalize_observations: true             # [P] states normalised with dataset mean/std (+1e-3)
   policy_kwargs: "dict(net_arch=[256, 256])"  # [P] 256-256 ReLU MLPs
-  # [O] study lunar-discrete-medium (4 trials, 5k steps, lunarlander-discrete-medium-thesis-v0) preferred alpha 1.18,
-  # lr 2.53e-5, p-freq 1 (mean return 214.4, seed std 24.7) to these values (186.8, seed std 7.3) -- a lead just
-  # over one seed std after 5k of the 1M steps; not evidence for the 1M-step protocol, so this entry keeps the
-  # thesis's values and the tuned ones are the entry LunarLander-v3-quick. Study lunar-discrete-sum (4 complete
-  # trials, sum over random / medium / expert) had these thesis values best (-53.3, seed std 36.5).
+  # [O] study lunar-discrete-medium (20 trials, 5k steps, lunarlander-discrete-medium-thesis-v0) preferred alpha 1.30,
+  # lr 9.47e-4, p-freq 3 (mean return 235.1, seed std 5.4) to these values (186.8, seed std 7.3): more BC and the
+  # top of the lr range (1e-3) learn fastest in 5k of the 1M steps. Not evidence for the 1M-step protocol, so this
+  # entry keeps the thesis's values and the tuned ones are the entry LunarLander-v3-quick. Study
+  # lunar-discrete-sum (sum over random / medium / expert): see docs/zoo.md.
 
 LunarLander-v3-quick:                      # the 5k-step quick protocol: --conf-key LunarLander-v3-quick
   <<: *lunar
   n_timesteps: 5000                        # [O] the quick protocol of the study (thesis runner's quick: 5k steps)
   dataset: lunarlander-discrete-medium-thesis-v0  # [O] the study's dataset (thesis-matched medium, Table 5.4)
-  alpha: 1.18                              # [O] lunar-discrete-medium: tuned, best of 4 trials (thesis 5.0)
-  learning_rate: !!float 2.53e-5           # [O] lunar-discrete-medium: tuned, best value 214.4 (thesis 3e-4: 186.8)
-  policy_delay: 1                          # [O] lunar-discrete-medium: tuned (thesis 3)
+  alpha: 1.30                              # [O] lunar-discrete-medium: tuned, best of 20 trials (thesis 5.0)
+  learning_rate: !!float 9.47e-4           # [O] lunar-discrete-medium: tuned, best value 235.1 (thesis 3e-4: 186.8)
+  policy_delay: 3                          # [O] lunar-discrete-medium: tuned (thesis 3)
 
 # HVAC (§6.2): the LunarLander-tuned values are kept "for the rest of the experiments" (§6.1.2); the number
 # of gradient steps is the best of Table 6.4 (50k; 10k/25k/75k/150k via -n).
