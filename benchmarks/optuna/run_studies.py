@@ -144,7 +144,7 @@ STUDIES: dict[str, Study] = {
             "td4bc",
             "HVACSupermarket-v0",
             "HVACSupermarket-v0-E-pi-const",
-            n_trials=8,
+            n_trials=16,
             objective="offline",
             zoo_args=("--gym-packages", "hvac_gym"),
             hvac_zone="E",
@@ -154,7 +154,7 @@ STUDIES: dict[str, Study] = {
             "td4bc",
             "LunarLander-v3",
             "LunarLander-v3",
-            n_trials=8,
+            n_trials=20,
             dataset="lunarlander-discrete-medium-thesis-v0",
         ),
         Study(
@@ -162,7 +162,7 @@ STUDIES: dict[str, Study] = {
             "td3bc",
             "LunarLanderContinuous-v3",
             "LunarLanderContinuous-v3",
-            n_trials=6,
+            n_trials=14,
             dataset="lunarlander-continuous-medium-thesis-v0",
         ),
         Study(
@@ -170,7 +170,7 @@ STUDIES: dict[str, Study] = {
             "td4bc",
             "LunarLander-v3",
             "LunarLander-v3",
-            n_trials=3,
+            n_trials=12,
             datasets=tuple(f"lunarlander-discrete-{q}-thesis-v0" for q in ("random", "medium", "expert")),
         ),
     )

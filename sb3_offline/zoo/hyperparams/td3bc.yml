@@ -8,8 +8,9 @@
 #     gradient steps, not the thesis's 1M, on lunarlander-continuous-medium-thesis-v0). With 6 trials no TPE point
 #     had beaten the paper's values (95.1, seed std 7.4); trial 7 of 14 did: alpha 5.92, lr 9.93e-4, policy
 #     delay 1, mean return 172.3 (seed std 12.4). Its learning rate is at the top of the search range (1e-3):
-#     at 5k steps the fastest learner wins. That says nothing about 1M steps, so LunarLanderContinuous-v3
-#     keeps the paper's values and the tuned ones are the entry LunarLanderContinuous-v3-quick.
+#     at 5k steps the fastest learner wins. Trained 20k steps on seeds 0-2 (benchmarks/optuna/recheck.py) the two
+#     are even: 141.2 (seed std 16.4) against the paper's 143.6 (22.5). So LunarLanderContinuous-v3 keeps the
+#     paper's values and the tuned ones are the entry LunarLanderContinuous-v3-quick (5k steps only).
 # Other datasets: -params dataset:"'lunarlander-continuous-random-v0'" (or a path to an .npz / .hdf5).
 
 LunarLanderContinuous-v3: &lunar

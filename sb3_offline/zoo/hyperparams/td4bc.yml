@@ -29,7 +29,10 @@ LunarLander-v3: &lunar
   # lr 9.47e-4, p-freq 3 (mean return 235.1, seed std 5.4) to these values (186.8, seed std 7.3): more BC and the
   # top of the lr range (1e-3) learn fastest in 5k of the 1M steps. Not evidence for the 1M-step protocol, so this
   # entry keeps the thesis's values and the tuned ones are the entry LunarLander-v3-quick. Study
-  # lunar-discrete-sum (sum over random / medium / expert): see docs/zoo.md.
+  # lunar-discrete-sum (12 trials, summed over random / medium / expert) preferred alpha 4.01, lr 4.47e-4, p-freq 1
+  # (274.7, seed std 32.6) to these values (-53.3, seed std 36.5), the gain mostly on expert (139.8 vs -192.0)
+  # after 5k steps; same caveat. benchmarks/optuna/recheck.py trained the medium study's choice 20k steps:
+  # still ahead (229.8 vs 197.1, seed stds 21.3 / 17.6); docs/zoo.md.
 
 LunarLander-v3-quick:                      # the 5k-step quick protocol: --conf-key LunarLander-v3-quick
   <<: *lunar
@@ -64,13 +67,14 @@ HVACSupermarket-v0-E-fqi:                  # the same as HVACSupermarket-v0, by 
 HVACSupermarket-v0-E-pi-const:             # zone E, PI-CONST rule-based dataset (3 distinct actions, §5.2.3)
   <<: *hvac
   dataset: hvac-E-pi-const-2016-v0         # [T] §5.2.3: PI-CONST controller during 2016
-  # Study hvac-e-pi-const-offline (8 trials, offline objective = minus the held-out TD error): its best trial
-  # (alpha 5.94, lr 1.40e-4, p-freq 3: TD error 0.142, seed std 0.039) beats the thesis values offline (0.296,
-  # seed std 0.120) but not online: greedy 2017 returns -82.87 vs -78.11 (the thesis values rank 1 of 8), and the
-  # offline objective barely ranks the trials online (Spearman 0.10 over 8). So the thesis values are kept.
-  alpha: 5.0                               # [T61]; [O] hvac-e-pi-const-offline: kept (offline best 5.94)
-  learning_rate: !!float 3e-4              # [T61] / [T62]; [O] hvac-e-pi-const-offline: kept (offline best 1.40e-4)
-  policy_delay: 3                          # [T62]; [O] hvac-e-pi-const-offline: kept (offline best 3)
+  # Study hvac-e-pi-const-offline (16 trials, offline objective = minus the held-out TD error): its best trial
+  # (alpha 9.92, lr 1.73e-4, p-freq 2: TD error 0.075, seed std 0.020) beats the thesis values offline (0.296,
+  # seed std 0.120) but not online: greedy 2017 returns -83.02 vs -78.11 (the thesis values rank 1 of 16, the
+  # offline choice 4), and the offline objective barely ranks the trials online (Spearman 0.26 over 16, p 0.33).
+  # So the thesis values are kept.
+  alpha: 5.0                               # [T61]; [O] hvac-e-pi-const-offline: kept (offline best 9.92)
+  learning_rate: !!float 3e-4              # [T61] / [T62]; [O] hvac-e-pi-const-offline: kept (offline best 1.73e-4)
+  policy_delay: 3                          # [T62]; [O] hvac-e-pi-const-offline: kept (offline best 2)
 
 HVACSupermarket-v0-B-fqi:                  # zone B (Catania), FQI dataset
   <<: *hvac
