@@ -32,7 +32,7 @@ from _output import output_folder  # noqa: E402
 import sb3_offline_lunarlander as lunarlander  # noqa: E402
 from sb3_offline.common.threads import add_threads_argument, set_num_threads  # noqa: E402
 from sb3_offline.datasets.registry import cache_dir  # noqa: E402
-from sb3_offline_lunarlander.agents import DEFAULT_MAX_TIMESTEPS  # noqa: E402
+from sb3_offline_lunarlander.agents import DDQN_EXPLORATION_STEPS, DEFAULT_MAX_TIMESTEPS  # noqa: E402
 from sb3_offline_lunarlander.generate import MEMBERS, collect_member, finalize, make_thesis_medium  # noqa: E402
 
 
@@ -53,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
         "--max-timesteps",
         type=int,
         default=DEFAULT_MAX_TIMESTEPS,
-        help="cap on behaviour-agent training (DDQN's epsilon decays over 180,000 steps whatever the cap)",
+        help=f"cap on behaviour-agent training (DDQN's epsilon decays over {DDQN_EXPLORATION_STEPS:,} steps "
+        "whatever the cap)",
     )
     p.add_argument("--max-train-minutes", type=float, default=None, help="wall-clock cap on agent training")
     p.add_argument("--n-envs", type=int, default=16, help="parallel envs while collecting")

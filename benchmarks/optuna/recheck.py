@@ -82,7 +82,8 @@ def recheck(study: Study, steps: int, seeds: list[int], out: Path, device: str =
     summary = json.loads(summary_path.read_text())
     configs = {"best": summary["best_params"], "yaml": summary["yaml_params"]}
     entry = yaml_entry(study)
-    data = as_dataset(study.dataset or entry["dataset"])
+    source = study.dataset or entry["dataset"]
+    data = as_dataset(source)
     env_kwargs = {"continuous": study.env == "LunarLanderContinuous-v3"}
     env_id = "LunarLander-v3"  # the continuous variant is LunarLander-v3(continuous=True)
     eval_freq = max(1, steps // N_EVALUATIONS)
@@ -90,7 +91,7 @@ def recheck(study: Study, steps: int, seeds: list[int], out: Path, device: str =
         "study": study.name,
         "steps": steps,
         "seeds": seeds,
-        "dataset": study.dataset or entry["dataset"],
+        "dataset": source,
         "protocol": f"eval every {eval_freq} steps on {EVAL_EPISODES} episodes (reset(seed=j)), score = mean "
         f"return of the last {FINAL_EVALS}",
         "configs": {},

@@ -103,6 +103,7 @@ class Report:
             rows.sort(key=lambda r: int(r["seed"]))
         self.figures = store.folder / "figures"
         self._drawn: dict[str, list[Path]] = {}  # table -> its figures, drawn once per report
+        self._in_flight: dict[tuple[str, ...], tuple[list[InFlight], list[Path]]] = {}  # tables -> runs, figure
         try:
             self.protocol = get_protocol(store.protocol)
         except ValueError:
@@ -400,11 +401,10 @@ class Report:
     # ------------------------------------------------------------------ runs still training
     def in_progress(self, tables: tuple[str, ...]) -> tuple[list[InFlight], list[Path]]:
         """The unfinished LunarLander runs of ``tables`` (from their checkpoints) and their figure, drawn once."""
-        key = "in-progress " + " ".join(tables)
-        items = in_flight(self.store, tables)
-        if key not in self._drawn:
-            self._drawn[key] = [self._in_progress_figure(items)] if items else []
-        return items, self._drawn[key]
+        if tables not in self._in_flight:  # read (checkpoints of ~17 MB) and drawn once per report
+            items = in_flight(self.store, tables)
+            self._in_flight[tables] = (items, [self._in_progress_figure(items)] if items else [])
+        return self._in_flight[tables]
 
     def _in_progress_figure(self, items: list[InFlight]) -> Path:
         fig, axes = plt.subplots(1, len(items), figsize=(max(6.5, 4.2 * len(items)), 3.8), squeeze=False)
