@@ -115,7 +115,9 @@ THESIS = Protocol(
     eval_freq=5_000,  # §6.1.1 "evaluated every 5000 steps"
     n_eval_episodes=10,  # §6.1.1 "ten episodes"
     final_evals=10,  # Tables 6.1-6.3 "final 10 evaluations"
-    checkpoint_freq=50_000,  # ~5 min of training on one core: at most that much is lost to a kill
+    # a 5-seed train_many batch runs ~24 steps/s per core (run log of 2026-12-15): 20k steps ~ 14 min, the most a
+    # kill loses (a 17 MB checkpoint each time; only the newest is kept)
+    checkpoint_freq=20_000,
     lunar_quick_data=False,
     hvac_steps=(10_000, 25_000, 50_000, 75_000, 150_000),  # Tables 6.4 / 6.6
     finetune_base=50_000,  # §6.2.1: the best agent of Table 6.4 is fine-tuned
