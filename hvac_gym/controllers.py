@@ -14,6 +14,7 @@ from sklearn.ensemble import ExtraTreesRegressor
 
 from .calendar import OFF_WINDOW_STEPS
 from .env import I_SEASON, I_STEPS_LEFT, I_TIMESTEP, N_ACTIONS, OBS_DIM, TURN_OFF, action_mask
+from .fqi_io import read_fqi, save_fqi
 
 #: Logger of the FQI fits (stdlib ``logging``, a child of ``hvac_gym``; set it to WARNING to silence the refits).
 #: The controllers do not import ``sb3_offline`` (and so not torch): plain log lines with rate and ETA instead.
@@ -131,9 +132,29 @@ class FQIController:
         self._obs, self._act, self._rew, self._next, self._done, self._next_mask = [], [], [], [], [], []
         self._default_q = 0.0
 
-    def __setstate__(self, state: dict) -> None:
-        # agents pickled before the per-season exploration counter: the defaults (plain schedule)
-        self.__dict__.update({"season_epsilon": False, "season_episodes": [0, 0], "_episode_winter": None, **state})
+    # ------------------------------------------------------------------ files
+    def save(self, path) -> None:
+        """Write the agent (Q ensembles, replay memory, counters, RNG state) to a pickle-free ``.skops`` file
+        (:mod:`hvac_gym.fqi_io`)."""
+        save_fqi(self, path)
+
+    @classmethod
+    def load(cls, path) -> FQIController:
+        """The agent written by :meth:`save`, acting, exploring and refitting as the saved one would (its trees
+        are checked before use); :class:`~hvac_gym.fqi_io.FQIFileError` naming the file and the problem otherwise."""
+        state = read_fqi(path)
+        agent = cls(**state["params"])
+        agent.rng, agent.model, agent.value_model = state["rng"], state["model"], state["value_model"]
+        counters, table = state["counters"], state["transitions"]
+        agent.episodes, agent.season_episodes = counters["episodes"], counters["season_episodes"]
+        agent._episode_winter, agent._default_q = counters["episode_winter"], counters["default_q"]
+        agent._obs, agent._next, agent._next_mask = (
+            list(table["obs"]),
+            list(table["next_obs"]),
+            list(table["next_mask"]),
+        )
+        agent._act, agent._rew, agent._done = table["act"].tolist(), table["rew"].tolist(), table["done"].tolist()
+        return agent
 
     # ------------------------------------------------------------------ Q function
     def state_values(self, obs) -> np.ndarray:

@@ -55,6 +55,9 @@ OPTIONAL = frozenset(
         "tensorboard",
         # plotting only (a heavy import, ~0.5-1 s): kept out of ``import sb3_offline`` / ``import hvac_gym``
         "matplotlib",
+        # the FQI agent's file format (hvac_gym.fqi_io): importing it takes ~5 s (it indexes scikit-learn's
+        # types), so only reading or writing an agent file pays it
+        "skops",
     }
 )
 

@@ -1,8 +1,6 @@
 """FQI trained online on the EnergyPlus backend (runs EnergyPlus for a few days), its cache, the per-season
 exploration schedule and the leap-year flag of the EPW that EnergyPlus reads."""
 
-import pickle
-
 import numpy as np
 import pytest
 
@@ -41,26 +39,13 @@ def test_season_epsilon_counts_the_decay_in_episodes_of_the_current_season():
     assert agent.current_epsilon() == 0.0  # no observation: all episodes, as the plain schedule
 
 
-def test_agent_pickled_before_the_season_counter_loads_with_the_plain_schedule():
-    agent = FQIController(epsilon_decay_episodes=4)
-    state = dict(agent.__dict__)
-    for k in ("season_epsilon", "season_episodes", "_episode_winter"):
-        del state[k]
-    old = FQIController.__new__(FQIController)
-    old.__setstate__(state)
-    _episode(old, winter=False)  # keeps learning without an AttributeError
-    assert old.season_episodes == [1, 0] and not old.season_epsilon
-    again = pickle.loads(pickle.dumps(old))
-    assert again.season_episodes == [1, 0] and again.episodes == 1
-
-
 def test_fqi_kwargs_name_their_own_cache_file(tmp_path):
     default = cache_path("B", "fqi", 2016, 0, tmp_path, "energyplus")
     assert cache_path("B", "fqi", 2016, 0, tmp_path, "energyplus", {}) == default
     own = cache_path("B", "fqi", 2016, 0, tmp_path, "energyplus", {"season_epsilon": True})
     assert own != default and own.parent == default.parent
     assert fqi_agent_path("B", 2016, 0, tmp_path, "energyplus", {"season_epsilon": True}) == own.with_suffix(
-        ".agent.pkl"
+        ".agent.skops"
     )
     with pytest.raises(ValueError, match="fqi_kwargs apply to the 'fqi' controller only"):
         cache_path("B", "pi-const", 2016, 0, tmp_path, fqi_kwargs={"season_epsilon": True})

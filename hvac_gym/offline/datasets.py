@@ -19,8 +19,8 @@ a cached file is used only when its checksum matches and it loads (else it is re
 warning), generation runs under a file lock (concurrent processes generate once), and every write
 is atomic. The registry ids ``hvac-<zone>-<controller>-<year>-v0`` of :mod:`sb3_offline.datasets`
 use these same files (one cache; registered by :mod:`hvac_gym.offline.registry`). The trained FQI agent
-is cached next to them (a pickle of the
-scikit-learn model, local cache only) so the FQI baseline can carry on learning through the test year.
+is cached next to them (``.agent.skops``: its trees, replay memory and RNG state, pickle-free, see
+:mod:`hvac_gym.fqi_io`) so the FQI baseline can carry on learning through the test year.
 
 Layout: D4RL keys (``observations``, ``actions`` int64, ``rewards``, ``next_observations``,
 ``terminals`` all False, ``timeouts`` True at each day's closing, ``action_masks`` bool (N, 15),
@@ -36,7 +36,6 @@ import datetime as dt
 import hashlib
 import json
 import logging
-import pickle
 import shutil
 import time
 import warnings
@@ -49,6 +48,7 @@ from hvac_gym.calendar import half_year_means
 from hvac_gym.controllers import FQIController, PIConstController, make_controller
 from hvac_gym.env import ACTION_NAMES, I_SEASON, I_TIMESTEP, N_ACTIONS, OBS_DIM, OBSERVATION_NAMES, HVACSupermarketEnv
 from hvac_gym.evaluation import N_DAY_STEPS, register_policy, run_episodes, season_action_counts
+from hvac_gym.fqi_io import FQIFileError
 from sb3_offline.common.atomic import atomic_write
 from sb3_offline.datasets.cache import cache_lock, cache_root, verify_checksum, write_checksum
 from sb3_offline.datasets.core import DatasetError, OfflineDataset
@@ -59,6 +59,8 @@ CACHE_SUBDIR = "hvac"
 #: 3: ``next_action_masks`` stored, checksummed cache; 4: FQI with a shared V(s) + per-action residuals;
 #: 5: RC model recalibrated to EnergyPlus, comfort bands of EN ISO 7730 (issue 12)
 DATASET_VERSION = 5
+#: suffix of the cached FQI agent next to its dataset (a skops archive, :mod:`hvac_gym.fqi_io`)
+AGENT_SUFFIX = ".agent.skops"
 
 logger = logging.getLogger("hvac_gym")
 
@@ -241,7 +243,7 @@ def fqi_agent_path(
     **env_kwargs,
 ) -> Path:
     """The cached FQI agent next to its dataset (arguments as :func:`cache_path`)."""
-    return cache_path(zone, "fqi", year, seed, cache_dir, backend, fqi_kwargs, **env_kwargs).with_suffix(".agent.pkl")
+    return cache_path(zone, "fqi", year, seed, cache_dir, backend, fqi_kwargs, **env_kwargs).with_suffix(AGENT_SUFFIX)
 
 
 def train_fqi(
@@ -273,12 +275,24 @@ def load_fqi_agent(
     **env_kwargs,
 ) -> FQIController:
     """The FQI agent trained online through ``year`` (trained and cached on first use; arguments as
-    :func:`generate_dataset`)."""
+    :func:`generate_dataset`). A cached dataset without a readable agent file next to it (a torn or foreign
+    file, or a cache from before the pickle-free format, whose ``.agent.pkl`` is never read) is generated again,
+    with a warning: the seeded training gives the same dataset and agent."""
     path = fqi_agent_path(zone, year, seed, cache_dir, backend, fqi_kwargs, **env_kwargs)
+    kwargs = dict(backend=backend, fqi_kwargs=fqi_kwargs, **env_kwargs)
     if not path.exists():
-        generate_dataset(zone, "fqi", year, seed, cache_dir, backend=backend, fqi_kwargs=fqi_kwargs, **env_kwargs)
-    with open(path, "rb") as f:
-        return pickle.load(f)
+        dataset = cache_path(zone, "fqi", year, seed, cache_dir, backend, fqi_kwargs, **env_kwargs)
+        legacy = path.with_suffix(".pkl")
+        if dataset.exists():
+            why = f"; {legacy.name} is a pickle and is not read" if legacy.exists() else ""
+            warnings.warn(f"{dataset} has no FQI agent file {path.name}{why}: training FQI again", stacklevel=2)
+        generate_dataset(zone, "fqi", year, seed, cache_dir, regenerate=dataset.exists(), **kwargs)
+    try:
+        return FQIController.load(path)
+    except FQIFileError as exc:
+        warnings.warn(f"{exc}: training FQI again", stacklevel=2)
+    generate_dataset(zone, "fqi", year, seed, cache_dir, regenerate=True, **kwargs)
+    return FQIController.load(path)
 
 
 def fqi_policy(zone: str, seed: int, cache_dir, backend: str, **env_kwargs) -> FQIController:
@@ -353,9 +367,9 @@ def _generate_locked(
         if ds is not None:  # already generated (and verified) in the default cache: reuse it
             ds.save(path)
             write_checksum(path)
-            agent = default.with_suffix(".agent.pkl")
+            agent = default.with_suffix(AGENT_SUFFIX)
             if c == "fqi" and agent.exists():
-                with atomic_write(path.with_suffix(".agent.pkl")) as tmp:
+                with atomic_write(path.with_suffix(AGENT_SUFFIX)) as tmp:
                     shutil.copyfile(agent, tmp)
             return ds
     t0 = time.perf_counter()
@@ -393,8 +407,8 @@ def _generate_locked(
     path.parent.mkdir(parents=True, exist_ok=True)
     if c == "fqi":  # the agent first: a dataset whose checksum is written always has its agent
         agent_path = fqi_agent_path(zone, year, seed, cache_dir, backend, fqi_kwargs, **env_kwargs)
-        with atomic_write(agent_path) as tmp, open(tmp, "wb") as f:
-            pickle.dump(agent, f)
+        with atomic_write(agent_path) as tmp:
+            agent.save(tmp)
     ds.save(path)
     write_checksum(path)
     return ds
