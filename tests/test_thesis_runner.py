@@ -291,6 +291,27 @@ def test_batched_trainer_is_used_when_the_library_has_one(smoke, tmp_path, monke
     assert (store.checkpoint_dir(run.run_id, 1) / "final.zip").read_bytes() == b"model"
 
 
+def test_only_runs_the_configs_whose_run_id_matches(smoke, tmp_path, monkeypatch):
+    """``--only`` lets two processes split a table: here the TD4-BC medium config alone, then TD3-BC's."""
+    monkeypatch.setenv("SB3_OFFLINE_CACHE", str(smoke["cache"]))
+    calls = []
+
+    def fake_train_many(algo_class, dataset, seeds, total_steps, **kwargs):
+        calls.append((algo_class.__name__, list(seeds)))
+        return _fake_result(seeds, total_steps, kwargs["eval_freq"])
+
+    monkeypatch.setattr(sb3_offline, "train_many", fake_train_many, raising=False)
+    args = ["6.3", "--protocol", "smoke", "--results", str(tmp_path / "r")]
+    assert main([*args, "--only", "TD4BC|lunarlander-discrete-medium|*"]) == 0
+    store = ResultStore(tmp_path / "r", "smoke")
+    td4_medium = [r.run_id for r in lunar_runs("6.3") if r.algo == "TD4BC" and r.quality == "medium"]
+    assert len(td4_medium) == 1 and {row["run_id"] for row in store.rows()} == set(td4_medium)
+    assert calls == [("TD4BC", [0, 1])]
+    assert main([*args, "--only", "TD3BC*", "--only", "nothing"]) == 0
+    assert [c[0] for c in calls] == ["TD4BC"] + ["TD3BC"] * 3
+    assert len(store.rows()) == 2 * 4  # TD4-BC medium and TD3-BC's three datasets, 2 seeds each
+
+
 def test_a_killed_batch_resumes_from_its_last_checkpoint(smoke, tmp_path, monkeypatch):
     monkeypatch.setenv("SB3_OFFLINE_CACHE", str(smoke["cache"]))
     resumed = []

@@ -70,6 +70,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, nargs="+", default=None, help="subset of the protocol's seeds")
     p.add_argument("--max-runs", type=int, default=None, help="stop each table after this many new runs")
     p.add_argument(
+        "--only",
+        action="append",
+        default=[],
+        metavar="PATTERN",
+        help="run only the configs whose run id matches this shell pattern (repeatable), e.g. 'TD4BC*' or "
+        "'*|lunarlander-discrete-medium|*': two processes can split a table by algorithm",
+    )
+    p.add_argument(
         "--dataset",
         action="append",
         default=[],
@@ -132,9 +140,11 @@ def main(argv: list[str] | None = None) -> int:
     LOGGER.info("%s; rows -> %s", protocol.describe(), store.rows_path)
     for table in tables:
         if table in HVAC_TABLES:
-            hvac.run_table(store, table, protocol, seeds, device=args.device, max_runs=args.max_runs)
+            hvac.run_table(store, table, protocol, seeds, device=args.device, max_runs=args.max_runs, only=args.only)
         else:
-            lunar.run_table(store, table, protocol, seeds, overrides, device=args.device, max_runs=args.max_runs)
+            lunar.run_table(
+                store, table, protocol, seeds, overrides, device=args.device, max_runs=args.max_runs, only=args.only
+            )
         print(f"\nTable {table} ({protocol.name}):\n{table_markdown(store, table)}\n", flush=True)
     return 0
 

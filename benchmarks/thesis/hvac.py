@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import json
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -40,6 +41,7 @@ from .tables import (
     hvac_dataset_name,
     offline_run_id,
     online_run_id,
+    selected,
 )
 
 DATASET_SEED = 0  # the datasets of the thesis are one year each: one dataset per zone and controller
@@ -264,11 +266,13 @@ def run_table(
     seeds: tuple[int, ...],
     device: str = "cpu",
     max_runs: int | None = None,
+    only: Sequence[str] | None = None,
 ) -> int:
-    """Runs every row of an HVAC table that is not in the results yet; returns how many units ran."""
+    """Runs every row of an HVAC table that is not in the results yet (whose run id matches a pattern of ``only``,
+    when given; an offline run writes all its milestones' rows); returns how many units ran."""
     data, _ = HVAC_TABLES[table]
     done = store.done()
-    todo = [u for u in table_units(table, protocol, seeds) if (u[0], u[2]) not in done]
+    todo = [u for u in table_units(table, protocol, seeds) if (u[0], u[2]) not in done and selected(u[0], only)]
     if max_runs is not None:
         todo = todo[:max_runs]
     LOGGER.info("Table %s (%s): %d rows to do", table, protocol.name, len(todo))

@@ -13,6 +13,7 @@ import functools
 import shutil
 import time
 import zlib
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +31,7 @@ from sb3_offline_lunarlander import ENV_ID, dataset_id
 from . import engine
 from .protocols import Protocol
 from .store import LOGGER, ResultStore, read_state, safe_name
-from .tables import LunarRun, lunar_runs
+from .tables import LunarRun, lunar_runs, selected
 
 ALGOS = {"TD4BC": TD4BC, "TD3BC": TD3BC}
 
@@ -381,11 +382,14 @@ def run_table(
     overrides: dict[str, str] | None = None,
     device: str = "cpu",
     max_runs: int | None = None,
+    only: Sequence[str] | None = None,
 ) -> int:
-    """Runs every (config, seed) of a LunarLander table that has no row yet; returns how many were run."""
+    """Runs every (config, seed) of a LunarLander table that has no row yet (of the configs whose run id matches
+    a pattern of ``only``, when given: :func:`~benchmarks.thesis.tables.selected`); returns how many were run."""
     overrides = overrides or {}
     done = store.done()
-    todo = [(run, [s for s in seeds if (run.run_id, s) not in done]) for run in lunar_runs(table)]
+    runs = [run for run in lunar_runs(table) if selected(run.run_id, only)]
+    todo = [(run, [s for s in seeds if (run.run_id, s) not in done]) for run in runs]
     todo = [(run, s) for run, s in todo if s]
     n_units = sum(len(s) for _, s in todo)
     if max_runs is not None:

@@ -8,6 +8,8 @@ shared. Thesis numbers are ``(mean, std)`` typed in from the tables named in the
 
 from __future__ import annotations
 
+import fnmatch
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 QUALITIES = ("random", "medium", "expert")
@@ -133,6 +135,12 @@ HVAC_COLUMNS = ("E 12m", "E 6m", "B 12m", "B 6m")
 
 def hvac_dataset_name(zone: str, data: str) -> str:
     return f"hvac-{zone}-{data}-{HVAC_YEAR_TRAIN}"
+
+
+def selected(run_id: str, only: Sequence[str] | None) -> bool:
+    """Whether ``run_id`` matches one of the shell patterns ``only`` (``None`` or empty: every run), e.g.
+    ``"TD4BC*"`` or ``"*|lunarlander-discrete-medium|*"``; the runner's ``--only``."""
+    return not only or any(fnmatch.fnmatchcase(run_id, pattern) for pattern in only)
 
 
 def baseline_run_id(data: str, zone: str) -> str:
