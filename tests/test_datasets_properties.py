@@ -279,3 +279,22 @@ def test_one_typo_in_a_key_is_always_named(key, data):
         assert key in str(exc), str(exc)
     else:
         raise AssertionError(f"{typo!r} for {key!r} was accepted")
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_datasets(), st.sampled_from(["npz", "h5"]), st.sampled_from(["rewards", "observations", "terminals"]))
+def test_fingerprint_survives_a_round_trip_and_sees_one_changed_value(ds, ext, field):
+    """The fingerprint names the transitions: the same after saving and loading (metadata aside), another one
+    when a single value of any array changes."""
+    import warnings
+
+    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # constant features of tiny datasets
+        path = os.path.join(tmp, f"d.{ext}")
+        ds.save(path)
+        back = as_dataset(path)
+        assert back.fingerprint() == ds.fingerprint() == ds.replace(metadata={"other": 1}).fingerprint()
+        changed = getattr(ds, field).copy()
+        flat = changed.reshape(-1)
+        flat[0] = ~flat[0] if flat.dtype == bool else flat[0] + 1.0
+        assert ds.replace(**{field: changed}).fingerprint() != ds.fingerprint()

@@ -335,6 +335,23 @@ def test_checkpoint_resume_is_exact(tmp_path):
         train_many(TD4BC, data, [3, 5], 40, resume_from=tmp_path / "batch_20_steps.pt", **kwargs)
 
 
+def test_resume_refuses_other_transitions_and_warns_on_an_unrecorded_dataset(tmp_path):
+    """A checkpoint resumes only on the transitions it was trained on (a regenerated dataset must hold the
+    same ones); one written before the dataset was recorded resumes with a warning."""
+    data = random_discrete_data()
+    train_many(TD4BC, data, [0, 1], 10, checkpoint_freq=5, checkpoint_path=tmp_path, **TINY)
+    path = tmp_path / "batch_5_steps.pt"
+    other = {**data, "rewards": data["rewards"] + 1.0}  # same size and spaces; other rewards
+    with pytest.raises(ValueError, match="checkpoint dataset='[0-9a-f]{64}', this call '[0-9a-f]{64}'"):
+        train_many(TD4BC, other, [0, 1], 10, resume_from=path, **TINY)
+    ckpt = th.load(path, weights_only=True)
+    del ckpt["config"]["dataset"]
+    th.save(ckpt, tmp_path / "old.pt")
+    with pytest.warns(UserWarning, match="does not record 'dataset'"):
+        resumed = train_many(TD4BC, other, [0, 1], 10, resume_from=tmp_path / "old.pt", **TINY)
+    assert all(m.num_timesteps == 10 for m in resumed.models)
+
+
 def test_training_logs_per_run():
     result = train_many(TD4BC, random_discrete_data(), [0, 1], 30, alpha=[1.0, 8.0], log_interval=10, **TINY)
     for log in result.logs:

@@ -19,6 +19,7 @@ field                  shape                       dtype
 
 from __future__ import annotations
 
+import hashlib
 import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -218,6 +219,25 @@ class OfflineDataset:
         if self.infos is not None:
             d["infos"] = dict(self.infos)
         return d
+
+    def fingerprint(self) -> str:
+        """Hex sha256 of the transitions: every array of :meth:`to_dict` (infos included), by name, with its
+        dtype and shape. Metadata and spaces are not part of it, so two collections of the same transitions
+        match whatever their timing metadata; ~0.1 s per 100 MB."""
+        digest = hashlib.sha256()
+
+        def feed(name: str, array: np.ndarray) -> None:
+            array = np.ascontiguousarray(array)
+            digest.update(f"{name}|{array.dtype.str}|{array.shape}|".encode())
+            digest.update(memoryview(array).cast("B"))
+
+        for name, value in self.to_dict().items():
+            if name == "infos":
+                for key in sorted(value):
+                    feed(f"infos/{key}", value[key])
+            else:
+                feed(name, value)
+        return digest.hexdigest()
 
     def header(self) -> dict:
         """JSON description stored next to the arrays in every file format."""

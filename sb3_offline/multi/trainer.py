@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -67,8 +68,11 @@ def _reference(dataset: OfflineDataset) -> tuple[float, float] | None:
     return None
 
 
-def _config(algo_class: type, seeds: Sequence[int], models: Sequence[OfflineAlgorithm]) -> dict[str, Any]:
-    """What a checkpoint must agree on to be resumed by this call."""
+def _config(
+    algo_class: type, seeds: Sequence[int], models: Sequence[OfflineAlgorithm], data: OfflineDataset
+) -> dict[str, Any]:
+    """What a checkpoint must agree on to be resumed by this call (``dataset``: the transitions' sha256, so a
+    regenerated dataset resumes only when it holds the same transitions)."""
     first = models[0]
     return {
         "algo": algo_class.__name__,
@@ -78,6 +82,7 @@ def _config(algo_class: type, seeds: Sequence[int], models: Sequence[OfflineAlgo
         "batch_size": int(first.batch_size),
         "policy_delay": int(first.policy_delay),
         "n_rows": len(first.replay_buffer),
+        "dataset": data.fingerprint(),
     }
 
 
@@ -215,7 +220,7 @@ def train_many(
         generators.append(generator_from_global(model.device))
     chunk = default_chunk_size(models) if chunk_size is None else int(chunk_size)
     learner = LearnerGroup(models, generators, chunk, compile_train=compile_train, compile_kwargs=compile_kwargs)
-    config = _config(algo_class, seeds, models)
+    config = _config(algo_class, seeds, models, data)
 
     logs: list[dict[str, list[float]]] = [{"step": [], **{n: [] for n in CRITIC_STATS + ACTOR_STATS}} for _ in seeds]
     evaluations: list[dict[str, list[Any]]] = [
@@ -233,7 +238,11 @@ def train_many(
         if ckpt.get("version") != CHECKPOINT_VERSION:
             raise ValueError(f"{resume_from}: checkpoint version {ckpt.get('version')}, expected {CHECKPOINT_VERSION}")
         for key, value in config.items():
-            if ckpt["config"][key] != value:
+            if key not in ckpt["config"]:  # written before the key was recorded (the dataset's, 2026-12-23)
+                warnings.warn(
+                    f"{resume_from}: the checkpoint does not record {key!r}; resuming without checking it", stacklevel=2
+                )
+            elif ckpt["config"][key] != value:
                 raise ValueError(f"{resume_from}: checkpoint {key}={ckpt['config'][key]!r}, this call {value!r}")
         learner.load_state_dict(ckpt["learner"])
         step = int(ckpt["step"])
