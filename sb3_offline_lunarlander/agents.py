@@ -7,6 +7,8 @@ its dataset ids through the ``sb3_offline.datasets`` entry point (``setup.cfg``)
 
 from __future__ import annotations
 
+import json
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -20,6 +22,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import NormalActionNoise
 
+from sb3_offline.common.atomic import atomic_write, atomic_write_text
 from sb3_offline.common.progress import ProgressLog
 
 ENV_ID = "LunarLander-v3"
@@ -66,6 +69,17 @@ TD3_HYPERPARAMS: dict[str, Any] = {
 NET_ARCH = [256, 256]
 QUICK_NET_ARCH = [64, 64]  # smoke tests
 QUICK_LEARNING_STARTS = 100  # smoke tests: learn within their ~1000 steps
+
+#: the behaviour-agent file (``lunarlander-<variant>-<quality>.pt``): the acting network's weights, read with
+#: ``torch.load(weights_only=True)`` (no pickled code), and what is needed to rebuild the agent around them
+AGENT_FORMAT = "sb3_offline_lunarlander.behaviour_agent"
+AGENT_VERSION = 1
+AGENT_SUFFIX = ".pt"
+#: the behaviour agents of the published datasets (seed 0, full size), shipped with the package so that a bare
+#: machine collects the datasets (minutes) instead of training the agents again (~25 min continuous, ~45 min
+#: discrete on the 2-core CPU); the same seed retrains them weight for weight
+SHIPPED_AGENTS = Path(__file__).with_name("behaviour_agents")
+SHIPPED_SEED = 0
 
 
 class DDQN(DQN):
@@ -139,7 +153,7 @@ class QualityCheckpoint(BaseCallback):
 
         :param quality: a key of the thresholds
         """
-        return self.save_dir / f"{self.prefix}-{quality}.zip"
+        return self.save_dir / f"{self.prefix}-{quality}{AGENT_SUFFIX}"
 
     def _on_training_start(self) -> None:
         self.progress = ProgressLog(
@@ -173,7 +187,7 @@ class QualityCheckpoint(BaseCallback):
         mean = float(np.mean(self.returns[-self.window :]))
         for quality, thr in self.thresholds.items():
             if quality not in self.reached and mean >= thr:
-                self.model.save(self.path(quality))
+                save_agent(self.model, self.path(quality))
                 self.reached[quality] = {
                     "timesteps": int(self.num_timesteps),
                     "episodes": len(self.returns),
@@ -186,7 +200,12 @@ class QualityCheckpoint(BaseCallback):
 
 
 def make_agent(
-    variant: str, env: Any, seed: int, quick: bool = False, total_timesteps: int = DEFAULT_MAX_TIMESTEPS
+    variant: str,
+    env: Any,
+    seed: int,
+    quick: bool = False,
+    total_timesteps: int = DEFAULT_MAX_TIMESTEPS,
+    net_arch: list[int] | None = None,
 ) -> BaseAlgorithm:
     """Behaviour agent with RL-Zoo LunarLander hyperparameters (tiny networks in ``quick`` mode).
 
@@ -196,10 +215,13 @@ def make_agent(
     :param quick: tiny networks, learning from step 100 (smoke tests)
     :param total_timesteps: the ``total_timesteps`` its ``learn()`` will get: DDQN's epsilon decays over a
         fixed number of env steps (:data:`DDQN_EXPLORATION_STEPS`), whatever this cap
+    :param net_arch: hidden layers instead of the default of ``quick`` (a saved agent's, :func:`load_agent`)
     """
     if total_timesteps <= 0:
         raise ValueError(f"total_timesteps must be > 0, got {total_timesteps}")
-    policy_kwargs = {"net_arch": QUICK_NET_ARCH if quick else NET_ARCH}
+    if net_arch is None:
+        net_arch = QUICK_NET_ARCH if quick else NET_ARCH
+    policy_kwargs = {"net_arch": list(net_arch)}
     if variant == "discrete":
         decay = QUICK_EXPLORATION_STEPS if quick else DDQN_EXPLORATION_STEPS
         kwargs = dict(
@@ -235,13 +257,122 @@ def agent_class(variant: str) -> type[BaseAlgorithm]:
 
 
 def agent_path(agent_dir: str | Path, variant: str, quality: str) -> Path:
-    """``<agent_dir>/lunarlander-<variant>-<quality>.zip``.
+    """``<agent_dir>/lunarlander-<variant>-<quality>.pt`` (:func:`save_agent`'s format).
 
     :param agent_dir: the agents' folder
     :param variant: "discrete" or "continuous"
     :param quality: "medium" or "expert"
     """
-    return Path(agent_dir) / f"lunarlander-{variant}-{quality}.zip"
+    return Path(agent_dir) / f"lunarlander-{variant}-{quality}{AGENT_SUFFIX}"
+
+
+def _variant_of(model: BaseAlgorithm) -> str:
+    if isinstance(model, DDQN):
+        return "discrete"
+    if isinstance(model, TD3):
+        return "continuous"
+    raise TypeError(f"a behaviour agent is a DDQN or a TD3, got {type(model).__name__}")
+
+
+def _acting_networks(model: BaseAlgorithm) -> tuple[th.nn.Module, th.nn.Module]:
+    """``(online, target)`` copies of the network that chooses the actions: DDQN's Q-network, TD3's actor."""
+    if isinstance(model, DDQN):
+        return model.policy.q_net, model.policy.q_net_target
+    return model.policy.actor, model.policy.actor_target
+
+
+def save_agent(model: BaseAlgorithm, path: str | Path) -> None:
+    """Write a behaviour agent's acting network (DDQN's Q-network, TD3's actor) and hidden layers to ``path``,
+    atomically. Enough to collect with it (:func:`load_agent`); not to continue its training.
+
+    :param model: a :class:`DDQN` or SB3 ``TD3`` made by :func:`make_agent`
+    :param path: the ``.pt`` file
+    """
+    variant = _variant_of(model)
+    online, _ = _acting_networks(model)
+    state = {
+        "format": AGENT_FORMAT,
+        "version": AGENT_VERSION,
+        "variant": variant,
+        "net_arch": [int(n) for n in model.policy_kwargs["net_arch"]],
+        "num_timesteps": int(model.num_timesteps),
+        "weights": {name: t.detach().cpu().clone() for name, t in online.state_dict().items()},
+    }
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_write(path) as tmp:
+        th.save(state, tmp)
+
+
+def load_agent(path: str | Path, variant: str) -> BaseAlgorithm:
+    """The behaviour agent saved by :func:`save_agent`, rebuilt by :func:`make_agent` (on the CPU) around its
+    weights; ``predict(obs, deterministic=True)`` acts as the saved agent did greedily.
+
+    :param path: the ``.pt`` file
+    :param variant: "discrete" or "continuous": the agent the caller expects
+    :raises FileNotFoundError: no file at ``path``
+    :raises ValueError: a file that is not a behaviour agent of ``variant`` (torn, another format or version,
+        other variant, weights that do not fit the network), naming the file and what is wrong
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no behaviour agent at {path}")
+    try:
+        state = th.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # a torn or foreign file: torch raises several types
+        raise ValueError(f"{path}: not a readable behaviour-agent file ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(state, dict) or state.get("format") != AGENT_FORMAT:
+        got = state.get("format") if isinstance(state, dict) else type(state).__name__
+        raise ValueError(f"{path}: format {got!r}, expected {AGENT_FORMAT!r}")
+    if state.get("version") != AGENT_VERSION:
+        raise ValueError(f"{path}: version {state.get('version')!r}, expected {AGENT_VERSION}")
+    if state.get("variant") != variant:
+        raise ValueError(f"{path}: a {state.get('variant')!r} agent, expected {variant!r}")
+    arch = state.get("net_arch")
+    if not isinstance(arch, list) or not arch or not all(isinstance(n, int) and n > 0 for n in arch):
+        raise ValueError(f"{path}: net_arch {arch!r}, expected a list of positive layer widths")
+    env = make_vec_env(ENV_ID, n_envs=1, seed=0, env_kwargs=env_kwargs(variant))
+    try:
+        model = make_agent(variant, env, seed=0, net_arch=arch)
+    finally:
+        env.close()
+    for net in _acting_networks(model):
+        try:
+            net.load_state_dict(state.get("weights", {}))
+        except (RuntimeError, TypeError, AttributeError) as exc:
+            raise ValueError(f"{path}: weights do not fit a {variant} agent with net_arch {arch}: {exc}") from exc
+    model.num_timesteps = int(state.get("num_timesteps", 0))
+    model.policy.set_training_mode(False)
+    return model
+
+
+def training_record_path(agent_dir: str | Path, variant: str) -> Path:
+    """``<agent_dir>/lunarlander-<variant>-training.json``: how the agents were trained (steps and time to each
+    threshold, seed)."""
+    return Path(agent_dir) / f"lunarlander-{variant}-training.json"
+
+
+def install_shipped_agents(variant: str, agent_dir: str | Path, seed: int) -> bool:
+    """Copy the shipped medium and expert agents of ``variant`` (:data:`SHIPPED_AGENTS`) and their training
+    record into ``agent_dir`` when they were trained with ``seed``; False (nothing copied) otherwise.
+
+    :param variant: "discrete" or "continuous"
+    :param agent_dir: the agents' folder of a generation
+    :param seed: the generation's agent-training seed
+    """
+    record = training_record_path(SHIPPED_AGENTS, variant)
+    files = [agent_path(SHIPPED_AGENTS, variant, q) for q in ("medium", "expert")]
+    if seed != SHIPPED_SEED or not record.is_file() or not all(f.is_file() for f in files):
+        return False
+    agent_dir = Path(agent_dir)
+    agent_dir.mkdir(parents=True, exist_ok=True)
+    for f in files:
+        with atomic_write(agent_dir / f.name) as tmp:
+            shutil.copyfile(f, tmp)
+    shipped = json.loads(record.read_text())
+    shipped["source"] = f"shipped with sb3_offline_lunarlander ({SHIPPED_AGENTS.name}/), not retrained"
+    atomic_write_text(training_record_path(agent_dir, variant), json.dumps(shipped, indent=2))
+    return True
 
 
 def train_behaviour_agents(
@@ -287,7 +418,7 @@ def train_behaviour_agents(
         if quality in cb.reached:
             record[quality] = {"reached": True, **cb.reached[quality], "path": str(cb.path(quality))}
         else:
-            model.save(cb.path(quality))
+            save_agent(model, cb.path(quality))
             last = float(np.mean(cb.returns[-WINDOW:])) if cb.returns else float("nan")
             record[quality] = {
                 "reached": False,

@@ -38,10 +38,12 @@ from .agents import (
     TRAIN_EPSILON,
     VARIANTS,
     WINDOW,
-    agent_class,
     agent_path,
     env_kwargs,
+    install_shipped_agents,
+    load_agent,
     train_behaviour_agents,
+    training_record_path,
 )
 
 QUALITIES = ("random", "medium", "expert")
@@ -132,7 +134,7 @@ def collect_quality(
             policy: Any = "random"
             eps, noise = 0.0, 0.0
         else:
-            policy = agent_class(variant).load(agent_path(agent_dir, variant, quality), device="cpu")
+            policy = load_agent(agent_path(agent_dir, variant, quality), variant)
             eps, noise = _exploration(variant, exploration)
         return collect_dataset(
             venv,
@@ -313,7 +315,7 @@ def write_summary(path: Path, summary: dict[str, Any]) -> None:
 
 
 def _record_path(out_dir: Path, variant: str) -> Path:
-    return out_dir / "agents" / f"lunarlander-{variant}-training.json"
+    return training_record_path(out_dir / "agents", variant)
 
 
 def _training_record(
@@ -326,10 +328,13 @@ def _training_record(
     max_timesteps: int,
     max_train_seconds: float | None,
 ) -> dict[str, Any]:
-    """The saved agents' training record, training them first when they are missing (or ``retrain``)."""
+    """The saved agents' training record; when the agents are missing, the shipped ones are copied (full size,
+    their seed) or else they are trained; ``retrain`` trains them whatever is there."""
     agent_dir = out_dir / "agents"
     record_path = _record_path(out_dir, variant)
     have_agents = all(agent_path(agent_dir, variant, q).exists() for q in ("medium", "expert"))
+    if not (have_agents and record_path.exists()) and not (retrain or quick):
+        have_agents = install_shipped_agents(variant, agent_dir, seed)
     if have_agents and record_path.exists() and not retrain:
         return json.loads(record_path.read_text())
     record = train_behaviour_agents(

@@ -50,7 +50,7 @@ def test_thesis_ids_registered_and_sharing_the_default_files_where_the_data_is_t
 
 
 def test_thesis_medium_needs_the_default_family_first(tmp_path):
-    with pytest.raises(FileNotFoundError, match="make_datasets\\('discrete'\\) first.*lunarlander-discrete-medium.zip"):
+    with pytest.raises(FileNotFoundError, match="make_datasets\\('discrete'\\) first.*lunarlander-discrete-medium.pt"):
         generate.make_thesis_medium("discrete", tmp_path, n_transitions=10)
     with pytest.raises(ValueError, match="variant"):
         generate.make_thesis_medium("hovering", tmp_path)
@@ -103,7 +103,7 @@ def test_behaviour_agent_training_is_reproducible_from_its_seed(tmp_path, varian
     for name in ("a", "b"):
         folder = tmp_path / name
         record = agents.train_behaviour_agents(variant, folder, seed=3, max_timesteps=600, quick=True, verbose=0)
-        model = agents.agent_class(variant).load(agents.agent_path(folder, variant, "expert"), device="cpu")
+        model = agents.load_agent(agents.agent_path(folder, variant, "expert"), variant)
         runs.append((record["expert"], [p.detach().clone() for p in model.policy.parameters()]))
     (first, weights_a), (second, weights_b) = runs
     assert first["timesteps"] == second["timesteps"] == 600
@@ -132,3 +132,57 @@ def test_ddqn_epsilon_decays_over_fixed_env_steps_whatever_the_training_cap(quic
     assert agents.DDQN_EXPLORATION_STEPS / agents.DEFAULT_MAX_TIMESTEPS == 0.12
     with pytest.raises(ValueError, match="total_timesteps must be > 0"):
         agents.make_agent("discrete", None, 0, total_timesteps=0)
+
+
+@pytest.mark.parametrize("variant", ["discrete", "continuous"])
+def test_saved_agent_acts_as_the_trained_one_and_bad_files_are_named(tmp_path, variant):
+    """The ``.pt`` agent (weights only, read without pickles) predicts what the trained agent predicts; a torn,
+    foreign or mismatched file is an error naming the file and the problem."""
+    import torch as th
+    from stable_baselines3.common.env_util import make_vec_env
+
+    env = make_vec_env(agents.ENV_ID, n_envs=1, seed=0, env_kwargs=agents.env_kwargs(variant))
+    model = agents.make_agent(variant, env, seed=5, quick=True, total_timesteps=300)
+    model.learn(300)
+    path = tmp_path / "agent.pt"
+    agents.save_agent(model, path)
+    loaded = agents.load_agent(path, variant)
+    obs = np.random.default_rng(0).normal(size=(64, 8)).astype(np.float32)
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    assert loaded.policy_kwargs["net_arch"] == agents.QUICK_NET_ARCH and loaded.num_timesteps == model.num_timesteps
+    other = "continuous" if variant == "discrete" else "discrete"
+    with pytest.raises(ValueError, match=f"agent.pt: a '{variant}' agent, expected '{other}'"):
+        agents.load_agent(path, other)
+    state = th.load(path, weights_only=True)
+    th.save({**state, "net_arch": [32, 32]}, tmp_path / "arch.pt")
+    with pytest.raises(ValueError, match="arch.pt: weights do not fit .* net_arch \\[32, 32\\]"):
+        agents.load_agent(tmp_path / "arch.pt", variant)
+    th.save({**state, "version": 99}, tmp_path / "version.pt")
+    with pytest.raises(ValueError, match="version.pt: version 99, expected 1"):
+        agents.load_agent(tmp_path / "version.pt", variant)
+    (tmp_path / "torn.pt").write_bytes(path.read_bytes()[:100])
+    with pytest.raises(ValueError, match="torn.pt: not a readable behaviour-agent file"):
+        agents.load_agent(tmp_path / "torn.pt", variant)
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        agents.load_agent(tmp_path / "missing.pt", variant)
+
+
+def test_shipped_agents_are_installed_for_their_seed_only(tmp_path, monkeypatch):
+    """A generation without agents takes the shipped ones (and their training record) for the shipped seed;
+    another seed, or quick mode, trains its own."""
+    shipped = tmp_path / "shipped"
+    names = []
+    for quality in ("medium", "expert"):
+        (shipped / f"lunarlander-discrete-{quality}.pt").parent.mkdir(parents=True, exist_ok=True)
+        (shipped / f"lunarlander-discrete-{quality}.pt").write_bytes(quality.encode())
+        names.append(f"lunarlander-discrete-{quality}.pt")
+    (shipped / "lunarlander-discrete-training.json").write_text('{"seed": 0, "train_timesteps": 7}')
+    monkeypatch.setattr(agents, "SHIPPED_AGENTS", shipped)
+    assert not agents.install_shipped_agents("discrete", tmp_path / "other-seed", seed=1)
+    assert not (tmp_path / "other-seed").exists()
+    assert not agents.install_shipped_agents("continuous", tmp_path / "other-variant", seed=0)
+    assert agents.install_shipped_agents("discrete", tmp_path / "out" / "agents", seed=0)
+    for name in names:
+        assert (tmp_path / "out" / "agents" / name).read_bytes() == (shipped / name).read_bytes()
+    record = generate._training_record("discrete", tmp_path / "out", 0, False, 0, False, 10, None)
+    assert record["train_timesteps"] == 7 and "shipped" in record["source"]
