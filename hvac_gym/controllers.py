@@ -14,7 +14,7 @@ from sklearn.ensemble import ExtraTreesRegressor
 
 from .calendar import OFF_WINDOW_STEPS
 from .env import I_SEASON, I_STEPS_LEFT, I_TIMESTEP, N_ACTIONS, OBS_DIM, TURN_OFF, action_mask
-from .fqi_io import read_fqi, save_fqi
+from .fqi_io import FQI_FORMAT, FQI_FORMAT_VERSION, PARAMS, read_fqi, save_fqi
 
 #: Logger of the FQI fits (stdlib ``logging``, a child of ``hvac_gym``; set it to WARNING to silence the refits).
 #: The controllers do not import ``sb3_offline`` (and so not torch): plain log lines with rate and ETA instead.
@@ -50,6 +50,13 @@ class PIConstController:
         if o.ndim == 2:
             return np.array([self(x) for x in o], dtype=np.int64), state
         return np.int64(self(o)), state
+
+
+def _rows(values: list, dtype, width: int | None = None) -> np.ndarray:
+    """An agent's per-step list as one array ((0, width) or (0,) when empty)."""
+    if not values:
+        return np.zeros((0, width) if width else (0,), dtype=dtype)
+    return np.asarray(np.stack(values) if width else values, dtype=dtype)
 
 
 class FQIController:
@@ -136,13 +143,43 @@ class FQIController:
     def save(self, path) -> None:
         """Write the agent (Q ensembles, replay memory, counters, RNG state) to a pickle-free ``.skops`` file
         (:mod:`hvac_gym.fqi_io`)."""
-        save_fqi(self, path)
+        save_fqi(self.state(), path)
 
     @classmethod
     def load(cls, path) -> FQIController:
         """The agent written by :meth:`save`, acting, exploring and refitting as the saved one would (its trees
         are checked before use); :class:`~hvac_gym.fqi_io.FQIFileError` naming the file and the problem otherwise."""
-        state = read_fqi(path)
+        return cls.from_state(read_fqi(path))
+
+    def state(self) -> dict[str, object]:
+        """Everything :meth:`from_state` needs to rebuild the agent: the dict of :mod:`hvac_gym.fqi_io`'s
+        docstring (constructor arguments, counters, RNG, ensembles, replay memory as arrays)."""
+        return {
+            "format": FQI_FORMAT,
+            "version": FQI_FORMAT_VERSION,
+            "params": {name: getattr(self, name) for name in PARAMS},
+            "counters": {
+                "episodes": int(self.episodes),
+                "season_episodes": [int(n) for n in self.season_episodes],
+                "episode_winter": self._episode_winter,
+                "default_q": float(self._default_q),
+            },
+            "rng": self.rng,
+            "model": self.model,
+            "value_model": self.value_model,
+            "transitions": {
+                "obs": _rows(self._obs, np.float32, OBS_DIM),
+                "act": _rows(self._act, np.int64),
+                "rew": _rows(self._rew, np.float64),
+                "next_obs": _rows(self._next, np.float32, OBS_DIM),
+                "done": _rows(self._done, bool),
+                "next_mask": _rows(self._next_mask, bool, N_ACTIONS),
+            },
+        }
+
+    @classmethod
+    def from_state(cls, state: dict) -> FQIController:
+        """The agent of a :meth:`state` dict (as :func:`~hvac_gym.fqi_io.read_fqi` returns it, checked)."""
         agent = cls(**state["params"])
         agent.rng, agent.model, agent.value_model = state["rng"], state["model"], state["value_model"]
         counters, table = state["counters"], state["transitions"]

@@ -18,22 +18,20 @@ skops trusts scikit-learn's estimators but not ``sklearn.tree._tree.Tree``: its 
 without bounds checks, so a crafted file could make ``predict`` read out of bounds. :func:`read_fqi` trusts
 that one type and then checks every tree's nodes itself (children, features and value shapes in range)
 before the state is used; any other type in the file is refused. ``FQIController.save`` / ``.load`` are the
-front door.
+front door; the agent turns itself into this dict and back (``FQIController.state`` / ``from_state``), so the
+attributes it names live in one class and this module knows only the file.
 """
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from sklearn.ensemble import ExtraTreesRegressor
 
 from .env import N_ACTIONS, OBS_DIM
-
-if TYPE_CHECKING:
-    from .controllers import FQIController
 
 #: the ``format`` entry of an FQI agent file
 FQI_FORMAT = "sb3-offline FQIController"
@@ -68,44 +66,12 @@ class FQIFileError(ValueError):
         self.path = Path(path)
 
 
-def _rows(values: list, dtype: Any, width: int | None = None) -> np.ndarray:
-    """The agent's per-step list as one array ((0, width) or (0,) when empty)."""
-    if not values:
-        return np.zeros((0, width) if width else (0,), dtype=dtype)
-    return np.asarray(np.stack(values) if width else values, dtype=dtype)
-
-
-def fqi_state(agent: FQIController) -> dict[str, Any]:
-    """Everything :func:`load_fqi` needs to rebuild ``agent`` (the dict described in the module docstring)."""
-    return {
-        "format": FQI_FORMAT,
-        "version": FQI_FORMAT_VERSION,
-        "params": {name: getattr(agent, name) for name in PARAMS},
-        "counters": {
-            "episodes": int(agent.episodes),
-            "season_episodes": [int(n) for n in agent.season_episodes],
-            "episode_winter": agent._episode_winter,
-            "default_q": float(agent._default_q),
-        },
-        "rng": agent.rng,
-        "model": agent.model,
-        "value_model": agent.value_model,
-        "transitions": {
-            "obs": _rows(agent._obs, np.float32, OBS_DIM),
-            "act": _rows(agent._act, np.int64),
-            "rew": _rows(agent._rew, np.float64),
-            "next_obs": _rows(agent._next, np.float32, OBS_DIM),
-            "done": _rows(agent._done, bool),
-            "next_mask": _rows(agent._next_mask, bool, N_ACTIONS),
-        },
-    }
-
-
-def save_fqi(agent: FQIController, path: str | os.PathLike[str]) -> None:
-    """Write ``agent`` to ``path`` (a skops archive; not atomic by itself: callers write to a temporary)."""
+def save_fqi(state: dict[str, Any], path: str | os.PathLike[str]) -> None:
+    """Write an agent's ``state`` (``FQIController.state()``, the dict of the module docstring) to ``path`` (a
+    skops archive; not atomic by itself: callers write to a temporary)."""
     import skops.io as sio  # a heavy import (~5 s: it indexes scikit-learn's types), only when a file is written
 
-    sio.dump(fqi_state(agent), os.fspath(path))
+    sio.dump(state, os.fspath(path))
 
 
 def check_ensemble(path: Path, where: str, ensemble: Any) -> None:

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from hvac_gym.controllers import FQIController
 from hvac_gym.env import I_SEASON, I_STEPS_LEFT, I_TIMESTEP, N_ACTIONS, OBS_DIM, action_mask
-from hvac_gym.fqi_io import FQIFileError, fqi_state
+from hvac_gym.fqi_io import FQIFileError
 from hvac_gym.offline import datasets
 from hvac_gym.offline.datasets import fqi_agent_path, generate_dataset, load_fqi_agent
 
@@ -59,7 +59,7 @@ def test_a_saved_agent_acts_explores_and_refits_as_the_original(tmp_path, kwargs
     assert again.episodes == agent.episodes and again.season_episodes == agent.season_episodes
     assert again._episode_winter == agent._episode_winter and again.n_transitions == agent.n_transitions
     assert again.rng.bit_generator.state == agent.rng.bit_generator.state
-    assert {k: getattr(again, k) for k in fqi_state(agent)["params"]} == fqi_state(agent)["params"]
+    assert {k: getattr(again, k) for k in agent.state()["params"]} == agent.state()["params"]
     np.testing.assert_array_equal(np.stack(again._next_mask), np.stack(agent._next_mask))
     assert again._rew == agent._rew and again._act == agent._act and again._done == agent._done
     _same_behaviour(agent, again)
