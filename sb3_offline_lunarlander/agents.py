@@ -352,6 +352,32 @@ def training_record_path(agent_dir: str | Path, variant: str) -> Path:
     return Path(agent_dir) / f"lunarlander-{variant}-training.json"
 
 
+def ship_agents(variant: str, agent_dir: str | Path) -> list[Path]:
+    """Copy the medium and expert agents of ``variant`` and their training record from a generation's
+    ``agent_dir`` into :data:`SHIPPED_AGENTS` (``make_datasets.py --ship``); returns the files written.
+
+    :param variant: "discrete" or "continuous"
+    :param agent_dir: the agents' folder of a full-size generation with :data:`SHIPPED_SEED`
+    :raises ValueError: when the record is of another seed or of a quick (tiny) training
+    """
+    agent_dir = Path(agent_dir)
+    record = json.loads(training_record_path(agent_dir, variant).read_text())
+    if record.get("seed") != SHIPPED_SEED:
+        raise ValueError(f"{agent_dir}: agents of seed {record.get('seed')}; only seed {SHIPPED_SEED} is shipped")
+    written = []
+    for quality in ("medium", "expert"):
+        source = agent_path(agent_dir, variant, quality)
+        if load_agent(source, variant).policy_kwargs["net_arch"] != NET_ARCH:
+            raise ValueError(f"{source}: not a full-size agent (net_arch {NET_ARCH} expected)")
+        target = agent_path(SHIPPED_AGENTS, variant, quality)
+        with atomic_write(target) as tmp:
+            shutil.copyfile(source, tmp)
+        written.append(target)
+    target = training_record_path(SHIPPED_AGENTS, variant)
+    atomic_write_text(target, json.dumps(record, indent=2))
+    return [*written, target]
+
+
 def install_shipped_agents(variant: str, agent_dir: str | Path, seed: int) -> bool:
     """Copy the shipped medium and expert agents of ``variant`` (:data:`SHIPPED_AGENTS`) and their training
     record into ``agent_dir`` when they were trained with ``seed``; False (nothing copied) otherwise.

@@ -186,3 +186,29 @@ def test_shipped_agents_are_installed_for_their_seed_only(tmp_path, monkeypatch)
         assert (tmp_path / "out" / "agents" / name).read_bytes() == (shipped / name).read_bytes()
     record = generate._training_record("discrete", tmp_path / "out", 0, False, 0, False, 10, None)
     assert record["train_timesteps"] == 7 and "shipped" in record["source"]
+
+
+def test_ship_agents_copies_a_full_size_seed_0_generation_only(tmp_path, monkeypatch):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    monkeypatch.setattr(agents, "SHIPPED_AGENTS", tmp_path / "shipped")
+    env = make_vec_env(agents.ENV_ID, n_envs=1, seed=0, env_kwargs=agents.env_kwargs("continuous"))
+    folder = tmp_path / "gen"
+    for quality in ("medium", "expert"):
+        agents.save_agent(
+            agents.make_agent("continuous", env, 0, quick=True), agents.agent_path(folder, "continuous", quality)
+        )
+    agents.training_record_path(folder, "continuous").write_text('{"seed": 1}')
+    with pytest.raises(ValueError, match="agents of seed 1; only seed 0 is shipped"):
+        agents.ship_agents("continuous", folder)
+    agents.training_record_path(folder, "continuous").write_text('{"seed": 0}')
+    with pytest.raises(ValueError, match="not a full-size agent"):
+        agents.ship_agents("continuous", folder)
+    assert not (tmp_path / "shipped").exists() or not any((tmp_path / "shipped").iterdir())
+    for quality in ("medium", "expert"):
+        agents.save_agent(agents.make_agent("continuous", env, 0), agents.agent_path(folder, "continuous", quality))
+    written = agents.ship_agents("continuous", folder)
+    assert sorted(p.name for p in written) == sorted(
+        ["lunarlander-continuous-medium.pt", "lunarlander-continuous-expert.pt", "lunarlander-continuous-training.json"]
+    )
+    assert agents.install_shipped_agents("continuous", tmp_path / "again", seed=0)

@@ -32,7 +32,7 @@ from _output import output_folder  # noqa: E402
 import sb3_offline_lunarlander as lunarlander  # noqa: E402
 from sb3_offline.common.threads import add_threads_argument, set_num_threads  # noqa: E402
 from sb3_offline.datasets.registry import cache_dir  # noqa: E402
-from sb3_offline_lunarlander.agents import DDQN_EXPLORATION_STEPS, DEFAULT_MAX_TIMESTEPS  # noqa: E402
+from sb3_offline_lunarlander.agents import DDQN_EXPLORATION_STEPS, DEFAULT_MAX_TIMESTEPS, ship_agents  # noqa: E402
 from sb3_offline_lunarlander.generate import MEMBERS, collect_member, finalize, make_thesis_medium  # noqa: E402
 
 
@@ -91,6 +91,11 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=None,
         help="exploration of the thesis-matched medium dataset (default: THESIS_MEDIUM_EXPLORATION)",
+    )
+    p.add_argument(
+        "--ship",
+        action="store_true",
+        help="after generating, copy the seed-0 agents into the package (sb3_offline_lunarlander/behaviour_agents/)",
     )
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
@@ -153,6 +158,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  medium-thesis D4RL={ds.metadata['d4rl_score']:.2f}", flush=True)
             name = f"lunarlander-{variant}-medium-thesis-summary.json"
             shutil.copy(out / name, args.results / name.replace("-summary", f"{suffix}-summary"))
+        if args.ship:
+            for path in ship_agents(variant, out / "agents"):
+                print(f"[make_datasets] shipped {path}", flush=True)
         print(f"[make_datasets] {variant} done in {time.time() - t0:.0f} s", flush=True)
         print(json.dumps(json.loads(summary.read_text())["seconds"]), flush=True)
     return 0
