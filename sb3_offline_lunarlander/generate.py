@@ -129,6 +129,11 @@ def collect_quality(
     :param metadata: stored with the dataset
     """
     venv = make_vec(variant, n_envs, seed)
+    threads = th.get_num_threads()
+    # one thread, always: the agents' 256-256 nets on n_envs rows are as fast on one, and the actions (so the
+    # dataset, which a train_many checkpoint pins by its sha256) must not depend on how many threads the
+    # calling process has (another reduction order could flip an argmax)
+    th.set_num_threads(1)
     try:
         if quality == "random":
             policy: Any = "random"
@@ -148,6 +153,7 @@ def collect_quality(
             metadata=metadata,
         )
     finally:
+        th.set_num_threads(threads)
         venv.close()
 
 
