@@ -55,13 +55,13 @@ THESIS_MEDIUM_D4RL = {"continuous": 70.83, "discrete": 72.20}
 THESIS_TOLERANCE = 5.0
 #: exploration with which the medium agent collects the thesis-matched medium dataset: epsilon of the
 #: epsilon-greedy DDQN / Gaussian action-noise std of TD3; None: found by :func:`calibrate_exploration` for the
-#: agent at hand. Discrete: the DDQN frozen at the first mean10 >= 100 was already near-expert with its training
-#: epsilon 0.1 (D4RL 96.3 with seed 0, 105.8 with seed 1; benchmarks/lunarlander/README.md), and how much more
-#: exploration brings it to the thesis's 72.2 depends on the agent, so it is searched for each generated agent.
-#: Continuous: the training noise 0.1 already gives 73.7 (seed 0; 80.9 with seed 1) vs the thesis's 70.83, so
-#: the thesis-matched medium dataset *is* the default one (TD3's training is deterministic for a seed: the agent
-#: of seed 0 is reproduced step for step).
-THESIS_MEDIUM_EXPLORATION: dict[str, float | None] = {"discrete": None, "continuous": TRAIN_ACTION_NOISE}
+#: agent at hand. Both agents are already near-expert with their training exploration when they first reach a
+#: mean10 >= 100 (D4RL of the default medium datasets: discrete 96.3 and 100.7 in the generations of 2026-12-12
+#: and -14, continuous 95.6 in that of 2026-12-23, which no longer renders while training), and how much more
+#: exploration brings them to the thesis's 72.2 / 70.83 depends on the agent, so it is searched for each
+#: generated agent. (The continuous default was kept as the thesis-matched one while its agent, trained with
+#: rendering on, gave 73.7; benchmarks/lunarlander/README.md.)
+THESIS_MEDIUM_EXPLORATION: dict[str, float | None] = {"discrete": None, "continuous": None}
 #: the calibration's search interval: between the training exploration and uniformly random actions
 CALIBRATION_RANGE = (TRAIN_EPSILON, 1.0)
 #: bisection steps of the calibration: the interval shrinks to 0.9 / 2^6 = 0.014
@@ -78,6 +78,9 @@ MEMBERS = (*QUALITIES, "medium-thesis")
 STAGING = "staging"
 #: collection seed offsets (added to the run's seed): random, medium, expert, thesis-matched medium
 SEED_OFFSETS = {"random": 1000, "medium": 2000, "expert": 3000, "medium-thesis": 4000, "calibration": 5000}
+#: parallel envs while collecting (each env's share of the transitions is stored contiguously, so this is part of
+#: what a dataset is: a regeneration must use the same number to give the same transitions)
+COLLECTION_ENVS = 32
 #: seconds between two looks for the reference datasets (``make_thesis_medium(wait_for_references=...)``)
 REFERENCE_POLL_SECONDS = 10.0
 
@@ -232,7 +235,7 @@ def collect_member(
     seed: int = 0,
     quick: bool = False,
     exploration: float | None = None,
-    n_envs: int = 16,
+    n_envs: int = COLLECTION_ENVS,
     progress_bar: bool = True,
 ) -> OfflineDataset:
     """Collect one dataset into ``<out_dir>/staging/`` (no reference scores yet: :func:`finalize` adds them).
@@ -428,7 +431,7 @@ def make_datasets(
     seed: int = 0,
     quick: bool = False,
     epsilon: float | None = None,
-    n_envs: int = 16,
+    n_envs: int = COLLECTION_ENVS,
     max_timesteps: int = DEFAULT_MAX_TIMESTEPS,
     progress_bar: bool = True,
     verbose: int = 1,
@@ -478,7 +481,7 @@ def calibrate_exploration(
     variant: str,
     out_dir: str | Path,
     seed: int = 0,
-    n_envs: int = 16,
+    n_envs: int = COLLECTION_ENVS,
     n_transitions: int = CALIBRATION_TRANSITIONS,
     steps: int = CALIBRATION_STEPS,
 ) -> tuple[float, dict[str, Any]]:
@@ -529,7 +532,7 @@ def make_thesis_medium(
     n_transitions: int = DEFAULT_N_TRANSITIONS,
     seed: int = 0,
     quick: bool = False,
-    n_envs: int = 16,
+    n_envs: int = COLLECTION_ENVS,
     progress_bar: bool = True,
     exploration: float | None = None,
     wait_for_references: float = 0.0,

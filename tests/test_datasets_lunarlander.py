@@ -40,13 +40,13 @@ def test_thesis_ids_registered_and_sharing_the_default_files_where_the_data_is_t
         for quality in lunar.QUALITIES:
             assert lunar.dataset_id(variant, quality, thesis=True) in ids
     same = [("discrete", "random"), ("discrete", "expert"), ("continuous", "random"), ("continuous", "expert")]
-    same.append(("continuous", "medium"))  # its default already matches the thesis (73.7 vs 70.83)
     for variant, quality in same:
         thesis = registry.dataset_path(lunar.dataset_id(variant, quality, thesis=True), quick=False)
         assert thesis == registry.dataset_path(lunar.dataset_id(variant, quality), quick=False)
-    own = registry.dataset_path("lunarlander-discrete-medium-thesis-v0", quick=False)
-    assert own.name == "lunarlander-discrete-medium-thesis-v0.npz"
-    assert generate.THESIS_MEDIUM_EXPLORATION["discrete"] is None  # calibrated for the agent at hand
+    for variant in lunar.VARIANTS:  # both medium agents are near-expert at their training exploration
+        own = registry.dataset_path(f"lunarlander-{variant}-medium-thesis-v0", quick=False)
+        assert own.name == f"lunarlander-{variant}-medium-thesis-v0.npz"
+        assert generate.THESIS_MEDIUM_EXPLORATION[variant] is None  # calibrated for the agent at hand
 
 
 def test_thesis_medium_needs_the_default_family_first(tmp_path):

@@ -33,7 +33,13 @@ import sb3_offline_lunarlander as lunarlander  # noqa: E402
 from sb3_offline.common.threads import add_threads_argument, set_num_threads  # noqa: E402
 from sb3_offline.datasets.registry import cache_dir  # noqa: E402
 from sb3_offline_lunarlander.agents import DDQN_EXPLORATION_STEPS, DEFAULT_MAX_TIMESTEPS, ship_agents  # noqa: E402
-from sb3_offline_lunarlander.generate import MEMBERS, collect_member, finalize, make_thesis_medium  # noqa: E402
+from sb3_offline_lunarlander.generate import (  # noqa: E402
+    COLLECTION_ENVS,
+    MEMBERS,
+    collect_member,
+    finalize,
+    make_thesis_medium,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,7 +63,9 @@ def main(argv: list[str] | None = None) -> int:
         "whatever the cap)",
     )
     p.add_argument("--max-train-minutes", type=float, default=None, help="wall-clock cap on agent training")
-    p.add_argument("--n-envs", type=int, default=16, help="parallel envs while collecting")
+    p.add_argument(
+        "--n-envs", type=int, default=COLLECTION_ENVS, help="parallel envs while collecting (part of the data)"
+    )
     p.add_argument("--out", type=Path, default=None, help="output directory (default: the registry cache)")
     p.add_argument(
         "--results",
