@@ -373,6 +373,8 @@ def ship_agents(variant: str, agent_dir: str | Path) -> list[Path]:
         with atomic_write(target) as tmp:
             shutil.copyfile(source, tmp)
         written.append(target)
+    for quality in ("medium", "expert"):  # the generating machine's paths mean nothing elsewhere
+        record[quality]["path"] = agent_path(SHIPPED_AGENTS, variant, quality).name
     target = training_record_path(SHIPPED_AGENTS, variant)
     atomic_write_text(target, json.dumps(record, indent=2))
     return [*written, target]

@@ -64,12 +64,16 @@ THESIS_TOLERANCE = 5.0
 THESIS_MEDIUM_EXPLORATION: dict[str, float | None] = {"discrete": None, "continuous": None}
 #: the calibration's search interval: between the training exploration and uniformly random actions
 CALIBRATION_RANGE = (TRAIN_EPSILON, 1.0)
-#: bisection steps of the calibration: the interval shrinks to 0.9 / 2^6 = 0.014
-CALIBRATION_STEPS = 6
+#: bisection steps of the calibration: the interval shrinks to 0.9 / 2^7 = 0.007. Near the target the D4RL
+#: score falls by ~4 points per 0.01 of epsilon (the discrete agent of 2026-12-23), so 6 steps (0.014) left up to
+#: ~3 points of resolution error on top of the noise below
+CALIBRATION_STEPS = 7
 #: bisection steps of a quick (smoke-test) dataset's calibration: its tiny agent is far from any target anyway
 QUICK_CALIBRATION_STEPS = 2
-#: transitions collected per calibration step (~100-200 episodes: a standard error of ~3 D4RL points)
-CALIBRATION_TRANSITIONS = 50_000
+#: transitions collected per calibration step: ~350 episodes of the medium agents, a standard error of ~1.5 D4RL
+#: points. 50,000 (~85 episodes, ~3 points) put the discrete dataset of 2026-12-23 at 78.1, 5.9 from the thesis's
+#: 72.2, after its last step had measured 71.2 (benchmarks/lunarlander/README.md)
+CALIBRATION_TRANSITIONS = 200_000
 #: the default medium datasets' exploration (the agents' training-time exploration)
 TRAIN_EXPLORATION = {"discrete": TRAIN_EPSILON, "continuous": TRAIN_ACTION_NOISE}
 #: the datasets of one variant: the three qualities and the thesis-matched medium

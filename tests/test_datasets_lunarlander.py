@@ -3,6 +3,7 @@ and the deprecated ``sb3_offline.datasets.lunarlander`` alias."""
 
 import importlib
 import importlib.util
+import json
 import subprocess
 import sys
 import warnings
@@ -201,7 +202,7 @@ def test_ship_agents_copies_a_full_size_seed_0_generation_only(tmp_path, monkeyp
     agents.training_record_path(folder, "continuous").write_text('{"seed": 1}')
     with pytest.raises(ValueError, match="agents of seed 1; only seed 0 is shipped"):
         agents.ship_agents("continuous", folder)
-    agents.training_record_path(folder, "continuous").write_text('{"seed": 0}')
+    agents.training_record_path(folder, "continuous").write_text(json.dumps({"seed": 0, "medium": {}, "expert": {}}))
     with pytest.raises(ValueError, match="not a full-size agent"):
         agents.ship_agents("continuous", folder)
     assert not (tmp_path / "shipped").exists() or not any((tmp_path / "shipped").iterdir())
@@ -212,3 +213,17 @@ def test_ship_agents_copies_a_full_size_seed_0_generation_only(tmp_path, monkeyp
         ["lunarlander-continuous-medium.pt", "lunarlander-continuous-expert.pt", "lunarlander-continuous-training.json"]
     )
     assert agents.install_shipped_agents("continuous", tmp_path / "again", seed=0)
+
+
+@pytest.mark.parametrize("variant", ["discrete", "continuous"])
+def test_the_shipped_agents_are_full_size_seed_0_agents_that_reached_their_thresholds(variant):
+    """The package ships the agents of the published datasets: each loads as a full-size agent of its variant,
+    saved at the step its training record gives, after the record's mean-10 reached the threshold."""
+    record = json.loads(agents.training_record_path(agents.SHIPPED_AGENTS, variant).read_text())
+    assert record["seed"] == agents.SHIPPED_SEED and not record["stopped_by_time_limit"]
+    for quality in ("medium", "expert"):
+        entry = record[quality]
+        assert entry["reached"] and entry["mean_last_10"] >= agents.THRESHOLDS[quality]
+        model = agents.load_agent(agents.agent_path(agents.SHIPPED_AGENTS, variant, quality), variant)
+        assert model.policy_kwargs["net_arch"] == agents.NET_ARCH and model.num_timesteps == entry["timesteps"]
+    assert record["medium"]["timesteps"] < record["expert"]["timesteps"]
