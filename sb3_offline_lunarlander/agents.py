@@ -77,7 +77,8 @@ AGENT_VERSION = 1
 AGENT_SUFFIX = ".pt"
 #: the behaviour agents of the published datasets (seed 0, full size), shipped with the package so that a bare
 #: machine collects the datasets (minutes) instead of training the agents again (~25 min continuous, ~45 min
-#: discrete on the 2-core CPU); the same seed retrains them weight for weight
+#: discrete on the 2-core CPU). Training is deterministic for a seed: a restarted generation of 2026-12-23 repeated
+#: the killed one's training log line for line (DDQN to episode 950, TD3 to 150), and ``--retrain`` gives them again
 SHIPPED_AGENTS = Path(__file__).with_name("behaviour_agents")
 SHIPPED_SEED = 0
 

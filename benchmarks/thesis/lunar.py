@@ -35,9 +35,9 @@ from .tables import LunarRun, lunar_runs, selected
 
 ALGOS = {"TD4BC": TD4BC, "TD3BC": TD3BC}
 
-#: minutes to generate one variant's three 10^6-transition datasets on the 2-core CPU (behaviour agent
-#: training + collection, measured: benchmarks/lunarlander/README.md "How long it took")
-GENERATION_MINUTES = "35-45"
+#: minutes to generate a variant's datasets on a bare machine: collection only, from the shipped behaviour agents (3 x 10^6 transitions
+#: and the thesis-matched medium's calibration; 2026-12-23, one core)
+GENERATION_MINUTES = "15-20"
 
 
 def batched_trainer() -> Any:
@@ -62,9 +62,9 @@ def _load_dataset(source: str, quick: bool) -> OfflineDataset:
         return as_dataset(source)
     if not quick and not dataset_path(source, quick=False).exists():
         LOGGER.warning(
-            "dataset %s is not in the cache (%s): generating it now with the thesis's recipe (behaviour agent "
-            "trained to the quality thresholds, then 3 x 10^6 transitions): about %s min per variant on the "
-            "2-core CPU; see benchmarks/lunarlander/README.md",
+            "dataset %s is not in the cache (%s): generating it now with the thesis's recipe (the shipped "
+            "behaviour agents collect 3 x 10^6 transitions, and the thesis-matched medium): about %s min per "
+            "variant on one core; see benchmarks/lunarlander/README.md",
             source,
             dataset_path(source, quick=False),
             GENERATION_MINUTES,
