@@ -105,6 +105,10 @@ def test_smoke_lunarlander_table_runs_every_config_and_seed_with_thesis_scoring(
         assert row["batched"] is True  # the seeds of a config were trained in one train_many batch
         variant, quality = row["config"]["variant"], row["config"]["quality"]
         assert row["dataset"]["source"] == f"lunarlander-{variant}-{quality}-thesis-v0"  # the thesis-matched ids
+    # each row names its transitions: one sha256 per dataset, a different one for every dataset
+    shas = {(r["dataset"]["source"], r["dataset"]["sha256"]) for r in rows}
+    assert len(shas) == len({r["dataset"]["source"] for r in rows}) == len({sha for _, sha in shas}) == 6
+    assert all(len(sha) == 64 for _, sha in shas)
     for run in lunar_runs("6.3"):  # a finished run keeps its final model, not its resume state
         folder = ResultStore(smoke["results"], "smoke").checkpoint_dir(run.run_id, 0)
         assert (folder / "final.zip").is_file() and not (folder / "state.json").exists()

@@ -35,8 +35,8 @@ from .tables import LunarRun, lunar_runs, selected
 
 ALGOS = {"TD4BC": TD4BC, "TD3BC": TD3BC}
 
-#: minutes to generate a variant's datasets on a bare machine: collection only, from the shipped behaviour agents (3 x 10^6 transitions
-#: and the thesis-matched medium's calibration; 2026-12-23, one core)
+#: minutes to generate a variant's datasets on a bare machine: collection only, from the shipped behaviour agents
+#: (3 x 10^6 transitions and the thesis-matched medium's calibration; 2026-12-23, one core)
 GENERATION_MINUTES = "15-20"
 
 
@@ -143,6 +143,7 @@ def _row(
         "dataset": {
             "source": source,
             "transitions": len(dataset),
+            "sha256": dataset.fingerprint(),  # which transitions exactly (the datasets are regenerated per machine)
             "behavior_d4rl": meta.get("d4rl_score"),
             "ref_min_score": meta.get("ref_min_score"),
             "ref_max_score": meta.get("ref_max_score"),
