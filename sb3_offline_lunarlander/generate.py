@@ -85,6 +85,9 @@ SEED_OFFSETS = {"random": 1000, "medium": 2000, "expert": 3000, "medium-thesis":
 #: parallel envs while collecting (each env's share of the transitions is stored contiguously, so this is part of
 #: what a dataset is: a regeneration must use the same number to give the same transitions)
 COLLECTION_ENVS = 32
+#: parallel envs of the quick (smoke-test) datasets: 2,000 transitions over 32 envs would leave ~60 steps per env,
+#: too few for complete episodes
+QUICK_COLLECTION_ENVS = 16
 #: seconds between two looks for the reference datasets (``make_thesis_medium(wait_for_references=...)``)
 REFERENCE_POLL_SECONDS = 10.0
 

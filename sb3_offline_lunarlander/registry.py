@@ -16,8 +16,10 @@ from sb3_offline.datasets.registry import Generator, load_registered, register_d
 
 from .agents import ENV_ID, VARIANTS
 from .generate import (
+    COLLECTION_ENVS,
     DEFAULT_N_TRANSITIONS,
     QUALITIES,
+    QUICK_COLLECTION_ENVS,
     THESIS_MEDIUM_D4RL,
     dataset_id,
     make_datasets,
@@ -47,6 +49,7 @@ def registry_generator(variant: str) -> Generator:
             directory,
             n_transitions=_n_transitions(quick),
             quick=quick,
+            n_envs=QUICK_COLLECTION_ENVS if quick else COLLECTION_ENVS,
             progress_bar=not quick,
             verbose=0 if quick else 1,
         )
@@ -64,7 +67,10 @@ def thesis_generator(variant: str) -> Generator:
     def gen(directory: Path, quick: bool) -> None:
         for quality in ("random", "expert"):  # generated (under their own lock) or verified
             load_registered(dataset_id(variant, quality), quick=quick)
-        make_thesis_medium(variant, directory, n_transitions=_n_transitions(quick), quick=quick, progress_bar=not quick)
+        n_envs = QUICK_COLLECTION_ENVS if quick else COLLECTION_ENVS
+        make_thesis_medium(
+            variant, directory, n_transitions=_n_transitions(quick), quick=quick, n_envs=n_envs, progress_bar=not quick
+        )
 
     return gen
 
