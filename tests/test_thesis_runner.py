@@ -13,6 +13,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import torch
 
 import sb3_offline
 
@@ -374,7 +375,11 @@ def test_an_unfinished_batch_is_reported_from_its_checkpoint_apart_from_the_tabl
     assert store.rows() == []
     folder = lunar.batch_dir(store, lunar_runs("6.3")[0], [0, 1])
     assert [p.name for p in folder.glob("batch_*")] == [f"batch_{SMOKE.checkpoint_freq}_steps.pt"]
+    checkpoint = folder / f"batch_{SMOKE.checkpoint_freq}_steps.pt"
+    os.utime(checkpoint, (0, 0))  # a cloned checkpoint's file time is its checkout's, not when it was saved
     (item,) = in_flight(store, ("6.3",))
+    saved = torch.load(checkpoint, weights_only=True)["saved_utc"]
+    assert item.saved_utc == saved.replace("T", " ")[:16] and not item.saved_utc.startswith("1970")
     assert item.run == run and item.seeds == (0, 1) and item.batched and item.step == SMOKE.checkpoint_freq
     assert item.eval_steps.tolist() == [SMOKE.eval_freq, 2 * SMOKE.eval_freq] and item.d4rl.shape == (2, 2)
     mean, std = item.so_far(SMOKE.final_evals)

@@ -32,7 +32,7 @@ class InFlight:
     :param step: gradient steps reached (at the checkpoint)
     :param eval_steps: steps of its evaluations so far, shape (n_evals,)
     :param d4rl: D4RL score of each evaluation, shape (len(seeds), n_evals)
-    :param saved_utc: when the checkpoint was written (file time, UTC)
+    :param saved_utc: when the checkpoint was written (UTC; from the checkpoint, or its file time for older ones)
     :param batched: a ``train_many`` batch (True) or one seed of ``train_resumable`` (False)
     """
 
@@ -95,7 +95,9 @@ def _read_batch(folder: Path, table: str, label: str, run: LunarRun) -> InFlight
     except (OSError, RuntimeError, KeyError, IndexError, ValueError) as exc:
         LOGGER.warning("%s: not a readable train_many checkpoint (%s): left out of the progress", path, exc)
         return None
-    return InFlight(table, label, run, seeds, int(ckpt.get("step", step)), steps, d4rl, _utc(path), True)
+    saved = ckpt.get("saved_utc")  # older checkpoints: the file's time (its checkout's, after a git clone)
+    saved = saved.replace("T", " ")[:16] if isinstance(saved, str) else _utc(path)
+    return InFlight(table, label, run, seeds, int(ckpt.get("step", step)), steps, d4rl, saved, True)
 
 
 def _read_seed(folder: Path, seed: int, table: str, label: str, run: LunarRun) -> InFlight | None:

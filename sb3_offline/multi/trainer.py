@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 import os
 import sys
 import warnings
@@ -285,6 +286,8 @@ def train_many(
             "n_evals": n_evals,
             "stop_steps": stop_steps,
             "stopped": stopped_states,
+            # when it was written (a file's time is its checkout's once the checkpoint travels in a repository)
+            "saved_utc": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         }
         with atomic_write(target) as tmp:
             th.save(state, tmp)
