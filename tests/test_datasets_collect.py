@@ -133,7 +133,7 @@ def test_lunarlander_quick_via_registry(tmp_path, monkeypatch):
     assert m["quick"] is True
     for q in ("random", "expert"):  # the whole family is generated together
         assert (tmp_path / "quick" / f"lunarlander-discrete-{q}-v0.npz").exists()
-    assert (tmp_path / "quick" / "agents" / "lunarlander-discrete-expert.zip").exists()
+    assert (tmp_path / "quick" / "agents" / "lunarlander-discrete-expert.pt").exists()
     expert = as_dataset("lunarlander-discrete-expert-v0")
     assert expert.metadata["d4rl_score"] == pytest.approx(100.0)
 

@@ -411,7 +411,7 @@ def test_missing_full_size_dataset_is_announced_with_its_generation_time(tmp_pat
     with caplog.at_level("WARNING", logger="benchmarks.thesis"):
         assert lunar._load_dataset.__wrapped__("lunarlander-discrete-medium-v0", False) == "data"
     assert asked == [("lunarlander-discrete-medium-v0", False)]  # obtained through the registry id
-    assert "lunarlander-discrete-medium-v0" in caplog.text and "35-45 min" in caplog.text
+    assert "lunarlander-discrete-medium-v0" in caplog.text and f"{lunar.GENERATION_MINUTES} min" in caplog.text
     caplog.clear()
     with caplog.at_level("WARNING", logger="benchmarks.thesis"):
         lunar._load_dataset.__wrapped__("lunarlander-discrete-medium-v0", True)  # quick data: no warning
