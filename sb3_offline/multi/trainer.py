@@ -70,12 +70,13 @@ def _reference(dataset: OfflineDataset) -> tuple[float, float] | None:
 
 
 def _config(
-    algo_class: type, seeds: Sequence[int], models: Sequence[OfflineAlgorithm], data: OfflineDataset
+    algo_class: type, seeds: Sequence[int], models: Sequence[OfflineAlgorithm], data: OfflineDataset | None
 ) -> dict[str, Any]:
     """What a checkpoint must agree on to be resumed by this call (``dataset``: the transitions' sha256, so a
-    regenerated dataset resumes only when it holds the same transitions)."""
+    regenerated dataset resumes only when it holds the same transitions; hashed only when ``data`` is given,
+    i.e. when the call checkpoints or resumes)."""
     first = models[0]
-    return {
+    config = {
         "algo": algo_class.__name__,
         "seeds": [int(s) for s in seeds],
         "alpha": [float(m.alpha) for m in models],
@@ -83,8 +84,10 @@ def _config(
         "batch_size": int(first.batch_size),
         "policy_delay": int(first.policy_delay),
         "n_rows": len(first.replay_buffer),
-        "dataset": data.fingerprint(),
     }
+    if data is not None:
+        config["dataset"] = data.fingerprint()
+    return config
 
 
 def _stopped_state(model: OfflineAlgorithm) -> dict[str, Any]:
@@ -221,7 +224,7 @@ def train_many(
         generators.append(generator_from_global(model.device))
     chunk = default_chunk_size(models) if chunk_size is None else int(chunk_size)
     learner = LearnerGroup(models, generators, chunk, compile_train=compile_train, compile_kwargs=compile_kwargs)
-    config = _config(algo_class, seeds, models, data)
+    config = _config(algo_class, seeds, models, data if checkpoint_freq or resume_from is not None else None)
 
     logs: list[dict[str, list[float]]] = [{"step": [], **{n: [] for n in CRITIC_STATS + ACTOR_STATS}} for _ in seeds]
     evaluations: list[dict[str, list[Any]]] = [
