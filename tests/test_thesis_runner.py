@@ -25,6 +25,7 @@ from benchmarks.thesis import engine, lunar  # noqa: E402
 from benchmarks.thesis.__main__ import main  # noqa: E402
 from benchmarks.thesis.hvac import table_units  # noqa: E402
 from benchmarks.thesis.protocols import SMOKE  # noqa: E402
+from benchmarks.thesis.report import Report  # noqa: E402
 from benchmarks.thesis.store import ResultStore, file_lock  # noqa: E402
 from benchmarks.thesis.tables import lunar_runs  # noqa: E402
 
@@ -143,6 +144,26 @@ def test_rerun_skips_finished_rows(smoke, tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "0 (config, seed) runs to do" in proc.stderr
     assert store.rows_path.read_bytes() == before
+
+
+def test_rows_of_regenerated_data_are_named_on_a_rerun_and_in_the_report(smoke, tmp_path, monkeypatch):
+    copy = ResultStore(tmp_path / "results", "smoke")
+    copy.folder.mkdir(parents=True)
+    rows = [json.loads(line) for line in (smoke["results"] / "smoke" / "rows.jsonl").read_text().splitlines()]
+    monkeypatch.setenv("SB3_OFFLINE_CACHE", str(smoke["cache"]))
+    runs = lunar_runs("6.3")
+    copy.rows_path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert lunar.warn_other_data(copy, runs, SMOKE, {}) == []  # every row on the transitions on disk
+    stale = runs[1].run_id
+    for row in rows:
+        if row["run_id"] == stale and row["seed"] == 0:
+            row["dataset"]["sha256"] = "f" * 64  # as if trained before the data were regenerated
+    copy.rows_path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    messages = lunar.warn_other_data(copy, runs, SMOKE, {})
+    assert len(messages) == 1 and messages[0].startswith(stale) and "ffffffffffff" in messages[0]
+    assert str(copy.rows_path) in messages[0]
+    text = Report(copy).lunar_table("6.3")  # the two transitions of that dataset show as two entries
+    assert "sha256 ffffffffffff" in text and text.count("sha256 ") == 7
 
 
 def test_report_is_rebuilt_from_the_rows_alone(smoke, tmp_path):
@@ -347,7 +368,6 @@ def test_an_unfinished_batch_is_reported_from_its_checkpoint_apart_from_the_tabl
     (from the checkpoint), the table stays empty, and the finished rerun leaves no trace of it."""
     from benchmarks.thesis.plan import plan
     from benchmarks.thesis.progress import done_fraction, in_flight
-    from benchmarks.thesis.report import Report
     from benchmarks.thesis.tables import THESIS_LUNAR
 
     monkeypatch.setenv("SB3_OFFLINE_CACHE", str(smoke["cache"]))

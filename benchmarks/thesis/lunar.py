@@ -375,6 +375,40 @@ def run_batched(
     return True
 
 
+def warn_other_data(
+    store: ResultStore, runs: Sequence[LunarRun], protocol: Protocol, overrides: dict[str, str]
+) -> list[str]:
+    """Warns, per config, about finished rows trained on other transitions than the dataset the config uses now
+    (their ``dataset.sha256`` differs: the data were regenerated). Such rows still count as done, so a rerun
+    skips them; the warning says so and where they are. Only datasets already on disk are read (no generation
+    for a check); rows from before the sha256 was recorded cannot be checked. Returns the warnings.
+    """
+    recorded: dict[str, set[str]] = {}
+    for row in store.rows():
+        sha = (row.get("dataset") or {}).get("sha256")
+        if sha:
+            recorded.setdefault(row["run_id"], set()).add(sha)
+    messages = []
+    for run in runs:
+        if run.run_id not in recorded:
+            continue
+        source = overrides.get(f"{run.variant}-{run.quality}", default_dataset_id(run.variant, run.quality))
+        on_disk = Path(source).exists() or dataset_path(source, quick=protocol.lunar_quick_data).exists()
+        if not on_disk:
+            continue
+        current = _load_dataset(source, protocol.lunar_quick_data).fingerprint()
+        other = sorted(recorded[run.run_id] - {current})
+        if other:
+            messages.append(
+                f"{run.run_id}: rows in {store.rows_path} were trained on other transitions (dataset sha256 "
+                f"{', '.join(o[:12] for o in other)}) than {source} now holds ({current[:12]}): they count as done; "
+                "move them out of the rows file to train them again on the current data"
+            )
+    for message in messages:
+        LOGGER.warning("%s", message)
+    return messages
+
+
 def run_table(
     store: ResultStore,
     table: str,
@@ -390,6 +424,7 @@ def run_table(
     overrides = overrides or {}
     done = store.done()
     runs = [run for run in lunar_runs(table) if selected(run.run_id, only)]
+    warn_other_data(store, runs, protocol, overrides)
     todo = [(run, [s for s in seeds if (run.run_id, s) not in done]) for run in runs]
     todo = [(run, s) for run, s in todo if s]
     n_units = sum(len(s) for _, s in todo)

@@ -148,7 +148,9 @@ class Report:
                     ds = row["dataset"]
                     score = ds.get("behavior_d4rl")
                     text = f"`{ds.get('source')}` ({ds.get('transitions')} transitions, behaviour D4RL "
-                    text += f"{score:.2f})" if score is not None else "?)"
+                    text += f"{score:.2f}" if score is not None else "?"
+                    # the transitions' sha256: rows trained on regenerated data show as another entry
+                    text += f", sha256 {ds['sha256'][:12]})" if ds.get("sha256") else ")"
                     seen[(run.variant, q)].add(text)
         if not seen:
             return ""
