@@ -254,5 +254,17 @@ def test_recheck_trains_best_and_yaml_values_longer_on_the_same_seeds(tmp_path, 
     assert result["lead_of_best"] == pytest.approx(35.0) and result["best_still_ahead"] is True
     written = json.loads((tmp_path / "lunar-continuous-medium-td3bc-recheck-1000.json").read_text())
     assert written["configs"]["yaml"]["study_value"] == 95.0 and written["dataset"].endswith("thesis-v0")
-    with pytest.raises(ValueError, match="only online single-dataset"):
-        module.recheck(module.STUDIES["lunar-discrete-sum"], 1000, [0], tmp_path)
+    # a summed study: both configs on each of its datasets, a seed's score summed over them as its objective
+    (tmp_path / "lunar-discrete-sum-summary.json").write_text(json.dumps(summary))
+    calls.clear()
+    seen = []
+    monkeypatch.setattr(module, "as_dataset", lambda source: seen.append(source) or source)
+    result = module.recheck(module.STUDIES["lunar-discrete-sum"], 1000, [0, 1], tmp_path)
+    sources = list(module.STUDIES["lunar-discrete-sum"].datasets)
+    assert seen == sources and len(calls) == 2 * len(sources) and {c[0] for c in calls} == {"TD4BC"}
+    assert result["configs"]["best"]["per_seed"] == [60.0 * 3, 61.0 * 3] and result["datasets"] == sources
+    parts = result["configs"]["yaml"]["per_dataset"]
+    assert list(parts) == sources and all(p["per_seed"] == [25.0, 26.0] for p in parts.values())
+    assert "dataset" not in result and result["lead_of_best"] == pytest.approx(3 * 35.0)
+    with pytest.raises(ValueError, match="only online LunarLander"):
+        module.recheck(module.STUDIES["hvac-e-pi-const-offline"], 1000, [0], tmp_path)

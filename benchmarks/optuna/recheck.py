@@ -4,6 +4,7 @@
 
     python benchmarks/optuna/recheck.py lunar-discrete-medium --steps 30000
     python benchmarks/optuna/recheck.py lunar-continuous-medium-td3bc --steps 30000 --seeds 0 1 2
+    python benchmarks/optuna/recheck.py lunar-discrete-sum --steps 20000
 
 A study of ``run_studies.py`` ranks hyperparameters after 5,000 gradient steps; the thesis trains 10^6. This
 trains the study's best parameters and the YAML entry's next to each other for ``--steps`` on the study's
@@ -11,7 +12,8 @@ dataset, the same seeds for both, with ``sb3_offline.train_many`` (one batch per
 inside a batch), evaluates every ``steps / 10`` steps on 5 episodes (episode ``j`` from ``reset(seed=j)``, as
 the study) and scores each seed by the mean return of its last 5 evaluations (the study's objective).
 Writes ``<out>/<study>-recheck-<steps>.json`` (per-seed scores and curves) and prints a line per config.
-Only online LunarLander studies with one dataset (not ``lunar-discrete-sum``, not the HVAC study).
+A summed study (``lunar-discrete-sum``) trains both on each of its datasets and sums a seed's scores over
+them, as its objective does. Online LunarLander studies only (not the HVAC study: its objective is offline).
 """
 
 from __future__ import annotations
@@ -74,32 +76,24 @@ def score(returns: Sequence[float]) -> float:
     return float(np.mean(returns[-FINAL_EVALS:]))
 
 
-def recheck(study: Study, steps: int, seeds: list[int], out: Path, device: str = "cpu") -> dict[str, Any]:
-    """Trains the best and the YAML parameters of ``study`` for ``steps`` and returns (and writes) the result."""
-    if study.objective != "online" or study.datasets or study.hvac_zone:
-        raise ValueError(f"{study.name}: only online single-dataset LunarLander studies can be rechecked")
-    summary_path = out / f"{study.name}-summary.json"
-    summary = json.loads(summary_path.read_text())
-    configs = {"best": summary["best_params"], "yaml": summary["yaml_params"]}
-    entry = yaml_entry(study)
-    source = study.dataset or entry["dataset"]
+def _train_configs(
+    study: Study,
+    configs: dict[str, dict[str, Any]],
+    entry: dict[str, Any],
+    source: str,
+    steps: int,
+    seeds: list[int],
+    device: str,
+) -> dict[str, dict[str, Any]]:
+    """Trains every config of ``configs`` on the dataset ``source`` for ``steps``, the same ``seeds`` for each
+    (one ``train_many`` batch per policy delay); returns per config its per-seed scores and return curves."""
     data = as_dataset(source)
     env_kwargs = {"continuous": study.env == "LunarLanderContinuous-v3"}
     env_id = "LunarLander-v3"  # the continuous variant is LunarLander-v3(continuous=True)
-    eval_freq = max(1, steps // N_EVALUATIONS)
-    result: dict[str, Any] = {
-        "study": study.name,
-        "steps": steps,
-        "seeds": seeds,
-        "dataset": source,
-        "protocol": f"eval every {eval_freq} steps on {EVAL_EPISODES} episodes (reset(seed=j)), score = mean "
-        f"return of the last {FINAL_EVALS}",
-        "configs": {},
-    }
     by_delay: dict[int, list[str]] = {}
     for name, params in configs.items():
         by_delay.setdefault(int(params["policy_delay"]), []).append(name)
-    t0 = time.perf_counter()
+    out: dict[str, dict[str, Any]] = {}
     for delay, names in sorted(by_delay.items()):
         runs = [(name, seed) for name in names for seed in seeds]
         batch = train_many(
@@ -110,7 +104,7 @@ def recheck(study: Study, steps: int, seeds: list[int], out: Path, device: str =
             alpha=[float(configs[name]["alpha"]) for name, _ in runs],
             learning_rate=[float(configs[name]["learning_rate"]) for name, _ in runs],
             eval_env=functools.partial(gym.make, env_id, **env_kwargs),
-            eval_freq=eval_freq,
+            eval_freq=max(1, steps // N_EVALUATIONS),
             n_eval_episodes=EVAL_EPISODES,
             eval_seed=0,
             progress_bar=True,  # plain progress lines in a log file
@@ -119,16 +113,56 @@ def recheck(study: Study, steps: int, seeds: list[int], out: Path, device: str =
         )
         for name in names:
             curves = [ev for (n, _), ev in zip(runs, batch.evaluations, strict=True) if n == name]
-            per_seed = [score(ev["mean_return"]) for ev in curves]
-            result["configs"][name] = {
-                "params": configs[name],
-                "study_value": summary["best_value" if name == "best" else "yaml_value"],
-                "per_seed": per_seed,
-                "mean": float(np.mean(per_seed)),
-                "seed_std": float(np.std(per_seed, ddof=1)) if len(per_seed) > 1 else 0.0,
+            out[name] = {
+                "per_seed": [score(ev["mean_return"]) for ev in curves],
                 "curve_steps": [int(s) for s in curves[0]["steps"]],
                 "curves": [[float(r) for r in ev["mean_return"]] for ev in curves],
             }
+    return out
+
+
+def recheck(study: Study, steps: int, seeds: list[int], out: Path, device: str = "cpu") -> dict[str, Any]:
+    """Trains the best and the YAML parameters of ``study`` for ``steps`` and returns (and writes) the result.
+
+    A summed study (``study.datasets``) trains both on each of its datasets; a seed's score is then the sum over
+    the datasets of its per-dataset scores, as the study's objective, and ``per_dataset`` keeps the parts.
+    """
+    if study.objective != "online" or study.hvac_zone:
+        raise ValueError(f"{study.name}: only online LunarLander studies can be rechecked")
+    summary_path = out / f"{study.name}-summary.json"
+    summary = json.loads(summary_path.read_text())
+    configs = {"best": summary["best_params"], "yaml": summary["yaml_params"]}
+    entry = yaml_entry(study)
+    sources = list(study.datasets) or [study.dataset or entry["dataset"]]
+    eval_freq = max(1, steps // N_EVALUATIONS)
+    summed = f", summed over the {len(sources)} datasets" if len(sources) > 1 else ""
+    result: dict[str, Any] = {
+        "study": study.name,
+        "steps": steps,
+        "seeds": seeds,
+        "datasets": sources,
+        "protocol": f"eval every {eval_freq} steps on {EVAL_EPISODES} episodes (reset(seed=j)), score = mean "
+        f"return of the last {FINAL_EVALS}{summed}",
+        "configs": {},
+    }
+    if len(sources) == 1:
+        result["dataset"] = sources[0]
+    t0 = time.perf_counter()
+    parts = {source: _train_configs(study, configs, entry, source, steps, seeds, device) for source in sources}
+    for name, params in configs.items():
+        per_seed = [float(v) for v in np.sum([parts[src][name]["per_seed"] for src in sources], axis=0)]
+        cfg: dict[str, Any] = {
+            "params": params,
+            "study_value": summary["best_value" if name == "best" else "yaml_value"],
+            "per_seed": per_seed,
+            "mean": float(np.mean(per_seed)),
+            "seed_std": float(np.std(per_seed, ddof=1)) if len(per_seed) > 1 else 0.0,
+        }
+        if len(sources) == 1:
+            cfg.update({k: parts[sources[0]][name][k] for k in ("curve_steps", "curves")})
+        else:
+            cfg["per_dataset"] = {src: parts[src][name] for src in sources}
+        result["configs"][name] = cfg
     result["wall_seconds"] = round(time.perf_counter() - t0, 1)
     best, ref = result["configs"]["best"], result["configs"]["yaml"]
     result["lead_of_best"] = best["mean"] - ref["mean"]
@@ -156,6 +190,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{args.study} {name} ({params}): {args.steps} steps {cfg['mean']:.1f} (seed std {cfg['seed_std']:.1f}); "
             f"at 5k in the study {cfg['study_value']:.1f}"
         )
+        for source, part in cfg.get("per_dataset", {}).items():
+            values = ", ".join(f"{v:.1f}" for v in part["per_seed"])
+            print(f"  {source}: {np.mean(part['per_seed']):.1f} (per seed {values})")
     print(f"lead of the study's best over the YAML's values at {args.steps} steps: {result['lead_of_best']:+.1f}")
     return 0
 
