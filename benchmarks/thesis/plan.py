@@ -13,7 +13,11 @@ from .protocols import FinetuneConfig, Protocol
 from .store import ResultStore
 from .tables import HVAC_TABLES
 
-LUNAR_STEPS_PER_S = 170.0  # TD4-BC / TD3-BC gradient steps/s, 256-256 nets, batch 256
+#: TD4-BC / TD3-BC gradient steps/s per run, 256-256 nets, batch 256, as the runner trains them: 5 seeds in one
+#: train_many batch, two runner processes on the 2 cores. Measured 2026-12-23: the thesis protocol's batches
+#: ran 21-26 batch steps/s (105-130 per run; run logs in benchmarks/results/thesis/thesis/). One process alone
+#: on the idle machine does more (K = 10: 187 per run, docs/many_seeds.md).
+LUNAR_STEPS_PER_S = 120.0
 HVAC_STEPS_PER_S = 120.0  # TD4-BC on HVAC, with masks (107-131 measured)
 LUNAR_EVAL_ENV_STEPS_PER_S = 4000.0  # greedy LunarLander evaluation
 LUNAR_MEAN_EPISODE_STEPS = 500  # between a landing (~250) and a hovering untrained lander (1,000)

@@ -127,7 +127,8 @@ THESIS = Protocol(
 )
 
 # Sized for ~3 h of the idle 2-core CPU with three runner processes (benchmarks/thesis/README.md has the sum):
-# measured per core 170 gradient steps/s (LunarLander, 256-256, batch 256), 131 steps/s (HVAC, with masks),
+# measured per core 170 gradient steps/s (LunarLander, 256-256, batch 256; 120 per run in the runner's 5-seed
+# batches with one process per core, benchmarks/thesis/plan.py), 131 steps/s (HVAC, with masks),
 # ~4,000 LunarLander env steps/s in evaluation, 4.6 s per greedy HVAC year, ~150 s per fine-tuning year.
 QUICK = Protocol(
     name="quick",
