@@ -82,11 +82,13 @@ def _train_configs(
     entry: dict[str, Any],
     source: str,
     steps: int,
+    eval_freq: int,
     seeds: list[int],
     device: str,
 ) -> dict[str, dict[str, Any]]:
-    """Trains every config of ``configs`` on the dataset ``source`` for ``steps``, the same ``seeds`` for each
-    (one ``train_many`` batch per policy delay); returns per config its per-seed scores and return curves."""
+    """Trains every config of ``configs`` on the dataset ``source`` for ``steps``, evaluated every ``eval_freq``,
+    the same ``seeds`` for each (one ``train_many`` batch per policy delay); returns per config its per-seed
+    scores and return curves."""
     data = as_dataset(source)
     env_kwargs = {"continuous": study.env == "LunarLanderContinuous-v3"}
     env_id = "LunarLander-v3"  # the continuous variant is LunarLander-v3(continuous=True)
@@ -104,7 +106,7 @@ def _train_configs(
             alpha=[float(configs[name]["alpha"]) for name, _ in runs],
             learning_rate=[float(configs[name]["learning_rate"]) for name, _ in runs],
             eval_env=functools.partial(gym.make, env_id, **env_kwargs),
-            eval_freq=max(1, steps // N_EVALUATIONS),
+            eval_freq=eval_freq,
             n_eval_episodes=EVAL_EPISODES,
             eval_seed=0,
             progress_bar=True,  # plain progress lines in a log file
@@ -148,7 +150,9 @@ def recheck(study: Study, steps: int, seeds: list[int], out: Path, device: str =
     if len(sources) == 1:
         result["dataset"] = sources[0]
     t0 = time.perf_counter()
-    parts = {source: _train_configs(study, configs, entry, source, steps, seeds, device) for source in sources}
+    parts = {
+        source: _train_configs(study, configs, entry, source, steps, eval_freq, seeds, device) for source in sources
+    }
     for name, params in configs.items():
         per_seed = [float(v) for v in np.sum([parts[src][name]["per_seed"] for src in sources], axis=0)]
         cfg: dict[str, Any] = {

@@ -72,9 +72,14 @@ def _load_dataset(source: str, quick: bool) -> OfflineDataset:
     return load_registered(source, quick=quick)
 
 
+def dataset_source(run: LunarRun, overrides: dict[str, str]) -> str:
+    """The dataset id or path of a run; ``overrides`` maps ``"<variant>-<quality>"`` to an id/file."""
+    return overrides.get(f"{run.variant}-{run.quality}", default_dataset_id(run.variant, run.quality))
+
+
 def lunar_dataset(run: LunarRun, protocol: Protocol, overrides: dict[str, str]) -> tuple[str, OfflineDataset]:
-    """``(dataset id or path, dataset)`` of a run; ``overrides`` maps ``"<variant>-<quality>"`` to an id/file."""
-    source = overrides.get(f"{run.variant}-{run.quality}", default_dataset_id(run.variant, run.quality))
+    """``(dataset id or path, dataset)`` of a run (:func:`dataset_source`)."""
+    source = dataset_source(run, overrides)
     return source, _load_dataset(source, protocol.lunar_quick_data)
 
 
@@ -392,7 +397,7 @@ def warn_other_data(
     for run in runs:
         if run.run_id not in recorded:
             continue
-        source = overrides.get(f"{run.variant}-{run.quality}", default_dataset_id(run.variant, run.quality))
+        source = dataset_source(run, overrides)
         on_disk = Path(source).exists() or dataset_path(source, quick=protocol.lunar_quick_data).exists()
         if not on_disk:
             continue
