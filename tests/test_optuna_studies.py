@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import logging
 import re
 import sys
 from pathlib import Path
@@ -129,6 +130,7 @@ def test_report_from_a_journal_alone(tmp_path: Path) -> None:
     report = _report_module()
     storage = make_storage(str(tmp_path / "s.log"))
     study = optuna.create_study(storage=storage, study_name="s", direction="maximize")
+    study.set_user_attr("datasets_sha256", {"a": "0123456789abcdef" * 4, "b": "f" * 64})
     dist = {
         "alpha": optuna.distributions.FloatDistribution(1, 10),
         "learning_rate": optuna.distributions.FloatDistribution(1e-6, 1e-3, log=True),
@@ -162,7 +164,9 @@ def test_report_from_a_journal_alone(tmp_path: Path) -> None:
     assert list(frame["per_seed"])[0] == "11 17" and list(frame["online_2017"]) == [-6.0, -4.0, -9.0, -1.0]
     assert set(summary["importances"]) == {"alpha", "learning_rate", "policy_delay"}
     assert (tmp_path / "s-history.png").stat().st_size > 0 and (tmp_path / "s-importance.png").stat().st_size > 0
-    assert "| s | " in (tmp_path / "README.md").read_text()
+    assert summary["datasets_sha256"] == {"a": "0123456789abcdef" * 4, "b": "f" * 64}
+    readme = (tmp_path / "README.md").read_text()
+    assert "| s | " in readme and "Data (sha256 of the transitions): a `0123456789ab`, b `ffffffffffff`." in readme
 
 
 def test_timeout_starts_no_trial_after_it(data: tuple[Path, Path], tmp_path: Path) -> None:
@@ -198,26 +202,61 @@ def test_yaml_values_tagged_with_an_optuna_study_are_that_studys() -> None:
     assert tagged >= 3  # at least one study's three hyperparameters
 
 
-def test_driver_enqueues_the_yaml_values_again_after_their_trial_failed(tmp_path):
-    path = REPO / "benchmarks" / "optuna" / "run_studies.py"
-    spec = importlib.util.spec_from_file_location("optuna_run_studies", path)
+def _driver_module():
+    """benchmarks/optuna/run_studies.py (a script folder, not a package)."""
+    spec = importlib.util.spec_from_file_location(
+        "optuna_run_studies", REPO / "benchmarks" / "optuna" / "run_studies.py"
+    )
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module  # its dataclasses look their module up
     spec.loader.exec_module(module)
+    return module
+
+
+def test_driver_enqueues_the_yaml_values_again_after_their_trial_failed(tmp_path):
+    module = _driver_module()
     study = module.STUDIES["lunar-discrete-medium"]
     protocol = module.Protocol()
-    handle = module.open_study(study, protocol, tmp_path)
+    data = {study.dataset: "a" * 64}
+    handle = module.open_study(study, protocol, tmp_path, data)
     first = handle.ask()  # the enqueued YAML trial, then killed
     expected = module.yaml_params(study)
     assert {k: v for k, v in sample_offline_params(first, 0, 1, {}).items() if k in expected} == expected
     handle.tell(first, state=optuna.trial.TrialState.FAIL)
-    handle = module.open_study(study, protocol, tmp_path)  # a rerun of the driver
+    handle = module.open_study(study, protocol, tmp_path, data)  # a rerun of the driver
     waiting = [t for t in handle.trials if t.state == optuna.trial.TrialState.WAITING]
     assert len(waiting) == 1
     again = sample_offline_params(handle.ask(), 0, 1, {})
     assert {k: v for k, v in again.items() if k in expected} == expected
-    handle = module.open_study(study, protocol, tmp_path)  # the re-enqueued trial is running: not again
+    handle = module.open_study(study, protocol, tmp_path, data)  # the re-enqueued trial is running: not again
     assert not [t for t in handle.trials if t.state == optuna.trial.TrialState.WAITING]
+
+
+def test_driver_refuses_a_study_run_on_other_transitions(data: tuple[Path, Path], tmp_path: Path, caplog) -> None:
+    module = _driver_module()
+    study = module.Study("s", "td4bc", "LunarLander-v3", "LunarLander-v3", n_trials=2, dataset=str(data[0]))
+    protocol = module.Protocol()
+    fingerprints = module.dataset_fingerprints(study)
+    assert fingerprints == {str(data[0]): as_dataset(data[0]).fingerprint()}
+    handle = module.open_study(study, protocol, tmp_path, fingerprints)
+    assert handle.user_attrs["datasets_sha256"] == fingerprints
+    handle.tell(handle.ask(), 1.0)
+    assert module.open_study(study, protocol, tmp_path, fingerprints).user_attrs["datasets_sha256"] == fingerprints
+    journal = study.journal(tmp_path).read_bytes()
+    regenerated = {str(data[0]): "0" * 64}
+    with pytest.raises(
+        SystemExit, match=r"s\.log: study s was run on other transitions .*recorded [0-9a-f]{64}, now 0{64}"
+    ):
+        module.open_study(study, protocol, tmp_path, regenerated)
+    assert study.journal(tmp_path).read_bytes() == journal  # nothing written
+    # a journal from before the record: its trials' data cannot be checked, said once, and not recorded as these
+    legacy = module.Study("old", "td4bc", "LunarLander-v3", "LunarLander-v3", n_trials=2, dataset=str(data[0]))
+    old = optuna.create_study(storage=make_storage(str(legacy.journal(tmp_path))), study_name="old")
+    old.tell(old.ask(), 1.0)
+    with caplog.at_level(logging.WARNING, logger="benchmarks.optuna"):
+        handle = module.open_study(legacy, protocol, tmp_path, fingerprints)
+    assert "does not record which data its 1 trials were trained on" in caplog.text
+    assert "datasets_sha256" not in handle.user_attrs
 
 
 def test_recheck_trains_best_and_yaml_values_longer_on_the_same_seeds(tmp_path, monkeypatch):
@@ -245,8 +284,12 @@ def test_recheck_trains_best_and_yaml_values_longer_on_the_same_seeds(tmp_path, 
         ]
         return type("Result", (), {"evaluations": evaluations})()
 
+    class FakeData(str):  # stands for the dataset ``source`` names; its transitions hash to its name
+        def fingerprint(self) -> str:
+            return f"sha of {self}"
+
     monkeypatch.setattr(module, "train_many", fake_train_many)
-    monkeypatch.setattr(module, "as_dataset", lambda source: source)
+    monkeypatch.setattr(module, "as_dataset", FakeData)
     result = module.recheck(module.STUDIES["lunar-continuous-medium-td3bc"], 1000, [0, 1], tmp_path)
     assert calls == [("TD3BC", [0, 1], [6.0, 6.0], [1e-3, 1e-3], 1), ("TD3BC", [0, 1], [2.5, 2.5], [3e-4, 3e-4], 2)]
     assert result["configs"]["best"]["per_seed"] == [60.0, 61.0]
@@ -254,11 +297,12 @@ def test_recheck_trains_best_and_yaml_values_longer_on_the_same_seeds(tmp_path, 
     assert result["lead_of_best"] == pytest.approx(35.0) and result["best_still_ahead"] is True
     written = json.loads((tmp_path / "lunar-continuous-medium-td3bc-recheck-1000.json").read_text())
     assert written["configs"]["yaml"]["study_value"] == 95.0 and written["dataset"].endswith("thesis-v0")
+    assert written["datasets_sha256"] == {written["dataset"]: f"sha of {written['dataset']}"}
     # a summed study: both configs on each of its datasets, a seed's score summed over them as its objective
     (tmp_path / "lunar-discrete-sum-summary.json").write_text(json.dumps(summary))
     calls.clear()
     seen = []
-    monkeypatch.setattr(module, "as_dataset", lambda source: seen.append(source) or source)
+    monkeypatch.setattr(module, "as_dataset", lambda source: seen.append(source) or FakeData(source))
     result = module.recheck(module.STUDIES["lunar-discrete-sum"], 1000, [0, 1], tmp_path)
     sources = list(module.STUDIES["lunar-discrete-sum"].datasets)
     assert seen == sources and len(calls) == 2 * len(sources) and {c[0] for c in calls} == {"TD4BC"}
@@ -266,5 +310,12 @@ def test_recheck_trains_best_and_yaml_values_longer_on_the_same_seeds(tmp_path, 
     parts = result["configs"]["yaml"]["per_dataset"]
     assert list(parts) == sources and all(p["per_seed"] == [25.0, 26.0] for p in parts.values())
     assert "dataset" not in result and result["lead_of_best"] == pytest.approx(3 * 35.0)
+    # a study that recorded other transitions than the datasets give now: refused before any training
+    summary["datasets_sha256"] = {src: f"sha of {src}" for src in sources[:-1]} | {sources[-1]: "regenerated"}
+    (tmp_path / "lunar-discrete-sum-summary.json").write_text(json.dumps(summary))
+    calls.clear()
+    with pytest.raises(ValueError, match=r"lunar-discrete-sum-summary\.json: the study ran on other transitions"):
+        module.recheck(module.STUDIES["lunar-discrete-sum"], 1000, [0, 1], tmp_path)
+    assert calls == []
     with pytest.raises(ValueError, match="only online LunarLander"):
         module.recheck(module.STUDIES["hvac-e-pi-const-offline"], 1000, [0], tmp_path)

@@ -37,8 +37,8 @@ REPO = Path(__file__).resolve().parents[2]
 if str(REPO) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(REPO))
 
-from benchmarks.optuna.run_studies import RESULTS, STUDIES, Study  # noqa: E402
-from sb3_offline import TD3BC, TD4BC, as_dataset, train_many  # noqa: E402
+from benchmarks.optuna.run_studies import DATA_ATTR, RESULTS, STUDIES, Study, dataset_sources  # noqa: E402
+from sb3_offline import TD3BC, TD4BC, OfflineDataset, as_dataset, train_many  # noqa: E402
 from sb3_offline.common.atomic import atomic_write_text  # noqa: E402
 
 ALGOS = {"td3bc": TD3BC, "td4bc": TD4BC}
@@ -80,16 +80,15 @@ def _train_configs(
     study: Study,
     configs: dict[str, dict[str, Any]],
     entry: dict[str, Any],
-    source: str,
+    data: OfflineDataset,
     steps: int,
     eval_freq: int,
     seeds: list[int],
     device: str,
 ) -> dict[str, dict[str, Any]]:
-    """Trains every config of ``configs`` on the dataset ``source`` for ``steps``, evaluated every ``eval_freq``,
+    """Trains every config of ``configs`` on the dataset ``data`` for ``steps``, evaluated every ``eval_freq``,
     the same ``seeds`` for each (one ``train_many`` batch per policy delay); returns per config its per-seed
     scores and return curves."""
-    data = as_dataset(source)
     env_kwargs = {"continuous": study.env == "LunarLanderContinuous-v3"}
     env_id = "LunarLander-v3"  # the continuous variant is LunarLander-v3(continuous=True)
     by_delay: dict[int, list[str]] = {}
@@ -128,6 +127,7 @@ def recheck(study: Study, steps: int, seeds: list[int], out: Path, device: str =
 
     A summed study (``study.datasets``) trains both on each of its datasets; a seed's score is then the sum over
     the datasets of its per-dataset scores, as the study's objective, and ``per_dataset`` keeps the parts.
+    Refuses data other than the study's (the summary's ``datasets_sha256``, where the study recorded it).
     """
     if study.objective != "online" or study.hvac_zone:
         raise ValueError(f"{study.name}: only online LunarLander studies can be rechecked")
@@ -135,7 +135,7 @@ def recheck(study: Study, steps: int, seeds: list[int], out: Path, device: str =
     summary = json.loads(summary_path.read_text())
     configs = {"best": summary["best_params"], "yaml": summary["yaml_params"]}
     entry = yaml_entry(study)
-    sources = list(study.datasets) or [study.dataset or entry["dataset"]]
+    sources = dataset_sources(study)
     eval_freq = max(1, steps // N_EVALUATIONS)
     summed = f", summed over the {len(sources)} datasets" if len(sources) > 1 else ""
     result: dict[str, Any] = {
@@ -149,9 +149,18 @@ def recheck(study: Study, steps: int, seeds: list[int], out: Path, device: str =
     }
     if len(sources) == 1:
         result["dataset"] = sources[0]
+    datasets = {source: as_dataset(source) for source in sources}
+    result[DATA_ATTR] = {source: data.fingerprint() for source, data in datasets.items()}
+    recorded = summary.get(DATA_ATTR)
+    if recorded is not None and recorded != result[DATA_ATTR]:
+        raise ValueError(
+            f"{summary_path}: the study ran on other transitions than the datasets now give (sha256 recorded "
+            f"{recorded}, now {result[DATA_ATTR]}); rerun the study first (benchmarks/optuna/run_studies.py)"
+        )
     t0 = time.perf_counter()
     parts = {
-        source: _train_configs(study, configs, entry, source, steps, eval_freq, seeds, device) for source in sources
+        source: _train_configs(study, configs, entry, data, steps, eval_freq, seeds, device)
+        for source, data in datasets.items()
     }
     for name, params in configs.items():
         per_seed = [float(v) for v in np.sum([parts[src][name]["per_seed"] for src in sources], axis=0)]

@@ -212,6 +212,8 @@ def report_study(journal: Path, out: Path, cpu: pd.DataFrame | None) -> dict[str
         "study": name,
         "protocol": study.user_attrs.get("protocol", ""),
         "objective": study.user_attrs.get("objective", ""),
+        # {dataset: sha256 of its transitions}; absent from journals written before run_studies.py recorded it
+        "datasets_sha256": study.user_attrs.get("datasets_sha256"),
         "n_complete": int((frame["state"] == "COMPLETE").sum()) if len(frame) else 0,
         "n_trials": len(frame),
         "importances": imp,
@@ -256,6 +258,14 @@ def readme(summaries: list[dict[str, Any]]) -> str:
         )
     for s in summaries:
         lines += ["", f"## {s['study']}", "", f"Protocol: {s['protocol']}.", ""]
+        data = s.get("datasets_sha256")
+        if data:
+            lines += [
+                "Data (sha256 of the transitions): " + ", ".join(f"{k} `{v[:12]}`" for k, v in data.items()) + ".",
+                "",
+            ]
+        else:
+            lines += ["Data: not recorded (a journal from before run_studies.py recorded it).", ""]
         if s["importances"]:
             lines.append("fANOVA importances: " + ", ".join(f"{k} {v:.2f}" for k, v in s["importances"].items()) + ".")
         if "online" in s and "spearman_rho" in s["online"]:

@@ -58,7 +58,7 @@ if str(REPO) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(REPO))
 
 from hvac_gym.evaluation import evaluate_year  # noqa: E402
-from sb3_offline import TD4BC  # noqa: E402
+from sb3_offline import TD4BC, as_dataset  # noqa: E402
 from sb3_offline.datasets import registry  # noqa: E402
 from sb3_offline.datasets.cache import verify_checksum  # noqa: E402
 from sb3_offline.zoo.multiseed import model_path, trial_seeds  # noqa: E402
@@ -73,6 +73,8 @@ TUNED = ("alpha", "learning_rate", "policy_delay")
 #: CPU-time log columns
 CPU_FIELDS = ("date", "study", "phase", "trials_before", "trials_after", "cpu_s", "wall_s")
 ONLINE_FIELDS = ("trial", "seed", "mean_12m", "mean_6m", "seconds")
+#: study user attribute: ``{dataset: sha256 of its transitions}`` (:func:`dataset_fingerprints`)
+DATA_ATTR = "datasets_sha256"
 #: seconds between two looks at the dataset cache while waiting for a dataset
 DATASET_POLL_S = 60
 
@@ -178,11 +180,22 @@ STUDIES: dict[str, Study] = {
 
 
 def dataset_ids(study: Study) -> list[str]:
-    """The registered dataset ids the study reads (its ``datasets``, its ``dataset`` or the YAML entry's)."""
-    names = list(study.datasets) or [
+    """The registered dataset ids among the study's datasets (:func:`dataset_sources`)."""
+    return [name for name in dataset_sources(study) if name in registry.list_datasets()]
+
+
+def dataset_sources(study: Study) -> list[str]:
+    """Every dataset the study trains on (ids or paths): its ``datasets``, its ``dataset`` or the YAML entry's."""
+    return list(study.datasets) or [
         study.dataset or yaml.safe_load((HYPERPARAMS / f"{study.algo}.yml").read_text())[study.conf_key]["dataset"]
     ]
-    return [name for name in names if name in registry.list_datasets()]
+
+
+def dataset_fingerprints(study: Study) -> dict[str, str]:
+    """``{dataset: OfflineDataset.fingerprint()}`` of the study's data, the transitions' sha256 (the thesis
+    runner's rows record the same hash as ``dataset.sha256``). Loads each dataset once (~1 s per 10^6
+    transitions); called only once :func:`missing_datasets` is empty, so nothing is generated."""
+    return {name: as_dataset(name).fingerprint() for name in dataset_sources(study)}
 
 
 def missing_datasets(study: Study) -> list[str]:
@@ -238,11 +251,43 @@ def models_folder(study: Study, out: Path) -> Path:
     return MODELS / study.name if out.resolve() == RESULTS.resolve() else out / "models" / study.name
 
 
-def open_study(study: Study, protocol: Protocol, out: Path) -> optuna.Study:
-    """Create (or load) the journal's study; a new one gets the YAML's values enqueued as its first trial."""
+def open_study(study: Study, protocol: Protocol, out: Path, fingerprints: dict[str, str]) -> optuna.Study:
+    """Create (or load) the journal's study; a new one gets the YAML's values enqueued as its first trial.
+
+    :param fingerprints: the study's data as :func:`dataset_fingerprints` gives it. A new study records it
+        (user attribute ``datasets_sha256``); a study that recorded other transitions is refused (its trials
+        and new ones would rank hyperparameters on different data), before anything is written.
+    """
     out.mkdir(parents=True, exist_ok=True)
-    storage = make_storage(str(study.journal(out)))
-    handle = optuna.create_study(storage=storage, study_name=study.name, direction="maximize", load_if_exists=True)
+    journal = study.journal(out)
+    storage = make_storage(str(journal))
+    if study.name in optuna.get_all_study_names(storage):  # load, not create: a journal's create op is appended
+        handle = optuna.load_study(study_name=study.name, storage=storage)  # even for an existing study
+    else:
+        handle = optuna.create_study(storage=storage, study_name=study.name, direction="maximize")
+    recorded = handle.user_attrs.get(DATA_ATTR)
+    if recorded is None and handle.trials:
+        LOGGER.warning(
+            "%s: %s does not record which data its %d trials were trained on (a journal from before the "
+            "record); new trials use %s, which cannot be checked against them",
+            study.name,
+            journal,
+            len(handle.trials),
+            fingerprints,
+        )
+    elif recorded is None:
+        handle.set_user_attr(DATA_ATTR, fingerprints)
+    elif recorded != fingerprints:
+        changed = {
+            name: f"recorded {recorded.get(name, 'none')}, now {fingerprints.get(name, 'none')}"
+            for name in sorted(set(recorded) | set(fingerprints))
+            if recorded.get(name) != fingerprints.get(name)
+        }
+        raise SystemExit(
+            f"{journal}: study {study.name} was run on other transitions (dataset sha256 {changed}); the data were "
+            "regenerated or the study's datasets changed. Move the journal (and its -trials/-summary files) away "
+            "to start the study again on the current data."
+        )
     live = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.WAITING, optuna.trial.TrialState.RUNNING)
     if not any(t.user_attrs.get("enqueued") and t.state in live for t in handle.trials):
         # also after the YAML trial failed (e.g. killed): the comparison with the thesis values needs it
@@ -302,7 +347,7 @@ def log_cpu(out: Path, row: dict[str, Any]) -> None:
 def run_study(study: Study, protocol: Protocol, n_trials: int, extra: Sequence[str], out: Path) -> None:
     """Continue ``study`` up to ``n_trials`` trials with the zoo, then (HVAC) rank them online."""
     with FileLock(str(Path(tempfile.gettempdir()) / f"sb3_offline-optuna-{study.name}.lock")):
-        handle = open_study(study, protocol, out)
+        handle = open_study(study, protocol, out, dataset_fingerprints(study))
         fail_stale_trials(handle)
         before = counted(handle)
         if before < n_trials:
