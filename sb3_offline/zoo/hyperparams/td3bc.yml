@@ -5,12 +5,12 @@
 # Do NOT add `normalize:` (rl-zoo3's VecNormalize): observations are normalised with the frozen dataset's
 # mean/std by the algorithm itself (normalize_observations); the CLI refuses a VecNormalize request.
 # [O] study lunar-continuous-medium-td3bc (benchmarks/results/optuna/; quick protocol: 14 trials x 3 seeds x 5k
-#     gradient steps, not the thesis's 1M, on lunarlander-continuous-medium-thesis-v0). With 6 trials no TPE point
-#     had beaten the paper's values (95.1, seed std 7.4); trial 7 of 14 did: alpha 5.92, lr 9.93e-4, policy
-#     delay 1, mean return 172.3 (seed std 12.4). Its learning rate is at the top of the search range (1e-3):
-#     at 5k steps the fastest learner wins. Trained 20k steps on seeds 0-2 (benchmarks/optuna/recheck.py) the two
-#     are even: 141.2 (seed std 16.4) against the paper's 143.6 (22.5). So LunarLanderContinuous-v3 keeps the
-#     paper's values and the tuned ones are the entry LunarLanderContinuous-v3-quick (5k steps only).
+#     gradient steps, not the thesis's 1M, on lunarlander-continuous-medium-thesis-v0 as generated on 2026-12-23).
+#     Its best, trial 12 of 14: alpha 1.56, lr 9.31e-4, policy delay 2, mean return 190.3 (seed std 11.1) against
+#     the paper's values 86.8 (32.2). Its learning rate is near the top of the search range (1e-3): at 5k steps
+#     the fastest learner wins. Trained 20k steps on seeds 0-2 (benchmarks/optuna/recheck.py) the paper's values
+#     are slightly ahead: 231.4 (seed std 3.3) against 224.1 (6.9). So LunarLanderContinuous-v3 keeps the paper's
+#     values and the tuned ones are the entry LunarLanderContinuous-v3-quick (5k steps only).
 # Other datasets: -params dataset:"'lunarlander-continuous-random-v0'" (or a path to an .npz / .hdf5).
 
 LunarLanderContinuous-v3: &lunar
@@ -32,6 +32,6 @@ LunarLanderContinuous-v3-quick:              # the 5k-step quick protocol: --con
   <<: *lunar
   n_timesteps: 5000                          # [O] the study's protocol (thesis runner's quick: 5k steps)
   dataset: lunarlander-continuous-medium-thesis-v0  # [O] the study's dataset (Table 5.4's medium)
-  alpha: 5.92                                # [O] lunar-continuous-medium-td3bc: tuned, best of 14 trials (paper 2.5)
-  learning_rate: !!float 9.93e-4             # [O] lunar-continuous-medium-td3bc: tuned, 172.3 (paper 3e-4: 95.1)
-  policy_delay: 1                            # [O] lunar-continuous-medium-td3bc: tuned (paper 2)
+  alpha: 1.56                                # [O] lunar-continuous-medium-td3bc: tuned, best of 14 trials (paper 2.5)
+  learning_rate: !!float 9.31e-4             # [O] lunar-continuous-medium-td3bc: tuned, 190.3 (paper 3e-4: 86.8)
+  policy_delay: 2                            # [O] lunar-continuous-medium-td3bc: tuned (paper 2)

@@ -25,22 +25,24 @@ LunarLander-v3: &lunar
   gamma: 0.99                              # [P] discount
   normalize_observations: true             # [P] states normalised with dataset mean/std (+1e-3)
   policy_kwargs: "dict(net_arch=[256, 256])"  # [P] 256-256 ReLU MLPs
-  # [O] study lunar-discrete-medium (20 trials, 5k steps, lunarlander-discrete-medium-thesis-v0) preferred alpha 1.30,
-  # lr 9.47e-4, p-freq 3 (mean return 235.1, seed std 5.4) to these values (186.8, seed std 7.3): more BC and the
-  # top of the lr range (1e-3) learn fastest in 5k of the 1M steps. Not evidence for the 1M-step protocol, so this
-  # entry keeps the thesis's values and the tuned ones are the entry LunarLander-v3-quick. Study
-  # lunar-discrete-sum (12 trials, summed over random / medium / expert) preferred alpha 4.01, lr 4.47e-4, p-freq 1
-  # (274.7, seed std 32.6) to these values (-53.3, seed std 36.5), the gain mostly on expert (139.8 vs -192.0)
-  # after 5k steps; same caveat. benchmarks/optuna/recheck.py trained the medium study's choice 20k steps:
-  # still ahead (229.8 vs 197.1, seed stds 21.3 / 17.6); docs/zoo.md.
+  # [O] study lunar-discrete-medium (20 trials, 5k steps, lunarlander-discrete-medium-thesis-v0 as generated on
+  # 2026-12-23) preferred alpha 1.43, lr 9.69e-4, p-freq 2 (mean return -22.6, seed std 28.5) to these values
+  # (-114.3, seed std 6.1): more BC and the top of the lr range (1e-3) learn fastest in 5k of the 1M steps. Not
+  # evidence for the 1M-step protocol, so this entry keeps the thesis's values and the tuned ones are the entry
+  # LunarLander-v3-quick. Study lunar-discrete-sum (12 trials, summed over random / medium / expert) preferred
+  # alpha 4.01, lr 4.47e-4, p-freq 1 (156.8, seed std 51.3) to these values (-253.3, seed std 64.5), the gain
+  # mostly on expert (205.2 vs -93.4) after 5k steps; same caveat. benchmarks/optuna/recheck.py, 20k steps on
+  # seeds 0-2: the medium study's choice is far ahead (151.5 vs -19.7, seed stds 36.1 / 2.3); the sum study's
+  # is ahead by 111.4 (140.8 vs 29.4, seed stds 47.9 / 48.7), all of it on medium: on expert (206.0 vs 219.0)
+  # and random (-249.0 vs -169.8) the thesis values lead by then; docs/zoo.md.
 
 LunarLander-v3-quick:                      # the 5k-step quick protocol: --conf-key LunarLander-v3-quick
   <<: *lunar
   n_timesteps: 5000                        # [O] the quick protocol of the study (thesis runner's quick: 5k steps)
   dataset: lunarlander-discrete-medium-thesis-v0  # [O] the study's dataset (thesis-matched medium, Table 5.4)
-  alpha: 1.30                              # [O] lunar-discrete-medium: tuned, best of 20 trials (thesis 5.0)
-  learning_rate: !!float 9.47e-4           # [O] lunar-discrete-medium: tuned, best value 235.1 (thesis 3e-4: 186.8)
-  policy_delay: 3                          # [O] lunar-discrete-medium: tuned (thesis 3)
+  alpha: 1.43                              # [O] lunar-discrete-medium: tuned, best of 20 trials (thesis 5.0)
+  learning_rate: !!float 9.69e-4           # [O] lunar-discrete-medium: tuned, best value -22.6 (thesis 3e-4: -114.3)
+  policy_delay: 2                          # [O] lunar-discrete-medium: tuned (thesis 3)
 
 # HVAC (§6.2): the LunarLander-tuned values are kept "for the rest of the experiments" (§6.1.2); the number
 # of gradient steps is the best of Table 6.4 (50k; 10k/25k/75k/150k via -n).
