@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:  # benchmarks/ is not an installed package
     sys.path.insert(0, str(REPO))
 
-from benchmarks.thesis import engine, lunar  # noqa: E402
+from benchmarks.thesis import engine, hvac, lunar  # noqa: E402
 from benchmarks.thesis.__main__ import main  # noqa: E402
 from benchmarks.thesis.hvac import table_units  # noqa: E402
 from benchmarks.thesis.protocols import SMOKE  # noqa: E402
@@ -135,6 +135,42 @@ def test_smoke_hvac_table_has_every_row_with_year_metrics(smoke):
     # the offline run kept a copy at every milestone, and wrote Table 6.6's rows on the way
     for steps in SMOKE.hvac_steps:
         assert (f"TD4BC|hvac-E-pi-const-2016|steps={steps}", 0) in rows
+
+
+def test_interrupted_hvac_run_keeps_its_milestone_rows_and_resumes_to_the_same_rows(smoke, tmp_path, monkeypatch):
+    monkeypatch.setenv("SB3_OFFLINE_CACHE", str(smoke["cache"]))
+    store = ResultStore(tmp_path / "r", "smoke")
+    key, second = "TD4BC|hvac-E-pi-const-2016|offline", SMOKE.hvac_steps[1]
+
+    def interrupt(run_key: str, seed: int, step: int) -> None:
+        if (run_key, seed, step) == (key, 0, second):
+            raise KeyboardInterrupt("simulated kill once the second milestone is on disk")
+
+    monkeypatch.setattr(engine, "FAULT_HOOK", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        hvac.run_offline(store, "pi-const", "E", 0, SMOKE, "cpu")
+    # the milestones passed before the kill have their rows already, written while training went on
+    assert [r["config"]["steps"] for r in store.rows()] == list(SMOKE.hvac_steps[:2])
+    lines = store.rows_path.read_text().splitlines(keepends=True)
+    store.rows_path.write_text(lines[0])  # as if killed between the second milestone's copy and its row
+    monkeypatch.setattr(engine, "FAULT_HOOK", None)
+    assert hvac.run_offline(store, "pi-const", "E", 0, SMOKE, "cpu")
+    rows = store.rows()
+    assert [r["config"]["steps"] for r in rows] == list(SMOKE.hvac_steps)  # each once
+    assert [r["resumed_from_step"] for r in rows] == [0, 0] + [second] * (len(SMOKE.hvac_steps) - 2)
+    # the kill changed nothing: every milestone's 2017 returns are those of the smoke run, trained in one go
+    reference = {(r["run_id"], r["seed"]): r for r in ResultStore(smoke["results"], "smoke").rows()}
+    for row in rows:
+        assert row["train_seconds"] > 0 and all(t["step"] <= row["config"]["steps"] for t in row["curves"]["train"])
+        assert row["curves"]["returns"] == pytest.approx(reference[(row["run_id"], 0)]["curves"]["returns"])
+
+        # training statistics are means over log_freq steps; the first window after the resume holds only the
+        # steps since, so compare the windows wholly after it (the last milestone's row has some)
+        def after(train: list[dict]) -> list[dict]:
+            return [t for t in train if t["step"] - SMOKE.log_freq >= second]
+
+        assert after(row["curves"]["train"]) == after(reference[(row["run_id"], 0)]["curves"]["train"])
+    assert after(rows[-1]["curves"]["train"])
 
 
 def test_rerun_skips_finished_rows(smoke, tmp_path):

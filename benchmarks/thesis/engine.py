@@ -107,6 +107,7 @@ def train_resumable(
     evaluate: Callable[[BaseAlgorithm, int], dict[str, float]] | None = None,
     eval_freq: int = 0,
     milestones: tuple[int, ...] = (),
+    on_milestone: Callable[[int, dict[str, Any]], None] | None = None,
 ) -> tuple[BaseAlgorithm, dict[str, Any]]:
     """Trains ``build()`` (or the checkpoint in ``folder``) offline to ``total_steps`` gradient steps.
 
@@ -122,6 +123,9 @@ def train_resumable(
         ``step``) form ``state["evals"]``
     :param eval_freq: gradient steps between two evaluations
     :param milestones: steps at which a copy of the model is kept as ``snap-<step>.zip``
+    :param on_milestone: ``on_milestone(step, state)`` once that milestone's copy and ``state.json`` are on disk
+        (e.g. to write the milestone's row while training goes on); the random-number states training draws
+        from are put back after it, so the run continues as it would without it
     :return: the trained model and its state (``step``, ``evals``, ``train``, ``resumed_from``,
         ``train_seconds``)
     """
@@ -155,8 +159,15 @@ def train_resumable(
         save_model(model, folder / name)
         if end in milestones:
             save_model(model, folder / f"snap-{end}.zip")
+            state.setdefault("milestone_seconds", {})[str(end)] = round(float(state["train_seconds"]), 2)
         state["step"], state["model"] = end, name
         write_state(folder, state)
+        if on_milestone is not None and end in milestones:
+            rng = model._get_resume_state()  # what a load or an evaluation in the callback may reseed
+            try:
+                on_milestone(end, state)
+            finally:
+                model._set_resume_state(rng)
         if FAULT_HOOK is not None:
             FAULT_HOOK(run_key, seed, end)
     return model, state

@@ -29,7 +29,7 @@ from sb3_offline.datasets import OfflineDataset
 
 from . import engine
 from .protocols import FinetuneConfig, Protocol
-from .store import LOGGER, ResultStore
+from .store import LOGGER, ResultStore, read_state
 from .tables import (
     HVAC_TABLES,
     HVAC_YEAR_TEST,
@@ -150,8 +150,9 @@ def run_offline(
     store: ResultStore, data: str, zone: str, seed: int, protocol: Protocol, device: str, wait: bool = False
 ) -> bool:
     """Trains (or resumes) the offline run of (data, zone, seed), keeps a copy at every milestone and appends
-    a 2017 row for each milestone that has none; False when another process holds the run (with ``wait``:
-    waits for that process, then finds the work done)."""
+    a 2017 row for each milestone that has none, as soon as training passes it (a kill loses no finished
+    milestone); False when another process holds the run (with ``wait``: waits for that process, then finds
+    the work done)."""
     table = "6.4" if data == "fqi" else "6.6"
     key = _offline_key(data, zone)
     dataset = hvac_dataset(zone, data, protocol)
@@ -161,6 +162,32 @@ def run_offline(
             LOGGER.info("%s seed %d is being run by another process: skipped", key, seed)
             return False
         milestones = tuple(sorted(set(protocol.hvac_steps) | {protocol.finetune_base}))
+
+        def write_row(steps: int, state: dict[str, Any]) -> None:
+            """The 2017 row of the copy at ``steps`` (once: a rerun or a resumed run skips it)."""
+            run_id = offline_run_id(data, zone, steps)
+            if steps not in protocol.hvac_steps or (run_id, seed) in store.done():
+                return
+            t0 = time.perf_counter()
+            model = TD4BC.load(folder / f"snap-{steps}.zip", device=device)
+            row = _base_row(table, run_id, seed, data, zone, protocol)
+            row["config"]["steps"] = steps
+            row.update(year_row(_year(model, zone, seed, protocol)))
+            row["curves"]["train"] = [r for r in state["train"] if r["step"] <= steps]
+            # seconds at the milestone; a copy made before they were recorded: pro rata of the whole run's
+            seconds = state.get("milestone_seconds", {}).get(str(steps))
+            row["train_seconds"] = (
+                seconds if seconds is not None else round(state["train_seconds"] * steps / max(milestones), 2)
+            )
+            row["resumed_from_step"] = state["resumed_from"]
+            row["wall_seconds"] = round(time.perf_counter() - t0, 2)
+            store.append(row)
+
+        resumed = read_state(folder)
+        if resumed is not None:  # killed after some milestones: their missing rows first
+            for steps in protocol.hvac_steps:
+                if steps <= int(resumed["step"]):
+                    write_row(steps, resumed)
         _, state = engine.train_resumable(
             folder,
             key,
@@ -171,22 +198,8 @@ def run_offline(
             checkpoint_freq=protocol.checkpoint_freq,
             log_freq=protocol.log_freq,
             milestones=milestones,
+            on_milestone=write_row,  # each milestone's row as soon as it is passed
         )
-        done = store.done()
-        for steps in protocol.hvac_steps:
-            run_id = offline_run_id(data, zone, steps)
-            if (run_id, seed) in done:
-                continue
-            t0 = time.perf_counter()
-            model = TD4BC.load(folder / f"snap-{steps}.zip", device=device)
-            row = _base_row(table, run_id, seed, data, zone, protocol)
-            row["config"]["steps"] = steps
-            row.update(year_row(_year(model, zone, seed, protocol)))
-            row["curves"]["train"] = [r for r in state["train"] if r["step"] <= steps]
-            row["train_seconds"] = round(state["train_seconds"] * steps / max(milestones), 2)
-            row["resumed_from_step"] = state["resumed_from"]
-            row["wall_seconds"] = round(time.perf_counter() - t0, 2)
-            store.append(row)
     return True
 
 
