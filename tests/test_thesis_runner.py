@@ -153,11 +153,16 @@ def test_interrupted_hvac_run_keeps_its_milestone_rows_and_resumes_to_the_same_r
     assert [r["config"]["steps"] for r in store.rows()] == list(SMOKE.hvac_steps[:2])
     lines = store.rows_path.read_text().splitlines(keepends=True)
     store.rows_path.write_text(lines[0])  # as if killed between the second milestone's copy and its row
+    state_path = store.checkpoint_dir(key, 0) / "state.json"
+    state = json.loads(state_path.read_text())
+    del state["milestone_seconds"]  # a state written before they were recorded: its rows take them pro rata
+    state_path.write_text(json.dumps(state))
     monkeypatch.setattr(engine, "FAULT_HOOK", None)
     assert hvac.run_offline(store, "pi-const", "E", 0, SMOKE, "cpu")
     rows = store.rows()
     assert [r["config"]["steps"] for r in rows] == list(SMOKE.hvac_steps)  # each once
     assert [r["resumed_from_step"] for r in rows] == [0, 0] + [second] * (len(SMOKE.hvac_steps) - 2)
+    assert state["step"] == second and rows[1]["train_seconds"] == pytest.approx(state["train_seconds"], abs=0.01)
     # the kill changed nothing: every milestone's 2017 returns are those of the smoke run, trained in one go
     reference = {(r["run_id"], r["seed"]): r for r in ResultStore(smoke["results"], "smoke").rows()}
     for row in rows:

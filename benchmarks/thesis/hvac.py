@@ -174,11 +174,11 @@ def run_offline(
             row["config"]["steps"] = steps
             row.update(year_row(_year(model, zone, seed, protocol)))
             row["curves"]["train"] = [r for r in state["train"] if r["step"] <= steps]
-            # seconds at the milestone; a copy made before they were recorded: pro rata of the whole run's
+            # seconds at the milestone; a copy made before they were recorded: pro rata of the state's
             seconds = state.get("milestone_seconds", {}).get(str(steps))
-            row["train_seconds"] = (
-                seconds if seconds is not None else round(state["train_seconds"] * steps / max(milestones), 2)
-            )
+            if seconds is None:
+                seconds = round(float(state["train_seconds"]) * steps / max(int(state["step"]), 1), 2)
+            row["train_seconds"] = seconds
             row["resumed_from_step"] = state["resumed_from"]
             row["wall_seconds"] = round(time.perf_counter() - t0, 2)
             store.append(row)
