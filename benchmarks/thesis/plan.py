@@ -18,10 +18,12 @@ from .tables import HVAC_TABLES
 #: ran 21-26 batch steps/s (105-130 per run; run logs in benchmarks/results/thesis/thesis/). One process alone
 #: on the idle machine does more (K = 10: 187 per run, docs/many_seeds.md).
 LUNAR_STEPS_PER_S = 120.0
-HVAC_STEPS_PER_S = 120.0  # TD4-BC on HVAC, with masks (107-131 measured)
+#: TD4-BC on HVAC, with masks, one run per process: the thesis protocol's Table 6.6 ran 61-63 steps/s per run with
+#: two runner processes (2026-12-24, rows' train_seconds); 107-131 in the quick runs of 2026-12-15
+HVAC_STEPS_PER_S = 62.0
 LUNAR_EVAL_ENV_STEPS_PER_S = 4000.0  # greedy LunarLander evaluation
 LUNAR_MEAN_EPISODE_STEPS = 500  # between a landing (~250) and a hovering untrained lander (1,000)
-HVAC_GREEDY_YEAR_S = 4.6
+HVAC_GREEDY_YEAR_S = 9.0  # 8.7-9.3 s next to a training process (2026-12-24 run logs); 4.6 s on 2026-12-15
 HVAC_FINETUNE_YEAR_S = 150.0
 FQI_BASELINE_YEAR_S = 600.0  # FQI keeps learning (refits) through 2017
 OPENING_DAYS_2017 = 361  # episodes of the test year
