@@ -165,15 +165,15 @@ def test_interrupted_hvac_run_keeps_its_milestone_rows_and_resumes_to_the_same_r
     assert state["step"] == second and rows[1]["train_seconds"] == pytest.approx(state["train_seconds"], abs=0.01)
     # the kill changed nothing: every milestone's 2017 returns are those of the smoke run, trained in one go
     reference = {(r["run_id"], r["seed"]): r for r in ResultStore(smoke["results"], "smoke").rows()}
+
+    # training statistics are means over log_freq steps; the first window after the resume holds only the
+    # steps since, so compare the windows wholly after it (the last milestone's row has some)
+    def after(train: list[dict]) -> list[dict]:
+        return [t for t in train if t["step"] - SMOKE.log_freq >= second]
+
     for row in rows:
         assert row["train_seconds"] > 0 and all(t["step"] <= row["config"]["steps"] for t in row["curves"]["train"])
         assert row["curves"]["returns"] == pytest.approx(reference[(row["run_id"], 0)]["curves"]["returns"])
-
-        # training statistics are means over log_freq steps; the first window after the resume holds only the
-        # steps since, so compare the windows wholly after it (the last milestone's row has some)
-        def after(train: list[dict]) -> list[dict]:
-            return [t for t in train if t["step"] - SMOKE.log_freq >= second]
-
         assert after(row["curves"]["train"]) == after(reference[(row["run_id"], 0)]["curves"]["train"])
     assert after(rows[-1]["curves"]["train"])
 

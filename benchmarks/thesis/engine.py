@@ -124,12 +124,22 @@ def train_resumable(
     :param eval_freq: gradient steps between two evaluations
     :param milestones: steps at which a copy of the model is kept as ``snap-<step>.zip``
     :param on_milestone: ``on_milestone(step, state)`` once that milestone's copy and ``state.json`` are on disk
-        (e.g. to write the milestone's row while training goes on); the random-number states training draws
-        from are put back after it, so the run continues as it would without it
+        (e.g. to write the milestone's row while training goes on); a resumed run first calls it again for the
+        milestones its checkpoint had passed (with the checkpoint's state), so it must do nothing twice. The
+        random-number states training draws from are put back after it: the run continues as without it
     :return: the trained model and its state (``step``, ``evals``, ``train``, ``resumed_from``,
         ``train_seconds``)
     """
     folder.mkdir(parents=True, exist_ok=True)
+
+    def _milestone(step: int) -> None:
+        if on_milestone is not None:
+            rng = model._get_resume_state()  # what a load or an evaluation in the callback may reseed
+            try:
+                on_milestone(step, state)
+            finally:
+                model._set_resume_state(rng)
+
     state = read_state(folder)
     if state is not None:
         model = load(folder / state["model"])
@@ -137,6 +147,8 @@ def train_resumable(
             raise RuntimeError(
                 f"{folder / state['model']}: model at step {model.num_timesteps}, state.json says {state['step']}"
             )
+        for passed in (m for m in milestones if m <= int(state["step"])):  # killed before its callback ran
+            _milestone(passed)
         state["resumed_from"] = int(state["step"])
         LOGGER.info("%s seed %d: resuming from its checkpoint at step %d", run_key, seed, state["step"])
     else:
@@ -162,12 +174,8 @@ def train_resumable(
             state.setdefault("milestone_seconds", {})[str(end)] = round(float(state["train_seconds"]), 2)
         state["step"], state["model"] = end, name
         write_state(folder, state)
-        if on_milestone is not None and end in milestones:
-            rng = model._get_resume_state()  # what a load or an evaluation in the callback may reseed
-            try:
-                on_milestone(end, state)
-            finally:
-                model._set_resume_state(rng)
+        if end in milestones:
+            _milestone(end)
         if FAULT_HOOK is not None:
             FAULT_HOOK(run_key, seed, end)
     return model, state

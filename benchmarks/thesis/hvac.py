@@ -29,7 +29,7 @@ from sb3_offline.datasets import OfflineDataset
 
 from . import engine
 from .protocols import FinetuneConfig, Protocol
-from .store import LOGGER, ResultStore, read_state
+from .store import LOGGER, ResultStore
 from .tables import (
     HVAC_TABLES,
     HVAC_YEAR_TEST,
@@ -183,11 +183,6 @@ def run_offline(
             row["wall_seconds"] = round(time.perf_counter() - t0, 2)
             store.append(row)
 
-        resumed = read_state(folder)
-        if resumed is not None:  # killed after some milestones: their missing rows first
-            for steps in protocol.hvac_steps:
-                if steps <= int(resumed["step"]):
-                    write_row(steps, resumed)
         _, state = engine.train_resumable(
             folder,
             key,
@@ -198,7 +193,7 @@ def run_offline(
             checkpoint_freq=protocol.checkpoint_freq,
             log_freq=protocol.log_freq,
             milestones=milestones,
-            on_milestone=write_row,  # each milestone's row as soon as it is passed
+            on_milestone=write_row,  # each milestone's row as soon as it is passed (or on resume)
         )
     return True
 
