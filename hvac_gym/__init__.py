@@ -14,6 +14,10 @@ from .env import ACTION_NAMES, N_ACTIONS, OBSERVATION_NAMES, HVACSupermarketEnv,
 from .params import AHUParams, BuildingParams, RewardParams, SimParams
 
 ENV_ID = "HVACSupermarket-v0"
+#: version of the simulator's numbers (physics, parameters, weather, prices, reward): bumped with every change
+#: that changes a return, so that rows and datasets say which simulator made them. 5 is the RC model
+#: recalibrated to EnergyPlus, released with the HVAC dataset cache v5 (hvac_gym.offline.datasets.DATASET_VERSION).
+SIMULATOR_VERSION = 5
 
 if ENV_ID not in registry:
     register(id=ENV_ID, entry_point="hvac_gym.env:HVACSupermarketEnv")
@@ -45,6 +49,7 @@ def __getattr__(name):
 __all__ = [
     "ACTION_NAMES",
     "ENV_ID",
+    "SIMULATOR_VERSION",
     "N_ACTIONS",
     "OBSERVATION_NAMES",
     "AHUParams",

@@ -21,13 +21,31 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:  # benchmarks/ is not an installed package
     sys.path.insert(0, str(REPO))
 
-from benchmarks.thesis import engine, hvac, lunar  # noqa: E402
+from benchmarks.thesis import engine, hvac, lunar, pinned  # noqa: E402
+from benchmarks.thesis import store as store_module  # noqa: E402
 from benchmarks.thesis.__main__ import main  # noqa: E402
 from benchmarks.thesis.hvac import table_units  # noqa: E402
 from benchmarks.thesis.protocols import SMOKE  # noqa: E402
 from benchmarks.thesis.report import Report  # noqa: E402
-from benchmarks.thesis.store import ResultStore, file_lock  # noqa: E402
+from benchmarks.thesis.store import DirtyTreeError, ResultStore, file_lock, tree_state  # noqa: E402
 from benchmarks.thesis.tables import lunar_runs  # noqa: E402
+
+#: the git state the runner sees in these tests: they test its mechanics, whatever the state of the checkout they
+#: run in (CI's clone is clean, a developer's tree seldom is); the provenance rules have tests of their own below,
+#: on real git repositories
+FAKE_HEAD = "7e57c0ffee00"
+# the runner's CLI, in a subprocess, seeing FAKE_HEAD as a clean tree
+CLI = (
+    f"import sys; import benchmarks.thesis.store as s; s.tree_state = lambda repo=None: ({FAKE_HEAD!r}, []); "
+    "from benchmarks.thesis.__main__ import main; sys.exit(main(sys.argv[1:]))"
+)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _clean_tree():
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(store_module, "tree_state", lambda repo=None: (FAKE_HEAD, []))
+        yield
 
 
 def _env(cache: Path) -> dict[str, str]:
@@ -39,7 +57,7 @@ def _env(cache: Path) -> dict[str, str]:
 
 def _cli(args: list[str], cache: Path, timeout: float = 120) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "benchmarks.thesis", *args],
+        [sys.executable, "-c", CLI, *args],
         cwd=REPO,
         env=_env(cache),
         capture_output=True,
@@ -93,7 +111,10 @@ def test_smoke_lunarlander_table_runs_every_config_and_seed_with_thesis_scoring(
     expected = {(run.run_id, s) for run in lunar_runs("6.3") for s in SMOKE.seeds}
     assert {(r["run_id"], r["seed"]) for r in rows} == expected and len(rows) == len(expected)
     for row in rows:
-        assert row["protocol"] == "smoke" and row["commit"] and row["machine"]["cpu_count"] >= 1
+        assert row["protocol"] == "smoke" and row["commit"] == FAKE_HEAD and row["dirty"] is False
+        assert row["machine"]["cpu_count"] >= 1 and row["machine"]["torch_threads"] == 1
+        assert row["versions"]["torch"] == torch.__version__ and row["versions"]["hvac_simulator"] >= 1
+        assert row["dataset"]["sha256"] == lunar._load_dataset(row["dataset"]["source"], True).fingerprint()
         evals = row["curves"]["eval"]
         # an evaluation every eval_freq steps, and the score is the mean of the last final_evals of them
         assert [e["step"] for e in evals] == list(range(SMOKE.eval_freq, SMOKE.lunar_steps + 1, SMOKE.eval_freq))
@@ -132,6 +153,13 @@ def test_smoke_hvac_table_has_every_row_with_year_metrics(smoke):
         assert july and row["metrics"]["6m"] == pytest.approx(np.mean(july))
         counts = np.asarray(row["curves"]["action_counts"]["winter"]) + row["curves"]["action_counts"]["summer"]
         assert counts.shape == (15, 50) and counts.sum() > 0
+    for row in rows.values():  # the transitions each row's policy came from, by sha256 (none for TD4 online)
+        data = row["config"].get("data")
+        if data in ("fqi", "pi-const"):
+            expected = hvac.hvac_dataset(row["config"]["zone"], data, SMOKE).fingerprint()
+            assert row["dataset"]["sha256"] == expected and row["dataset"]["cache_version"] >= 1
+        else:
+            assert row["dataset"]["sha256"] is None
     # the offline run kept a copy at every milestone, and wrote Table 6.6's rows on the way
     for steps in SMOKE.hvac_steps:
         assert (f"TD4BC|hvac-E-pi-const-2016|steps={steps}", 0) in rows
@@ -283,8 +311,7 @@ def test_interrupted_run_keeps_its_rows_and_resumes_from_its_checkpoint(smoke, t
 
 def test_killed_process_resumes_without_duplicate_rows(smoke, tmp_path):
     results, cache = tmp_path / "r", smoke["cache"]
-    args = [sys.executable, "-m", "benchmarks.thesis", "6.3", "--protocol", "smoke", "--results", str(results)]
-    args += ["--max-runs", "6"]
+    args = [sys.executable, "-c", CLI, "6.3", "--protocol", "smoke", "--results", str(results), "--max-runs", "6"]
     store = ResultStore(results, "smoke")
     proc = subprocess.Popen(args, cwd=REPO, env=_env(cache), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -494,6 +521,19 @@ def test_protocols_keep_the_design_and_change_only_sizes():
         get_protocol("fast")
 
 
+def test_converged_protocol_runs_lunarlander_at_a_tenth_of_the_thesis_and_only_lr_3e4():
+    from benchmarks.thesis.protocols import CONVERGED, THESIS
+
+    assert CONVERGED.lunar_steps == THESIS.lunar_steps // 10 and CONVERGED.seeds == THESIS.seeds
+    assert (CONVERGED.eval_freq, CONVERGED.n_eval_episodes, CONVERGED.final_evals) == (5_000, 10, 10)
+    for name in ("hvac_steps", "finetune_base", "finetunes", "fqi_baseline_seeds", "net_arch", "batch_size"):
+        assert getattr(CONVERGED, name) == getattr(THESIS, name)
+    runs = {t: lunar_runs(t, CONVERGED.lunar_learning_rates) for t in ("6.1", "6.2", "6.3")}
+    assert [len(r) for r in runs.values()] == [9, 6, 6]
+    distinct = {r.run_id for table in runs.values() for r in table}
+    assert len(distinct) == 15 and all("lr=0.0003" in r for r in distinct)  # the issue's 15 configurations
+
+
 def test_protocol_description_names_every_milestone_exactly():
     from benchmarks.thesis.protocols import QUICK, SMOKE, THESIS
 
@@ -514,3 +554,139 @@ def test_plan_counts_what_is_left_and_shares_runs_between_tables(smoke, tmp_path
     assert "Table 6.7: 50 rows to do" in text
     done = plan(ResultStore(smoke["results"], "smoke"), ["6.3", "6.7"], SMOKE, SMOKE.seeds)
     assert "Table 6.3: 0 rows to do" in done and "Table 6.7: 0 rows to do" in done
+
+
+# ---------------------------------------------------------------------------- provenance: commits, dirty trees
+def _git(repo: Path, *args: str) -> str:
+    out = subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True, check=True)
+    return out.stdout.strip()
+
+
+@pytest.fixture
+def git_repo(tmp_path) -> Path:
+    repo = tmp_path / "repo"
+    (repo / "benchmarks" / "results").mkdir(parents=True)
+    (repo / "code.py").write_text("x = 1\n")
+    (repo / "benchmarks" / "results" / "rows.jsonl").write_text("")
+    _git(repo, "init", "-q")
+    _git(repo, "-c", "user.name=t", "-c", "user.email=t@t", "add", ".")
+    _git(repo, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "first")
+    return repo
+
+
+def test_tree_state_names_changed_code_but_not_results(git_repo):
+    head = _git(git_repo, "rev-parse", "--short=12", "HEAD")
+    assert tree_state(git_repo) == (head, [])
+    (git_repo / "benchmarks" / "results" / "rows.jsonl").write_text("{}\n")  # rows written meanwhile: not code
+    (git_repo / "untracked.py").write_text("y = 2\n")
+    assert tree_state(git_repo) == (head, [])
+    (git_repo / "code.py").write_text("x = 2\n")
+    assert tree_state(git_repo) == (head, ["code.py"])
+    assert tree_state(git_repo.parent / "not-a-repo") == ("unknown", [])
+
+
+def _row(run_id: str = "r", seed: int = 0, **extra) -> dict:
+    return {"table": "6.3", "run_id": run_id, "seed": seed, "metrics": {"d4rl": 1.0}, **extra}
+
+
+def test_a_dirty_tree_writes_no_row_unless_allowed_and_then_marks_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(store_module, "tree_state", lambda repo=None: ("abcdef012345", ["sb3_offline/x.py"]))
+    store = ResultStore(tmp_path, "smoke")
+    with pytest.raises(DirtyTreeError, match=r"differs from commit abcdef012345 \(sb3_offline/x.py\).*--pin"):
+        store.append(_row())
+    assert not store.rows_path.exists()  # nothing half-written
+    with pytest.raises(SystemExit, match="--allow-dirty"):  # the CLI refuses before any work
+        main(["6.3", "--protocol", "smoke", "--results", str(tmp_path)])
+    allowed = ResultStore(tmp_path, "smoke", allow_dirty=True)
+    assert allowed.append(_row())
+    (row,) = allowed.rows()
+    assert row["dirty"] is True and row["commit"] == "abcdef012345" and row["dirty_files"] == ["sb3_offline/x.py"]
+    assert store_module.is_dirty(row) and store_module.is_dirty({"commit": "0c42cb0304cd-dirty"})
+    assert not store_module.is_dirty({"commit": "0c42cb0304cd", "dirty": False})
+
+
+def test_report_leaves_out_dirty_rows_unless_reproduced_or_asked(tmp_path, monkeypatch):
+    store = ResultStore(tmp_path, "smoke", allow_dirty=True)
+    for seed, (commit, dirty) in enumerate([("c1", False), ("c1", False), ("c2", True), ("c2", True)]):
+        monkeypatch.setattr(store, "_provenance", {"commit": commit, "dirty": dirty, "machine": {}})
+        monkeypatch.setattr(store, "check_clean", lambda: None)
+        store.append(_row("TD3BC|lunarlander-continuous-random|alpha=2.5|lr=0.0003|pd=2", seed))
+    run_id = lunar_runs("6.3")[0].run_id
+    assert Report(store).metric(run_id, "d4rl")[2] == 2
+    text = Report(store, draw=False).provenance()
+    assert "left out: 2 row(s) of Table 6.3 from the dirty tree `c2`" in text
+    assert Report(store, include_dirty=True).metric(run_id, "d4rl")[2] == 4
+    evidence = {"table": "6.3", "commit": "c2", "clean_commit": "c2", "row": f"{run_id} seed 2"}
+    (store.folder / "reproduced.json").write_text(json.dumps([{**evidence, "max_abs_diff": 3e-6}]))
+    assert Report(store).metric(run_id, "d4rl")[2] == 2  # not within 1e-6: still left out
+    (store.folder / "reproduced.json").write_text(json.dumps([{**evidence, "max_abs_diff": 0.0}]))
+    report = Report(store, draw=False)
+    assert report.metric(run_id, "d4rl")[2] == 4 and "reproduced from the clean commit `c2`" in report.provenance()
+    (store.folder / "reproduced.json").write_text(json.dumps([{"table": "6.3"}]))
+    with pytest.raises(ValueError, match=r"reproduced.json: entry 0 lacks \['clean_commit', 'commit'"):
+        Report(store)
+
+
+def test_pinned_worktree_is_a_clean_checkout_of_the_commit_and_reused(git_repo, tmp_path):
+    first = _git(git_repo, "rev-parse", "HEAD")
+    (git_repo / "code.py").write_text("x = 3\n")
+    _git(git_repo, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-am", "second")
+    tree = pinned.ensure_worktree(first[:7], repo=git_repo, root=tmp_path / "wt")
+    assert tree.name == first[:12] and (tree / "code.py").read_text() == "x = 1\n"
+    assert tree_state(tree) == (first[:12], [])
+    assert pinned.ensure_worktree(first, repo=git_repo, root=tmp_path / "wt") == tree  # reused
+    (tree / "code.py").write_text("edited\n")
+    with pytest.raises(SystemExit, match="not a clean checkout"):
+        pinned.ensure_worktree(first, repo=git_repo, root=tmp_path / "wt")
+    with pytest.raises(SystemExit, match="not a commit"):
+        pinned.resolve("no-such-ref", repo=git_repo)
+
+
+def test_pin_passes_the_command_on_without_pin_and_with_absolute_results():
+    argv = ["6.3", "--protocol", "converged", "--pin", "HEAD", "--results=rel/dir", "--only", "TD4BC*"]
+    assert pinned.strip_options(argv) == ["6.3", "--protocol", "converged", "--only", "TD4BC*"]
+    assert pinned.strip_options(["--pin=abc", "6.1", "--results", "x"]) == ["6.1"]
+
+
+def test_a_pinned_child_refuses_code_imported_from_outside_its_worktree(tmp_path, monkeypatch):
+    monkeypatch.setenv(pinned.PINNED_ENV, str(tmp_path))
+    with pytest.raises(SystemExit, match=r"imported from .*, not from the worktree"):
+        pinned.check_pinned_imports()
+    monkeypatch.setenv(pinned.PINNED_ENV, str(REPO))
+    pinned.check_pinned_imports()  # this checkout is where the packages come from
+
+
+def test_reproduction_compares_every_number_of_metrics_and_curves_but_no_timing():
+    from benchmarks.thesis.reproduce import row_difference
+
+    stored = {"metrics": {"d4rl": 1.0, "n": 5}, "curves": {"eval": [{"step": 5, "d4rl": 2.0}]}, "train_seconds": 3}
+    same = {**json.loads(json.dumps(stored)), "train_seconds": 99, "wall_seconds": 1}
+    assert row_difference(stored, same) == (0.0, 4, "")
+    moved = json.loads(json.dumps(stored))
+    moved["curves"]["eval"][0]["d4rl"] = 2.0 + 3e-6
+    diff, n, where = row_difference(stored, moved)
+    assert diff == pytest.approx(3e-6) and where == "curves.eval[0].d4rl"
+    shorter = json.loads(json.dumps(stored))
+    shorter["curves"]["eval"] = []
+    assert row_difference(stored, shorter)[0] == float("inf")
+    nan = {"metrics": {"x": float("nan")}, "curves": {}}
+    assert row_difference(nan, nan)[0] == 0.0 and row_difference(nan, {"metrics": {"x": 1.0}})[0] == float("inf")
+
+
+def test_reproduction_reruns_one_row_per_dirty_table_and_commit_with_its_whole_batch(tmp_path):
+    from benchmarks.thesis.reproduce import dirty_groups, rerun_command, target
+
+    lunar_row = {"table": "6.3", "kind": "lunar", "commit": "abc-dirty", "run_id": "TD4BC|x|lr=3", "seed": 2}
+    rows = [
+        {**lunar_row, "seed": 4, "batch_seeds": [0, 1, 2, 3, 4]},
+        {**lunar_row, "batch_seeds": [0, 1, 2, 3, 4]},
+        {"table": "6.6", "kind": "hvac", "commit": "abc-dirty", "run_id": "baseline|pi-const|zone=E", "seed": 0},
+        {"table": "6.6", "kind": "hvac", "commit": "abc-dirty", "run_id": "TD4BC|hvac-E|steps=10000", "seed": 1},
+        {"table": "6.6", "kind": "hvac", "commit": "abc", "dirty": False, "run_id": "TD4BC|h|steps=1", "seed": 0},
+    ]
+    groups = dirty_groups(rows)
+    assert sorted(groups) == [("6.3", "abc-dirty"), ("6.6", "abc-dirty")]
+    assert target(groups[("6.3", "abc-dirty")])["seed"] == 2
+    assert target(groups[("6.6", "abc-dirty")])["run_id"] == "TD4BC|hvac-E|steps=10000"  # training, not a baseline
+    cmd = rerun_command(target(groups[("6.3", "abc-dirty")]), "quick", tmp_path)
+    assert cmd[cmd.index("--seeds") + 1 : cmd.index("--only")] == ["0", "1", "2", "3", "4"]

@@ -18,10 +18,11 @@ from typing import Any
 import torch as th
 
 from . import hvac, lunar
+from .pinned import check_pinned_imports, run_pinned
 from .plan import plan
 from .protocols import PROTOCOLS, get_protocol
 from .report import Report, table_markdown
-from .store import LOGGER, ResultStore
+from .store import LOGGER, DirtyTreeError, ResultStore
 from .tables import ALL_TABLES, HVAC_TABLES
 
 
@@ -92,6 +93,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="extra HVACSupermarketEnv argument for the 2016 data and the 2017 tests (e.g. another "
         "engine); use it with --tag so that its rows live apart",
     )
+    p.add_argument(
+        "--pin",
+        default=None,
+        metavar="COMMIT",
+        help="run from a clean git worktree of COMMIT (e.g. HEAD), rows into this tree's results folder: the code "
+        "can be edited while a long run goes on",
+    )
+    p.add_argument(
+        "--allow-dirty",
+        action="store_true",
+        help="write rows from a tree whose tracked code differs from HEAD (marked dirty; left out of the report)",
+    )
+    p.add_argument(
+        "--include-dirty",
+        action="store_true",
+        help="with --report: also count rows made from dirty trees that were not reproduced from their commit",
+    )
     p.add_argument("--tag", default=None, help="results in <protocol>-<tag>/ instead of <protocol>/")
     p.add_argument("--device", default="cpu", help="torch device of the models (default cpu)")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
@@ -99,8 +117,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s] %(message)s", datefmt="%H:%M:%S")
+    if args.pin:
+        return run_pinned(args.pin, argv, args.results)
+    check_pinned_imports()
     protocol = get_protocol(args.protocol)
     hvac_env = _env_kwargs(args.hvac_env)
     if hvac_env:
@@ -111,13 +133,13 @@ def main(argv: list[str] | None = None) -> int:
             hvac_dataset_kwargs={**protocol.hvac_dataset_kwargs, **hvac_env},
             hvac_eval_kwargs={**protocol.hvac_eval_kwargs, **hvac_env},
         )
-    store = ResultStore(args.results, protocol.name, args.tag)
+    store = ResultStore(args.results, protocol.name, args.tag, allow_dirty=args.allow_dirty)
     tables = list(ALL_TABLES) if "all" in args.tables else args.tables
     unknown = [t for t in tables if t not in ALL_TABLES]
     if unknown:
         raise SystemExit(f"unknown table(s) {unknown}: expected {', '.join(ALL_TABLES)} or 'all'")
     if args.report:
-        report, chosen = Report(store), tuple(tables) or ALL_TABLES
+        report, chosen = Report(store, include_dirty=args.include_dirty), tuple(tables) or ALL_TABLES
         path = report.build(chosen)
         print(f"wrote {path} and {store.folder / 'figures'}/")
         for doc in args.docs:
@@ -136,6 +158,12 @@ def main(argv: list[str] | None = None) -> int:
     if bad:
         LOGGER.warning("seeds %s are not the protocol's %s: their rows are extra", bad, list(protocol.seeds))
     th.set_num_threads(args.threads)
+    try:
+        store.check_clean()  # before any work: hours of training must not end in a refused row
+    except DirtyTreeError as exc:
+        raise SystemExit(str(exc)) from None
+    if store.provenance()["dirty"]:
+        LOGGER.warning("--allow-dirty: the rows of this run are marked dirty (%s)", store.provenance()["commit"])
     overrides = _overrides(args.dataset)
     LOGGER.info("%s; rows -> %s", protocol.describe(), store.rows_path)
     for table in tables:

@@ -22,7 +22,7 @@ import numpy as np
 import hvac_gym
 from hvac_gym.controllers import PIConstController
 from hvac_gym.evaluation import YearResult, evaluate_year
-from hvac_gym.offline.datasets import cache_path, generate_dataset, load_fqi_agent
+from hvac_gym.offline.datasets import DATASET_VERSION, cache_path, generate_dataset, load_fqi_agent
 from sb3_offline import TD4BC
 from sb3_offline.common.progress import ProgressLog
 from sb3_offline.datasets import OfflineDataset
@@ -45,6 +45,7 @@ from .tables import (
 )
 
 DATASET_SEED = 0  # the datasets of the thesis are one year each: one dataset per zone and controller
+HVAC_DATA = ("fqi", "pi-const")  # the two behaviour policies whose 2016 data the tables train on
 FT_EPS_END = 0.02  # §6.2.1: epsilon decayed linearly to 0.02, then kept
 TD4_ONLINE_EPS_START = 1.0  # Table 6.7 "TD4 Online eps-start=1.0"
 #: minutes to train FQI online through 2016 for one zone (hvac_gym/README.md: "~6 min")
@@ -68,6 +69,19 @@ def _dataset(zone: str, data: str, kwargs_json: str) -> OfflineDataset:
 def hvac_dataset(zone: str, data: str, protocol: Protocol) -> OfflineDataset:
     """The 2016 dataset of ``data`` ("fqi" / "pi-const") for ``zone`` (generated and cached on first use)."""
     return _dataset(zone, data, json.dumps(protocol.hvac_dataset_kwargs, sort_keys=True))
+
+
+@functools.lru_cache(maxsize=8)
+def _fingerprint(zone: str, data: str, kwargs_json: str) -> str:
+    return _dataset(zone, data, kwargs_json).fingerprint()
+
+
+def dataset_sha256(zone: str, data: str, protocol: Protocol) -> str | None:
+    """sha256 of the transitions of the 2016 dataset a row's policy was trained on or made (``None`` for the
+    rows that use no dataset, "TD4 online")."""
+    if data not in HVAC_DATA:
+        return None
+    return _fingerprint(zone, data, json.dumps(protocol.hvac_dataset_kwargs, sort_keys=True))
 
 
 def _year(policy: Any, zone: str, seed: int, protocol: Protocol, finetune: dict | None = None) -> YearResult:
@@ -102,7 +116,12 @@ def _base_row(table: str, run_id: str, seed: int, data: str, zone: str, protocol
         "run_id": run_id,
         "seed": int(seed),
         "config": {"data": data, "zone": zone, **TD4BC_BEST},
-        "dataset": {"name": hvac_dataset_name(zone, data), "kwargs": protocol.hvac_dataset_kwargs},
+        "dataset": {
+            "name": hvac_dataset_name(zone, data),
+            "kwargs": protocol.hvac_dataset_kwargs,
+            "sha256": dataset_sha256(zone, data, protocol),  # which transitions exactly
+            "cache_version": DATASET_VERSION,
+        },
         "sizes": {
             "hvac_steps": list(protocol.hvac_steps),
             "finetune_base": protocol.finetune_base,

@@ -428,7 +428,7 @@ def run_table(
     a pattern of ``only``, when given: :func:`~benchmarks.thesis.tables.selected`); returns how many were run."""
     overrides = overrides or {}
     done = store.done()
-    runs = [run for run in lunar_runs(table) if selected(run.run_id, only)]
+    runs = [run for run in lunar_runs(table, protocol.lunar_learning_rates) if selected(run.run_id, only)]
     warn_other_data(store, runs, protocol, overrides)
     todo = [(run, [s for s in seeds if (run.run_id, s) not in done]) for run in runs]
     todo = [(run, s) for run, s in todo if s]

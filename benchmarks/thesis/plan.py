@@ -63,7 +63,12 @@ def plan(store: ResultStore, tables: list[str], protocol: Protocol, seeds: tuple
             left = len(units)
             done |= {(u[0], u[2]) for u in units}
         else:
-            todo = [(r.run_id, s) for r in lunar_runs(table) for s in seeds if (r.run_id, s) not in done]
+            todo = [
+                (r.run_id, s)
+                for r in lunar_runs(table, protocol.lunar_learning_rates)
+                for s in seeds
+                if (r.run_id, s) not in done
+            ]
             todo = list(dict.fromkeys(todo))
             run_s = lunar_run_seconds(protocol)
             seconds = sum(run_s * (1 - done_fraction(started, r, s, protocol.lunar_steps)) for r, s in todo)

@@ -1,12 +1,16 @@
-"""The three protocols of the thesis runner: ``thesis`` (chapter 6 as published), ``quick`` and ``smoke``.
+"""The protocols of the thesis runner: ``thesis`` (chapter 6 as published), ``converged`` (LunarLander at 1/10 of
+the thesis's steps, where its scores have levelled), ``quick`` (a smoke-sized run of minutes per table) and
+``smoke`` (CI).
 
 A protocol fixes everything that changes the cost of a run (gradient steps, evaluation frequency and size,
 checkpoint frequency, network size, the size of the data) and nothing that changes the experiment's
-design: every protocol runs the same tables, grids and seeds (``smoke`` keeps two seeds).
+design: every protocol runs the same tables, grids and seeds (``smoke`` keeps two seeds), except that
+``converged`` runs only the learning rate 3e-4 of Tables 6.1-6.2 (the slower rates need the thesis's 10^6 steps).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,7 +50,7 @@ MAIN_FINETUNES = (FinetuneConfig("FT", 0.2), FinetuneConfig("FTC", 0.02))
 class Protocol:
     """Sizes of one protocol.
 
-    :param name: ``thesis``, ``quick`` or ``smoke``
+    :param name: ``thesis``, ``converged``, ``quick`` or ``smoke``
     :param seeds: training seeds of every cell (thesis: 5)
     :param lunar_steps: gradient steps of one LunarLander run (thesis §6.1.1: 10^6)
     :param eval_freq: gradient steps between two evaluations (thesis: 5,000)
@@ -70,6 +74,7 @@ class Protocol:
     :param log_freq: gradient steps between two records of the training statistics (E_pi Q, critic loss)
     :param eval_max_episode_steps: cap on the length of a LunarLander evaluation episode (``None``: the
         env's own 1,000-step limit)
+    :param lunar_learning_rates: the learning rates of Tables 6.1-6.2 this protocol runs (``None``: all three)
     """
 
     name: str
@@ -92,6 +97,7 @@ class Protocol:
     batch_size: int = 256
     log_freq: int = 1000
     eval_max_episode_steps: int | None = None
+    lunar_learning_rates: tuple[float, ...] | None = None
 
     @property
     def policy_kwargs(self) -> dict[str, Any]:
@@ -124,6 +130,17 @@ THESIS = Protocol(
     finetunes=ALL_FINETUNES,
     td4_online=True,
     fqi_baseline_seeds=(0, 1, 2, 3, 4),
+)
+
+# 1/10 of the thesis's LunarLander steps, evaluated as the thesis does (every 5,000 steps, 10 episodes, the score the
+# mean of the last 10 evaluations, i.e. steps 55k-100k); HVAC exactly as the thesis protocol. Only lr 3e-4: at 3e-5
+# and 3e-6 the networks move 10x / 100x slower, so 100k steps would not show their converged score.
+CONVERGED = dataclasses.replace(
+    THESIS,
+    name="converged",
+    lunar_steps=100_000,
+    checkpoint_freq=10_000,  # a 5-seed batch passes 10k steps in ~2 min per core: the most a kill loses
+    lunar_learning_rates=(3e-4,),
 )
 
 # Sized for ~3 h of the idle 2-core CPU with three runner processes (benchmarks/thesis/README.md has the sum):
@@ -169,7 +186,7 @@ SMOKE = Protocol(
     eval_max_episode_steps=100,  # an untrained lander hovers for the full 1,000 steps: CI has no time for that
 )
 
-PROTOCOLS = {p.name: p for p in (THESIS, QUICK, SMOKE)}
+PROTOCOLS = {p.name: p for p in (THESIS, CONVERGED, QUICK, SMOKE)}
 
 
 def get_protocol(name: str) -> Protocol:

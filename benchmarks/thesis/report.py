@@ -1,16 +1,19 @@
 """``--report``: markdown tables (ours next to the thesis's) and figures, rebuilt from ``rows.jsonl`` alone.
 
-Cells are ``mean ± std`` over seeds (numpy's population std, ``ddof=0``); a LunarLander "Total" is the sum
-of the three means ± the sum of the three stds, which is how the thesis's totals add up (e.g. Table 6.1,
-alpha 2.5, lr 3e-4: 4.38 + 3.07 + 7.28 = 14.73). A dagger marks a cell whose difference from the thesis is
-larger than the two stds added. Figures (PNG, ``figures/``): learning curves with a mean ± std band and the
+Cells are ``mean ± std (n=k)`` over seeds (numpy's population std, ``ddof=0``; ``n=1`` shows no ±, a cell
+with no row shows "–"); a LunarLander "Total" is the sum of the three means ± the sum of the three stds, which
+is how the thesis's totals add up (e.g. Table 6.1, alpha 2.5, lr 3e-4: 4.38 + 3.07 + 7.28 = 14.73). Every
+comparison a report states is computed (:mod:`benchmarks.thesis.compare`): ours vs the thesis by Welch's t, a
+TD4-BC row vs the behaviour baseline and a fine-tuned row vs its offline start by paired per-seed differences,
+each with its 95 % interval and a verdict ``beats`` / ``ties`` / ``loses``. Rows made from a dirty tree are
+left out unless reproduced from their commit (``reproduced.json``, :mod:`benchmarks.thesis.reproduce`) or asked
+for (``include_dirty``). Figures (PNG, ``figures/``): learning curves with a mean ± std band and the
 behaviour policy's score, ``E_pi Q`` and critic-loss curves, return-delta curves against the behaviour
 policy over 2017 (7-episode rolling mean) and winter / summer action heatmaps.
 """
 
 from __future__ import annotations
 
-import datetime as dt
 import os
 from collections import defaultdict
 from pathlib import Path
@@ -26,9 +29,10 @@ from hvac_gym.evaluation import YearResult  # noqa: E402
 from hvac_gym.offline.plots import plot_action_heatmaps  # noqa: E402
 from sb3_offline.common.atomic import atomic_write_text  # noqa: E402
 
+from .compare import Comparison, paired, welch  # noqa: E402
 from .progress import InFlight, in_flight  # noqa: E402
 from .protocols import get_protocol  # noqa: E402
-from .store import ResultStore, safe_name  # noqa: E402
+from .store import ResultStore, is_dirty, read_reproduced, safe_name  # noqa: E402
 from .tables import (  # noqa: E402
     ALL_TABLES,
     BASELINE_LABEL,
@@ -69,33 +73,43 @@ def _stats(values: list[float]) -> tuple[float, float, int]:
     return float(v.mean()), float(v.std()), int(v.size)
 
 
-def _cell(mean: float, std: float, n: int, n_expected: int) -> str:
+def _cell(mean: float, std: float, n: int) -> str:
+    """``mean ± std (n=k)``; ``mean (n=1)``; ``–`` without rows."""
     if n == 0:
-        return "-"
-    text = f"{mean:.2f} ± {std:.2f}"
-    return text if n >= n_expected else f"{text} (n={n})"
-
-
-def _flag(ours: tuple[float, float, int], thesis: tuple[float, float] | None) -> str:
-    mean, std, n = ours
-    if thesis is None or n == 0:
-        return ""
-    return " †" if abs(mean - thesis[0]) > std + thesis[1] else ""
+        return "–"
+    if n == 1:
+        return f"{mean:.2f} (n=1)"
+    return f"{mean:.2f} ± {std:.2f} (n={n})"
 
 
 def _thesis_cell(thesis: tuple[float, float] | None) -> str:
-    return "-" if thesis is None else f"{thesis[0]:.2f} ± {thesis[1]:.2f}"
+    return "–" if thesis is None else f"{thesis[0]:.2f} ± {thesis[1]:.2f}"
+
+
+NOT_IN_PROTOCOL = "thesis protocol only"
 
 
 class Report:
     """Builds the report of one protocol from its rows.
 
     :param store: the protocol's results
+    :param include_dirty: also count rows made from dirty trees that were not reproduced from their commit
+    :param draw: write the figures (False: the same markdown, links included, without drawing; for checks)
     """
 
-    def __init__(self, store: ResultStore) -> None:
+    def __init__(self, store: ResultStore, include_dirty: bool = False, draw: bool = True) -> None:
         self.store = store
-        self.rows = store.rows()
+        self.draw = draw
+        reproduced = read_reproduced(store)
+        self.all_rows = store.rows()
+        self.left_out = [
+            r
+            for r in self.all_rows
+            if is_dirty(r) and not include_dirty and (r["table"], r["commit"]) not in reproduced
+        ]
+        self.reproduced = reproduced
+        excluded = {id(r) for r in self.left_out}
+        self.rows = [r for r in self.all_rows if id(r) not in excluded]
         self.by_run: dict[str, list[dict[str, Any]]] = defaultdict(list)
         for row in self.rows:
             self.by_run[row["run_id"]].append(row)
@@ -114,9 +128,23 @@ class Report:
     def metric(self, run_id: str, key: str) -> tuple[float, float, int]:
         return _stats([r["metrics"].get(key) for r in self.by_run.get(run_id, [])])
 
+    def per_seed(self, run_id: str, key: str) -> dict[int, float]:
+        """``{seed: metric}`` of a run's rows (the pairs of :func:`~benchmarks.thesis.compare.paired`)."""
+        return {int(r["seed"]): r["metrics"].get(key) for r in self.by_run.get(run_id, [])}
+
+    def covers(self, run: Any) -> bool:
+        """Whether this protocol runs ``run`` (``converged`` leaves out the slower learning rates)."""
+        rates = self.protocol.lunar_learning_rates if self.protocol else None
+        return rates is None or any(abs(run.learning_rate - lr) < 1e-12 for lr in rates)
+
     def _fig(self, name: str) -> Path:
-        self.figures.mkdir(parents=True, exist_ok=True)
         return self.figures / f"{safe_name(name)}.png"
+
+    def _save(self, fig: Any, path: Path, dpi: int) -> None:
+        """Writes a figure (not with ``draw=False``: the check of a report's text draws nothing)."""
+        if self.draw:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fig.savefig(path, dpi=dpi)
 
     # ------------------------------------------------------------------ LunarLander
     def lunar_table(self, table: str) -> str:
@@ -132,12 +160,43 @@ class Report:
                 stds.append(ours[1])
                 ns.append(ours[2])
                 ref = thesis.get(label, {}).get(q)
-                cells += [_cell(*ours, self.n_seeds) + _flag(ours, ref), _thesis_cell(ref)]
+                ours_text = _cell(*ours) if self.covers(runs[q]) or ours[2] else NOT_IN_PROTOCOL
+                cells += [ours_text, _thesis_cell(ref)]
             total = (float(np.sum(means)), float(np.sum(stds)), min(ns)) if min(ns) > 0 else (np.nan, np.nan, 0)
             ref = thesis.get(label, {}).get("total")
-            cells += [_cell(*total, self.n_seeds) + _flag(total, ref), _thesis_cell(ref)]
+            covered = all(self.covers(r) for r in runs.values()) or total[2]
+            cells += [_cell(*total) if covered else NOT_IN_PROTOCOL, _thesis_cell(ref)]
             lines.append("| " + " | ".join(cells) + " |")
         return "\n".join(lines) + self._datasets_line(table)
+
+    def lunar_comparisons(self, table: str) -> list[tuple[str, str, Comparison]]:
+        """``(config, quality, ours - thesis)`` of every cell with rows (Welch t on the thesis's mean and std)."""
+        out = []
+        thesis = THESIS_LUNAR[table]
+        for label, runs in lunar_layout(table):
+            for q in QUALITIES[::-1]:
+                ref = thesis.get(label, {}).get(q)
+                values = [v for v in self.per_seed(runs[q].run_id, "d4rl").values() if v is not None]
+                if ref is not None and values:
+                    out.append((label, q, welch(values, ref[0], ref[1], n_b=5)))
+        return out
+
+    def lunar_comparison_table(self, table: str) -> str:
+        """Ours − thesis per cell, D4RL points, with the verdict."""
+        found = {(label, q): c for label, q, c in self.lunar_comparisons(table)}
+        if not found:
+            return ""
+        head = ["config"] + [q.capitalize() for q in QUALITIES[::-1]]
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for label, _ in lunar_layout(table):
+            if any((label, q) in found for q in QUALITIES):
+                cells = [found[(label, q)].cell() if (label, q) in found else "–" for q in QUALITIES[::-1]]
+                lines.append("| " + " | ".join([label, *cells]) + " |")
+        return (
+            "Ours − thesis, D4RL points: difference [95 % Welch t interval], our seeds vs the thesis's 5 "
+            "(its std read as a sample std); `beats` / `loses` when the interval excludes 0, else `ties`.\n\n"
+            + "\n".join(lines)
+        )
 
     def _datasets_line(self, table: str) -> str:
         """Which datasets the rows used and their behaviour D4RL scores (the thesis's medium: Tables 5.4-5.5)."""
@@ -215,7 +274,7 @@ class Report:
             fig.suptitle(f"Table {table}: {group} ({self.store.protocol}); mean ± std over seeds")
             fig.tight_layout()
             path = self._fig(f"table{table}-{group}")
-            fig.savefig(path, dpi=90)
+            self._save(fig, path, dpi=90)
             plt.close(fig)
             paths.append(path)
         return paths
@@ -261,15 +320,48 @@ class Report:
         thesis = THESIS_HVAC[table]
         for label, ref_label, run_ids in self.hvac_layout(table):
             cells = [label if ref_label in (None, label) else f"{label} (thesis: {ref_label})"]
-            is_base = label.endswith("baseline")
             for col in HVAC_COLUMNS:
                 zone, period = col.split(" ")
-                ours = self.metric(run_ids[zone], period)
                 ref = thesis.get(ref_label, {}).get(col) if ref_label else None
-                n_expected = 1 if is_base else self.n_seeds
-                cells += [_cell(*ours, n_expected) + _flag(ours, ref), _thesis_cell(ref)]
+                cells += [_cell(*self.metric(run_ids[zone], period)), _thesis_cell(ref)]
             lines.append("| " + " | ".join(cells) + " |")
         return "\n".join(lines)
+
+    def hvac_comparisons(self, table: str) -> list[tuple[str, str, str, Comparison]]:
+        """``(row, against, column, comparison)``: every TD4-BC row against the behaviour baseline, and every
+        fine-tuned row against its offline start (paired per seed; a baseline of one seed as a constant)."""
+        layout = self.hvac_layout(table)
+        base_label, _, base_ids = layout[0]
+        start = next(((lb, ids) for lb, _, ids in layout if lb.endswith("(no fine-tuning)")), None)
+        out = []
+        for label, _, run_ids in layout[1:]:
+            against = [(base_label, base_ids)]
+            if start is not None and label.startswith("TD4-BC-F"):
+                against.append(start)
+            for other, other_ids in against:
+                for col in HVAC_COLUMNS:
+                    zone, period = col.split(" ")
+                    c = paired(self.per_seed(run_ids[zone], period), self.per_seed(other_ids[zone], period))
+                    if c is not None:
+                        out.append((label, other, col, c))
+        return out
+
+    def hvac_comparison_table(self, table: str) -> str:
+        """The comparisons of :meth:`hvac_comparisons` as one table (difference in return per episode)."""
+        found = self.hvac_comparisons(table)
+        if not found:
+            return ""
+        pairs = list(dict.fromkeys((row, other) for row, other, _, _ in found))
+        by = {(row, other, col): c for row, other, col, c in found}
+        lines = ["| row − against | " + " | ".join(HVAC_COLUMNS) + " |", "|" + "---|" * (len(HVAC_COLUMNS) + 1)]
+        for row, other in pairs:
+            cells = [by[(row, other, col)].cell() if (row, other, col) in by else "–" for col in HVAC_COLUMNS]
+            lines.append(f"| {row} − {other} | " + " | ".join(cells) + " |")
+        return (
+            "Differences in mean return per episode (higher is better) with their 95 % t interval over the paired "
+            "per-seed differences (a baseline of one seed: as a constant); `beats` / `loses` when the interval "
+            "excludes 0, else `ties`.\n\n" + "\n".join(lines)
+        )
 
     def _baseline_returns(self, data: str, zone: str) -> np.ndarray | None:
         rows = self.by_run.get(baseline_run_id(data, zone), [])
@@ -312,7 +404,7 @@ class Report:
             ax.legend(fontsize=7)
             fig.tight_layout()
             path = self._fig(f"table{table}-deltas-{zone}")
-            fig.savefig(path, dpi=90)
+            self._save(fig, path, dpi=90)
             plt.close(fig)
             paths.append(path)
         paths += self._heatmaps(table)
@@ -344,7 +436,7 @@ class Report:
                 result = YearResult(zone, 2017, np.zeros(0), [], float("nan"), float("nan"), action_counts=counts)
                 fig = plot_action_heatmaps(result, title=f"Table {table}: {name}, zone {zone}, 2017, {len(rows)} seeds")
                 path = self._fig(f"table{table}-heatmap-{name}-{zone}")
-                fig.savefig(path, dpi=80)
+                self._save(fig, path, dpi=80)
                 plt.close(fig)
                 paths.append(path)
         return paths
@@ -375,12 +467,13 @@ class Report:
         fig.suptitle(f"Table {table}: offline TD4-BC training statistics ({self.store.protocol})")
         fig.tight_layout()
         path = self._fig(f"table{table}-training")
-        fig.savefig(path, dpi=90)
+        self._save(fig, path, dpi=90)
         plt.close(fig)
         return [path]
 
     # ------------------------------------------------------------------ the whole report
     def provenance(self) -> str:
+        """Where the rows come from: commits (clean, reproduced, or left out), data, versions, machines."""
         commits = sorted({r.get("commit", "?") for r in self.rows})
         machines = sorted(
             {
@@ -396,6 +489,24 @@ class Report:
             f"- commit(s): {', '.join(commits)}" if self.rows else "- rows: none yet",
             f"- machine(s): {'; '.join(machines)}" if machines else "",
         ]
+        used = {(r["table"], r["commit"]) for r in self.rows if is_dirty(r)}
+        for table, commit in sorted(used & set(self.reproduced)):
+            info = self.reproduced[(table, commit)]
+            lines.append(
+                f"- Table {table}, rows of `{commit}` (a dirty tree): reproduced from the clean commit "
+                f"`{info['clean_commit']}` ({info['row']}: largest difference {info['max_abs_diff']:.1e})"
+            )
+        if used - set(self.reproduced):
+            lines.append(f"- included on request: rows of dirty trees {', '.join(sorted(c for _, c in used))}")
+        if self.left_out:
+            by: dict[tuple[str, str], int] = defaultdict(int)
+            for r in self.left_out:
+                by[(r["table"], r["commit"])] += 1
+            lines.append(
+                "- left out: "
+                + ", ".join(f"{n} row(s) of Table {t} from the dirty tree `{c}`" for (t, c), n in sorted(by.items()))
+                + " (not reproduced from a clean commit; `--include-dirty` counts them)"
+            )
         if self.protocol is not None:
             lines.insert(0, f"- {self.protocol.describe()}")
         return "\n".join(line for line in lines if line)
@@ -428,7 +539,7 @@ class Report:
         fig.suptitle(f"Runs in progress ({self.store.protocol}), from their checkpoints: mean ± std over seeds")
         fig.tight_layout()
         path = self._fig(f"in-progress-{self.store.protocol}")
-        fig.savefig(path, dpi=90)
+        self._save(fig, path, dpi=90)
         plt.close(fig)
         return path
 
@@ -456,8 +567,8 @@ class Report:
             reached = f"{item.step:,}" + (f" / {total:,}" if total else "") + f" ({item.saved_utc} UTC)"
             lines.append(
                 f"| {item.table} | {item.label} | {item.run.quality} | {', '.join(map(str, item.seeds))} | {reached} "
-                f"| {_cell(float(last.mean()), float(last.std()), last.size, 0)} "
-                f"| {_cell(*so_far, len(item.seeds), 0)} | {_thesis_cell(item.thesis())} |"
+                f"| {_cell(float(last.mean()), float(last.std()), last.size)} "
+                f"| {_cell(*so_far, len(item.seeds))} | {_thesis_cell(item.thesis())} |"
             )
         if figures:
             lines += ["", "Figure: " + ", ".join(f"[{p.stem}]({figures_link}/{p.name})" for p in figures)]
@@ -473,22 +584,26 @@ class Report:
         """The tables (and links to their figures, under ``figures_link``) with the provenance, as markdown;
         writes the figures."""
         parts = [
-            f"Rebuilt from the rows alone on {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC by "
+            "Rebuilt from the rows alone by "
             f"`python -m benchmarks.thesis --report --protocol {self.store.protocol}"
             + (f" --tag {self.store.tag}`." if self.store.tag else "`."),
             "",
             self.provenance(),
             "",
-            "Cells: mean ± std over seeds (`(n=k)` when fewer seeds than the protocol's are in); † = differs "
-            "from the thesis by more than the two stds added. LunarLander: D4RL score, mean of the last "
-            "evaluations of each run; Total = sum of means ± sum of stds, as the thesis adds them. HVAC: mean "
-            "episode return over 2017 (12m) and over its last six months (6m); our baselines act with the "
-            "training seeds.",
+            "Cells: mean ± std over seeds (population std) and the number of seeds n; n=1 shows no ±; – = no "
+            "row. LunarLander: D4RL score, mean of the last evaluations of each run; Total = sum of means ± sum "
+            "of stds, as the thesis adds them. HVAC: mean episode return over 2017 (12m) and over its last six "
+            "months (6m); our baselines act with the training seeds. Each table is followed by the comparisons "
+            "it supports, computed from the seeds (`benchmarks/thesis/compare.py`).",
         ]
         for table in tables:
-            body = self.lunar_table(table) if table in THESIS_LUNAR else self.hvac_table(table)
+            lunar_table = table in THESIS_LUNAR
+            body = self.lunar_table(table) if lunar_table else self.hvac_table(table)
+            compared = self.lunar_comparison_table(table) if lunar_table else self.hvac_comparison_table(table)
             figures = self.table_figures(table)
             parts += ["", f"{heading} Table {table}: {TABLE_TITLES[table]}", "", body]
+            if compared:
+                parts += ["", compared]
             if figures:
                 parts += ["", "Figures: " + ", ".join(f"[{p.stem}]({figures_link}/{p.name})" for p in figures)]
         parts += self.in_progress_markdown(tables, figures_link, heading)

@@ -38,21 +38,52 @@ REPO = Path(__file__).resolve().parents[2]
 DEFAULT_RESULTS = REPO / "benchmarks" / "results" / "thesis"
 
 
-def _git(*args: str) -> str:
+#: paths whose changes do not make a tree "dirty": the runner's own output (rows, checkpoints, reports)
+RESULT_PATHS = ("benchmarks/results",)
+
+
+class DirtyTreeError(RuntimeError):
+    """The code that would make a row differs from every commit (tracked files changed)."""
+
+
+def _git(*args: str, repo: Path = REPO) -> str:
     try:
-        out = subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, timeout=10, check=True)
+        out = subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True, timeout=10, check=True)
     except (OSError, subprocess.SubprocessError):
         return ""
     return out.stdout.strip()
 
 
-def commit_hash() -> str:
-    """Short hash of HEAD, ``-dirty`` when tracked files differ from it, ``unknown`` outside git."""
-    head = _git("rev-parse", "--short=12", "HEAD")
+def tree_state(repo: Path = REPO) -> tuple[str, list[str]]:
+    """``(commit, changed)``: the 12-hex short hash of HEAD (``unknown`` outside git) and the tracked files that
+    differ from it, leaving out :data:`RESULT_PATHS` (rows written meanwhile are not code)."""
+    head = _git("rev-parse", "--short=12", "HEAD", repo=repo)
     if not head:
-        return "unknown"
-    dirty = _git("status", "--porcelain", "--untracked-files=no")
-    return head + ("-dirty" if dirty else "")
+        return "unknown", []
+    excluded = [f":(exclude){p}" for p in RESULT_PATHS]
+    changed = _git("diff", "--name-only", "HEAD", "--", ".", *excluded, repo=repo)  # staged or not
+    return head, [line for line in changed.splitlines() if line.strip()]
+
+
+def versions() -> dict[str, Any]:
+    """Versions of what shapes a row's numbers: the libraries, the HVAC simulator and its dataset cache."""
+    import gymnasium
+    import numpy
+    import stable_baselines3
+
+    import hvac_gym
+    import sb3_offline
+    from hvac_gym.offline.datasets import DATASET_VERSION
+
+    return {
+        "sb3_offline": sb3_offline.__version__,
+        "hvac_simulator": hvac_gym.SIMULATOR_VERSION,
+        "hvac_dataset_cache": DATASET_VERSION,
+        "stable_baselines3": stable_baselines3.__version__,
+        "gymnasium": gymnasium.__version__,
+        "torch": th.__version__,
+        "numpy": numpy.__version__,
+    }
 
 
 def machine() -> dict[str, Any]:
@@ -71,6 +102,11 @@ def machine() -> dict[str, Any]:
         "torch_threads": th.get_num_threads(),
         "python": platform.python_version(),
     }
+
+
+def is_dirty(row: dict[str, Any]) -> bool:
+    """Whether a row was made from a tree that differs from its commit (marked, or an older ``-dirty`` hash)."""
+    return bool(row.get("dirty")) or str(row.get("commit", "")).endswith("-dirty")
 
 
 def utc_now() -> str:
@@ -108,14 +144,23 @@ class ResultStore:
     :param root: the results folder (``benchmarks/results/thesis`` by default)
     :param protocol: protocol name; rows and checkpoints live in ``root/protocol`` (``root/protocol-tag``)
     :param tag: optional name of a variant of the protocol's runs (e.g. another HVAC engine)
+    :param allow_dirty: write rows from a tree whose tracked code differs from HEAD (they are marked
+        ``"dirty": true`` and the report leaves them out unless asked); otherwise :meth:`append` refuses
     """
 
-    def __init__(self, root: str | os.PathLike[str] | None, protocol: str, tag: str | None = None) -> None:
+    def __init__(
+        self,
+        root: str | os.PathLike[str] | None,
+        protocol: str,
+        tag: str | None = None,
+        allow_dirty: bool = False,
+    ) -> None:
         self.root = Path(root) if root is not None else DEFAULT_RESULTS
         self.protocol = protocol
         self.tag = tag
         self.folder = self.root / (protocol if not tag else f"{protocol}-{safe_name(tag)}")
         self.rows_path = self.folder / "rows.jsonl"
+        self.allow_dirty = allow_dirty
         self._provenance: dict[str, Any] | None = None
 
     # ------------------------------------------------------------------ rows
@@ -146,13 +191,37 @@ class ResultStore:
         return {(r["run_id"], int(r["seed"])) for r in self.rows()}
 
     def provenance(self) -> dict[str, Any]:
+        """What every row of this process is stamped with, read once (the code a process runs is the code it
+        imported at its start): commit, whether the tree was dirty, versions, machine, torch threads."""
         if self._provenance is None:
-            self._provenance = {"commit": commit_hash(), "machine": machine()}
+            head, changed = tree_state()
+            self._provenance = {
+                "commit": head,
+                "dirty": bool(changed),
+                "versions": versions(),
+                "machine": machine(),
+            }
+            if changed:
+                self._provenance["dirty_files"] = changed[:20]
         return self._provenance
+
+    def check_clean(self) -> None:
+        """Raises :class:`DirtyTreeError` naming the changed files when the tree is dirty and dirty rows are
+        not allowed (the runner calls it before any work, :meth:`append` before every row)."""
+        prov = self.provenance()
+        if prov["dirty"] and not self.allow_dirty:
+            files = ", ".join(prov.get("dirty_files", []))
+            raise DirtyTreeError(
+                f"the working tree differs from commit {prov['commit']} ({files}): a row must come from a commit. "
+                "Commit first, or run from a pinned worktree (--pin COMMIT), or pass --allow-dirty to write rows "
+                "marked dirty (the report leaves them out unless --include-dirty)"
+            )
 
     def append(self, row: dict[str, Any]) -> bool:
         """Appends ``row`` (stamped with protocol, commit, machine and time) unless a row with the same
-        ``(run_id, seed)`` is already there; returns whether it was written."""
+        ``(run_id, seed)`` is already there; returns whether it was written. Refuses a dirty tree unless
+        ``allow_dirty`` (:meth:`check_clean`)."""
+        self.check_clean()
         row = {**row, "protocol": self.protocol, "tag": self.tag, **self.provenance(), "finished_utc": utc_now()}
         line = json.dumps(row, separators=(",", ":"), allow_nan=True)
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -210,3 +279,31 @@ def write_state(folder: Path, state: dict[str, Any]) -> None:
         if old.name != state.get("model"):
             with contextlib.suppress(OSError):
                 old.unlink()
+
+
+REPRODUCED_FILE = "reproduced.json"
+
+
+def read_reproduced(store: ResultStore) -> dict[tuple[str, str], dict[str, Any]]:
+    """``{(table, dirty commit): evidence}`` from ``<protocol folder>/reproduced.json``: the rows of a table made
+    from a dirty tree whose commit, checked out clean, made one of them again to 1e-6
+    (:mod:`benchmarks.thesis.reproduce`)."""
+    path = store.folder / REPRODUCED_FILE
+    if not path.exists():
+        return {}
+    try:
+        entries = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not JSON ({exc})") from None
+    out = {}
+    for i, entry in enumerate(entries):
+        missing = {"table", "commit", "clean_commit", "row", "max_abs_diff"} - set(entry)
+        if missing:
+            raise ValueError(f"{path}: entry {i} lacks {sorted(missing)}")
+        if entry["max_abs_diff"] <= REPRODUCED_TOLERANCE:
+            out[(entry["table"], entry["commit"])] = entry
+    return out
+
+
+#: the largest difference of a rerun row's numbers from the stored row for the stored rows to count as reproduced
+REPRODUCED_TOLERANCE = 1e-6

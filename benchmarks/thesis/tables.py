@@ -78,9 +78,13 @@ def lunar_layout(table: str) -> list[tuple[str, dict[str, LunarRun]]]:
     return rows
 
 
-def lunar_runs(table: str) -> list[LunarRun]:
-    """Every distinct run of a LunarLander table."""
-    return [run for _, by_quality in lunar_layout(table) for run in by_quality.values()]
+def lunar_runs(table: str, learning_rates: Sequence[float] | None = None) -> list[LunarRun]:
+    """Every distinct run of a LunarLander table (those with a learning rate in ``learning_rates``, when given:
+    a protocol's :attr:`~benchmarks.thesis.protocols.Protocol.lunar_learning_rates`)."""
+    runs = [run for _, by_quality in lunar_layout(table) for run in by_quality.values()]
+    return [
+        r for r in runs if learning_rates is None or any(abs(r.learning_rate - lr) < 1e-12 for lr in learning_rates)
+    ]
 
 
 # ---------------------------------------------------------------- thesis numbers, LunarLander (D4RL score)
