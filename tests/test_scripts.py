@@ -30,20 +30,48 @@ def test_main_job_writes_progress_lines_to_its_log_and_a_piped_stderr(tmp_path: 
     out = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     argv = [sys.executable, str(REPO / "scripts" / "main.py"), "--zones", "E", "--steps", "30", "--days", "2"]
-    argv += ["--out", str(out), "--cache-dir", str(tmp_path / "cache"), "--log-interval", "0", "--threads", "1"]
-    done = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=120, check=False)
+    argv += ["--out", str(out), "--results", str(out), "--cache-dir", str(tmp_path / "cache"), "--log-interval", "0"]
+    argv += ["--seeds", "0", "1", "2"]
+    done = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=180, check=False)
     assert done.returncode == 0, done.stderr[-2000:]
     log_text = (out / "main.log").read_text()
     for text in (log_text, done.stderr):  # stderr is a pipe here: the same lines reach it
         assert "zone E: PI-CONST dataset of 2016 up to 2016-01-02" in text
         assert "zone E: dataset ready, 50 transitions" in text
-        assert "zone E: TD4-BC offline training: started (30 steps)" in text
-        assert "zone E: TD4-BC offline training: done, 30 steps" in text
-        lines = [line for line in text.splitlines() if "TD4-BC offline training: " in line and "/30 steps" in line]
+        assert "zone E: TD4-BC offline training (3 seeds): started (30 steps)" in text
+        assert "zone E: TD4-BC offline training (3 seeds): done, 30 steps" in text
+        lines = [line for line in text.splitlines() if "TD4-BC offline training (3" in line and "/30 steps" in line]
         assert lines and all("steps/s" in line and "ETA" in line for line in lines)
-        for step in ("TD4-BC through 2017", "PI-CONST through 2017", "TD4-BC-FTC fine-tuning through 2017"):
+        steps = ["PI-CONST through 2017", *(f"TD4-BC seed {s} through 2017" for s in range(3))]
+        for step in [*steps, "TD4-BC-FTC seed 0 fine-tuning through 2017"]:
             assert f"zone E: {step}: started (100 steps)" in text and f"zone E: {step}: done, 100 steps" in text
-    assert (out / "results.json").is_file() and (out / "td4bc_ftc_hvac_E.zip").is_file()
+    assert (out / "td4bc_ftc_hvac_E_seed0.zip").is_file() and (out / "heatmap_td4bc_E.png").is_file()
+    results = json.loads((out / "results.json").read_text())
+    (zone,) = results["zones"]
+    assert results["run"]["torch_threads"] == results["run"]["torch_threads_at_end"] == 1  # the default: 1 thread
+    assert sorted(zone["TD4-BC"]) == ["0", "1", "2"] and sorted(zone["TD4-BC-FTC"]) == ["0"]
+    twelve = [r["mean_12m"] for r in zone["TD4-BC"].values()]
+    c = zone["comparisons"]["TD4-BC - PI-CONST 12m"]
+    assert c["n"] == 3 and c["diff"] == pytest.approx(np.mean(twelve) - zone["PI-CONST"]["mean_12m"])
+    assert c["verdict"] in ("beats", "ties", "loses") and c["low"] <= c["diff"] <= c["high"]
+    assert zone["comparisons"]["TD4-BC-FTC - TD4-BC 12m"]["verdict"] == "–"  # one fine-tuned seed: no interval
+    assert zone["dataset"]["sha256"] and len(zone["dataset"]["sha256"]) == 64
+    # the README's block comes from results.json alone
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{main_job.README_BEGIN}\nold\n{main_job.README_END}\nrest\n")
+    main_job.main(["--readme", str(readme), "--readme-only", "--results", str(out)])
+    text = readme.read_text()
+    assert text.startswith("intro\n") and text.endswith("rest\n") and "old" not in text
+    assert main_job.markdown(results) in text and "(n=3)" in text and "zone E, TD4-BC - PI-CONST 12m: " in text
+
+
+def test_the_readme_main_job_block_is_the_committed_results() -> None:
+    results = json.loads((REPO / "benchmarks" / "results" / "main" / "results.json").read_text())
+    text = (REPO / "README.md").read_text()
+    block = text.split(main_job.README_BEGIN, 1)[1].split(main_job.README_END, 1)[0]
+    assert block.strip() == main_job.markdown(results).strip(), (
+        "README's main-job block is stale: python scripts/main.py --readme README.md --readme-only"
+    )
 
 
 class _Tty(io.StringIO):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -690,3 +691,101 @@ def test_reproduction_reruns_one_row_per_dirty_table_and_commit_with_its_whole_b
     assert target(groups[("6.6", "abc-dirty")])["run_id"] == "TD4BC|hvac-E|steps=10000"  # training, not a baseline
     cmd = rerun_command(target(groups[("6.3", "abc-dirty")]), "quick", tmp_path)
     assert cmd[cmd.index("--seeds") + 1 : cmd.index("--only")] == ["0", "1", "2", "3", "4"]
+
+
+# ---------------------------------------------------------------------------- many workers on one PostgreSQL plan
+def _sweep_module():
+    import importlib.util
+
+    path = REPO / "benchmarks" / "sweeps" / "distributed_sweep.py"
+    spec = importlib.util.spec_from_file_location("distributed_sweep_for_thesis", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+# the runner's CLI as above, pausing 4 s after an offline run's checkpoint at step 100: the moment a worker is killed
+PAUSING_CLI = CLI.replace(
+    "from benchmarks.thesis.__main__ import main;",
+    "import time; from benchmarks.thesis import engine; "
+    "engine.FAULT_HOOK = lambda key, seed, step: time.sleep(4) if step == 100 else None; "
+    "from benchmarks.thesis.__main__ import main;",
+)
+
+
+@pytest.mark.slow
+def test_three_workers_share_one_postgres_plan_and_a_killed_workers_run_resumes_elsewhere(smoke, tmp_path):
+    import optuna
+
+    from benchmarks.thesis import distributed
+
+    sweep = _sweep_module()
+    try:
+        sweep.ensure_postgres()
+    except sweep.PostgresUnavailable as error:
+        if os.environ.get("CI", "").lower() in ("true", "1"):
+            pytest.fail(f"CI must run the distributed runner test: {error}")
+        pytest.skip(str(error))
+    results = tmp_path / "r"
+    with sweep.PostgresServer(database="thesis") as server:
+        args = ["6.6", "--protocol", "smoke", "--results", str(results), "--storage", server.url, "--heartbeat", "1"]
+        env = _env(smoke["cache"])
+        logs = [open(tmp_path / f"worker{i}.log", "w") for i in range(3)]  # noqa: SIM115 (closed below)
+        procs = [
+            subprocess.Popen([sys.executable, "-c", PAUSING_CLI, *args], cwd=REPO, env=env, stderr=log, stdout=log)
+            for log in logs
+        ]
+        killed_unit = None
+        try:
+            deadline = time.monotonic() + 240
+            while killed_unit is None and time.monotonic() < deadline:
+                time.sleep(0.2)
+                with contextlib.suppress(KeyError, ValueError):
+                    study = optuna.load_study(study_name="thesis-smoke", storage=server.url)
+                    for trial in study.get_trials(states=(optuna.trial.TrialState.RUNNING,)):
+                        unit = trial.user_attrs["unit"]
+                        folder = results / "smoke" / "checkpoints"
+                        pattern = f"TD4BC_hvac-{unit.get('zone')}-*/seed{unit.get('seed')}/state.json"
+                        states = list(folder.glob(pattern))
+                        if (
+                            unit.get("what") == "offline"
+                            and states
+                            and json.loads(states[0].read_text())["step"] == 100
+                        ):
+                            pid = int(trial.user_attrs["worker"].rsplit(":", 1)[1])
+                            os.kill(pid, signal.SIGKILL)  # mid-run: its rows up to 80 steps are written, 120 not
+                            killed_unit = (unit["key"], pid)
+                            break
+            assert killed_unit is not None, "no worker reached an offline checkpoint to be killed at"
+            codes = {p.pid: p.wait(timeout=300) for p in procs}
+        finally:
+            for p, log in zip(procs, logs, strict=True):
+                if p.poll() is None:
+                    p.kill()
+                log.close()
+        assert codes[killed_unit[1]] == -signal.SIGKILL
+        assert all(code == 0 for pid, code in codes.items() if pid != killed_unit[1]), [
+            (tmp_path / f"worker{i}.log").read_text()[-2000:] for i in range(3)
+        ]
+        plan = distributed.open_plan(server.url, "thesis-smoke")
+        rows = ResultStore(results, "smoke", backend=distributed.OptunaRows(plan)).rows()
+        trials = plan.study.get_trials()
+    expected = {(u[0], u[2]) for u in table_units("6.6", SMOKE, SMOKE.seeds)}
+    keys = [(r["run_id"], r["seed"]) for r in rows]
+    assert len(keys) == len(set(keys)) == len(expected) and set(keys) == expected  # none lost, none twice
+    of_killed = [t for t in trials if t.user_attrs["unit"]["key"] == killed_unit[0]]
+    assert sorted(t.state.name for t in of_killed) == ["COMPLETE", "FAIL"]  # failed by heartbeat, then retried
+    assert len(trials) == len({t.user_attrs["unit"]["key"] for t in trials}) + 1  # every other unit ran once
+    resumed = [r for r in rows if r.get("resumed_from_step") == 100]
+    assert resumed and all(r["run_id"].endswith("steps=120") for r in resumed)
+    # the rows equal the single-process run's (the smoke fixture's, made without a server)
+    reference = {(r["run_id"], r["seed"]): r for r in _rows(smoke["results"])}
+    compared = 0
+    for row in rows:
+        ref = reference.get((row["run_id"], row["seed"]))
+        if ref is None:
+            continue
+        compared += 1
+        assert row["metrics"] == ref["metrics"] and row["curves"]["returns"] == ref["curves"]["returns"]
+    assert compared >= len(SMOKE.seeds) * len(SMOKE.hvac_steps) * 2  # every offline milestone, both zones

@@ -37,9 +37,11 @@ REPO = Path(__file__).resolve().parents[2]
 if str(REPO) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(REPO))
 
+from benchmarks.blocks import write_block  # noqa: E402
 from benchmarks.optuna.run_studies import DATA_ATTR, RESULTS, STUDIES, Study, dataset_sources  # noqa: E402
 from sb3_offline import TD3BC, TD4BC, OfflineDataset, as_dataset, train_many  # noqa: E402
 from sb3_offline.common.atomic import atomic_write_text  # noqa: E402
+from sb3_offline.common.compare import paired  # noqa: E402
 
 ALGOS = {"td3bc": TD3BC, "td4bc": TD4BC}
 TUNED = ("alpha", "learning_rate", "policy_delay")
@@ -185,14 +187,56 @@ def recheck(study: Study, steps: int, seeds: list[int], out: Path, device: str =
     return result
 
 
+BLOCK_BEGIN = "<!-- optuna-recheck: begin (written by benchmarks/optuna/recheck.py --docs from its JSON files) -->"
+BLOCK_END = "<!-- optuna-recheck: end -->"
+
+
+def markdown(out: Path = RESULTS) -> str:
+    """The rechecks in ``out`` as one table: each config's score over its seeds and the paired comparison of the
+    study's top trial with the YAML's values (the same seeds), with the seeds named; generated, never typed."""
+    lines = [
+        "| study | steps | seeds | top trial's values | YAML values | top trial − YAML (95 % paired t) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for path in sorted(out.glob("*-recheck-*.json")):
+        result = json.loads(path.read_text())
+        best, ref = result["configs"]["best"], result["configs"]["yaml"]
+        seeds = result["seeds"]
+        c = paired(dict(zip(seeds, best["per_seed"], strict=True)), dict(zip(seeds, ref["per_seed"], strict=True)))
+        cells = [
+            f"`{result['study']}`",
+            f"{result['steps']:,}",
+            ", ".join(map(str, seeds)),
+            f"{best['mean']:.1f} ± {np.std(best['per_seed']):.1f}",
+            f"{ref['mean']:.1f} ± {np.std(ref['per_seed']):.1f}",
+            c.cell(1),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return (
+        "Scores: the study's objective (mean return of the last 5 evaluations, summed over the datasets of a summed "
+        "study), mean ± std over the seeds. A study's top trial rests on the 3 seeds its trials were scored on; "
+        "none was rechecked over 5 seeds, so no file calls it best.\n\n" + "\n".join(lines)
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("study", choices=sorted(STUDIES))
+    parser.add_argument("study", nargs="?", choices=sorted(STUDIES))
+    parser.add_argument(
+        "--docs", type=Path, action="append", default=[], metavar="MD",
+        help="only rewrite the optuna-recheck block of this markdown file from the recheck JSONs (repeatable)",
+    )  # fmt: skip
     parser.add_argument("--steps", type=int, default=30_000, help="gradient steps per run (the study: 5,000)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds, shared by both configs")
     parser.add_argument("--out", type=Path, default=RESULTS, help="the studies' results folder")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     args = parser.parse_args(argv)
+    if args.docs:
+        for doc in args.docs:
+            print(f"wrote {write_block(doc, BLOCK_BEGIN, BLOCK_END, markdown(args.out))}")
+        return 0
+    if args.study is None:
+        parser.error("name a study (or --docs MD)")
     if args.steps < N_EVALUATIONS:
         parser.error(f"--steps must be at least {N_EVALUATIONS}")
     th.set_num_threads(args.threads)
@@ -206,7 +250,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for source, part in cfg.get("per_dataset", {}).items():
             values = ", ".join(f"{v:.1f}" for v in part["per_seed"])
             print(f"  {source}: {np.mean(part['per_seed']):.1f} (per seed {values})")
-    print(f"lead of the study's best over the YAML's values at {args.steps} steps: {result['lead_of_best']:+.1f}")
+    print(f"lead of the study's top trial over the YAML's values at {args.steps} steps: {result['lead_of_best']:+.1f}")
     return 0
 
 

@@ -110,6 +110,22 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="with --report: also count rows made from dirty trees that were not reproduced from their commit",
     )
+    p.add_argument(
+        "--storage",
+        default=None,
+        metavar="URL",
+        help="an RDB URL (e.g. postgresql://user@host/db): the plan and the rows live in an Optuna study there, and "
+        "many processes on many machines take runs from it (benchmarks/thesis/distributed.py); checkpoints stay "
+        "in --results, which the machines must share",
+    )
+    p.add_argument(
+        "--heartbeat",
+        type=float,
+        default=None,
+        metavar="S",
+        help="with --storage: seconds between a worker's heartbeats (default 30); a unit whose worker is silent "
+        "for 3x that goes back to the queue",
+    )
     p.add_argument("--tag", default=None, help="results in <protocol>-<tag>/ instead of <protocol>/")
     p.add_argument("--device", default="cpu", help="torch device of the models (default cpu)")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
@@ -133,7 +149,17 @@ def main(argv: list[str] | None = None) -> int:
             hvac_dataset_kwargs={**protocol.hvac_dataset_kwargs, **hvac_env},
             hvac_eval_kwargs={**protocol.hvac_eval_kwargs, **hvac_env},
         )
-    store = ResultStore(args.results, protocol.name, args.tag, allow_dirty=args.allow_dirty)
+    plan_ = None
+    if args.storage:
+        from . import distributed
+
+        beat = args.heartbeat or distributed.HEARTBEAT_S
+        plan_ = distributed.open_plan(
+            args.storage, distributed.study_name(protocol.name, args.tag), heartbeat_s=max(1, round(beat)),
+            grace_s=max(3, round(3 * beat)),
+        )  # fmt: skip
+    backend = None if plan_ is None else distributed.OptunaRows(plan_)
+    store = ResultStore(args.results, protocol.name, args.tag, allow_dirty=args.allow_dirty, backend=backend)
     tables = list(ALL_TABLES) if "all" in args.tables else args.tables
     unknown = [t for t in tables if t not in ALL_TABLES]
     if unknown:
@@ -165,6 +191,17 @@ def main(argv: list[str] | None = None) -> int:
     if store.provenance()["dirty"]:
         LOGGER.warning("--allow-dirty: the rows of this run are marked dirty (%s)", store.provenance()["commit"])
     overrides = _overrides(args.dataset)
+    if plan_ is not None:
+        units = distributed.plan_units(store, tables, protocol, seeds, args.only)
+        LOGGER.info("%s; plan and rows in study %s: %d new units", protocol.describe(), plan_.study.study_name,
+                    distributed.enqueue(plan_, units))  # fmt: skip
+        ran = distributed.work(
+            plan_, store, protocol, overrides, device=args.device, heartbeat_s=beat, max_units=args.max_runs
+        )
+        LOGGER.info("this worker ran %d units", ran)
+        for table in tables:
+            print(f"\nTable {table} ({protocol.name}):\n{table_markdown(store, table)}\n", flush=True)
+        return 0
     LOGGER.info("%s; rows -> %s", protocol.describe(), store.rows_path)
     for table in tables:
         if table in HVAC_TABLES:

@@ -286,6 +286,49 @@ def table_units(table: str, protocol: Protocol, seeds: tuple[int, ...]) -> list[
     return units
 
 
+def work_units(
+    store: ResultStore,
+    table: str,
+    protocol: Protocol,
+    seeds: tuple[int, ...],
+    only: Sequence[str] | None = None,
+) -> list[tuple[str, str, int, Any]]:
+    """The table's units of work that still lack rows, as :func:`table_units` gives them, with the milestone rows
+    of one offline run folded into one unit (``run_id`` then names its first missing milestone)."""
+    done = store.done()
+    todo = [u for u in table_units(table, protocol, seeds) if (u[0], u[2]) not in done and selected(u[0], only)]
+    out, offline = [], set()
+    for run_id, zone, seed, what in todo:
+        if what == "offline":
+            if (zone, seed) in offline:
+                continue
+            offline.add((zone, seed))
+        out.append((run_id, zone, seed, what))
+    return out
+
+
+def unit_key(table: str, unit: tuple[str, str, int, Any]) -> str:
+    """A unit's name in a shared plan: its run id, or for an offline run the run of all its milestones."""
+    run_id, zone, seed, what = unit
+    data, _ = HVAC_TABLES[table]
+    name = _offline_key(data, zone) if what == "offline" else run_id
+    return f"{name}|seed={seed}"
+
+
+def run_unit(store: ResultStore, table: str, unit: tuple[str, str, int, Any], protocol: Protocol, device: str) -> None:
+    """Runs one unit of :func:`work_units` (its rows are appended as they are made)."""
+    data, _ = HVAC_TABLES[table]
+    _, zone, seed, what = unit
+    if what == "baseline":
+        run_baseline(store, table, data, zone, seed, protocol)
+    elif what == "offline":
+        run_offline(store, data, zone, seed, protocol, device)
+    elif what == "online":
+        run_td4_online(store, table, zone, seed, protocol, device)
+    else:
+        run_finetune(store, table, data, zone, seed, protocol, what, device)
+
+
 def run_table(
     store: ResultStore,
     table: str,
@@ -297,27 +340,13 @@ def run_table(
 ) -> int:
     """Runs every row of an HVAC table that is not in the results yet (whose run id matches a pattern of ``only``,
     when given; an offline run writes all its milestones' rows); returns how many units ran."""
-    data, _ = HVAC_TABLES[table]
-    done = store.done()
-    todo = [u for u in table_units(table, protocol, seeds) if (u[0], u[2]) not in done and selected(u[0], only)]
+    todo = work_units(store, table, protocol, seeds, only)
     if max_runs is not None:
         todo = todo[:max_runs]
-    LOGGER.info("Table %s (%s): %d rows to do", table, protocol.name, len(todo))
-    offline_done: set[tuple[str, int]] = set()
-    with ProgressLog(total=len(todo), desc=f"Table {table} ({protocol.name})", unit="rows") as progress:
-        for run_id, zone, seed, what in todo:
-            if (run_id, seed) in store.done():  # written meanwhile, e.g. by the offline run of a milestone
-                progress.update()
-                continue
-            if what == "baseline":
-                run_baseline(store, table, data, zone, seed, protocol)
-            elif what == "offline":
-                if (zone, seed) not in offline_done:
-                    run_offline(store, data, zone, seed, protocol, device)
-                    offline_done.add((zone, seed))
-            elif what == "online":
-                run_td4_online(store, table, zone, seed, protocol, device)
-            else:
-                run_finetune(store, table, data, zone, seed, protocol, what, device)
+    LOGGER.info("Table %s (%s): %d runs to do", table, protocol.name, len(todo))
+    with ProgressLog(total=len(todo), desc=f"Table {table} ({protocol.name})", unit="runs") as progress:
+        for unit in todo:
+            if (unit[0], unit[2]) not in store.done():  # not written meanwhile, e.g. by another process
+                run_unit(store, table, unit, protocol, device)
             progress.update()
     return len(todo)

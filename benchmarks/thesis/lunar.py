@@ -414,6 +414,36 @@ def warn_other_data(
     return messages
 
 
+def table_units(
+    store: ResultStore, table: str, protocol: Protocol, seeds: tuple[int, ...], only: Sequence[str] | None = None
+) -> list[tuple[LunarRun, list[int]]]:
+    """``(config, seeds without a row)`` of every config of a LunarLander table that still lacks rows (of the
+    configs whose run id matches a pattern of ``only``, when given): the units of work, one batch each."""
+    done = store.done()
+    runs = [run for run in lunar_runs(table, protocol.lunar_learning_rates) if selected(run.run_id, only)]
+    todo = [(run, [s for s in seeds if (run.run_id, s) not in done]) for run in runs]
+    return [(run, s) for run, s in todo if s]
+
+
+def run_unit(
+    store: ResultStore,
+    table: str,
+    run: LunarRun,
+    seeds: Sequence[int],
+    protocol: Protocol,
+    overrides: dict[str, str],
+    device: str,
+) -> int:
+    """Trains the ``seeds`` of ``run`` (one ``train_many`` batch when they are more than one and none has a
+    single-run checkpoint, else one by one) and appends their rows; returns how many seeds ran here."""
+    seeds = list(seeds)
+    fresh = all(read_state(store.checkpoint_dir(run.run_id, s)) is None for s in seeds)
+    if batched_trainer() is not None and fresh and len(seeds) > 1:
+        if run_batched(store, table, run, seeds, protocol, overrides, device):
+            return len(seeds)
+    return sum(run_one_seed(store, table, run, seed, protocol, overrides, device) for seed in seeds)
+
+
 def run_table(
     store: ResultStore,
     table: str,
@@ -427,11 +457,9 @@ def run_table(
     """Runs every (config, seed) of a LunarLander table that has no row yet (of the configs whose run id matches
     a pattern of ``only``, when given: :func:`~benchmarks.thesis.tables.selected`); returns how many were run."""
     overrides = overrides or {}
-    done = store.done()
     runs = [run for run in lunar_runs(table, protocol.lunar_learning_rates) if selected(run.run_id, only)]
     warn_other_data(store, runs, protocol, overrides)
-    todo = [(run, [s for s in seeds if (run.run_id, s) not in done]) for run in runs]
-    todo = [(run, s) for run, s in todo if s]
+    todo = table_units(store, table, protocol, seeds, only)
     n_units = sum(len(s) for _, s in todo)
     if max_runs is not None:
         n_units = min(n_units, max_runs)
@@ -443,14 +471,7 @@ def run_table(
                 break
             if max_runs is not None:
                 run_seeds = run_seeds[: max_runs - ran]
-            fresh = all(read_state(store.checkpoint_dir(run.run_id, s)) is None for s in run_seeds)
-            if batched_trainer() is not None and fresh and len(run_seeds) > 1:
-                if run_batched(store, table, run, run_seeds, protocol, overrides, device):
-                    ran += len(run_seeds)
-                    progress.update(len(run_seeds))
-                    continue
-            for seed in run_seeds:
-                if run_one_seed(store, table, run, seed, protocol, overrides, device):
-                    ran += 1
-                progress.update()
+            done_here = run_unit(store, table, run, run_seeds, protocol, overrides, device)
+            ran += done_here
+            progress.update(len(run_seeds))
     return ran

@@ -3,7 +3,7 @@
 Cells are ``mean ± std (n=k)`` over seeds (numpy's population std, ``ddof=0``; ``n=1`` shows no ±, a cell
 with no row shows "–"); a LunarLander "Total" is the sum of the three means ± the sum of the three stds, which
 is how the thesis's totals add up (e.g. Table 6.1, alpha 2.5, lr 3e-4: 4.38 + 3.07 + 7.28 = 14.73). Every
-comparison a report states is computed (:mod:`benchmarks.thesis.compare`): ours vs the thesis by Welch's t, a
+comparison a report states is computed (:mod:`sb3_offline.common.compare`): ours vs the thesis by Welch's t, a
 TD4-BC row vs the behaviour baseline and a fine-tuned row vs its offline start by paired per-seed differences,
 each with its 95 % interval and a verdict ``beats`` / ``ties`` / ``loses``. Rows made from a dirty tree are
 left out unless reproduced from their commit (``reproduced.json``, :mod:`benchmarks.thesis.reproduce`) or asked
@@ -25,13 +25,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from benchmarks.blocks import read_block, same_block, write_block  # noqa: E402
 from hvac_gym.evaluation import YearResult  # noqa: E402
 from hvac_gym.offline.plots import plot_action_heatmaps  # noqa: E402
 from sb3_offline.common.atomic import atomic_write_text  # noqa: E402
+from sb3_offline.common.compare import Comparison, paired, welch  # noqa: E402
 
-from .compare import Comparison, paired, welch  # noqa: E402
 from .progress import InFlight, in_flight  # noqa: E402
-from .protocols import get_protocol  # noqa: E402
+from .protocols import PROTOCOLS, get_protocol  # noqa: E402
 from .store import ResultStore, is_dirty, read_reproduced, safe_name  # noqa: E402
 from .tables import (  # noqa: E402
     ALL_TABLES,
@@ -594,7 +595,7 @@ class Report:
             "row. LunarLander: D4RL score, mean of the last evaluations of each run; Total = sum of means ± sum "
             "of stds, as the thesis adds them. HVAC: mean episode return over 2017 (12m) and over its last six "
             "months (6m); our baselines act with the training seeds. Each table is followed by the comparisons "
-            "it supports, computed from the seeds (`benchmarks/thesis/compare.py`).",
+            "it supports, computed from the seeds (`sb3_offline/common/compare.py`).",
         ]
         for table in tables:
             lunar_table = table in THESIS_LUNAR
@@ -622,17 +623,34 @@ class Report:
     def splice(self, doc: str | Path, tables: tuple[str, ...] = ALL_TABLES) -> Path:
         """Replaces the text between ``DOC_BEGIN`` and ``DOC_END`` in the markdown file ``doc`` with the tables
         (``###`` headings, figure links relative to ``doc``); the rest of the file is kept."""
-        doc = Path(doc)
-        text = doc.read_text()
         begin, end = DOC_BEGIN.format(protocol=self.store.protocol), DOC_END.format(protocol=self.store.protocol)
-        if text.count(begin) != 1 or text.count(end) != 1 or text.index(begin) > text.index(end):
-            raise ValueError(f"{doc}: expected one {begin!r} line followed by one {end!r} line")
-        link = Path(os.path.relpath(self.figures, doc.resolve().parent)).as_posix()
-        head, rest = text.split(begin, 1)
-        tail = rest.split(end, 1)[1]
-        body = self.markdown(tables, figures_link=link, heading="###")
-        atomic_write_text(doc, head + begin + "\n\n" + body + "\n" + end + tail)
-        return doc
+        return write_block(doc, begin, end, self.doc_markdown(doc, tables))
+
+    def doc_markdown(self, doc: str | Path, tables: tuple[str, ...] = ALL_TABLES) -> str:
+        """What :meth:`splice` writes into ``doc``."""
+        link = Path(os.path.relpath(self.figures, Path(doc).resolve().parent)).as_posix()
+        return self.markdown(tables, figures_link=link, heading="###")
+
+
+def spliced_tables(doc: str | Path, protocol: str) -> tuple[str, ...]:
+    """The tables of ``doc``'s block of ``protocol`` (from its ``### Table X:`` headings)."""
+    body = read_block(doc, DOC_BEGIN.format(protocol=protocol), DOC_END.format(protocol=protocol))
+    return tuple(line.split()[2].rstrip(":") for line in body.splitlines() if line.startswith("### Table "))
+
+
+def stale_blocks(doc: str | Path, root: str | Path | None = None) -> list[str]:
+    """The protocols whose block in ``doc`` differs from what ``--report --docs`` would write now (rows in
+    ``root``, default ``benchmarks/results/thesis``); figures are not drawn."""
+    text = Path(doc).read_text()
+    stale = []
+    for protocol in sorted(PROTOCOLS):
+        begin, end = DOC_BEGIN.format(protocol=protocol), DOC_END.format(protocol=protocol)
+        if begin not in text:
+            continue
+        report = Report(ResultStore(root, protocol), draw=False)
+        if not same_block(doc, begin, end, report.doc_markdown(doc, spliced_tables(doc, protocol))):
+            stale.append(protocol)
+    return stale
 
 
 def table_markdown(store: ResultStore, table: str) -> str:

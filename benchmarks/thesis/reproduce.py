@@ -32,7 +32,7 @@ from sb3_offline.common.atomic import atomic_write_text
 
 from .pinned import ensure_worktree
 from .protocols import PROTOCOLS
-from .store import LOGGER, REPRODUCED_FILE, ResultStore, is_dirty, machine, utc_now
+from .store import LOGGER, REPRODUCED_FILE, ResultStore, is_dirty, utc_now
 
 #: keys whose values are timings or bookkeeping, not results: never compared
 SKIP_KEYS = {"train_seconds", "wall_seconds", "finished_utc", "saved_utc", "dates"}
@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
             "largest_at": where,
             "rerun_seconds": round(time.perf_counter() - t0, 1),
             "rerun_utc": utc_now(),
-            "rerun_machine": machine(),
+            "rerun_machine": found.get("machine"),  # the rerun row's own (its process, its threads)
             "stored_machine": row.get("machine"),
             "command": "python " + " ".join(rerun_command(row, args.protocol, Path("<scratch>"))),
         }

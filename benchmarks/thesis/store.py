@@ -146,6 +146,9 @@ class ResultStore:
     :param tag: optional name of a variant of the protocol's runs (e.g. another HVAC engine)
     :param allow_dirty: write rows from a tree whose tracked code differs from HEAD (they are marked
         ``"dirty": true`` and the report leaves them out unless asked); otherwise :meth:`append` refuses
+    :param backend: where the rows live instead of ``rows.jsonl``: an object with ``read() -> list[dict]`` and
+        ``write(row) -> bool`` (``benchmarks.thesis.distributed.OptunaRows``: a study on an RDB server shared by
+        many machines); checkpoints stay under ``root`` either way
     """
 
     def __init__(
@@ -154,6 +157,7 @@ class ResultStore:
         protocol: str,
         tag: str | None = None,
         allow_dirty: bool = False,
+        backend: Any = None,
     ) -> None:
         self.root = Path(root) if root is not None else DEFAULT_RESULTS
         self.protocol = protocol
@@ -161,12 +165,15 @@ class ResultStore:
         self.folder = self.root / (protocol if not tag else f"{protocol}-{safe_name(tag)}")
         self.rows_path = self.folder / "rows.jsonl"
         self.allow_dirty = allow_dirty
+        self.backend = backend
         self._provenance: dict[str, Any] | None = None
 
     # ------------------------------------------------------------------ rows
     def rows(self) -> list[dict[str, Any]]:
         """Every complete row of the file, in order; lines that do not parse (a write cut by a kill) are
         skipped with a warning naming the line number."""
+        if self.backend is not None:
+            return [r for r in self.backend.read() if isinstance(r, dict) and "run_id" in r and "seed" in r]
         if not self.rows_path.exists():
             return []
         rows = []
@@ -223,6 +230,8 @@ class ResultStore:
         ``allow_dirty`` (:meth:`check_clean`)."""
         self.check_clean()
         row = {**row, "protocol": self.protocol, "tag": self.tag, **self.provenance(), "finished_utc": utc_now()}
+        if self.backend is not None:
+            return bool(self.backend.write(row))
         line = json.dumps(row, separators=(",", ":"), allow_nan=True)
         self.folder.mkdir(parents=True, exist_ok=True)
         with file_lock(self.folder / ".rows.lock"):

@@ -111,13 +111,14 @@ def _restore_stopped(model: OfflineAlgorithm, state: dict[str, Any]) -> None:
 class _Progress:
     """A tqdm bar on a terminal, :class:`ProgressLog` lines otherwise."""
 
-    def __init__(self, total: int, initial: int, desc: str) -> None:
+    def __init__(self, total: int, initial: int, desc: str, interval_s: float | None = None) -> None:
         self.bar = None
         self.log = None
         if sys.stderr.isatty():
             self.bar = tqdm(total=total, initial=initial, desc=desc, unit="step")
         else:
-            self.log = ProgressLog(total=total - initial, desc=desc, unit="steps")
+            kwargs = {} if interval_s is None else {"interval_s": interval_s}
+            self.log = ProgressLog(total=total - initial, desc=desc, unit="steps", **kwargs)
 
     def update(self) -> None:
         (self.bar or self.log).update(1)
@@ -147,6 +148,8 @@ def train_many(
     resume_from: str | os.PathLike[str] | None = None,
     log_interval: int = DEFAULT_OFFLINE_LOG_INTERVAL,
     progress_bar: bool = False,
+    progress_desc: str | None = None,
+    progress_interval_s: float | None = None,
     compile_train: bool = False,
     compile_kwargs: dict[str, Any] | None = None,
     chunk_size: int | None = None,
@@ -182,6 +185,8 @@ def train_many(
         the result equals the uninterrupted run's
     :param log_interval: gradient steps between two entries of the training logs (0: one entry at the end)
     :param progress_bar: a bar over gradient steps (plain log lines when stderr is not a terminal)
+    :param progress_desc: the bar's / lines' name (default ``train_many <algorithm> x<K>``)
+    :param progress_interval_s: seconds between two plain log lines (default: ``ProgressLog``'s)
     :param compile_train: run the stacked networks through ``torch.compile`` (and build the models with it)
     :param compile_kwargs: arguments for ``torch.compile``
     :param chunk_size: most runs per stacked graph; the chunks are stepped one after the other and give the
@@ -295,7 +300,8 @@ def train_many(
         with atomic_write(target) as tmp:
             th.save(state, tmp)
 
-    progress = _Progress(total_steps, step, f"train_many {algo_class.__name__} x{k}") if progress_bar else None
+    desc = progress_desc or f"train_many {algo_class.__name__} x{k}"
+    progress = _Progress(total_steps, step, desc, progress_interval_s) if progress_bar else None
     try:
         while step < total_steps and learner.n_active:
             learner.train_step(progress_remaining=1.0 - step / total_steps)

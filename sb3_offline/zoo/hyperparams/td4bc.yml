@@ -39,15 +39,16 @@ LunarLander-v3: &lunar
 LunarLander-v3-quick:                      # the 5k-step quick protocol: --conf-key LunarLander-v3-quick
   <<: *lunar
   n_timesteps: 5000                        # [O] the quick protocol of the study (thesis runner's quick: 5k steps)
-  dataset: lunarlander-discrete-medium-thesis-v0  # [O] the study's dataset (thesis-matched medium, Table 5.4)
-  alpha: 1.43                              # [O] lunar-discrete-medium: tuned, best of 20 trials (thesis 5.0)
-  learning_rate: !!float 9.69e-4           # [O] lunar-discrete-medium: tuned, best value -22.6 (thesis 3e-4: -114.3)
+  dataset: lunarlander-discrete-medium-thesis-v0  # [O] the study's dataset (thesis-matched medium, Table 5.5)
+  alpha: 1.43                              # [O] lunar-discrete-medium: the top of 20 trials, 3 seeds each (thesis 5.0)
+  learning_rate: !!float 9.69e-4           # [O] lunar-discrete-medium: top trial -22.6 on 3 seeds (thesis 3e-4: -114.3)
   policy_delay: 2                          # [O] lunar-discrete-medium: tuned (thesis 3)
 
 # HVAC (§6.2): the LunarLander-tuned values are kept "for the rest of the experiments" (§6.1.2); the number
-# of gradient steps is the best of Table 6.4 (50k; 10k/25k/75k/150k via -n).
+# of gradient steps is the one the thesis fine-tunes from (§6.2.1: 50k; 10k/25k/75k/150k via -n).
 HVACSupermarket-v0: &hvac                  # zone E (Bergamo), FQI dataset of 2016, evaluated on 2017
-  n_timesteps: 50000                       # [T] Table 6.4: 50 x 10^3 steps best on both zones
+  n_timesteps: 50000                       # [T] §6.2.1: the 50 x 10^3-step agent is fine-tuned (Table 6.4's best
+                                           #   mean in zone E; zone B's is 75k)
   policy: MlpPolicy                        # [T] §4.3
   dataset: hvac-E-fqi-2016-v0              # [T] §5.2.3: FQI agent trained online during 2016 (~18,092 transitions)
   env_kwargs: {zone: E, year: 2017}       # [T] §6.2: test year 2017, climate zone E
@@ -69,14 +70,15 @@ HVACSupermarket-v0-E-fqi:                  # the same as HVACSupermarket-v0, by 
 HVACSupermarket-v0-E-pi-const:             # zone E, PI-CONST rule-based dataset (3 distinct actions, §5.2.3)
   <<: *hvac
   dataset: hvac-E-pi-const-2016-v0         # [T] §5.2.3: PI-CONST controller during 2016
-  # Study hvac-e-pi-const-offline (16 trials, offline objective = minus the held-out TD error): its best trial
-  # (alpha 9.92, lr 1.73e-4, p-freq 2: TD error 0.075, seed std 0.020) beats the thesis values offline (0.296,
-  # seed std 0.120) but not online: greedy 2017 returns -83.02 vs -78.11 (the thesis values rank 1 of 16, the
-  # offline choice 4), and the offline objective barely ranks the trials online (Spearman 0.26 over 16, p 0.33).
-  # So the thesis values are kept.
-  alpha: 5.0                               # [T61]; [O] hvac-e-pi-const-offline: kept (offline best 9.92)
-  learning_rate: !!float 3e-4              # [T61] / [T62]; [O] hvac-e-pi-const-offline: kept (offline best 1.73e-4)
-  policy_delay: 3                          # [T62]; [O] hvac-e-pi-const-offline: kept (offline best 2)
+  # Study hvac-e-pi-const-offline (16 trials of 3 seeds, seeds 0-2; offline objective = minus the held-out TD
+  # error): its top trial (alpha 9.92, lr 1.73e-4, p-freq 2: TD error 0.075, seed std 0.020; the thesis values
+  # 0.296, seed std 0.120) had a greedy 2017 return of -83.02 (the thesis values -78.11 on the same 3 seeds,
+  # which are the best seeds on this data: over 5 seeds the thesis values give -83.36, quick Table 6.6). The
+  # offline objective barely ranks the trials online (Spearman 0.26 over 16, p 0.33), and no trial was rechecked
+  # over 5 seeds, so none is called best and the thesis values are kept.
+  alpha: 5.0                               # [T61]; [O] hvac-e-pi-const-offline: kept (offline top 9.92)
+  learning_rate: !!float 3e-4              # [T61] / [T62]; [O] hvac-e-pi-const-offline: kept (offline top 1.73e-4)
+  policy_delay: 3                          # [T62]; [O] hvac-e-pi-const-offline: kept (offline top 2)
 
 HVACSupermarket-v0-B-fqi:                  # zone B (Catania), FQI dataset
   <<: *hvac

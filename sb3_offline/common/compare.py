@@ -1,4 +1,4 @@
-"""Comparisons the reports state, computed from seeds: a difference, its 95 % interval, and a verdict.
+"""Comparisons over seeds, as the reports state them: a difference, its 95 % interval, and a verdict.
 
 Two runs trained with the same seeds are compared by their paired per-seed differences ``d_s = a_s - b_s`` (the
 same data order, the same evaluation episodes): the interval is Student's t, ``mean(d) ± t_{0.975, n-1} sd(d) /

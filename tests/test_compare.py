@@ -1,19 +1,12 @@
-"""The comparisons the thesis reports state: paired per-seed t intervals, Welch against the thesis, verdicts."""
+"""Comparisons over seeds: paired per-seed t intervals, Welch against published numbers, verdicts."""
 
 from __future__ import annotations
-
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy import stats
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:  # benchmarks/ is not an installed package
-    sys.path.insert(0, str(REPO))
-
-from benchmarks.thesis.compare import paired, welch  # noqa: E402
+from sb3_offline.common.compare import paired, welch
 
 
 def test_paired_interval_is_the_t_interval_of_the_per_seed_differences():
