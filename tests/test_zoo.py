@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import inspect
 import re
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -532,3 +534,15 @@ def test_rl_zoo_save_replay_buffer_then_resume_with_i(lunar_dataset: Path, tmp_p
     before = TD4BC.load(run / f"{ENV}.zip", device="cpu")
     before.load_replay_buffer(run / "replay_buffer.pkl")
     assert len(before.replay_buffer) == 2000  # every dataset row came back
+
+
+def test_the_packages_own_env_ids_need_no_gym_packages_flag():
+    # a fresh interpreter: nothing has imported hvac_gym yet
+    code = (
+        "import sys, gymnasium as gym; from sb3_offline.zoo.__main__ import ensure_env_registered as e; "
+        "assert 'hvac_gym' not in sys.modules and 'HVACSupermarket-v0' not in gym.registry; "
+        "print(e('HVACSupermarket-v0'), 'HVACSupermarket-v0' in gym.registry, e('CartPole-v1'), e('NoSuchEnv-v9'))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["['hvac_gym']", "True", "[]", "['hvac_gym']"]

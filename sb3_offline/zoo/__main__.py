@@ -69,8 +69,42 @@ def _extra_parser() -> argparse.ArgumentParser:
     return parser
 
 
+ENV_PLUGINS = "sb3_offline.envs"  # entry-point group: packages whose import registers Gymnasium ids
+
+
+def ensure_env_registered(env_id: str | None) -> list[str]:
+    """Imports the packages of the ``sb3_offline.envs`` entry points when ``env_id`` is not a registered id yet
+    (``HVACSupermarket-v0`` then needs no ``--gym-packages hvac_gym``); returns the packages imported. An id that
+    stays unknown is left to rl-zoo3, which names the closest ones."""
+    import importlib
+    from importlib.metadata import entry_points
+
+    import gymnasium as gym
+
+    if not env_id or env_id in gym.registry:
+        return []
+    imported = []
+    for point in entry_points(group=ENV_PLUGINS):
+        importlib.import_module(point.value)
+        imported.append(point.value)
+        if env_id in gym.registry:
+            break
+    return imported
+
+
+def _env_flag(argv: Sequence[str]) -> str | None:
+    """The value of ``--env`` / ``--env=X`` in ``argv`` (rl-zoo3's default ``CartPole-v1`` needs no plugin)."""
+    for i, item in enumerate(argv):
+        if item == "--env" and i + 1 < len(argv):
+            return argv[i + 1]
+        if item.startswith("--env="):
+            return item.split("=", 1)[1]
+    return None
+
+
 def train(argv: Sequence[str]) -> None:
     """rl-zoo3's ``train`` on ``argv``, with the offline algorithms and :class:`OfflineExperimentManager`."""
+    ensure_env_registered(_env_flag(argv))
     if "-h" in argv or "--help" in argv:
         print(USAGE.split("  enjoy")[0] + "\nrl-zoo3's train options:\n")
     extra, rest = _extra_parser().parse_known_args(list(argv))
@@ -113,6 +147,8 @@ def _run_rl_zoo_script(name: str, argv: Sequence[str]) -> None:
     # imported when run: rl_zoo3.plots needs seaborn and pytablewriter, which a plain install lacks
     if name == "enjoy":
         from rl_zoo3.enjoy import enjoy as script
+
+        ensure_env_registered(_env_flag(argv))
     else:
         import rl_zoo3.plots
 
