@@ -789,3 +789,17 @@ def test_three_workers_share_one_postgres_plan_and_a_killed_workers_run_resumes_
         compared += 1
         assert row["metrics"] == ref["metrics"] and row["curves"]["returns"] == ref["curves"]["returns"]
     assert compared >= len(SMOKE.seeds) * len(SMOKE.hvac_steps) * 2  # every offline milestone, both zones
+
+
+def test_a_score_still_rising_over_its_final_evaluations_is_marked(tmp_path, monkeypatch):
+    store = ResultStore(tmp_path, "smoke", allow_dirty=True)
+    monkeypatch.setattr(store, "check_clean", lambda: None)
+    rng = np.random.default_rng(0)
+    rising, flat = lunar_runs("6.3")[0].run_id, lunar_runs("6.3")[1].run_id
+    for seed in range(4):
+        for run_id, slope in ((rising, 0.05), (flat, 0.0)):
+            evals = [{"step": s, "d4rl": slope * s + rng.normal(0, 0.5)} for s in range(50, 201, 50)]
+            store.append({**_row(run_id, seed), "curves": {"eval": evals, "train": []}, "dataset": {"source": "d"}})
+    report = Report(store, draw=False)
+    assert report.rising(rising) and not report.rising(flat)
+    assert "↑" in report.lunar_table("6.3").splitlines()[2]  # TD3-BC's row: its random cell rises

@@ -6,6 +6,8 @@ The rates are those measured on the 2-core machine with one torch thread (benchm
 
 from __future__ import annotations
 
+import numpy as np
+
 from .hvac import table_units
 from .lunar import lunar_runs
 from .progress import done_fraction, in_flight, plan_lines
@@ -29,8 +31,22 @@ FQI_BASELINE_YEAR_S = 600.0  # FQI keeps learning (refits) through 2017
 OPENING_DAYS_2017 = 361  # episodes of the test year
 
 
-def lunar_run_seconds(protocol: Protocol) -> float:
-    """Estimated CPU seconds of one LunarLander run."""
+def measured_lunar_rate(store: ResultStore) -> tuple[float, int] | None:
+    """``(run-steps/s, rows)``: the median all-in rate (training and evaluation) of this protocol's finished
+    LunarLander batches, ``gradient_steps x seeds / wall seconds`` per runner process; None without such rows."""
+    rates = []
+    for row in store.rows():
+        if row.get("kind") == "lunar" and row.get("batched") and row.get("wall_seconds"):
+            n = len(row.get("batch_seeds") or [row["seed"]])
+            rates.append(row["sizes"]["gradient_steps"] * n / float(row["wall_seconds"]))
+    return (float(np.median(rates)), len(rates)) if rates else None
+
+
+def lunar_run_seconds(protocol: Protocol, measured: float | None = None) -> float:
+    """CPU seconds of one LunarLander run: ``lunar_steps / measured`` (a measured all-in run-steps/s), else the
+    estimate from the default training and evaluation rates."""
+    if measured:
+        return protocol.lunar_steps / measured
     n_evals = protocol.lunar_steps // protocol.eval_freq
     episode = min(LUNAR_MEAN_EPISODE_STEPS, protocol.eval_max_episode_steps or LUNAR_MEAN_EPISODE_STEPS)
     evaluation = n_evals * protocol.n_eval_episodes * episode / LUNAR_EVAL_ENV_STEPS_PER_S
@@ -49,6 +65,13 @@ def plan(store: ResultStore, tables: list[str], protocol: Protocol, seeds: tuple
     done = set(store.done())
     started = in_flight(store, tuple(tables))
     lines, total = [], 0.0
+    measured = measured_lunar_rate(store)
+    if measured is not None:
+        lines.append(f"LunarLander rate: {measured[0]:.0f} run-steps/s per process, training and evaluation, the "
+                     f"median of this protocol's {measured[1]} batched rows")  # fmt: skip
+    else:
+        lines.append(f"LunarLander rate: the default estimate ({LUNAR_STEPS_PER_S:.0f} run-steps/s training, "
+                     "evaluation extra): no batched row of this protocol yet")  # fmt: skip
     for table in tables:
         if table in HVAC_TABLES:
             units = [u for u in table_units(table, protocol, seeds) if (u[0], u[2]) not in done]
@@ -70,7 +93,7 @@ def plan(store: ResultStore, tables: list[str], protocol: Protocol, seeds: tuple
                 if (r.run_id, s) not in done
             ]
             todo = list(dict.fromkeys(todo))
-            run_s = lunar_run_seconds(protocol)
+            run_s = lunar_run_seconds(protocol, measured[0] if measured else None)
             seconds = sum(run_s * (1 - done_fraction(started, r, s, protocol.lunar_steps)) for r, s in todo)
             left = len(todo)
             done |= set(todo)

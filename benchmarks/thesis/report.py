@@ -162,6 +162,8 @@ class Report:
                 ns.append(ours[2])
                 ref = thesis.get(label, {}).get(q)
                 ours_text = _cell(*ours) if self.covers(runs[q]) or ours[2] else NOT_IN_PROTOCOL
+                if ours[2] and self.rising(runs[q].run_id):
+                    ours_text += " ↑"
                 cells += [ours_text, _thesis_cell(ref)]
             total = (float(np.sum(means)), float(np.sum(stds)), min(ns)) if min(ns) > 0 else (np.nan, np.nan, 0)
             ref = thesis.get(label, {}).get("total")
@@ -169,6 +171,55 @@ class Report:
             cells += [_cell(*total) if covered else NOT_IN_PROTOCOL, _thesis_cell(ref)]
             lines.append("| " + " | ".join(cells) + " |")
         return "\n".join(lines) + self._datasets_line(table)
+
+    def rising(self, run_id: str) -> bool:
+        """Whether a run's score is still rising where it is taken: the per-seed slopes of the D4RL score over
+        the last ``final_evals`` evaluations are above 0 by a 95 % t interval (marked ↑ in the tables)."""
+        slopes = {}
+        n = self.protocol.final_evals if self.protocol else 10
+        for row in self.by_run.get(run_id, []):
+            evals = row["curves"].get("eval", [])[-n:]
+            if len(evals) >= 3:
+                slopes[int(row["seed"])] = float(
+                    np.polyfit([e["step"] for e in evals], [e["d4rl"] for e in evals], 1)[0]
+                )
+        c = paired(slopes, {s: 0.0 for s in slopes}) if len(slopes) >= 2 else None
+        return c is not None and c.verdict == "beats"
+
+    def convergence_lines(self, tables: tuple[str, ...], heading: str) -> list[str]:
+        """For the ``converged`` protocol: how far the thesis-protocol runs in progress (10^6 steps, the same
+        seeds) moved after this protocol's last step, from their checkpoints; paired per seed."""
+        if self.protocol is None or self.protocol.name != "converged":
+            return []
+        longer = in_flight(ResultStore(self.store.root, "thesis"), tables)
+        end, n = self.protocol.lunar_steps, self.protocol.final_evals
+        out = []
+        for item in longer:
+            steps = item.eval_steps
+            window = (steps > end - n * self.protocol.eval_freq) & (steps <= end)
+            if window.sum() < n or item.step <= end:
+                continue
+            at_end = {s: float(v) for s, v in zip(item.seeds, item.d4rl[:, window].mean(axis=1), strict=True)}
+            latest = {s: float(v) for s, v in zip(item.seeds, item.d4rl[:, -n:].mean(axis=1), strict=True)}
+            c = paired(latest, at_end)
+            out.append(
+                f"| {item.table} | {item.label} | {item.run.quality} | {_cell(*_stats(list(at_end.values())))} "
+                f"| {item.step:,} | {_cell(*_stats(list(latest.values())))} | {c.cell() if c else '–'} |"
+            )
+        if not out:
+            return []
+        return [
+            "",
+            f"{heading} Has 100k converged? The 10^6-step runs",
+            "",
+            f"The `thesis` protocol's runs in progress, same seeds and evaluation: the score at {end:,} steps (the "
+            f"mean of the {n} evaluations up to it) against the same score at the latest checkpoint; the difference "
+            "is paired per seed (95 % t).",
+            "",
+            f"| table | config | data | at {end:,} | latest step | at the latest step | latest − at {end:,} |",
+            "|---|---|---|---|---|---|---|",
+            *out,
+        ]
 
     def lunar_comparisons(self, table: str) -> list[tuple[str, str, Comparison]]:
         """``(config, quality, ours - thesis)`` of every cell with rows (Welch t on the thesis's mean and std)."""
@@ -595,7 +646,8 @@ class Report:
             "row. LunarLander: D4RL score, mean of the last evaluations of each run; Total = sum of means ± sum "
             "of stds, as the thesis adds them. HVAC: mean episode return over 2017 (12m) and over its last six "
             "months (6m); our baselines act with the training seeds. Each table is followed by the comparisons "
-            "it supports, computed from the seeds (`sb3_offline/common/compare.py`).",
+            "it supports, computed from the seeds (`sb3_offline/common/compare.py`). ↑: the score is still rising "
+            "over the evaluations it averages (per-seed slopes above 0, 95 % t).",
         ]
         for table in tables:
             lunar_table = table in THESIS_LUNAR
@@ -608,6 +660,7 @@ class Report:
             if figures:
                 parts += ["", "Figures: " + ", ".join(f"[{p.stem}]({figures_link}/{p.name})" for p in figures)]
         parts += self.in_progress_markdown(tables, figures_link, heading)
+        parts += self.convergence_lines(tuple(t for t in tables if t in THESIS_LUNAR), heading)
         return "\n".join(parts) + "\n"
 
     def build(self, tables: tuple[str, ...] = ALL_TABLES) -> Path:

@@ -151,6 +151,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--list", action="store_true", help="only list the groups and the row each would rerun")
     p.add_argument("--again", action="store_true", help="rerun groups that already have evidence")
     p.add_argument("--timeout-min", type=float, default=60.0, help="give up a rerun after this many minutes")
+    p.add_argument(
+        "--clean-commit",
+        default=None,
+        help="rerun from this commit instead of the rows' own hash (e.g. the commit that later took the dirty "
+        "tree's changes); the evidence names it",
+    )
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s] %(message)s", datefmt="%H:%M:%S")
     store = ResultStore(args.results, args.protocol)
@@ -165,8 +171,9 @@ def main(argv: list[str] | None = None) -> int:
             state = "has evidence" if (table, commit) in done else "to rerun"
             print(f"Table {table} @ {commit}: {len(rows)} rows; {state}: {label}")
             continue
-        tree = ensure_worktree(clean_commit(commit))
-        log = store.folder / f"reproduce-{table}-{clean_commit(commit)}.log"
+        source = args.clean_commit or clean_commit(commit)
+        tree = ensure_worktree(source)
+        log = store.folder / f"reproduce-{table}-{source}.log"
         LOGGER.info("Table %s @ %s (%d rows): rerunning %s from %s", table, commit, len(rows), label, tree)
         t0 = time.perf_counter()
         found = rerun(row, args.protocol, args.timeout_min * 60, tree, log)
@@ -179,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         entry = {
             "table": table,
             "commit": commit,
-            "clean_commit": clean_commit(commit),
+            "clean_commit": source,
             "row": label,
             "rows_in_group": len(rows),
             "max_abs_diff": diff if math.isfinite(diff) else 1e300,
@@ -192,6 +199,9 @@ def main(argv: list[str] | None = None) -> int:
             "command": "python " + " ".join(rerun_command(row, args.protocol, Path("<scratch>"))),
         }
         write_evidence(store, entry)
+        rerun_path = store.folder / "reproduced" / f"{table}-{source}.json"  # the rerun row itself, to look at
+        rerun_path.parent.mkdir(exist_ok=True)
+        atomic_write_text(rerun_path, json.dumps(found, allow_nan=True) + "\n")
         verdict = "reproduced" if diff <= 1e-6 else "NOT reproduced"
         LOGGER.info(
             "Table %s @ %s: %s (largest difference %.3g at %s, %d numbers)", table, commit, verdict, diff, where, n
