@@ -45,7 +45,7 @@ def test_optuna_recheck_blocks_are_what_the_json_files_give(doc):
 
 def test_the_readme_has_the_blocks_its_results_come_from():
     text = (REPO / "README.md").read_text()
-    for protocol in ("converged", "thesis"):
+    for protocol in ("converged", "quick"):
         assert DOC_BEGIN.format(protocol=protocol) in text
     assert "<!-- main-job: begin" in text
 

@@ -86,15 +86,22 @@ def versions() -> dict[str, Any]:
     }
 
 
+#: CPU features that decide which float kernels torch runs (two CPUs of one model name can differ in them, and then
+#: the same seed trains to other last digits)
+ISA_FLAGS = ("avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile")
+
+
 def machine() -> dict[str, Any]:
-    """What ran the row: host, CPU model and count, torch version and threads."""
+    """What ran the row: host, CPU model, its vector extensions and count, torch version and threads."""
     cpu = platform.processor() or ""
+    flags: list[str] = []
     with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+        cpu = next((ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("model name")), cpu)
+        present = next((set(ln.split(":", 1)[1].split()) for ln in lines if ln.startswith("flags")), set())
+        flags = [f for f in ISA_FLAGS if f in present]
     return {
+        "cpu_flags": flags,
         "host": platform.node(),
         "cpu": cpu,
         "cpu_count": os.cpu_count(),
