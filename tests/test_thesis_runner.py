@@ -30,6 +30,7 @@ from benchmarks.thesis.protocols import SMOKE  # noqa: E402
 from benchmarks.thesis.report import Report  # noqa: E402
 from benchmarks.thesis.store import DirtyTreeError, ResultStore, file_lock, tree_state  # noqa: E402
 from benchmarks.thesis.tables import lunar_runs  # noqa: E402
+from tests._postgres import require_postgres, sweep_module  # noqa: E402
 
 #: the git state the runner sees in these tests: they test its mechanics, whatever the state of the checkout they
 #: run in (CI's clone is clean, a developer's tree seldom is); the provenance rules have tests of their own below,
@@ -694,17 +695,6 @@ def test_reproduction_reruns_one_row_per_dirty_table_and_commit_with_its_whole_b
 
 
 # ---------------------------------------------------------------------------- many workers on one PostgreSQL plan
-def _sweep_module():
-    import importlib.util
-
-    path = REPO / "benchmarks" / "sweeps" / "distributed_sweep.py"
-    spec = importlib.util.spec_from_file_location("distributed_sweep_for_thesis", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
 # the runner's CLI as above, pausing 4 s after an offline run's checkpoint at step 100: the moment a worker is killed
 PAUSING_CLI = CLI.replace(
     "from benchmarks.thesis.__main__ import main;",
@@ -720,13 +710,8 @@ def test_three_workers_share_one_postgres_plan_and_a_killed_workers_run_resumes_
 
     from benchmarks.thesis import distributed
 
-    sweep = _sweep_module()
-    try:
-        sweep.ensure_postgres()
-    except sweep.PostgresUnavailable as error:
-        if os.environ.get("CI", "").lower() in ("true", "1"):
-            pytest.fail(f"CI must run the distributed runner test: {error}")
-        pytest.skip(str(error))
+    sweep = sweep_module()
+    require_postgres(sweep, "the distributed runner test")
     results = tmp_path / "r"
     with sweep.PostgresServer(database="thesis") as server:
         args = ["6.6", "--protocol", "smoke", "--results", str(results), "--storage", server.url, "--heartbeat", "1"]

@@ -7,35 +7,17 @@ failure, never a skip.
 
 from __future__ import annotations
 
-import importlib.util
-import os
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "sweeps" / "distributed_sweep.py"
-
-
-def _load_script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("distributed_sweep", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses resolve annotations through sys.modules
-    spec.loader.exec_module(module)
-    return module
+from tests._postgres import require_postgres, sweep_module
 
 
 @pytest.mark.slow
 def test_distributed_sweep_on_real_postgres(tmp_path: Path) -> None:
-    sweep = _load_script()
-    try:
-        sweep.ensure_postgres()
-    except sweep.PostgresUnavailable as error:
-        if os.environ.get("CI", "").lower() in ("true", "1"):
-            pytest.fail(f"CI must run the PostgreSQL sweep test: {error}")
-        pytest.skip(str(error))
+    sweep = sweep_module()
+    require_postgres(sweep, "the PostgreSQL sweep test")
     with sweep.sweep_environment(tmp_path) as setup:
         concurrent = sweep.run_concurrent(setup, trials_per_worker=3, n_workers=2)
         killed = sweep.run_kill_and_recover(setup)

@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import argparse
 import functools
+import importlib
 import sys
 from collections.abc import Sequence
+from importlib.metadata import entry_points
 from unittest import mock
 
+import gymnasium as gym
 import rl_zoo3.train
 import torch as th
 
@@ -76,11 +79,6 @@ def ensure_env_registered(env_id: str | None) -> list[str]:
     """Imports the packages of the ``sb3_offline.envs`` entry points when ``env_id`` is not a registered id yet
     (``HVACSupermarket-v0`` then needs no ``--gym-packages hvac_gym``); returns the packages imported. An id that
     stays unknown is left to rl-zoo3, which names the closest ones."""
-    import importlib
-    from importlib.metadata import entry_points
-
-    import gymnasium as gym
-
     if not env_id or env_id in gym.registry:
         return []
     imported = []
