@@ -492,3 +492,41 @@ def test_batched_evaluation_asks_the_envs_for_masks_as_predict_does():
             assert env.infeasible_taken == 0
             returns.append(total)
         assert curve["returns"][-1] == pytest.approx(returns, rel=1e-6)
+
+
+class _StepRaises(gym.Wrapper):
+    """CartPole whose reset and step fail: an objective that needs no environment must never call them."""
+
+    def reset(self, **kwargs):
+        raise AssertionError("an offline objective reset the environment")
+
+    def step(self, action):
+        raise AssertionError("an offline objective stepped the environment")
+
+
+@pytest.mark.parametrize(("objective", "n_seeds"), [("offline", 1), ("offline", 2), ("fqe", 1), ("fqe", 2)])
+def test_offline_objectives_never_step_an_environment(tmp_path, objective, n_seeds):
+    import optuna
+
+    from sb3_offline.zoo.__main__ import main
+    from sb3_offline.zoo.storage import make_storage
+    from sb3_offline.zoo.testing import write_random_dataset, write_tiny_config
+
+    env_id = "StepRaisesCartPole-v0"
+    if env_id not in gym.registry:
+        gym.register(env_id, entry_point=lambda **kwargs: _StepRaises(gym.make("CartPole-v1", **kwargs)))
+    data = write_random_dataset(tmp_path / "cartpole.npz", "CartPole-v1", n=500, seed=0)
+    conf = write_tiny_config(tmp_path / "tiny.yml", env_id, data)
+    storage = tmp_path / "study.log"
+    argv = ["train", "--algo", "td4bc", "--env", env_id, "--conf-file", str(conf), "-n", "30", "--seed", "0"]
+    argv += ["--num-threads", "1", "--verbose", "0", "-f", str(tmp_path / "logs"), "-optimize", "--n-trials", "2"]
+    argv += ["--n-evaluations", "1", "--no-optim-plots", "--n-seeds", str(n_seeds), "--objective", objective]
+    argv += ["--fqe-steps", "20", "--fqe-ensemble", "2", "--storage", str(storage), "--study-name", "s"]
+    assert main(argv) == 0
+    trials = optuna.load_study(study_name="s", storage=make_storage(str(storage))).trials
+    assert [t.state.name for t in trials] == ["COMPLETE", "COMPLETE"]
+    for t in trials:
+        if objective == "fqe":  # the mean over the seeds of their FQE lower bounds
+            lows = t.user_attrs["fqe_ci_low_per_seed"]
+            assert len(lows) == n_seeds and t.value == pytest.approx(np.mean(lows))
+            assert all(lo <= v for lo, v in zip(lows, t.user_attrs["fqe_value_per_seed"], strict=True))

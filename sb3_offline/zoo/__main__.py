@@ -29,8 +29,11 @@ USAGE = f"""usage: sb3-offline-zoo {{{",".join(SCRIPTS)}}} [options]
 
   train   rl-zoo3's train (see `sb3-offline-zoo train --help`) with td3bc/td4bc, plus:
             --sampler {{{",".join(SAMPLERS)}}}   grid = the thesis grid alpha x lr x policy_delay (18 points)
-            --objective {{online,offline}}  online: mean evaluation return (default);
-                                          offline: minus the critics' TD error on held-out episodes
+            --objective {{online,offline,fqe}}  online: mean evaluation return (default);
+                                          offline: minus the critics' TD error on held-out episodes;
+                                          fqe: mean over seeds of the FQE value's 95 % lower bound on
+                                          held-out episodes (sb3_offline.ope; never steps an env)
+            --fqe-steps N, --fqe-ensemble M   --objective fqe: steps per FQE fit (5000), fits per policy (3)
             --val-fraction F              episodes held out by --objective offline (default 0.1)
             --heartbeat-interval S        database storages: heartbeat period in s (default 60, 0 = off)
             --grace-period S              seconds without heartbeat before a trial is failed (default 2*S)
@@ -57,7 +60,9 @@ USAGE = f"""usage: sb3-offline-zoo {{{",".join(SCRIPTS)}}} [options]
 def _extra_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     parser.add_argument("--sampler", choices=SAMPLERS, default=None)
-    parser.add_argument("--objective", choices=("online", "offline"), default="online")
+    parser.add_argument("--objective", choices=("online", "offline", "fqe"), default="online")
+    parser.add_argument("--fqe-steps", type=int, default=5_000)
+    parser.add_argument("--fqe-ensemble", type=int, default=3)
     parser.add_argument("--val-fraction", type=float, default=0.1)
     parser.add_argument("--heartbeat-interval", type=int, default=60)
     parser.add_argument("--grace-period", type=int, default=None)
@@ -121,6 +126,8 @@ def train(argv: Sequence[str]) -> None:
         final_evals=extra.final_evals,
         save_models=extra.save_models,
         timeout=extra.timeout,
+        fqe_steps=extra.fqe_steps,
+        fqe_ensemble=extra.fqe_ensemble,
     )
     if extra.n_seeds < 1:
         raise SystemExit(f"--n-seeds must be >= 1, got {extra.n_seeds}")

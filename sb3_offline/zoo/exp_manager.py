@@ -48,7 +48,7 @@ from sb3_offline.zoo.storage import make_storage
 #: rl-zoo3 names of the algorithms this package registers.
 OFFLINE_ALGOS: tuple[str, ...] = ("td3bc", "td4bc")
 
-OBJECTIVES: tuple[str, ...] = ("online", "offline")
+OBJECTIVES: tuple[str, ...] = ("online", "offline", "fqe")
 
 #: the YAMLs shipped with the package (package data), read when ``--conf-file`` is not given
 PACKAGE_HYPERPARAMS = Path(__file__).resolve().parent / "hyperparams"
@@ -72,8 +72,12 @@ class ZooOptions:
 
     #: ``"grid"`` to enumerate :data:`~sb3_offline.zoo.samplers.THESIS_GRID`; ``None`` keeps rl-zoo3's.
     sampler: str | None = None
-    #: ``"online"``: mean evaluation return (rl-zoo3's); ``"offline"``: minus the validation TD error.
+    #: ``"online"``: mean evaluation return (rl-zoo3's); ``"offline"``: minus the validation TD error; ``"fqe"``:
+    #: the mean over seeds of the lower end of the 95 % FQE interval of each policy's value on held-out episodes.
     objective: str = "online"
+    #: ``--objective fqe``: gradient steps of each FQE fit, and fits per policy
+    fqe_steps: int = 5_000
+    fqe_ensemble: int = 3
     #: share of the dataset's episodes held out for the offline objective.
     val_fraction: float = 0.1
     #: RDB storages: seconds between heartbeats (0 disables heartbeat and retries).
@@ -101,7 +105,13 @@ class ZooOptions:
     def batched(self) -> bool:
         """Whether trials run through :func:`~sb3_offline.zoo.multiseed.multiseed_objective` (rl-zoo3's and
         the single-model offline objective know none of these options)."""
-        return self.n_seeds > 1 or bool(self.datasets) or self.final_evals != 1 or self.save_models is not None
+        return (
+            self.n_seeds > 1
+            or bool(self.datasets)
+            or self.final_evals != 1
+            or self.save_models is not None
+            or self.objective == "fqe"  # FQE's critics of a trial's seeds are fitted in one graph
+        )
 
 
 def _closest(name: str, choices: list[str], n: int = 3) -> str:
@@ -217,8 +227,11 @@ class OfflineExperimentManager(ExperimentManager):
             self.sampler = self.zoo_options.sampler
         if self.trial_id is not None:
             self.trial_id = _TrialId(self.trial_id)
-        if self.zoo_options.objective == "offline" and self.algo not in OFFLINE_ALGOS:
-            raise ValueError(f"--objective offline needs an offline algorithm ({OFFLINE_ALGOS}), not {self.algo!r}")
+        if self.zoo_options.objective in ("offline", "fqe") and self.algo not in OFFLINE_ALGOS:
+            raise ValueError(
+                f"--objective {self.zoo_options.objective} needs an offline algorithm ({OFFLINE_ALGOS}), "
+                f"not {self.algo!r}"
+            )
         if self.zoo_options.batched and not self.is_offline:
             raise ValueError(
                 f"--n-seeds, --datasets, --final-evals and --save-models need an offline algorithm "

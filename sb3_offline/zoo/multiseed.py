@@ -34,6 +34,7 @@ from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
 from rl_zoo3.utils import ALGOS
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
+from sb3_offline import ope
 from sb3_offline.datasets import as_dataset
 from sb3_offline.multi import train_many
 
@@ -134,6 +135,24 @@ def _dataset_objective(
     dataset = as_dataset(reference)
     n_evaluations = max(int(manager.n_evaluations or 1), 1)
     eval_freq = max(int(manager.n_timesteps / n_evaluations), 1)
+    if options.objective == "fqe":
+        train_set, val_set = dataset.split(options.val_fraction, seed=manager.seed)
+        result = _train(algo_class, train_set, seeds, manager.n_timesteps, trial, **common)
+        _save_models(options.save_models, trial, label if prefix else None, seeds, result.models)
+        estimates = ope.evaluate_many(
+            result.models, val_set, n_steps=options.fqe_steps, seed=manager.seed, val_fraction=None,
+            n_ensemble=options.fqe_ensemble,
+        )  # fmt: skip
+        lows = [float(e.ci_low) for e in estimates]
+        trial.set_user_attr(f"{prefix}fqe_value_per_seed", [float(e.value) for e in estimates])
+        trial.set_user_attr(f"{prefix}fqe_ci_low_per_seed", lows)
+        if not np.all(np.isfinite(lows)):
+            raise optuna.exceptions.TrialPruned()
+        score = float(np.mean(lows))
+        trial.set_user_attr(f"{prefix}fqe_ci_low", score)
+        if report:
+            trial.report(score, 1)
+        return score
     if options.objective == "offline":
         train_set, val_set = dataset.split(options.val_fraction, seed=manager.seed)
         result = _train(algo_class, train_set, seeds, manager.n_timesteps, trial, **common)
