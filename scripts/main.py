@@ -276,9 +276,7 @@ def run_zone(
 
 
 # ---------------------------------------------------------------------------- the README's table
-README_BEGIN = (
-    "<!-- main-job: begin (written by scripts/main.py --readme from benchmarks/results/main/results.json) -->"
-)
+README_BEGIN = "<!-- main-job: begin (written by scripts/main.py --readme from its results.json) -->"
 README_END = "<!-- main-job: end -->"
 
 
