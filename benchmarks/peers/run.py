@@ -53,9 +53,10 @@ def dataset_file(variant: str, quality: str) -> Path:
 def load(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """The transitions and the metadata of one of the project's ``.npz`` files (no pickles)."""
     if not path.exists():
-        raise SystemExit(f"{path} is missing: make it with the project's environment first "
-                         "(python -m benchmarks.thesis 6.3 --protocol converged --plan generates nothing; "
-                         "python -c \"from sb3_offline.datasets import as_dataset; as_dataset('<id>')\" does)")  # fmt: skip
+        raise SystemExit(
+            f"{path} is missing: make it in the project's environment first, e.g. "
+            f"python -c \"from sb3_offline.datasets import as_dataset; as_dataset('{path.stem}')\""
+        )
     with np.load(path, allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files if not k.startswith("__")}
         header = json.loads(str(z["__sb3_offline__"]))
