@@ -49,3 +49,13 @@ def test_welch_against_published_mean_and_std():
     assert c.diff == pytest.approx(24.0 - 34.72) and c.high == pytest.approx(c.diff + half)
     assert c.verdict == "loses" and c.sample == "n = 5 vs 5"
     assert welch([30.0, 40.0, 35.0], 34.72, 1.33).verdict == "ties"
+
+
+def test_welch_of_two_samples_uses_the_second_samples_own_spread():
+    from sb3_offline.common.compare import welch_samples
+
+    a, b = [10.0, 11.0, 12.0, 13.0, 14.0], [1.0, 2.0, 3.0]
+    c = welch_samples(a, b)
+    assert c.diff == pytest.approx(10.0) and c.n_b == 3 and c.verdict == "beats"
+    assert c.high - c.low == pytest.approx(welch(a, 2.0, 1.0, n_b=3).high - welch(a, 2.0, 1.0, n_b=3).low)
+    assert welch_samples(a, [1.0]).verdict == "–"

@@ -17,6 +17,7 @@ if str(REPO) not in sys.path:  # benchmarks/ is not an installed package
 
 from benchmarks.blocks import read_block, same_block, write_block  # noqa: E402
 from benchmarks.optuna import recheck  # noqa: E402
+from benchmarks.peers import report as peers_report  # noqa: E402
 from benchmarks.thesis.report import DOC_BEGIN, stale_blocks  # noqa: E402
 
 DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
@@ -59,3 +60,10 @@ def test_a_block_is_rewritten_in_place_and_a_missing_marker_is_named(tmp_path):
     assert not same_block(doc, "<!-- b -->", "<!-- e -->", "other")
     with pytest.raises(ValueError, match=r"doc.md: expected one '<!-- x -->' line followed by one"):
         read_block(doc, "<!-- x -->", "<!-- e -->")
+
+
+def test_the_peers_block_is_what_the_rows_give():
+    doc = REPO / "docs" / "thesis.md"
+    assert same_block(doc, peers_report.BLOCK_BEGIN, peers_report.BLOCK_END, peers_report.markdown()), (
+        "docs/thesis.md: rewrite with python benchmarks/peers/report.py --docs docs/thesis.md"
+    )

@@ -112,3 +112,12 @@ def welch(a: Sequence[float], mean_b: float, std_b: float, n_b: int = 5) -> Comp
     df = (va + vb) ** 2 / (va**2 / (n - 1) + vb**2 / (n_b - 1))
     half = float(stats.t.ppf(0.5 + LEVEL / 2, df) * se)
     return Comparison(diff, diff - half, diff + half, n, "Welch t", n_b)
+
+
+def welch_samples(a: Sequence[float], b: Sequence[float]) -> Comparison:
+    """``mean(a) - mean(b)`` of two independent samples (other algorithms: no seed pairs), Welch's interval."""
+    values = np.asarray([v for v in b if v is not None and math.isfinite(v)], dtype=float)
+    if values.size < 2:
+        return Comparison(float(np.mean(a) - values.mean()) if values.size else float("nan"), float("nan"),
+                          float("nan"), len(a), "Welch t", int(values.size))  # fmt: skip
+    return welch(a, float(values.mean()), float(values.std(ddof=1)), n_b=int(values.size))
