@@ -55,10 +55,14 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
     run. ``close()`` (or garbage collection) stops the run and removes its temporary folder.
 
     :param tmp_dir: parent of the temporary folder (default: the system temp dir).
+    :param extra_variables: EnergyPlus output variables ``((name, key), ...)`` recorded at every zone time step
+        (nights included) into :attr:`extra_trace` (a list of ``(slot, values)`` over all runs): diagnostics only.
     """
 
-    def __init__(self, *args, tmp_dir: str | None = None, **kwargs):
+    def __init__(self, *args, tmp_dir: str | None = None, extra_variables: tuple = (), **kwargs):
         super().__init__(*args, **kwargs)
+        self.extra_variables = tuple(extra_variables)
+        self.extra_trace: list = []
         if tmp_dir is not None and not os.path.isdir(tmp_dir):
             raise ValueError(f"tmp_dir {tmp_dir!r} is not a directory")
         self._tmp_parent = tmp_dir
@@ -140,6 +144,8 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
             free.get,
             self._sales_loop,
             energy_from=night_from,
+            extra_variables=self.extra_variables,
+            extra_trace=self.extra_trace,
         )
         self._res["runner"] = runner
         self._runner = runner

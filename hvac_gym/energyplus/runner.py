@@ -116,6 +116,10 @@ class EnergyPlusRunner:
     :param sales_loop: name of the Sales air loop (:func:`hvac_gym.energyplus.idf.sales_air_loop`).
     :param energy_from: absolute slot from which energy is summed into the messages (the energy of the slots
         before it is dropped: a warm-up's); ``-1``: from the start of the run.
+    :param extra_variables: ``((output variable name, key), ...)`` read at the start of every zone time step of
+        the run period (night and closing days included) into :attr:`extra_trace` as ``(slot, values)``:
+        diagnostics only (``benchmarks/hvac/opening_diagnosis.py``); empty (default): nothing is recorded.
+    :param extra_trace: the list to append those records to (default: a new one).
     """
 
     def __init__(
@@ -127,6 +131,8 @@ class EnergyPlusRunner:
         free_command: Callable[[int], Command | None],
         sales_loop: str,
         energy_from: int = -1,
+        extra_variables: tuple = (),
+        extra_trace: list | None = None,
     ):
         if sales_loop not in UNITS:
             raise ValueError(f"sales_loop must be one of {UNITS}, got {sales_loop!r}")
@@ -151,6 +157,8 @@ class EnergyPlusRunner:
         self._callbacks: list = []
         self._messages = collections.deque(maxlen=MESSAGE_LINES)
         self.returncode: int | None = None
+        self.extra_variables = tuple((str(n), str(k)) for n, k in extra_variables)
+        self.extra_trace: list = [] if extra_trace is None else extra_trace
         api = energyplus_api()
         self._api = api
         self._state = api.state_manager.new_state()
@@ -166,6 +174,8 @@ class EnergyPlusRunner:
             ex.request_variable(self._state, "Heating Coil NaturalGas Energy", f"{u}_HeatC")
             ex.request_variable(self._state, "Cooling Coil Electricity Energy", f"{u}_CoolC DXCoil")
             ex.request_variable(self._state, "Fan Electricity Energy", f"{u}_Fan")
+        for name, key in self.extra_variables:
+            ex.request_variable(self._state, name, key)
         from pyenergyplus import runtime as _rt
 
         n0 = len(_rt.all_callbacks)
@@ -216,6 +226,8 @@ class EnergyPlusRunner:
             ),
         }
         missing = [k for k, v in h.items() if (min(v) if isinstance(v, list) else v) < 0]
+        h["extra"] = [ex.get_variable_handle(state, n, k) for n, k in self.extra_variables]
+        missing += [f"{n} / {k}" for (n, k), v in zip(self.extra_variables, h["extra"], strict=True) if v < 0]
         if missing:
             raise EnergyPlusError(f"EnergyPlus API handles not found: {missing} (model names changed?)")
         self._handles = h
@@ -264,6 +276,8 @@ class EnergyPlusRunner:
                 gv(state, h["flow"]),
             )
             self._history.append(s)
+            if h["extra"]:
+                self.extra_trace.append((slot, tuple(gv(state, x) for x in h["extra"])))
             if slot == self._energy_from:  # energy before this slot (the warm-up) is not reported
                 self._energy = Energy()
             if self._prev_agent:
