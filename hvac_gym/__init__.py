@@ -17,7 +17,10 @@ ENV_ID = "HVACSupermarket-v0"
 #: version of the simulator's numbers (physics, parameters, weather, prices, reward): bumped with every change
 #: that changes a return, so that rows and datasets say which simulator made them. 5 is the RC model
 #: recalibrated to EnergyPlus, released with the HVAC dataset cache v5 (hvac_gym.offline.datasets.DATASET_VERSION).
-SIMULATOR_VERSION = 5
+#: 6: the Sales air-mass coupling of EnergyPlus (TARP convection), the IDF's radiant shares of the gains and the
+#: window film, the slab without its film, infiltration on its schedule, the cases' credit under the benchmark's
+#: operation (reward fidelity, docs/hvac_validation.md); dataset cache v6.
+SIMULATOR_VERSION = 6
 
 if ENV_ID not in registry:
     register(id=ENV_ID, entry_point="hvac_gym.env:HVACSupermarketEnv")

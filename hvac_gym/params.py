@@ -52,6 +52,16 @@ DOE_SLAB_GROUND_TEMPERATURES = (
 #: by half their range (``hvac_gym.energyplus.idf.CHICAGO_HALF_SWING``, the same rule as the EnergyPlus backend).
 CHICAGO_HALF_SWING = 13.95
 
+#: TARP natural convection at an inside surface, ``h = C |dT|^(1/3)`` W/(m2 K) (EnergyPlus Engineering Reference,
+#: "TARP Algorithm", after Walton 1983): vertical surface 1.31; horizontal surface (|cos tilt| = 1), heat flow
+#: up (unstable) 9.482 / (7.238 - 1) and heat flow down (stable) 1.810 / (1.382 + 1).
+TARP_VERTICAL = 1.31
+TARP_UNSTABLE = 9.482 / (7.238 - 1.0)
+TARP_STABLE = 1.810 / (1.382 + 1.0)
+#: W/(m2 K), EnergyPlus's lower limit of an inside convection coefficient (``LowHConvLimit``, Engineering
+#: Reference "Inside Convection"), so that the coupling stays finite-positive at equal temperatures
+TARP_H_MIN = 0.1
+
 ZONES = ("Sales", "Bakery", "Deli", "DryStorage", "Office", "Produce")
 """The six thermal zones of the DOE reference supermarket; index 0 (Sales) is agent-controlled."""
 
@@ -122,22 +132,38 @@ class BuildingParams:
     # 0.15 m x 540 x 1210 = 98.0 kJ/(m2 K)) of which one side-half (the 0.075 m a daily wave reaches,
     # penetration depth sqrt(a P / pi) = 0.07 m) is active: 2,324.94 m2 x 98.0 kJ/(m2 K) more.
     mass_capacity_per_area: float = 0.1016 * 2240.0 * 836.8 + 0.5 * 4649.88 / 2324.94 * 0.15 * 540.0 * 1210.0
-    # Air-mass coupling, W/(m2 K) of floor area: the one parameter FITTED to EnergyPlus (the IDF has no value
-    # for it: EnergyPlus couples the air to each surface by its own convection coefficient). ISO 13790's
-    # 9.1 W/(m2 K) x A_m (A_m = 3 A_f, 27.3) includes the radiative exchange that a convective-only coupling
-    # lacks; 13.5 puts the daily gas of the four validation policies within +-10 % (NMBE) of EnergyPlus in
-    # zone E with the hourly Sales temperature at CV(RMSE) 2-3 % (``benchmarks/hvac/validate_energyplus.py``;
-    # 27.3: gas NMBE -1..+47 %, 6.0: -26..-63 %).
+    # Air-mass coupling. "tarp" (default): EnergyPlus's inside convection of the surfaces the mass node stands for,
+    # IDF SurfaceConvectionAlgorithm:Inside = TARP, i.e. natural convection whose coefficient grows as the cube
+    # root of the surface-to-air temperature difference (EnergyPlus Engineering Reference, "TARP" inside
+    # convection; :data:`TARP_VERTICAL`, :data:`TARP_UNSTABLE`, :data:`TARP_STABLE`): h A = K |T_m - T_a|^(1/3).
+    # Over the nights of 2017 EnergyPlus's Sales air exchanges 15-17 kW/K with its surfaces (TARP, 1.6-2.0 K of
+    # surface-to-air difference; ``benchmarks/hvac/opening_diagnosis.py``), half of the former fitted constant's
+    # 31.4 kW/K: with the cases' ~29 kW night credit on the air, EnergyPlus's air sits 2 K below its surfaces,
+    # the RC model's 0.9 K below its mass, and EnergyPlus opens ~1.5 K colder (issue: reward fidelity).
+    # "constant": ``h_ms_per_area`` x the floor area (the earlier model).
+    air_mass_convection: str = "tarp"
+    # m2, the surfaces behind the mass node facing the Sales air, IDF: InternalMass "Sales Internal Mass"
+    # 4,649.88 m2 and BuildingSurface:Detailed SALES_WALL_SOUTH 148.73 m2 net (vertical), SALES_FLOOR and
+    # SALES_CEILING 2,324.94 m2 each (horizontal: when the mass is warmer than the air the floor's convection is
+    # unstable and the ceiling's stable, and the other way round, so both enter with the sum of the two
+    # coefficients). The interior walls belong to the passive-zone couplings, the window to ``window_u``.
+    convection_area_vertical: float = 4649.88 + 148.73
+    convection_area_horizontal: float = 2324.94
+    # W/(m2 K) of floor area, "constant" only. Was FITTED to EnergyPlus's daily gas in zone E (13.5; ISO 13790's
+    # 27.3 gave gas NMBE -1..+47 %, 6.0: -26..-63 %), before the convective shares of the gains below were taken
+    # from the IDF.
     h_ms_per_area: float = 13.5
     # Opaque envelope attached to mass, W/K. IDF (EnergyPlus "Envelope Summary", U with films):
     # BuildingSurface:Detailed SALES_CEILING 2,324.94 m2 of "IEAD Non-res Roof" U 0.358 and SALES_WALL_SOUTH
     # 148.73 m2 net (323.44 gross less the window) of "Mass Non-res Ext Wall" U 0.698; Sales's other walls
     # are interior.
     ua_opaque: float = 0.358 * 2324.94 + 0.698 * 148.73
-    # Slab to the under-slab temperature: IDF BuildingSurface:Detailed SALES_FLOOR, 2,324.94 m2 of
-    # "ext-slab" (0.1016 m HW CONCRETE, k 1.311 W/(m K)) with outside boundary "Ground": U 4.175 W/(m2 K)
-    # with the inside film (EnergyPlus "Envelope Summary").
-    ua_ground: float = 4.175 * 2324.94  # W/K
+    # Slab to the under-slab temperature: IDF BuildingSurface:Detailed SALES_FLOOR, 2,324.94 m2 of "ext-slab"
+    # (Material "HW CONCRETE" 0.1016 m, k 1.311 W/(m K)) with outside boundary "Ground": k / L = 12.9 W/(m2 K),
+    # EnergyPlus's "U-Factor no Film" of the surface. The inside film (U 4.175 with it) is not in series here:
+    # its convective part is the TARP air-mass coupling, its radiative part exchanges with the other surfaces of
+    # the mass node. (Before the TARP coupling, 4.175 with the film, the fitted air-mass constant standing for it.)
+    ua_ground: float = 1.311 / 0.1016 * 2324.94  # W/K
     # Ground temperature below the slab. "slab" (default): the EnergyPlus rule, the DOE file's
     # Site:GroundTemperature:BuildingSurface mean (:data:`DOE_SLAB_GROUND_TEMPERATURES`) with its damped
     # swing applied to the site's monthly outdoor anomalies (same as the EnergyPlus backend,
@@ -152,13 +178,21 @@ class BuildingParams:
     window_area: float = 174.70  # m2
     window_u: float = 3.23646  # W/(m2 K)
     window_shgc: float = 0.39  # -
+    # Share of the window's conduction that its inside film passes to the air by convection, h_c / (h_c + h_r);
+    # the rest is long-wave radiation to the room's surfaces (the mass node). h_c = 1.3 W/(m2 K), EnergyPlus's
+    # TARP coefficient of SALES_WALL_SOUTH_WINDOW (2017 mean of "Surface Inside Face Convection Heat Transfer
+    # Coefficient", 1.2-1.6, ``benchmarks/hvac/opening_diagnosis.py``); h_r = 4 eps sigma T^3 = 4.8 W/(m2 K) with
+    # the glass emissivity 0.84 (EnergyPlus's default of WindowMaterial:SimpleGlazingSystem) at 293 K.
+    window_convective_fraction: float = 1.3 / (1.3 + 4.0 * 0.84 * 5.670e-8 * 293.0**3)
     # Absorbed solar on the roof reaching the mass node (alpha 0.7 x U/h_out 0.36/25 ~ 1 %).
     roof_solar_factor: float = 0.01  # -, fraction of GHI x roof area entering as heat
     # IDF ZoneInfiltration:DesignFlowRate "Sales_Infiltration": 0.000302 m3/s per m2 of exterior surface =
     # 0.8 m3/s = 0.203 ACH (EnergyPlus "ZoneInfiltration Airflow Stats"), schedule INFIL_HALF_ON_SCH: 1 with
-    # the fans off, 0.5 with them on.
-    infiltration_ach: float = 0.203  # 1/h, fan off
-    infiltration_ach_fan_on: float = 0.5 * 0.203  # 1/h, fan on
+    # the fans off, 0.5 with them on. The backend writes that schedule 0.5 from 07:30 to closing (staffed and open,
+    # ``hvac_gym.energyplus.idf.INFIL_FANS_ON``) and 1 while closed, whatever the Sales unit does (the fan is
+    # off under PI-CONST from 07:30 to 08:00), so the RC model follows the schedule, not the fan.
+    infiltration_ach: float = 0.203  # 1/h, closed
+    infiltration_ach_fan_on: float = 0.5 * 0.203  # 1/h, staffed (07:30 to closing)
     # Internal gains while open: IDF Lights "Sales_Lights" 18.29 W/m2, ElectricEquipment
     # "Sales_MiscPlug_Equip" 5.38 W/m2, People "Sales People" 11.61 m2/person.
     lights: float = 18.29  # W/m2
@@ -166,17 +200,25 @@ class BuildingParams:
     people_density: float = 1.0 / 11.61  # person/m2 at peak
     people_sensible: float = 70.0  # W/person (ASHRAE Fundamentals, light work: 70 sens + 50 lat)
     people_latent: float = 50.0  # W/person
+    # Convective shares of the gains (the rest is radiant and heats the mass node): IDF Lights "Sales_Lights"
+    # Return Air Fraction 0, Fraction Radiant 0.7, Fraction Visible 0.2 -> 0.1 convective; ElectricEquipment
+    # "Sales_MiscPlug_Equip" Fraction Latent 0, Fraction Radiant 0.5, Fraction Lost 0 -> 0.5; People "Sales
+    # People" Fraction Radiant 0.3 of the sensible heat -> 0.7. (Before: 0.5 for all, the ISO 13790 default.)
+    lights_convective_fraction: float = 1.0 - 0.7 - 0.2
+    plugs_convective_fraction: float = 1.0 - 0.5
+    people_convective_fraction: float = 1.0 - 0.3
     lights_closed: float = 0.05  # -, fraction of lighting left on at night (security lighting)
-    # Refrigerated display cases remove sensible and latent heat from Sales: the seven IDF
-    # Refrigeration:Case objects "Sales_Case:1..7" give EnergyPlus's "Refrigeration Zone Case and Walk In
-    # Sensible Cooling Rate" of Sales = 58.2 kW (25.0 W/m2) in the opening hours of 2017 in zone E (56.2 kW in B;
-    # 54-64 kW by month), measured with ``benchmarks/hvac/energyplus_balance.py``. Closed (nights, closing
-    # days): 30.7 kW in E, 29.6 kW in B, 0.53 of the open value in both zones (0.51 in January and July nights);
-    # 0.5 is kept (a higher value makes the RC model's summer nights, already ~2 K warmer than EnergyPlus's at
-    # opening time, warmer still).
-    refrigeration_sensible: float = 25.0  # W/m2 of Sales floor, while open
+    # Refrigerated display cases remove sensible and latent heat from Sales: the seven IDF Refrigeration:Case
+    # objects "Sales_Case:1..7". EnergyPlus's credit grows with the Sales air temperature (its "Refrigeration
+    # Zone Case and Walk In Sensible Cooling Rate"), so it is measured under the benchmark's own operation: under
+    # PI-CONST in 2017 (``benchmarks/hvac/opening_diagnosis.py``), 50.6 kW in zone E (21.74 W/m2) and 51.3 kW
+    # in B (22.08 W/m2) over the episode hours (07:30 to closing), 0.581 and 0.555 of that while closed (nights,
+    # closing days): 21.9 W/m2 and 0.57, the means of the two zones. (The earlier 25.0 W/m2 / 0.5 came from
+    # EnergyPlus on the DOE file's own thermostat, 21 C heating / 24 C cooling, whose warmer Sales draws more:
+    # 58.2 kW in E, ``benchmarks/hvac/energyplus_balance.py``.)
+    refrigeration_sensible: float = 21.9  # W/m2 of Sales floor, 07:30 to closing
     refrigeration_dehum: float = 0.4e-3  # kg/s of moisture condensed on the cases (latent credit)
-    refrigeration_night_factor: float = 0.5  # -, closed / open sensible case credit
+    refrigeration_night_factor: float = 0.57  # -, closed / open sensible case credit
     # Outside the episodes (night, closing days) the Sales unit holds a set-back heating setpoint
     # (DOE reference supermarket heating set-back 15.6 C / 60 F); its energy is not part of rewards.
     night_setback_heat: float = 15.6  # C
@@ -316,6 +358,10 @@ class SimParams:
                 check_range(f"{nm}[{edge}]", v, COMFORT_BAND_RANGE)
             if not band[0] < band[1]:
                 raise ValueError(f"simulator parameter {nm!r} must be (low, high) with low < high, got {band!r}")
+        if b.air_mass_convection not in ("tarp", "constant"):
+            raise ValueError(
+                f"simulator parameter 'air_mass_convection' must be 'tarp' or 'constant', got {b.air_mass_convection!r}"
+            )
         if b.ground_model not in ("slab", "kusuda"):
             raise ValueError(f"simulator parameter 'ground_model' must be 'slab' or 'kusuda', got {b.ground_model!r}")
         if r.cost_scope not in ("sales", "building"):
@@ -388,6 +434,11 @@ PARAM_RANGES: dict[str, Range] = {
     "air_capacity_factor": Range(1.0),  # the air node holds at least the air itself
     "mass_capacity_per_area": POSITIVE,
     "h_ms_per_area": POSITIVE,
+    "convection_area_vertical": NON_NEGATIVE,
+    "convection_area_horizontal": NON_NEGATIVE,
+    "lights_convective_fraction": FRACTION,
+    "plugs_convective_fraction": FRACTION,
+    "people_convective_fraction": FRACTION,
     "ua_opaque": NON_NEGATIVE,
     "ua_ground": NON_NEGATIVE,
     "ground_depth": NON_NEGATIVE,
@@ -396,6 +447,7 @@ PARAM_RANGES: dict[str, Range] = {
     "window_area": NON_NEGATIVE,
     "window_u": NON_NEGATIVE,
     "window_shgc": FRACTION,
+    "window_convective_fraction": FRACTION,
     "roof_solar_factor": FRACTION,
     "infiltration_ach": NON_NEGATIVE,
     "infiltration_ach_fan_on": NON_NEGATIVE,

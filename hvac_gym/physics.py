@@ -42,11 +42,24 @@ import math
 
 import numpy as np
 
-from .params import CP_AIR, H_FG, MAGNUS_A, MAGNUS_B, MAGNUS_C, P_ATM, RHO_AIR, SimParams
+from .params import (
+    CP_AIR,
+    H_FG,
+    MAGNUS_A,
+    MAGNUS_B,
+    MAGNUS_C,
+    P_ATM,
+    RHO_AIR,
+    TARP_H_MIN,
+    TARP_STABLE,
+    TARP_UNSTABLE,
+    TARP_VERTICAL,
+    SimParams,
+)
 
 HEAT, COOL, VENT, VENT_ECO, OFF, NIGHT = 0, 1, 2, 3, 4, 5
 MIXED_AIR_LOW_LIMIT = 12.8  # C, DOE reference buildings economizer mixed-air low limit (55 F)
-CONVECTIVE_FRACTION = 0.5  # -, share of internal gains released to air (ISO 13790 uses 0.5)
+ONE_THIRD = 1.0 / 3.0  # exponent of the TARP natural-convection coefficient in the temperature difference
 J_PER_KWH = 3.6e6
 
 
@@ -96,10 +109,20 @@ class SupermarketModel:
         v = b.sales_area * b.ceiling_height
         self.c_air = b.air_capacity_factor * RHO_AIR * CP_AIR * v
         self.c_mass = b.mass_capacity_per_area * b.sales_area
-        self.h_ms = b.h_ms_per_area * b.sales_area
+        self.h_ms = b.h_ms_per_area * b.sales_area  # W/K, air_mass_convection="constant"
+        self.tarp = b.air_mass_convection == "tarp"
+        # W/K^(4/3): h A = k_ms |T_m - T_a|^(1/3) (TARP, params.BuildingParams.air_mass_convection), at least the
+        # EnergyPlus lower limit of the coefficient over the same surfaces
+        a_h = b.convection_area_horizontal
+        self.k_ms = b.convection_area_vertical * TARP_VERTICAL + a_h * (TARP_UNSTABLE + TARP_STABLE)
+        self.h_ms_min = TARP_H_MIN * (b.convection_area_vertical + 2.0 * a_h)
         self.h_op = b.ua_opaque
         self.h_gr = b.ua_ground
         self.h_win = b.window_area * b.window_u
+        # W/K, the window's conduction through its inside film: the convective share to the air, the radiative
+        # share to the room's surfaces (the mass node)
+        self.h_win_air = b.window_convective_fraction * self.h_win
+        self.h_win_mass = self.h_win - self.h_win_air
         self.h_inf_off = b.infiltration_ach * v / 3600.0 * RHO_AIR * CP_AIR
         self.h_inf_on = b.infiltration_ach_fan_on * v / 3600.0 * RHO_AIR * CP_AIR
         self.m_inf_off = b.infiltration_ach * v / 3600.0 * RHO_AIR
@@ -113,7 +136,12 @@ class SupermarketModel:
         self.dt_fan = a.fan_heat_fraction * self.fan_w / (a.supply_flow * CP_AIR)
         self.ki_dt = 0.0
         self.gains_open = (b.lights + b.plugs) * b.sales_area
+        # W, the convective part of the lights and plugs (to the air); the rest is radiant (to the mass)
+        self.gains_open_conv = (b.lights * b.lights_convective_fraction + b.plugs * b.plugs_convective_fraction) * (
+            b.sales_area
+        )
         self.people_sens = b.people_density * b.people_sensible * b.sales_area
+        self.people_conv = b.people_convective_fraction
         self.people_lat_kg = b.people_density * b.people_latent * b.sales_area / H_FG
         self.refr = b.refrigeration_sensible * b.sales_area
         self.sol_win = b.window_area * b.window_shgc
@@ -132,7 +160,7 @@ class SupermarketModel:
         self.cop_consts = (a.cop_rated, a.cop_slope, a.cop_rated_tout, a.cop_min, a.cop_max)
         self.refr_night = self.refr * b.refrigeration_night_factor
         self.sol_air = b.solar_to_air
-        self.h_mass_out = self.h_op + self.h_gr
+        self.h_mass_out = self.h_op + self.h_gr + self.h_win_mass
         self.dehum_refr = b.refrigeration_dehum
         self.kp = a.kp
         self.ki_per_s = a.kp / a.ti
@@ -255,23 +283,26 @@ class SupermarketModel:
 
         # ---- Sales gains (constant over the step)
         q_int = self.gains_open * lights + self.people_sens * occupancy
+        q_int_conv = self.gains_open_conv * lights + self.people_conv * self.people_sens * occupancy
         q_sol_win = self.sol_win * poa
         refr = self.refr if zones_open else self.refr_night
         sol_air = self.sol_air
-        q_air_const = CONVECTIVE_FRACTION * q_int + sol_air * q_sol_win - refr + q_zones_to_sales + self.h_win * t_out
+        q_air_const = q_int_conv + sol_air * q_sol_win - refr + q_zones_to_sales + self.h_win_air * t_out
         q_mass_const = (
-            (1.0 - CONVECTIVE_FRACTION) * q_int
+            (q_int - q_int_conv)
             + (1.0 - sol_air) * q_sol_win
             + self.sol_roof * ghi
-            + self.h_op * t_out
+            + (self.h_op + self.h_win_mass) * t_out
             + self.h_gr * self.t_ground
         )
         h_mass_out = self.h_mass_out
         lat = self.people_lat_kg * occupancy - self.dehum_refr
 
         fan_on = mode != OFF
-        h_inf = self.h_inf_on if fan_on else self.h_inf_off
-        m_inf = self.m_inf_on if fan_on else self.m_inf_off
+        # infiltration follows the IDF schedule INFIL_HALF_ON_SCH: the reduced rate while the building is staffed
+        # (07:30 to closing, whatever the Sales unit does), the full rate while closed
+        h_inf = self.h_inf_on if zones_open else self.h_inf_off
+        m_inf = self.m_inf_on if zones_open else self.m_inf_off
         m_sup = self.m_sup if fan_on else 0.0
         mcp = m_sup * CP_AIR
         if mode != self.mode:
@@ -285,7 +316,8 @@ class SupermarketModel:
         c_m_dt = self.c_mass / h_dt
         m_air_dt = self.m_air / h_dt
         h_ms = self.h_ms
-        ca0 = self.h_win + h_inf + h_ms + g_tot + mcp
+        tarp, k_ms, h_ms_min = self.tarp, self.k_ms, self.h_ms_min
+        ca_base = self.h_win_air + h_inf + g_tot + mcp
         t_a = self.t_a
         t_m = self.t_m
         w = self.w
@@ -357,7 +389,13 @@ class SupermarketModel:
                         w_sup = ws
                         q_cool += m_sup * (w_mix - ws) * H_FG
                     q_cool += mcp * (t_nc - t_send)
-            # implicit air node, explicit mass node
+            # implicit air node, explicit mass node; the TARP coupling at the sub-step's start
+            if tarp:
+                d = t_m - t_a
+                h_ms = k_ms * (d if d > 0.0 else -d) ** ONE_THIRD
+                if h_ms < h_ms_min:
+                    h_ms = h_ms_min
+            ca0 = ca_base + h_ms
             t_a_new = (c_a_dt * t_a + q_air_const + h_inf * t_out + h_ms * t_m + mcp * t_send) / (c_a_dt + ca0)
             t_m = t_m + (h_ms * (t_a - t_m) + q_mass_const - h_mass_out * t_m) / c_m_dt
             t_a = t_a_new

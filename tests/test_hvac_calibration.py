@@ -76,7 +76,8 @@ def test_fan_heat_lowers_the_gas_of_a_heating_step_by_the_fan_power():
             gas = _advance(m, HEAT, 17.0, t_out=0.0)[0]
             if k >= 12:
                 out.append(gas)
-        assert m.t_a == pytest.approx(17.0, abs=0.05)
+        # 0.1 K: with the TARP air-mass coupling the warming mass is a slow ramp the PI loop follows with a small lag
+        assert m.t_a == pytest.approx(17.0, abs=0.1)
     a = zone_params("E").ahu
     fan_kwh = a.supply_flow / RHO_AIR * a.fan_pressure / a.fan_efficiency * 900.0 / 3.6e6
     saved = (sum(gas_without) - sum(gas_with)) / len(gas_with)  # kWh of gas per step

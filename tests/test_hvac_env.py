@@ -125,7 +125,8 @@ def test_lower_summer_setpoint_costs_more_electricity():
     env = HVACSupermarketEnv(zone="B", year=2017)
     el, temp, gas = [], [], []
     for a in (8, 10, 12):
-        _, infos = run_day(env, lambda o, a=a: a, options={"day": "2017-07-17"})
+        # a hot day: on milder July days simulator 6 keeps Sales below 25 C (no cooling at 25 or 26 C)
+        _, infos = run_day(env, lambda o, a=a: a, options={"day": "2017-07-24"})
         el.append(sum(i["electric_kwh"] for i in infos))
         temp.append(max(i["T_in"]["Sales"] for i in infos[8:]))
         gas.append([i["gas_kwh"] for i in infos])

@@ -24,7 +24,17 @@ from hvac_gym.env import (
     step_reward,
     validate_action,
 )
-from hvac_gym.params import CP_AIR, DEFAULT_PARAMS, PARAM_RANGES, RHO_AIR, ZONE_PARAM_RANGES
+from hvac_gym.params import (
+    CP_AIR,
+    DEFAULT_PARAMS,
+    PARAM_RANGES,
+    RHO_AIR,
+    TARP_H_MIN,
+    TARP_STABLE,
+    TARP_UNSTABLE,
+    TARP_VERTICAL,
+    ZONE_PARAM_RANGES,
+)
 from hvac_gym.physics import COOL, HEAT, NIGHT, OFF, VENT, VENT_ECO, SupermarketModel, humidity_ratio
 from hvac_gym.weather import WEATHER_RANGES, load_weather, synthetic_weather
 
@@ -294,8 +304,7 @@ def test_sales_air_node_energy_balance_closes_over_a_day(zone, day_index, action
     b, a = env.params.building, env.params.ahu
     vol = b.sales_area * b.ceiling_height
     c_air = b.air_capacity_factor * RHO_AIR * CP_AIR * vol
-    h_win = b.window_area * b.window_u
-    h_ms = b.h_ms_per_area * b.sales_area
+    h_win = b.window_area * b.window_u * b.window_convective_fraction  # the window film's convective share
     m = env.model
     records = []
     orig = m.advance
@@ -318,19 +327,21 @@ def test_sales_air_node_energy_balance_closes_over_a_day(zone, day_index, action
         obs, _, _, done, _ = env.step(act if mask[act] else int(np.flatnonzero(mask)[0]))
         k += 1
     net, gross = 0.0, 0.0
-    for dt, mode, t_out, poa, occ, lights, zopen, (_ta0, tm0, tz0), (ta1, tz1), t_send in records:
+    for dt, mode, t_out, poa, occ, lights, zopen, (ta0, tm0, tz0), (ta1, tz1), t_send in records:
         fan = mode != OFF
-        ach = b.infiltration_ach_fan_on if fan else b.infiltration_ach
+        ach = b.infiltration_ach_fan_on if zopen else b.infiltration_ach  # the IDF schedule: reduced while staffed
+        # TARP air-mass convection at the sub-step's start: k |T_m - T_a|^(1/3), at least the lower limit
+        k_ms = b.convection_area_vertical * TARP_VERTICAL + b.convection_area_horizontal * (TARP_UNSTABLE + TARP_STABLE)
+        h_min = TARP_H_MIN * (b.convection_area_vertical + 2.0 * b.convection_area_horizontal)
+        h_ms = max(k_ms * abs(tm0 - ta0) ** (1.0 / 3.0), h_min)
         flows = [
             (a.supply_flow * CP_AIR * (t_send - ta1)) if fan else 0.0,  # supply air
             h_win * (t_out - ta1),  # windows
             ach * vol / 3600.0 * RHO_AIR * CP_AIR * (t_out - ta1),  # infiltration
             h_ms * (tm0 - ta1),  # building mass
             sum(z.g_sales * (0.5 * (x0 + x1) - ta1) for z, x0, x1 in zip(b.zones, tz0, tz1, strict=True)),
-            0.5
-            * (
-                (b.lights + b.plugs) * b.sales_area * lights + b.people_density * b.people_sensible * b.sales_area * occ
-            ),
+            (b.lights * b.lights_convective_fraction + b.plugs * b.plugs_convective_fraction) * b.sales_area * lights
+            + b.people_convective_fraction * b.people_density * b.people_sensible * b.sales_area * occ,
             b.solar_to_air * b.window_area * b.window_shgc * poa,  # window solar share on air
             -b.refrigeration_sensible * b.sales_area * (1.0 if zopen else b.refrigeration_night_factor),
         ]
@@ -375,8 +386,10 @@ def test_the_same_seed_gives_the_same_year(seed, zone):
 def test_a_physics_blow_up_raises_instead_of_being_clipped():
     env = HVACSupermarketEnv(zone="E", year=2017)
     env.reset(options={"day": "2017-01-10"})
-    env.model.t_a = 500.0  # a blown-up Sales temperature
-    with pytest.raises(SimulationError, match=r"2017-01-10 at step 2: .*t_in_sales=122\.\d+ \(bounds \[-60, 80\]\)"):
+    # a blown-up Sales temperature (2000 C: the TARP air-mass coupling, growing as |dT|^(1/3), pulls 500 C back
+    # inside the bounds within a step)
+    env.model.t_a = 2000.0
+    with pytest.raises(SimulationError, match=r"2017-01-10 at step 2: .*t_in_sales=217\.\d+ \(bounds \[-60, 80\]\)"):
         env.step(7)
     env.reset(options={"day": "2017-01-10"})
     env.model.t_z[0] = math.nan

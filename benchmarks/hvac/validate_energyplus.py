@@ -7,7 +7,10 @@ in ASHRAE Guideline 14 terms). Compared:
 * hourly Sales temperature during the controlled hours (means of the four 15-minute values);
 * daily gas and electricity of the Sales unit during the controlled hours (the RC backend does not
   report the night);
-* the mean episode return of each policy on each engine.
+* the Sales temperature in the opening hours 07:00-09:00 (the 15-minute values at the end of the steps from
+  07:30 to 09:00, the episode starting at 07:30): the morning that the comfort term scores most;
+* the mean episode return of each policy on each engine, and per month the mean per episode of its comfort and
+  energy terms.
 
 Statistics (ASHRAE Guideline 14-2014, clause 5.2.11, with p = 1):
 ``CV(RMSE) = sqrt(sum((m - s)^2) / (n - 1)) / mean(m)`` and ``NMBE = sum(m - s) / ((n - 1) * mean(m))`` in %,
@@ -39,6 +42,8 @@ from hvac_gym.env import ACTION_NAMES, I_SEASON, HVACSupermarketEnv
 from hvac_gym.schema import comfort_penalty
 
 YEAR = 2017
+MONTHS = ("Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec")
+OPENING_STEPS = 6  # steps ending 07:45 ... 09:00: the 07:00-09:00 window of an episode starting at 07:30
 CV_TARGET, NMBE_TARGET = 30.0, 10.0  # %, ASHRAE Guideline 14 hourly calibration criteria
 
 
@@ -111,6 +116,34 @@ def returns_12m_6m(trace: dict, env) -> tuple[float, float]:
     days = np.unique(trace["day"])
     per_day = [rewards[trace["day"] == d].sum() for d in days]
     return half_year_means(per_day, [env.data.dates[env.episode_days[d]] for d in days])
+
+
+def reward_terms(trace: dict, env) -> np.ndarray:
+    """Per-step (energy, comfort) reward terms of ``trace`` under the reward of ``env`` (as
+    :func:`returns_12m_6m`, so that a cached EnergyPlus trace is scored with the current rule), shape ``(n, 2)``."""
+    r = env.params.reward
+    pen = np.array(
+        [comfort_penalty(t, r.winter_band if w else r.summer_band)[1] for t, w in zip(trace["t_in"], trace["winter"])]
+    )
+    return np.stack([-r.lam * trace["cost"], -pen], axis=1)
+
+
+def monthly_reward_terms(trace: dict, env) -> dict:
+    """Per month, the mean per episode of the energy and comfort terms of ``trace`` (``{"Jan": {...}, ...}``)."""
+    terms = reward_terms(trace, env)
+    month = np.array([env.data.dates[env.episode_days[d]].month for d in trace["day"]])
+    out = {}
+    for m in range(1, 13):
+        sel = month == m
+        n = len(np.unique(trace["day"][sel]))
+        out[MONTHS[m - 1]] = {"energy": float(terms[sel, 0].sum() / n), "comfort": float(terms[sel, 1].sum() / n)}
+    return out
+
+
+def opening_steps(trace: dict) -> np.ndarray:
+    """Boolean mask of the first :data:`OPENING_STEPS` steps of every episode of ``trace``."""
+    k = np.concatenate([np.arange((trace["day"] == d).sum()) for d in np.unique(trace["day"])])
+    return k < OPENING_STEPS
 
 
 def _energyplus_year(zone: str, name: str, policy, days: int | None, cache: str | None) -> dict:
@@ -191,6 +224,9 @@ def main() -> None:
                 "hourly_t_sales": g14(hourly(ep["t_in"], ep["day"]), hourly(rc["t_in"], rc["day"])),
                 "daily_gas": g14(daily(ep["gas"], ep["day"]), daily(rc["gas"], rc["day"])),
                 "daily_electricity": g14(daily(ep["el"], ep["day"]), daily(rc["el"], rc["day"])),
+                "opening_t_sales": g14(ep["t_in"][opening_steps(ep)], rc["t_in"][opening_steps(rc)]),
+                "monthly_rc": monthly_reward_terms(rc, rc_env),
+                "monthly_energyplus": monthly_reward_terms(ep, rc_env),
                 "return_rc": ret_rc[0],
                 "return_energyplus": ret_ep[0],
                 "return_6m_rc": ret_rc[1],
@@ -209,7 +245,14 @@ def main() -> None:
                 f"{zone} {name}: " + json.dumps({k: v for k, v in res.items() if not isinstance(v, dict)}), flush=True
             )
             print(
-                "   T hourly", res["hourly_t_sales"], "\n   gas", res["daily_gas"], "\n   el", res["daily_electricity"]
+                "   T hourly",
+                res["hourly_t_sales"],
+                "\n   T 07:00-09:00",
+                res["opening_t_sales"],
+                "\n   gas",
+                res["daily_gas"],
+                "\n   el",
+                res["daily_electricity"],
             )
     with open(os.path.join(args.out, "validation_energyplus.json"), "w") as f:
         json.dump(
@@ -232,18 +275,41 @@ def _write_md(results: dict, path: str) -> None:
         "CV(RMSE) / NMBE in % (ASHRAE Guideline 14, p = 1; hourly targets <= 30 % / within +-10 %).",
         "Energy: Sales unit, controlled hours only. Return: mean episode return.",
         "",
-        "| zone, policy | hourly T_sales | daily gas | daily electricity | 12m return RC / E+ | 6m return RC / E+ |"
-        " gas kWh RC / E+ | electricity kWh RC / E+ |",
-        "|---|---|---|---|---|---|---|---|",
+        "| zone, policy | hourly T_sales | T_sales 07:00-09:00 | daily gas | daily electricity | 12m return RC / E+ |"
+        " 6m return RC / E+ | gas kWh RC / E+ | electricity kWh RC / E+ |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for k, r in results.items():
         lines.append(
-            f"| {k} | {_fmt(r['hourly_t_sales'])} | {_fmt(r['daily_gas'])} | {_fmt(r['daily_electricity'])} | "
+            f"| {k} | {_fmt(r['hourly_t_sales'])} | {_fmt(r['opening_t_sales'])} | {_fmt(r['daily_gas'])} | "
+            f"{_fmt(r['daily_electricity'])} | "
             f"{r['return_rc']:.2f} / {r['return_energyplus']:.2f} | "
             f"{r['return_6m_rc']:.2f} / {r['return_6m_energyplus']:.2f} | "
             f"{r['gas_kwh_rc']:.0f} / {r['gas_kwh_energyplus']:.0f} | "
             f"{r['electricity_kwh_rc']:.0f} / {r['electricity_kwh_energyplus']:.0f} |"
         )
+    lines += [
+        "",
+        "Return gap: (RC - E+) / |E+| of the 12-month mean episode return.",
+        "",
+        "| zone, policy | return gap % |",
+        "|---|---|",
+    ]
+    for k, r in results.items():
+        lines.append(
+            f"| {k} | {100.0 * (r['return_rc'] - r['return_energyplus']) / abs(r['return_energyplus']):+.1f} |"
+        )
+    for term in ("comfort", "energy"):
+        lines += [
+            "",
+            f"Mean {term} term per episode by month, RC / EnergyPlus.",
+            "",
+            "| zone, policy | " + " | ".join(MONTHS) + " |",
+            "|---|" + "---|" * 12,
+        ]
+        for k, r in results.items():
+            cells = [f"{r['monthly_rc'][m][term]:.1f} / {r['monthly_energyplus'][m][term]:.1f}" for m in MONTHS]
+            lines.append(f"| {k} | " + " | ".join(cells) + " |")
     lines += ["", "Policies: " + ", ".join(f"{k}" for k in POLICIES), f"Actions: {ACTION_NAMES}"]
     with open(path, "w") as f:
         f.write("\n".join(lines) + "\n")

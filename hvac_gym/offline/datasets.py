@@ -57,8 +57,9 @@ CONTROLLERS = ("pi-const", "fqi")
 #: the HVAC files' folder inside the sb3_offline cache (shared with the registry ids: one copy)
 CACHE_SUBDIR = "hvac"
 #: 3: ``next_action_masks`` stored, checksummed cache; 4: FQI with a shared V(s) + per-action residuals;
-#: 5: RC model recalibrated to EnergyPlus, comfort bands of EN ISO 7730 (issue 12)
-DATASET_VERSION = 5
+#: 5: RC model recalibrated to EnergyPlus, comfort bands of EN ISO 7730 (issue 12); 6: simulator 6 (the RC model's
+#: opening hours follow EnergyPlus: TARP air-mass convection and the IDF's gain shares, reward fidelity)
+DATASET_VERSION = 6
 #: suffix of the cached FQI agent next to its dataset (a skops archive, :mod:`hvac_gym.fqi_io`)
 AGENT_SUFFIX = ".agent.skops"
 
