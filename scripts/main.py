@@ -19,7 +19,7 @@ table is generated from); the models to ``--out`` (``runs/main``). The progress 
 is not a terminal (a pipe, a file, CI), where progress bars would stay silent. ``--readme FILE`` rewrites the
 block between the ``main-job`` markers of FILE from ``results.json`` (``--readme-only``: without running).
 
-    python scripts/main.py                    # defaults: both zones, 5 seeds, 5,000 gradient steps, FTC on 1 seed
+    python scripts/main.py                    # defaults: both zones, 5 seeds, 3,000 gradient steps, FTC on 1 seed
     python scripts/main.py --zones E --seeds 0 1 2 --no-finetune
     python scripts/main.py --zones E --steps 200 --days 3 --out /tmp/quick --results /tmp/quick   # smoke, seconds
 
@@ -342,7 +342,7 @@ def splice_readme(path: Path, results: dict[str, Any]) -> None:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--zones", nargs="+", default=["E", "B"], choices=["E", "B"])
-    parser.add_argument("--steps", type=int, default=5_000, help="offline gradient steps per seed")
+    parser.add_argument("--steps", type=int, default=3_000, help="offline gradient steps per seed")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4], help="training seeds")
     parser.add_argument("--finetune-seeds", type=int, default=1, help="how many seeds (the first) to fine-tune")
     parser.add_argument("--no-finetune", action="store_true", help="skip the TD4-BC-FTC fine-tuning year")
