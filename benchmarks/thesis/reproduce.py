@@ -32,7 +32,7 @@ from sb3_offline.common.atomic import atomic_write_text
 
 from .pinned import ensure_worktree
 from .protocols import PROTOCOLS
-from .store import LOGGER, REPRODUCED_FILE, ResultStore, is_dirty, utc_now
+from .store import LOGGER, REPRODUCED_FILE, REPRODUCED_TOLERANCE, ResultStore, is_dirty, utc_now
 
 #: keys whose values are timings or bookkeeping, not results: never compared
 SKIP_KEYS = {"train_seconds", "wall_seconds", "finished_utc", "saved_utc", "dates"}
@@ -202,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         rerun_path = store.folder / "reproduced" / f"{table}-{source}.json"  # the rerun row itself, to look at
         rerun_path.parent.mkdir(exist_ok=True)
         atomic_write_text(rerun_path, json.dumps(found, allow_nan=True) + "\n")
-        verdict = "reproduced" if diff <= 1e-6 else "NOT reproduced"
+        verdict = "reproduced" if diff <= REPRODUCED_TOLERANCE else "NOT reproduced"
         LOGGER.info(
             "Table %s @ %s: %s (largest difference %.3g at %s, %d numbers)", table, commit, verdict, diff, where, n
         )

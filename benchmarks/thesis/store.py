@@ -298,6 +298,8 @@ def write_state(folder: Path, state: dict[str, Any]) -> None:
 
 
 REPRODUCED_FILE = "reproduced.json"
+#: the largest difference of a rerun row's numbers from the stored row for the stored rows to count as reproduced
+REPRODUCED_TOLERANCE = 1e-6
 
 
 def read_reproduced(store: ResultStore) -> dict[tuple[str, str], dict[str, Any]]:
@@ -319,7 +321,3 @@ def read_reproduced(store: ResultStore) -> dict[tuple[str, str], dict[str, Any]]
         if entry["max_abs_diff"] <= REPRODUCED_TOLERANCE:
             out[(entry["table"], entry["commit"])] = entry
     return out
-
-
-#: the largest difference of a rerun row's numbers from the stored row for the stored rows to count as reproduced
-REPRODUCED_TOLERANCE = 1e-6
