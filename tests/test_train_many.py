@@ -13,9 +13,10 @@ from stable_baselines3.common.logger import configure
 
 from sb3_offline import TD3BC, TD4BC, train_many
 from sb3_offline.datasets import OfflineDataset
-from sb3_offline.multi import BatchedLearner, StackedAdam, StackedMLP
+from sb3_offline.multi.batched import StackedAdam, StackedMLP
 from sb3_offline.multi.evaluation import policy_actions
-from sb3_offline.multi.learner import generator_from_global
+from sb3_offline.multi.learner import BatchedLearner
+from sb3_offline.multi.shared import generator_from_global
 from tests._toy import MaskedEnv, masked_env_data, parity_mask, random_continuous_data, random_discrete_data
 
 # a large tau and learning rates: the weights and targets move far in a few steps, so that a wrong detail of
@@ -456,7 +457,7 @@ def test_chunking_changes_nothing_but_the_speed():
 
 
 def test_default_chunks_fit_a_cpu_cache():
-    from sb3_offline.multi.learner import CPU_CHUNK_BYTES, default_chunk_size
+    from sb3_offline.multi.group import CPU_CHUNK_BYTES, default_chunk_size
 
     models = [TD4BC.load_dataset(random_discrete_data(), seed=s, batch_size=256) for s in range(3)]  # 256-256
     # the twin critics' stacked activations (2 runs x 2 critics, 256 rows, 256 wide, float32) fill the budget

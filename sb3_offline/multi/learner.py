@@ -21,93 +21,24 @@ from typing import Any
 
 import numpy as np
 import torch as th
-import torch.nn.functional as F
 from torch import nn
 
+from sb3_offline.common.losses import (
+    ACTOR_STATS,
+    CRITIC_STATS,
+    ActorLosses,
+    actor_losses,
+    critic_loss,
+    critic_loss_grad,
+    td_target,
+)
 from sb3_offline.common.masks import apply_mask
 from sb3_offline.common.offline_algorithm import OfflineAlgorithm
 from sb3_offline.multi.batched import StackedAdam, StackedMLP
-from sb3_offline.td3bc import TD3BC
+from sb3_offline.multi.shared import adam_settings, check_shared, heads, transition_table, update_algorithm
+from sb3_offline.td3bc.losses import mse_bc, smoothed_target_action
 from sb3_offline.td4bc import TD4BC
-
-#: the floor of ``mean |Q|`` in ``lambda = alpha / mean |Q|``, as in the single-run ``train`` methods
-LAMBDA_EPS = 1e-8
-
-#: names of the per-run statistics of a critic step and of an actor step (those of the single-run logger)
-CRITIC_STATS = ("critic_loss", "q_mean")
-ACTOR_STATS = ("actor_loss", "rl_loss", "bc_loss", "q_pi_mean", "lambda")
-
-
-def generator_from_global(device: th.device) -> th.Generator:
-    """A generator holding the current global RNG state of ``device`` (what the next single-run draw would use)."""
-    if device.type == "cuda":
-        generator = th.Generator(device=device)
-        generator.set_state(th.cuda.get_rng_state(device))
-    elif device.type == "cpu":
-        generator = th.Generator()
-        generator.set_state(th.get_rng_state())
-    else:  # other backends: a generator seeded from the global CPU stream (reproducible, not the single run's)
-        generator = th.Generator(device=device)
-        generator.manual_seed(int(th.randint(0, 2**62, (1,)).item()))
-    return generator
-
-
-def heads(model: OfflineAlgorithm) -> tuple[nn.Sequential, nn.Sequential, list[nn.Sequential], list[nn.Sequential]]:
-    """The MLPs one update trains: (actor, actor target, critics, critic targets), on normalised states."""
-    if isinstance(model, TD4BC):
-        actor, actor_target = model.actor.logits_net, model.actor_target.logits_net
-    elif isinstance(model, TD3BC):
-        actor, actor_target = model.actor.mu, model.actor_target.mu
-    else:
-        raise TypeError(f"batched training supports TD3BC and TD4BC, got {type(model).__name__}")
-    return actor, actor_target, list(model.critic.q_networks), list(model.critic_target.q_networks)
-
-
-def _adam_settings(model: OfflineAlgorithm) -> dict[str, Any]:
-    settings = {}
-    for optimizer in (model.actor.optimizer, model.critic.optimizer):
-        if type(optimizer) is not th.optim.Adam:
-            raise ValueError(f"batched training implements torch.optim.Adam only, got {type(optimizer).__name__}")
-        group = optimizer.param_groups[0]
-        if group.get("amsgrad") or group.get("maximize"):
-            raise ValueError("batched training does not implement Adam's amsgrad / maximize options")
-        settings = dict(betas=tuple(group["betas"]), eps=group["eps"], weight_decay=group["weight_decay"])
-    return settings
-
-
-def check_shared(models: Sequence[OfflineAlgorithm]) -> None:
-    """Raises unless the models are of one algorithm and share what one batch shares."""
-    first = models[0]
-    for i, model in enumerate(models):
-        if type(model) is not type(first):
-            raise TypeError(f"model {i} is a {type(model).__name__}, model 0 a {type(first).__name__}")
-        for name in ("batch_size", "policy_delay", "gamma", "tau", "use_bc", "device"):
-            if getattr(model, name) != getattr(first, name):
-                raise ValueError(
-                    f"model {i}: {name}={getattr(model, name)!r} differs from model 0's "
-                    f"{getattr(first, name)!r}; it must be shared within one batch"
-                )
-
-
-def transition_table(model: OfflineAlgorithm) -> tuple[th.Tensor, th.Tensor | None]:
-    """The model's buffer as one float table, gathered once per step instead of once per field.
-
-    Columns: normalised states, TD3-BC's actions, normalised next states, reward, done
-    (``obs_dim + [act_dim] + obs_dim + 2``). The states are normalised here once, with the very elementwise
-    ``(s - mu) / sigma`` of the single-run ``_normalize``, so each gathered row holds bitwise what the single run
-    computes on its batch. TD4-BC's actions stay integers: they are returned as the second table (N,).
-
-    :param model: a ``TD3BC`` or ``TD4BC`` model with its dataset in the buffer
-    :return: ``(table (N, width) float32, actions (N,) long or None)``
-    """
-    fields = model.replay_buffer.fields()
-    discrete = isinstance(model, TD4BC)
-    with th.no_grad():
-        columns = [model._normalize(fields["observations"])]
-        if not discrete:
-            columns.append(fields["actions"].reshape(len(fields["actions"]), -1).float())
-        columns += [model._normalize(fields["next_observations"]), fields["rewards"][:, None], fields["dones"][:, None]]
-    return th.cat(columns, dim=1).contiguous(), (fields["actions"] if discrete else None)
+from sb3_offline.td4bc import losses as td4bc_losses
 
 
 class BatchedLearner:
@@ -136,7 +67,7 @@ class BatchedLearner:
             raise ValueError(f"{len(models)} models but {len(generators)} generators")
         check_shared(models)
         first = models[0]
-        self.algo = type(first)
+        self.algo = update_algorithm(type(first))
         self.models = list(models)
         self.discrete = self.algo is TD4BC
         self.device = first.device
@@ -194,7 +125,7 @@ class BatchedLearner:
         #: differentiate the critics and TD4-BC's actor without autograd: the loss gradients in closed form, then
         #: StackedMLP.backward (ReLU networks; compiled networks keep autograd through their compiled forward)
         self.manual_backward = not compile_train and self.q.relu_only and (self.pi.relu_only or not self.discrete)
-        adam = _adam_settings(first)
+        adam = adam_settings(first)
         self.actor_adam = StackedAdam(self.pi.parameters(), **adam)
         self.critic_adam = StackedAdam(self.q.parameters(), **adam)
         self.alpha = th.tensor([float(m.alpha) for m in models], dtype=th.float32, device=self.device)
@@ -328,40 +259,30 @@ class BatchedLearner:
         :param grads_of: None: autograd through ``current_q``; else ``grads_of(dL/dQ_i(s, a))`` (C, K, B) returns
             the critics' parameter gradients (:meth:`StackedMLP.backward`)
         """
-        diff = current_q - target_q.unsqueeze(0)
-        critic_loss = diff.square().mean(dim=2).sum(dim=0)  # sum_i mean (Q_i(s, a) - y)^2 (F.mse_loss), per run
+        loss = critic_loss(current_q, target_q)  # per run (K,)
         if grads_of is None:
-            grads = th.autograd.grad(critic_loss.sum(), self.q.parameters())
-        else:  # d/dQ_i(s, a) of mean_b (Q_i(s, a) - y)^2 is 2 (Q_i(s, a) - y) / B
-            grads = grads_of(diff.mul_(2.0 / self.batch_size))
+            grads = th.autograd.grad(loss.sum(), self.q.parameters())
+        else:
+            grads = grads_of(critic_loss_grad(current_q.detach(), target_q))
         self.critic_adam.step(grads, self._critic_lr(), self._lr_values * self.n_critics)
-        return th.stack([critic_loss.detach(), current_q[0].detach().mean(dim=1)])
-
-    def _lambda(self, q_pi: th.Tensor) -> th.Tensor:
-        """``lambda = alpha / mean |E_pi Q|`` per run (K,), detached; without BC ``1 / mean |E_pi Q|``."""
-        scale = self.alpha if self.use_bc else th.ones_like(self.alpha)
-        return scale / q_pi.abs().mean(dim=1).detach().clamp_min(LAMBDA_EPS)
+        return th.stack([loss.detach(), current_q[0].detach().mean(dim=1)])
 
     def _actor_step(
         self,
-        q_pi: th.Tensor,
-        bc_loss: th.Tensor,
+        losses: ActorLosses,
         grads_of: Callable[[th.Tensor], list[th.Tensor]] | None = None,
     ) -> th.Tensor:
-        """Actor update from ``E_pi Q`` / ``Q_1(s, pi(s))`` (K, B) and the BC loss (K,); returns the stats (5, K).
+        """Actor update from its losses per run (K,); returns the stats (5, K).
 
-        :param grads_of: None: autograd through ``q_pi`` and ``bc_loss``; else ``grads_of(lambda)`` returns the
+        :param grads_of: None: autograd through ``losses.actor_loss``; else ``grads_of(lambda)`` returns the
             actor's parameter gradients
         """
-        lmbda = self._lambda(q_pi)
-        rl_loss = -lmbda * q_pi.mean(dim=1)
-        actor_loss = rl_loss + bc_loss if self.use_bc else rl_loss
         if grads_of is None:
-            grads = th.autograd.grad(actor_loss.sum(), self.pi.parameters())
+            grads = th.autograd.grad(losses.actor_loss.sum(), self.pi.parameters())
         else:
-            grads = grads_of(lmbda)
+            grads = grads_of(losses.lmbda)
         self.actor_adam.step(grads, self._lr, self._lr_values)
-        return th.stack([t.detach() for t in (actor_loss, rl_loss, bc_loss, q_pi.mean(dim=1), lmbda)])
+        return th.stack(list(losses.stats().values()))
 
     def _td4bc_critic(
         self,
@@ -377,14 +298,7 @@ class BatchedLearner:
         with th.no_grad():
             next_logits = apply_mask(self.pi_target(next_obs), next_masks)
             next_q = self.q_target(th.cat([next_obs] * c)).view(c, k, self.batch_size, -1).amin(dim=0)
-            if self.target_policy == "sample":
-                # a~ ~ softmax(logits) by the Gumbel-max trick, as in TD4BC._target_q
-                gumbel = -th.log(-th.log(uniform.clamp_min(1e-20)))
-                next_action = (next_logits + gumbel).argmax(dim=2, keepdim=True)
-                next_v = next_q.gather(2, next_action).squeeze(2)
-            else:
-                next_v = (th.softmax(next_logits, dim=2) * next_q).sum(dim=2)
-            target_q = rewards + (1.0 - dones) * self.gamma * next_v
+            target_q = td_target(rewards, dones, td4bc_losses.target_value(next_logits, next_q, uniform), self.gamma)
         index = th.cat([actions] * c).unsqueeze(2)  # (C K, B, 1): the logged action of every member's batch
         if not self.manual_backward:
             q_all = self.q(th.cat([obs] * c))  # (C K, B, n)
@@ -403,26 +317,18 @@ class BatchedLearner:
         else:
             raw_logits = self.pi(obs)
         logits = apply_mask(raw_logits, masks)
-        probs = th.softmax(logits, dim=2)
         with th.no_grad():
             q1_all = self.q(obs, members=slice(0, k))
-        q_pi = (probs * q1_all).sum(dim=2)  # E_pi Q (K, B)
-        n = logits.shape[2]
-        bc_loss = F.cross_entropy(logits.reshape(-1, n), actions.reshape(-1), reduction="none").view(k, -1).mean(1)
+        probs, q_pi = td4bc_losses.expected_q(logits, q1_all)  # E_pi Q (K, B)
+        losses = actor_losses(q_pi, td4bc_losses.cross_entropy_bc(logits, actions), self.alpha, self.use_bc)
         if not self.manual_backward:
-            return self._actor_step(q_pi, bc_loss)
+            return self._actor_step(losses)
 
         def grads_of(lmbda: th.Tensor) -> list[th.Tensor]:
-            # d/dlogits of -lambda mean_b E_pi Q: -lambda / B * pi (Q_1 - E_pi Q) (softmax's Jacobian)
-            d_logits = (q1_all - q_pi.unsqueeze(2)).mul_(probs).mul_((-lmbda / self.batch_size).view(k, 1, 1))
-            if self.use_bc:  # d/dlogits of mean_b CE(logits, a): (pi - onehot(a)) / B
-                minus = th.full_like(q_pi, -1.0 / self.batch_size).unsqueeze(2)
-                d_logits.add_(probs, alpha=1.0 / self.batch_size).scatter_add_(2, actions.unsqueeze(2), minus)
-            # masked logits get no gradient, as through apply_mask's masked_fill: their pi is exactly 0 (MASKED_LOGIT)
-            # and the logged actions are feasible
+            d_logits = td4bc_losses.actor_logits_grad(probs, q1_all, q_pi.detach(), actions, lmbda, self.use_bc)
             return self.pi.backward(saved, d_logits)
 
-        return self._actor_step(q_pi, bc_loss, grads_of)
+        return self._actor_step(losses, grads_of)
 
     def _td3bc_critic(
         self,
@@ -435,11 +341,10 @@ class BatchedLearner:
         k, c = self.n_active, self.n_critics
         with th.no_grad():
             next_pi = self.pi_target(next_obs)
-            noise = (normal * self.target_policy_noise).clamp(-self.target_noise_clip, self.target_noise_clip)
-            next_action = (next_pi + noise).clamp(-1.0, 1.0)
+            next_action = smoothed_target_action(next_pi, normal, self.target_policy_noise, self.target_noise_clip)
             next_sa = th.cat([th.cat([next_obs, next_action], dim=2)] * c)
             next_q = self.q_target(next_sa).view(c, k, self.batch_size).amin(dim=0)
-            target_q = rewards + (1.0 - dones) * self.gamma * next_q
+            target_q = td_target(rewards, dones, next_q, self.gamma)
         if not self.manual_backward:
             return self._critic_step(self.q(th.cat([obs_actions] * c)).view(c, k, self.batch_size), target_q)
         q_out, saved = self.q.forward_saved(th.cat([obs_actions] * c))  # (C K, B, 1)
@@ -453,8 +358,7 @@ class BatchedLearner:
         k = self.n_active
         pi = self.pi(obs)
         q_pi = self.q(th.cat([obs, pi], dim=2), members=slice(0, k)).squeeze(2)  # Q_1(s, pi(s)) (K, B)
-        bc_loss = (pi - actions).square().mean(dim=(1, 2))  # F.mse_loss(pi, a) per run
-        return self._actor_step(q_pi, bc_loss)
+        return self._actor_step(actor_losses(q_pi, mse_bc(pi, actions), self.alpha, self.use_bc))
 
     # ------------------------------------------------------------------ statistics
     def pop_stats(self) -> dict[int, dict[str, float]]:
@@ -561,110 +465,3 @@ class BatchedLearner:
         scaled actions in [-1, 1] (K, N, act_dim) for TD3-BC."""
         with th.no_grad():
             return self.pi(self._normalize(obs.reshape(obs.shape[0], obs.shape[1], -1).float()))
-
-
-#: bytes of one stacked activation tensor (stacked networks x batch x widest layer, float32) that a CPU chunk
-#: may fill: about half of one core's L2 cache (2 MiB per core on the project's CI machine), leaving room for
-#: the layer's weights and gradient. The largest stack is the critics': n_critics networks per run. On the
-#: 2-core CI machine (256-256 nets, batch 256, twin critics: 2 runs per chunk) TD3-BC at K = 10 ran about
-#: 1.15x faster with 2 runs per chunk than with 4 (whose 2 MiB critic activations fill the L2 cache), TD4-BC
-#: about as fast; a single 10- or 20-run graph spills to the L3 cache / memory and was slower still.
-CPU_CHUNK_BYTES = 1 << 20
-
-
-def default_chunk_size(models: Sequence[OfflineAlgorithm]) -> int:
-    """Runs per stacked graph: all of them on accelerators (where one graph amortises the launches); on a
-    CPU as many as keep the critics' stacked activation tensor (runs x n_critics, batch, widest layer) within
-    :data:`CPU_CHUNK_BYTES`."""
-    first = models[0]
-    if first.device.type != "cpu":
-        return len(models)
-    actor, _, critics, _ = heads(first)
-    widest = max(layer.out_features for net in (actor, *critics) for layer in StackedMLP.linear_layers(net))
-    return max(1, CPU_CHUNK_BYTES // (len(critics) * int(first.batch_size) * widest * 4))
-
-
-class LearnerGroup:
-    """K runs as consecutive chunks, each a :class:`BatchedLearner`, stepped one after the other. Every run
-    draws from its own generator, so the chunking changes nothing in the results (only the speed).
-
-    :param models: the K models (see :class:`BatchedLearner`)
-    :param generators: one per model
-    :param chunk_size: most runs per chunk (chunks are made as equal as possible)
-    :param kwargs: passed to every :class:`BatchedLearner`
-    """
-
-    def __init__(
-        self,
-        models: Sequence[OfflineAlgorithm],
-        generators: Sequence[th.Generator],
-        chunk_size: int,
-        **kwargs: Any,
-    ) -> None:
-        if chunk_size < 1:
-            raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
-        k = len(models)
-        n_chunks = -(-k // int(chunk_size))
-        sizes = [k // n_chunks + (1 if i < k % n_chunks else 0) for i in range(n_chunks)]
-        self.offsets = [sum(sizes[:i]) for i in range(n_chunks)]
-        check_shared(models)
-        table = transition_table(models[0])  # one copy of the data for all chunks
-        self.learners = [
-            BatchedLearner(models[o : o + s], generators[o : o + s], table=table, **kwargs)
-            for o, s in zip(self.offsets, sizes)
-        ]
-        self.models = list(models)
-        self.device = self.learners[0].device
-
-    @property
-    def sizes(self) -> list[int]:
-        return [len(learner.models) for learner in self.learners]
-
-    @property
-    def active(self) -> list[int]:
-        return [o + k for o, learner in zip(self.offsets, self.learners) for k in learner.active]
-
-    @property
-    def n_active(self) -> int:
-        return sum(learner.n_active for learner in self.learners)
-
-    @property
-    def has_stats(self) -> bool:
-        """Whether statistics were accumulated since the last :meth:`pop_stats`."""
-        return any(learner._stat_counts["critic"] for learner in self.learners)
-
-    def _local(self, runs: Sequence[int]) -> list[list[int]]:
-        return [[r - o for r in runs if o <= r < o + len(lr.models)] for o, lr in zip(self.offsets, self.learners)]
-
-    def train_step(self, progress_remaining: float = 1.0) -> None:
-        for learner in self.learners:
-            if learner.n_active:
-                learner.train_step(progress_remaining)
-
-    def pop_stats(self) -> dict[int, dict[str, float]]:
-        return {o + k: v for o, lr in zip(self.offsets, self.learners) for k, v in lr.pop_stats().items()}
-
-    def write_back(self, runs: Sequence[int] | None = None, num_timesteps: int | None = None) -> None:
-        runs = self.active if runs is None else list(runs)
-        for learner, local in zip(self.learners, self._local(runs)):
-            if local:
-                learner.write_back(local, num_timesteps=num_timesteps)
-
-    def drop(self, runs: Sequence[int]) -> None:
-        for learner, local in zip(self.learners, self._local(runs)):
-            if local:
-                learner.drop(local)
-
-    def actor_outputs(self, obs: th.Tensor) -> th.Tensor:
-        """As :meth:`BatchedLearner.actor_outputs`, ``obs`` (K_active, N, obs_dim) in :attr:`active` order."""
-        parts = obs.split([learner.n_active for learner in self.learners])
-        return th.cat([lr.actor_outputs(x) for lr, x in zip(self.learners, parts) if lr.n_active])
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"sizes": self.sizes, "chunks": [learner.state_dict() for learner in self.learners]}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        if list(state["sizes"]) != self.sizes:
-            raise ValueError(f"checkpoint chunks {state['sizes']} differ from this batch's {self.sizes} (chunk_size)")
-        for learner, chunk in zip(self.learners, state["chunks"]):
-            learner.load_state_dict(chunk)

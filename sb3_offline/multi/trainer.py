@@ -15,17 +15,13 @@ import torch as th
 from tqdm import tqdm
 
 from sb3_offline.common.atomic import atomic_write
+from sb3_offline.common.losses import ACTOR_STATS, CRITIC_STATS
 from sb3_offline.common.offline_algorithm import DEFAULT_OFFLINE_LOG_INTERVAL, OfflineAlgorithm
 from sb3_offline.common.progress import ProgressLog
 from sb3_offline.datasets import OfflineDataset, as_dataset
 from sb3_offline.multi.evaluation import BatchedEvaluator, EnvSource
-from sb3_offline.multi.learner import (
-    ACTOR_STATS,
-    CRITIC_STATS,
-    LearnerGroup,
-    default_chunk_size,
-    generator_from_global,
-)
+from sb3_offline.multi.group import LearnerGroup, default_chunk_size
+from sb3_offline.multi.shared import generator_from_global, update_algorithm
 from sb3_offline.td3bc import TD3BC
 from sb3_offline.td4bc import TD4BC
 
@@ -197,8 +193,7 @@ def train_many(
         ``policy_delay``, ``policy_kwargs``, ``target_policy``, ``action_mask_fn``, ``device``, ``env``, ...)
     :return: a :class:`TrainManyResult`
     """
-    if not (isinstance(algo_class, type) and issubclass(algo_class, TD3BC | TD4BC)):
-        raise TypeError(f"train_many supports TD3BC and TD4BC, got {algo_class!r}")
+    update_algorithm(algo_class)  # TD3BC, TD4BC or a subclass keeping their update, else TypeError
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("train_many needs at least one seed")

@@ -7,13 +7,14 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
-import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
+from sb3_offline.common.losses import actor_losses, critic_loss, td_target
 from sb3_offline.common.offline_algorithm import OfflineAlgorithm
+from sb3_offline.td3bc.losses import mse_bc, smoothed_target_action
 from sb3_offline.td3bc.policies import MlpPolicy, TD3BCPolicy
 
 SelfTD3BC = TypeVar("SelfTD3BC", bound="TD3BC")
@@ -154,39 +155,30 @@ class TD3BC(OfflineAlgorithm):
 
             # Critic update: sum_i mean (Q_i(s, a) - y)^2
             obs_action = th.cat([obs, batch.actions], dim=1)
-            current_q = [q(obs_action).squeeze(1) for q in self.q_nets]
-            critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
-            self._gradient_step(self.critic.optimizer, critic_loss)
-            self._accumulate(critic_loss=critic_loss, q_mean=current_q[0].mean())
+            current_q = th.stack([q(obs_action).squeeze(1) for q in self.q_nets])
+            loss = critic_loss(current_q, target_q)
+            self._gradient_step(self.critic.optimizer, loss)
+            self._accumulate(critic_loss=loss, q_mean=current_q[0].mean())
 
             if self._n_updates % self.policy_delay == 0:
                 pi = self.pi_net(obs)
-                q_pi = self._q1(obs, pi)
-                # lambda = alpha / mean |Q_1(s, pi(s))| (detached); without BC: 1 / mean |Q|
-                scale = self.alpha if self.use_bc else 1.0
-                lmbda = scale / q_pi.abs().mean().detach().clamp_min(1e-8)
-                # BC = mean (pi(s) - a)^2
-                bc_loss = F.mse_loss(pi, batch.actions)
-                rl_loss = -lmbda * q_pi.mean()
-                actor_loss = rl_loss + bc_loss if self.use_bc else rl_loss
-                self._gradient_step(self.actor.optimizer, actor_loss)
+                # lambda = alpha / mean |Q_1(s, pi(s))| (detached); actor loss -lambda mean Q_1(s, pi(s)) + BC,
+                # BC = mean (pi(s) - a)^2 (without BC: 1 / mean |Q| and no BC term)
+                losses = actor_losses(self._q1(obs, pi), mse_bc(pi, batch.actions), self.alpha, self.use_bc)
+                self._gradient_step(self.actor.optimizer, losses.actor_loss)
                 # theta'_i <- tau theta_i + (1 - tau) theta'_i ; phi' <- tau phi + (1 - tau) phi'
                 self._soft_update_targets()
-                self._accumulate(
-                    actor_loss=actor_loss, rl_loss=rl_loss, bc_loss=bc_loss, q_pi_mean=q_pi.mean(), **{"lambda": lmbda}
-                )
+                self._accumulate(**losses.stats())
 
     def _target_q(self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: Any) -> th.Tensor:
         """``y = r + gamma (1 - done) min_i Q'_i(s', a~)`` with the smoothed target action, shape (B,)."""
         with th.no_grad():
             next_pi = self.pi_target_net(next_obs)
-            noise = (th.randn_like(next_pi) * self.target_policy_noise).clamp(
-                -self.target_noise_clip, self.target_noise_clip
-            )
-            next_action = (next_pi + noise).clamp(-1.0, 1.0)
+            normal = th.randn_like(next_pi)
+            next_action = smoothed_target_action(next_pi, normal, self.target_policy_noise, self.target_noise_clip)
             next_obs_action = th.cat([next_obs, next_action], dim=1)
             next_q = functools.reduce(th.minimum, [q(next_obs_action).squeeze(1) for q in self.q_target_nets])
-            return rewards + (1.0 - dones) * self.gamma * next_q
+            return td_target(rewards, dones, next_q, self.gamma)
 
     def _q1(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         return self.q_nets[0](th.cat([obs, actions], dim=1)).squeeze(1)

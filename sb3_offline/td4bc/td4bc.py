@@ -10,14 +10,15 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
-import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_offline.common.losses import actor_losses, critic_loss, td_target
 from sb3_offline.common.masks import apply_mask, check_feasible, env_action_masks, masks_from_fn
 from sb3_offline.common.offline_algorithm import OfflineAlgorithm
+from sb3_offline.td4bc.losses import cross_entropy_bc, expected_q, target_value
 from sb3_offline.td4bc.policies import MlpPolicy, TD4BCPolicy
 
 SelfTD4BC = TypeVar("SelfTD4BC", bound="TD4BC")
@@ -180,31 +181,24 @@ class TD4BC(OfflineAlgorithm):
             target_q = self._target_q(next_obs, batch.rewards, batch.dones, batch.next_action_masks)
 
             # Critic update: sum_i mean (Q_i(s, a) - y)^2
-            current_q = [q(obs).gather(1, batch.actions[:, None]).squeeze(1) for q in self.q_nets]
-            critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
-            self._gradient_step(self.critic.optimizer, critic_loss)
-            self._accumulate(critic_loss=critic_loss, q_mean=current_q[0].mean())
+            current_q = th.stack([q(obs).gather(1, batch.actions[:, None]).squeeze(1) for q in self.q_nets])
+            loss = critic_loss(current_q, target_q)
+            self._gradient_step(self.critic.optimizer, loss)
+            self._accumulate(critic_loss=loss, q_mean=current_q[0].mean())
 
             if self._n_updates % self.policy_delay == 0:
                 # E_pi Q = sum_a softmax(pi(s))_a Q_1(s, a); Q_1 does not depend on the actor's weights
                 logits = apply_mask(self.pi_net(obs), batch.action_masks)
-                probs = th.softmax(logits, dim=1)
                 with th.no_grad():
                     q1_all = self.q_nets[0](obs)
-                q_pi = (probs * q1_all).sum(dim=1)
-                # lambda = alpha / mean |E_pi Q| (detached); without BC: 1 / mean |E_pi Q|
-                scale = self.alpha if self.use_bc else 1.0
-                lmbda = scale / q_pi.abs().mean().detach().clamp_min(1e-8)
-                # BC = CrossEntropy(logits, a) on the logged actions
-                bc_loss = F.cross_entropy(logits, batch.actions)
-                rl_loss = -lmbda * q_pi.mean()
-                actor_loss = rl_loss + bc_loss if self.use_bc else rl_loss
-                self._gradient_step(self.actor.optimizer, actor_loss)
+                _, q_pi = expected_q(logits, q1_all)
+                # lambda = alpha / mean |E_pi Q| (detached); actor loss -lambda mean E_pi Q + CE(logits, a)
+                # (without BC: 1 / mean |E_pi Q| and no cross-entropy)
+                losses = actor_losses(q_pi, cross_entropy_bc(logits, batch.actions), self.alpha, self.use_bc)
+                self._gradient_step(self.actor.optimizer, losses.actor_loss)
                 # theta'_i <- tau theta_i + (1 - tau) theta'_i ; phi' <- tau phi + (1 - tau) phi'
                 self._soft_update_targets()
-                self._accumulate(
-                    actor_loss=actor_loss, rl_loss=rl_loss, bc_loss=bc_loss, q_pi_mean=q_pi.mean(), **{"lambda": lmbda}
-                )
+                self._accumulate(**losses.stats())
 
     def _target_q(
         self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, next_masks: th.Tensor | None
@@ -214,15 +208,8 @@ class TD4BC(OfflineAlgorithm):
         with th.no_grad():
             next_logits = apply_mask(self.pi_target_net(next_obs), next_masks)
             next_q = functools.reduce(th.minimum, [q(next_obs) for q in self.q_target_nets])  # min_i Q'_i(s', .)
-            if self.target_policy == "sample":
-                # a~ ~ softmax(logits) by the Gumbel-max trick: argmax(logits + Gumbel noise) is an exact
-                # categorical sample, cheaper than th.multinomial for a batch
-                gumbel = -th.log(-th.log(th.rand_like(next_logits).clamp_min(1e-20)))
-                next_action = (next_logits + gumbel).argmax(dim=1, keepdim=True)
-                next_v = next_q.gather(1, next_action).squeeze(1)
-            else:
-                next_v = (th.softmax(next_logits, dim=1) * next_q).sum(dim=1)
-            return rewards + (1.0 - dones) * self.gamma * next_v
+            uniform = th.rand_like(next_logits) if self.target_policy == "sample" else None
+            return td_target(rewards, dones, target_value(next_logits, next_q, uniform), self.gamma)
 
     def _q1(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         return self.q_nets[0](obs).gather(1, actions.long()[:, None]).squeeze(1)
