@@ -249,14 +249,6 @@ def env_kwargs(variant: str) -> dict[str, Any]:
     return {"continuous": variant == "continuous", "render_mode": None}
 
 
-def agent_class(variant: str) -> type[BaseAlgorithm]:
-    """The behaviour agent's class: :class:`DDQN` (discrete) or ``TD3`` (continuous).
-
-    :param variant: "discrete" or "continuous"
-    """
-    return DDQN if variant == "discrete" else TD3
-
-
 def agent_path(agent_dir: str | Path, variant: str, quality: str) -> Path:
     """``<agent_dir>/lunarlander-<variant>-<quality>.pt`` (:func:`save_agent`'s format).
 

@@ -80,9 +80,8 @@ LAZY_BRIDGE_EXPORTS: set[tuple[str, str, str]] = {
 
 #: Deprecated aliases of moved modules (removed with the alias): they re-export the new home and warn.
 DEPRECATED_ALIASES: set[tuple[str, str, str]] = {
-    ("sb3_offline.datasets.lunarlander", f"sb3_offline_lunarlander.{m}", "library->env")
-    for m in ("agents", "generate", "registry")
-} | {("hvac_gym.evaluation", "hvac_gym.offline.plots", "function")}  # old path of plot_action_heatmaps
+    ("hvac_gym.evaluation", "hvac_gym.offline.plots", "function")  # old path of plot_action_heatmaps
+}
 
 
 @dataclass(frozen=True)

@@ -19,15 +19,6 @@ from sb3_offline_lunarlander import agents, generate
 REPO = Path(__file__).resolve().parents[1]
 
 
-def test_deprecated_alias_warns_and_is_the_new_package():
-    sys.modules.pop("sb3_offline.datasets.lunarlander", None)
-    with pytest.warns(DeprecationWarning, match="sb3_offline_lunarlander"):
-        old = importlib.import_module("sb3_offline.datasets.lunarlander")
-    assert old.DDQN is lunar.DDQN and old.QualityCheckpoint is lunar.QualityCheckpoint
-    assert old.make_datasets is lunar.make_datasets and old.register is lunar.register
-    assert old.dataset_id("discrete", "medium") == "lunarlander-discrete-medium-v0"
-
-
 def test_library_registry_does_not_import_the_benchmark_package():
     # the entry point is loaded on first use of the registry: importing the library alone loads no benchmark code
     code = "import sb3_offline, sb3_offline.datasets, sys; print('sb3_offline_lunarlander' in sys.modules)"

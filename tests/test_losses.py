@@ -7,7 +7,7 @@ import pytest
 import torch as th
 
 from sb3_offline import TD3BC, TD4BC, train_many
-from sb3_offline.common.losses import LAMBDA_EPS, actor_losses, critic_loss, critic_loss_grad, td_target
+from sb3_offline.common.losses import ACTOR_STATS, LAMBDA_EPS, actor_losses, critic_loss, critic_loss_grad, td_target
 from sb3_offline.multi.learner import BatchedLearner
 from sb3_offline.multi.shared import generator_from_global
 from sb3_offline.td3bc.losses import mse_bc, smoothed_target_action
@@ -91,6 +91,9 @@ def test_losses_are_the_thesis_formulas():
     without = actor_losses(q_pi, bc, 3.0, False)
     assert without.lmbda.item() == pytest.approx(1.0 / 3.0) and without.actor_loss.item() == pytest.approx(1.0 / 3.0)
     assert without.bc_loss.item() == pytest.approx(0.7)  # still reported
+    assert tuple(with_bc.stats()) == ACTOR_STATS and with_bc.stats()["lambda"] is not with_bc.lmbda  # detached
+    pi, logged = th.tensor([[0.5, -1.0], [0.0, 0.25]]), th.tensor([[0.25, -0.5], [0.5, 0.25]])
+    assert mse_bc(pi, logged).item() == pytest.approx((0.0625 + 0.25 + 0.25 + 0.0) / 4)
     assert actor_losses(th.zeros(3), bc, 2.0, True).lmbda.item() == pytest.approx(2.0 / LAMBDA_EPS)
     a = smoothed_target_action(th.tensor([[0.9, -0.2]]), th.tensor([[10.0, -10.0]]), 0.2, 0.5)
     assert a.tolist() == [[1.0, pytest.approx(-0.7)]]
@@ -100,14 +103,18 @@ def test_losses_are_the_thesis_formulas():
     assert target_value(logits, q, th.tensor([[1.0 - 1e-7, 1e-3]])).item() == 4.0
 
 
+@pytest.mark.parametrize("one_run", [False, True])
 @pytest.mark.parametrize("use_bc", [True, False])
 @pytest.mark.parametrize("masked", [False, True])
-def test_td4bc_closed_form_actor_gradient_equals_autograd(use_bc, masked):
+def test_td4bc_closed_form_actor_gradient_equals_autograd(use_bc, masked, one_run):
     g = _gen(1)
     raw, q_all, actions = _logits_and_q(g, masked)
+    alpha = th.tensor([1.0, 2.5, 5.0])
+    if one_run:  # (B, n) tensors and a float alpha, as TD4BC.train has them
+        raw, q_all, actions, alpha = raw[1], q_all[1], actions[1], 2.5
     logits = raw.clone().requires_grad_(True)
     probs, q_pi = expected_q(logits, q_all)
-    losses = actor_losses(q_pi, cross_entropy_bc(logits, actions), th.tensor([1.0, 2.5, 5.0]), use_bc)
+    losses = actor_losses(q_pi, cross_entropy_bc(logits, actions), alpha, use_bc)
     (expected,) = th.autograd.grad(losses.actor_loss.sum(), logits)
     got = actor_logits_grad(probs.detach(), q_all, q_pi.detach(), actions, losses.lmbda, use_bc)
     th.testing.assert_close(got, expected, rtol=1e-5, atol=1e-7)

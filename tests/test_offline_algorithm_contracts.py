@@ -86,7 +86,7 @@ def test_base_class_defaults():
     assert model.device == th.device("cuda" if th.cuda.is_available() else "cpu")
     assert model.use_sde is False
     assert model.dataset_source is None and model.has_offline_data
-    assert (model._finetune_start, model._finetune_steps) == (0, 0)
+    assert model._finetune_start == 0 and not hasattr(model, "_finetune_steps")
     assert model._exploration_eps is None and model._finetune_overrides is None
     assert model._finetune_session is None and model._pending_step is None
     assert model._stat_sums == {} and model._stat_counts == {}

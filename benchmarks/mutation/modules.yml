@@ -96,3 +96,19 @@ hvac_env_step:
   functions: [HVACSupermarketEnv.action_masks, HVACSupermarketEnv._mask_now, HVACSupermarketEnv.step]
   # test_hvac_kpis.py states the reward split, the night cost and the episode KPIs that step() now writes
   tests: [tests/test_hvac_env.py, tests/test_hvac_properties.py, tests/test_hvac_schema_contracts.py, tests/test_hvac_kpis.py]
+# The losses both update paths share (issue 27): the shape tests, the closed-form-gradient tests, the single-run
+# contract tests and the batched-equals-single tests state every term.
+common_losses:
+  file: sb3_offline/common/losses.py
+  tests: [tests/test_losses.py, tests/test_td4bc_contracts.py, tests/test_td3bc_contracts.py,
+          tests/test_actor_update_contracts.py, "tests/test_train_many.py::test_batched_runs_equal_single_runs",
+          -k, "not compiled and not analytic_q"]
+td4bc_losses:
+  file: sb3_offline/td4bc/losses.py
+  tests: [tests/test_losses.py, tests/test_td4bc_contracts.py, tests/test_actor_update_contracts.py,
+          "tests/test_train_many.py::test_batched_runs_equal_single_runs", -k,
+          "not compiled and not td3bc and not TD3BC and not analytic_q"]
+td3bc_losses:
+  file: sb3_offline/td3bc/losses.py
+  tests: [tests/test_losses.py, tests/test_td3bc_contracts.py, tests/test_actor_update_contracts.py, -k,
+          "not compiled and not td4bc and not TD4BC"]

@@ -85,12 +85,6 @@ def atomic_write(target: str | os.PathLike[str], older_than_s: float = STALE_AFT
         raise
 
 
-def atomic_write_bytes(target: str | os.PathLike[str], data: bytes) -> None:
-    """Writes ``data`` to ``target`` atomically."""
-    with atomic_write(target) as tmp:
-        tmp.write_bytes(data)
-
-
 def atomic_write_text(target: str | os.PathLike[str], text: str, encoding: str = "utf-8") -> None:
     """Writes ``text`` to ``target`` atomically."""
     with atomic_write(target) as tmp:

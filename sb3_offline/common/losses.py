@@ -68,7 +68,7 @@ class ActorLosses(NamedTuple):
 
     def stats(self) -> dict[str, th.Tensor]:
         """The terms detached, keyed as the logger records them (``train/lambda``, ...)."""
-        return {name: value.detach() for name, value in zip(ACTOR_STATS, self, strict=True)}
+        return {("lambda" if name == "lmbda" else name): value.detach() for name, value in self._asdict().items()}
 
 
 def actor_losses(q_pi: th.Tensor, bc_loss: th.Tensor, alpha: float | th.Tensor, use_bc: bool) -> ActorLosses:

@@ -149,7 +149,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         self.dataset_source = dataset if isinstance(dataset, str) else None
         self._dataset = None
         self._finetune_start = 0
-        self._finetune_steps = 0
         self._exploration_eps: tuple[float, float, int] | None = None  # (start, end, decay steps)
         self._finetune_overrides: dict[str, Any] | None = None  # own values of what finetune changes meanwhile
         self._finetune_session: dict[str, Any] | None = None  # schedule and end step of a running finetune
@@ -634,7 +633,7 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
 
     def learn_offline(
         self: SelfOffline,
-        total_timesteps: int | None = None,
+        total_timesteps: int,
         callback: MaybeCallback = None,
         log_interval: int = DEFAULT_OFFLINE_LOG_INTERVAL,
         progress_bar: bool = False,
@@ -644,7 +643,6 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         tb_log_name: str | None = None,
         reset_num_timesteps: bool = True,
         num_threads: ThreadsArg = "auto",
-        total_steps: int | None = None,
     ) -> SelfOffline:
         """Gradient steps on the frozen buffer only, no environment interaction.
 
@@ -656,20 +654,8 @@ class OfflineAlgorithm(OffPolicyAlgorithm):
         :param num_threads: torch CPU threads: ``"auto"`` (at most the idle cores; ``OMP_NUM_THREADS`` or a
             user's ``torch.set_num_threads`` wins), a number, or ``None`` (leave torch alone); see
             :func:`sb3_offline.common.threads.set_num_threads`
-        :param total_steps: deprecated name of ``total_timesteps`` (a ``DeprecationWarning``)
         :return: self
         """
-        if total_steps is not None:
-            if total_timesteps is not None:
-                raise TypeError("learn_offline() got both total_timesteps and its deprecated name total_steps")
-            warnings.warn(
-                "learn_offline(total_steps=...) is deprecated: the argument is total_timesteps, as in learn()",
-                DeprecationWarning,
-                stacklevel=2,
-            )
-            total_timesteps = total_steps
-        if total_timesteps is None:
-            raise TypeError("learn_offline() missing 1 required argument: 'total_timesteps'")
         set_num_threads(num_threads, self.policy, self.batch_size)
         if not self.has_offline_data:
             raise ValueError(f"{type(self).__name__}.learn_offline() needs a model built with a dataset.")

@@ -24,8 +24,6 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from tqdm.auto import tqdm
 
-from sb3_offline.common import rollout as rollout_module
-from sb3_offline.common.deprecation import moved_names
 from sb3_offline.common.progress import ProgressLog
 from sb3_offline.common.rollout import ActFn, rollout
 from sb3_offline.datasets.core import DatasetError, OfflineDataset
@@ -33,7 +31,6 @@ from sb3_offline.datasets.core import DatasetError, OfflineDataset
 Policy = BaseAlgorithm | Callable[[np.ndarray], Any] | str
 
 #: names that moved to :mod:`sb3_offline.common.rollout`; ``collect.NAME`` still works, with a ``DeprecationWarning``
-__getattr__ = moved_names(__name__, {"NEXT_MASK_KEY": rollout_module})
 
 #: time source of the progress lines (module-level so that tests can drive it)
 PROGRESS_CLOCK = time.monotonic

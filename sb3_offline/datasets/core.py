@@ -27,8 +27,6 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from sb3_offline.common.deprecation import moved_names
-from sb3_offline.datasets import space_json, validation
 from sb3_offline.datasets.space_json import space_to_json
 from sb3_offline.datasets.validation import (
     DatasetError,
@@ -511,14 +509,3 @@ __all__ = [
     "d4rl_score",
     "space_to_json",
 ]
-
-#: names that moved out of this module (issue 10); ``core.NAME`` still works, with a ``DeprecationWarning``
-__getattr__ = moved_names(
-    __name__,
-    {
-        "space_from_json": space_json,
-        "KNOWN_PREFIXES": validation,
-        "MAX_FREE_N_ACTIONS": validation,
-        "UNSEEN_ACTIONS_FACTOR": validation,
-    },
-)

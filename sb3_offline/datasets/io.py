@@ -8,11 +8,9 @@ No loader unpickles anything except :func:`load_replay_buffer`, which must be as
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import warnings
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 import h5py
@@ -23,23 +21,6 @@ from sb3_offline.datasets.core import ARRAY_KEYS, KNOWN_EXTRA_KEYS, DatasetError
 from sb3_offline.datasets.headers import HEADER_KEY, decode_header, from_parts
 
 INFO_PREFIX = "infos/"
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[str]:
-    """Deprecated (a ``DeprecationWarning``): :func:`sb3_offline.datasets.cache.dataset_write`, with the temporary
-    name as a string. On success the temporary is fsynced and renamed onto ``path``.
-
-    :param path: the final file name
-    :param suffix: unused (the temporary keeps ``path``'s own suffix)
-    """
-    warnings.warn(
-        "sb3_offline.datasets.io.atomic_path is deprecated: use sb3_offline.datasets.cache.dataset_write",
-        DeprecationWarning,
-        stacklevel=3,  # through contextlib's generator wrapper
-    )
-    with dataset_write(path) as tmp:
-        yield str(tmp)
 
 
 # --------------------------------------------------------------------------------------------

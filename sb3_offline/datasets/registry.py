@@ -31,9 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sb3_offline.common.deprecation import moved_names
 from sb3_offline.common.progress import ProgressLog
-from sb3_offline.datasets import cache
 from sb3_offline.datasets.cache import cache_lock, cache_root, checksum_path, verify_checksum, write_checksum
 from sb3_offline.datasets.core import DatasetError, OfflineDataset
 from sb3_offline.datasets.io import load_npz
@@ -53,7 +51,6 @@ __all__ = [
 ]
 
 #: names that moved to :mod:`sb3_offline.datasets.cache`; ``registry.NAME`` still works, with a ``DeprecationWarning``
-__getattr__ = moved_names(__name__, {"CACHE_ENV": cache, "sha256_file": cache})
 
 #: environment variable with a true value: tiny smoke-test versions of the datasets
 QUICK_ENV = "SB3_OFFLINE_QUICK"

@@ -127,7 +127,7 @@ def train_many(
     algo_class: type[TD3BC] | type[TD4BC],
     dataset: Any,
     seeds: Sequence[int],
-    total_steps: int,
+    total_timesteps: int,
     *,
     alpha: float | Sequence[float] | None = None,
     learning_rate: float | Callable[[float], float] | Sequence[float | Callable[[float], float]] | None = None,
@@ -154,14 +154,14 @@ def train_many(
     """Trains K = ``len(seeds)`` independent offline runs on one dataset as one batched graph.
 
     Run ``k`` is the single run ``algo_class.load_dataset(dataset, seed=seeds[k], alpha=alpha[k],
-    learning_rate=learning_rate[k], **hyperparams).learn_offline(total_steps)``: same initial weights, same
+    learning_rate=learning_rate[k], **hyperparams).learn_offline(total_timesteps)``: same initial weights, same
     mini-batch indices and target noise, its own Adam state and target networks (equal up to float rounding,
     see ``docs/many_seeds.md``).
 
     :param algo_class: ``TD3BC`` or ``TD4BC``
     :param dataset: anything ``load_dataset`` accepts (read once, shared by all runs)
     :param seeds: one seed per run (K >= 1)
-    :param total_steps: gradient steps per run
+    :param total_timesteps: gradient steps per run (the name of SB3's ``learn`` and of ``learn_offline``)
     :param alpha: per-run ``alpha`` (list of K) or one value for all; None: the class default
     :param learning_rate: per-run learning rate or schedule (list of K) or one for all; None: the class default
     :param eval_env: env id, env factory, or list / ``DummyVecEnv`` of K x ``n_eval_episodes`` envs; evaluated
@@ -197,8 +197,8 @@ def train_many(
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("train_many needs at least one seed")
-    if total_steps < 0:
-        raise ValueError(f"total_steps must be >= 0, got {total_steps}")
+    if total_timesteps < 0:
+        raise ValueError(f"total_timesteps must be >= 0, got {total_timesteps}")
     if "seed" in hyperparams:
         raise ValueError("give the seeds as `seeds`, not `seed`")
     if checkpoint_freq and checkpoint_path is None:
@@ -296,10 +296,10 @@ def train_many(
             th.save(state, tmp)
 
     desc = progress_desc or f"train_many {algo_class.__name__} x{k}"
-    progress = _Progress(total_steps, step, desc, progress_interval_s) if progress_bar else None
+    progress = _Progress(total_timesteps, step, desc, progress_interval_s) if progress_bar else None
     try:
-        while step < total_steps and learner.n_active:
-            learner.train_step(progress_remaining=1.0 - step / total_steps)
+        while step < total_timesteps and learner.n_active:
+            learner.train_step(progress_remaining=1.0 - step / total_timesteps)
             step += 1
             if progress is not None:
                 progress.update()
@@ -340,7 +340,7 @@ def train_many(
         record_logs()
     learner.write_back(num_timesteps=step)
     for model in models:
-        model._current_progress_remaining = 1.0 - model.num_timesteps / max(total_steps, 1)
+        model._current_progress_remaining = 1.0 - model.num_timesteps / max(total_timesteps, 1)
     return TrainManyResult(models, logs, evaluations, stop_steps)
 
 

@@ -183,10 +183,7 @@ class TD3BC(OfflineAlgorithm):
     def _q1(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         return self.q_nets[0](th.cat([obs, actions], dim=1)).squeeze(1)
 
-    def finetune(self, env: GymEnv, total_timesteps: int | None = None, *args: Any, **kwargs: Any) -> SelfTD3BC:
-        """As :meth:`OfflineAlgorithm.finetune`; exploration is Gaussian noise whose std (in scaled action
-        units) decays from ``eps_start`` to ``eps_end``."""
-        return super().finetune(env, total_timesteps, *args, **kwargs)
-
     def _finetune_noise(self) -> ActionNoise:
+        """Fine-tuning's exploration: Gaussian noise whose std (in scaled action units) decays from ``eps_start``
+        to ``eps_end`` (see :meth:`OfflineAlgorithm.finetune`)."""
         return _DecayingNormalNoise(self, int(np.prod(self.action_space.shape)))

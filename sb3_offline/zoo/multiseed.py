@@ -237,10 +237,10 @@ def _save_models(
     trial.set_user_attr("model_folder", str(model_path(folder, trial.number, seeds[0]).parent))
 
 
-def _train(algo_class: type, dataset: Any, seeds: list[int], total_steps: int, trial: optuna.Trial, **kwargs: Any):
+def _train(algo_class: type, dataset: Any, seeds: list[int], total_timesteps: int, trial: optuna.Trial, **kwargs: Any):
     """``train_many``, a sampled configuration that cannot train (e.g. bad shapes) marked pruned as in rl-zoo3."""
     try:
-        return train_many(algo_class, dataset, seeds, total_steps, log_interval=0, **kwargs)
+        return train_many(algo_class, dataset, seeds, total_timesteps, log_interval=0, **kwargs)
     except (AssertionError, ValueError) as error:
         print(f"trial {trial.number} failed ({error}); pruned")
         raise optuna.exceptions.TrialPruned() from error
