@@ -140,7 +140,8 @@ def run_dataset(variant: str, quality: str, args: argparse.Namespace, out: Path)
 
     estimates: list[dict[str, Any]] = [{} for _ in models]
     t0 = time.perf_counter()
-    fqe = ope.evaluate_many(models, held_out, n_steps=args.fqe_steps, val_fraction=None, seed=0)
+    fqe_kw = dict(n_steps=args.fqe_steps, n_ensemble=args.fqe_ensemble, seed=0)
+    fqe = ope.evaluate_many(models, held_out, val_fraction=None, **fqe_kw)
     for est, res in zip(estimates, fqe):
         est["fqe"] = {"value": res.value, "ci_low": res.ci_low, "ci_high": res.ci_high}
     LOG.info("%s: FQE of %d policies in %.0f s", dataset_id, len(models), time.perf_counter() - t0)
@@ -151,7 +152,7 @@ def run_dataset(variant: str, quality: str, args: argparse.Namespace, out: Path)
         for est, (label, model) in zip(estimates, policies):
             # DR fits its own FQE critic per policy: the last milestone's policies only, to bound the cost
             for method in ("wis", "dr") if label["steps"] == last else ("wis",):
-                res = ope.evaluate(model, held_out, method, n_steps=args.fqe_steps, behaviour_probs=beta, seed=0)
+                res = ope.evaluate(model, held_out, method, behaviour_probs=beta, **fqe_kw)
                 est[method] = {"value": res.value, "ci_low": res.ci_low, "ci_high": res.ci_high}
                 if "coverage_share" in res.details:
                     est[method]["coverage_share"] = res.details["coverage_share"]
@@ -164,7 +165,7 @@ def run_dataset(variant: str, quality: str, args: argparse.Namespace, out: Path)
     checks: dict[int, dict[str, Any]] = {}
     for i, (label, model) in enumerate(policies):
         if label["steps"] == last:
-            c = ope.compare(model, "logged", held_out, n_steps=args.fqe_steps, val_fraction=None, seed=0)
+            c = ope.compare(model, "logged", held_out, val_fraction=None, **fqe_kw)
             checks[i] = {"verdict": c.verdict, "diff": c.diff, "ci_low": c.ci_low, "ci_high": c.ci_high,
                          "behaviour_value": c.behaviour_value}  # fmt: skip
 
@@ -182,6 +183,7 @@ def run_dataset(variant: str, quality: str, args: argparse.Namespace, out: Path)
                 "check": checks.get(i),
                 "split": split,
                 "fqe_steps": args.fqe_steps,
+                "fqe_ensemble": args.fqe_ensemble,
                 "episodes": args.episodes,
                 "commit": commit,
                 "dirty": bool(dirty),
@@ -202,6 +204,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--milestones", nargs="+", type=int, default=[2000, 5000, 10000, 20000])
     p.add_argument("--episodes", type=int, default=20, help="greedy simulator episodes per policy (the truth)")
     p.add_argument("--fqe-steps", type=int, default=10_000)
+    p.add_argument("--fqe-ensemble", type=int, default=1,
+                   help="FQE fits per policy (the library's default is 5; 1 keeps 36 policies x 3 datasets within "
+                        "hours on one core: the intervals are then bootstrap only)")  # fmt: skip
     p.add_argument("--val-fraction", type=float, default=0.2)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--out", type=Path, default=RESULTS, help="folder of policies.jsonl")
