@@ -16,8 +16,9 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 
+from .calendar import period_days
 from .energyplus.env import HVACSupermarketEplusEnv
-from .env import HVACSupermarketEnv
+from .env import DEFAULT_YEAR, HVACSupermarketEnv
 
 #: backend name -> (env class, Gymnasium id)
 BACKENDS = {
@@ -80,9 +81,9 @@ def vec_env_fns(n_envs: int, backend: str = "rc", spread: bool = True, **env_kwa
         raise ValueError("vec_env_fns sets start_day_offset itself; pass spread=False for identical copies")
     cls = env_class(backend)
     if spread:
-        # the period's length from an RC env (same calendar on both backends; cheap, the year data is cached)
-        probe = {k: v for k, v in env_kwargs.items() if k != "tmp_dir"}  # tmp_dir: EnergyPlus only
-        n_days = len(HVACSupermarketEnv(**probe).episode_days)
+        # the period's length from the calendar (the same on both backends)
+        year = int(env_kwargs.get("year", DEFAULT_YEAR))
+        n_days = len(period_days(year, env_kwargs.get("start_date"), env_kwargs.get("end_date")))
         offsets = day_offsets(n_envs, n_days)
     else:
         offsets = [0] * n_envs

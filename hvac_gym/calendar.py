@@ -103,6 +103,25 @@ def parse_date(value, year: int, what: str) -> dt.date:
     return d
 
 
+def period_days(year: int, start_date=None, end_date=None) -> tuple[int, ...]:
+    """Day-of-year indices (0-based) of the opening days of ``year`` between ``start_date`` and ``end_date``
+    (inclusive; default: the whole year): the episodes of an env of that period.
+
+    :param year: the simulated year
+    :param start_date: first day (see :func:`parse_date`), ``None`` for 1 January
+    :param end_date: last day, ``None`` for 31 December
+    """
+    d0 = parse_date(start_date, year, "start_date") if start_date is not None else dt.date(year, 1, 1)
+    d1 = parse_date(end_date, year, "end_date") if end_date is not None else dt.date(year, 12, 31)
+    if d1 < d0:
+        raise ValueError(f"end_date {d1} is before start_date {d0}")
+    lo, hi = (d0 - dt.date(year, 1, 1)).days, (d1 - dt.date(year, 1, 1)).days
+    days = tuple(d for d in opening_days(year) if lo <= d <= hi)
+    if not days:
+        raise ValueError(f"no opening day between {d0} and {d1}")
+    return days
+
+
 def half_year_means(returns, dates) -> tuple[float, float]:
     """(mean over all episodes, mean over the episodes from 1 July on): the thesis's 12m / 6m returns (NaN
     where there is no such episode).

@@ -12,18 +12,14 @@ import time
 import numpy as np
 from sklearn.ensemble import ExtraTreesRegressor
 
-from .calendar import OFF_WINDOW_STEPS
-from .env import I_SEASON, I_STEPS_LEFT, I_TIMESTEP, N_ACTIONS, OBS_DIM, TURN_OFF, action_mask
+from .env import I_SEASON, N_ACTIONS, OBS_DIM, action_mask
 from .fqi_io import FQI_FORMAT, FQI_FORMAT_VERSION, PARAMS, read_fqi, save_fqi
+from .schema import PI_CONST_SUMMER_ACTION, PI_CONST_WINTER_ACTION, pi_const_policy
 
 #: Logger of the FQI fits (stdlib ``logging``, a child of ``hvac_gym``; set it to WARNING to silence the refits).
 #: The controllers do not import ``sb3_offline`` (and so not torch): plain log lines with rate and ETA instead.
 FQI_LOGGER_NAME = "hvac_gym.fqi"
 FQI_LOGGER = logging.getLogger(FQI_LOGGER_NAME)
-
-# PI-CONST constant seasonal setpoints (the thesis's rule: one heating and one cooling setpoint of the action set).
-PI_CONST_WINTER_ACTION = 4  # winter setpoint 17.0 C
-PI_CONST_SUMMER_ACTION = 10  # summer setpoint 25.0 C
 
 
 class PIConstController:
@@ -40,10 +36,7 @@ class PIConstController:
         self.summer_action = summer_action
 
     def __call__(self, obs) -> int:
-        o = obs
-        if o[I_TIMESTEP] <= OFF_WINDOW_STEPS or o[I_STEPS_LEFT] <= OFF_WINDOW_STEPS:
-            return TURN_OFF
-        return self.winter_action if o[I_SEASON] > 0.5 else self.summer_action
+        return pi_const_policy(obs, self.winter_action, self.summer_action)
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True, action_masks=None):
         o = np.asarray(obs)

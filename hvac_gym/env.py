@@ -71,14 +71,23 @@ from __future__ import annotations
 
 import collections
 import datetime as dt
-import math
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from scipy.signal import lfilter
 
 from . import calendar as cal
+from .engine import (
+    ACTION_COMMANDS,
+    LAG,
+    NO_ENERGY,
+    START_SLOT,
+    Engine,
+    EngineSetup,
+    pad_history,
+)
+from .kpis import KPI_NAMES, episode_kpis, night_info
+from .observation import FORECAST_ERROR_PHI, fill_observation, forecast_error
 from .params import (
     DEFAULT_PARAMS,
     ZONES,
@@ -89,20 +98,10 @@ from .params import (
     unknown_name_message,
     zone_params,
 )
-from .physics import (
-    COOL,
-    HEAT,
-    NIGHT,
-    OFF,
-    VENT,
-    VENT_ECO,
-    SupermarketModel,
-    relative_humidity,
-)
+from .physics import COOL, HEAT
 from .prices import PriceTables
+from .rc_engine import RCEngine, ReferenceRun
 from .schema import (
-    _FC_HI,
-    _FC_LO,
     _MASK_ARRAYS,
     _MASKS,
     _OBS_HIGH,
@@ -125,90 +124,19 @@ from .schema import (
     InvalidActionError,
     SimulationError,
     _mask_key,
-    _state_in_bounds,
     action_mask,
     check_observation,
     comfort_penalty,
     step_reward,
     validate_action,
 )
-from .weather import (
-    SITES,
-    SLOTS_PER_DAY,
-    STEP_SECONDS,
-    YEARS,
-    check_zone_year,
-)
-from .yeardata import (
-    OCCUPANCY_BY_HOUR,
-    PRICE_RANGE,
-    _schedules,
-    _year_data,
-)
+from .schema import PI_CONST_SUMMER_ACTION as REFERENCE_SUMMER_ACTION
+from .schema import PI_CONST_WINTER_ACTION as REFERENCE_WINTER_ACTION
+from .weather import SITES, YEARS, check_zone_year
+from .yeardata import OCCUPANCY_BY_HOUR, PRICE_RANGE, _year_data
 
-#: the PI-CONST rule of the warm-up and the reference run: the default actions of
-#: :class:`hvac_gym.controllers.PIConstController` (winter set point 17.0 C, summer 25.0 C; a test checks that
-#: they agree), the unit turned off in the 30-minute windows at the start and the end of the day
-REFERENCE_WINTER_ACTION, REFERENCE_SUMMER_ACTION = 4, 10
-#: KPIs of ``info["kpis"]`` at the end of an episode (units in the names; "building" = all six units, else the
-#: Sales unit; ``night_*``: the closed hours before the day; ``return_*``: the reward split into its parts)
-KPI_NAMES = (
-    "discomfort_kh",
-    "electric_kwh",
-    "gas_kwh",
-    "building_electric_kwh",
-    "building_gas_kwh",
-    "night_electric_kwh",
-    "night_gas_kwh",
-    "night_building_electric_kwh",
-    "night_building_gas_kwh",
-    "cost_eur",
-    "night_cost_eur",
-    "peak_electric_kw",
-    "peak_gas_kw",
-    "building_peak_electric_kw",
-    "building_peak_gas_kw",
-    "return",
-    "return_energy",
-    "return_comfort",
-    "return_infeasible",
-)
-_NO_ENERGY = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # (el_s, gas_s, el_b, gas_b, cost_s, cost_b) of nothing simulated
-
-
-def _snapshot(model: SupermarketModel) -> dict:
-    """The model's attributes, mutable ones copied (its state: temperatures, humidity, PI integrator ...);
-    the parameters and the cached decay tables are left out (identical for models of the same params)."""
-    return {k: (v.copy() if hasattr(v, "copy") else v) for k, v in vars(model).items() if k not in ("p", "_decay")}
-
-
-class ReferenceRun:
-    """A continuous run of the whole year under the PI-CONST rule: the building state at 07:30 of every
-    opening day, computed lazily (up to the day asked for) and shared by the envs of one process with the
-    same year data and parameters.
-
-    The run starts on the first opening day of the year as a cold start does (two days of warm-up from a
-    uniform 18 C / 24 C), then runs every opening day under the PI-CONST rule through the env's own step
-    physics and every night and closed day as a sequential run does. A jump to a day therefore starts from
-    exactly the state a sequential run of ``PIConstController`` would reach.
-
-    :param params: the simulator parameters (zone-resolved)
-    :param t_ground: C, ground temperature of the first day
-    """
-
-    def __init__(self, params: SimParams, t_ground: float):
-        self.model = SupermarketModel(params, t_ground)
-        self.hist: collections.deque = collections.deque(maxlen=LAG + 1)
-        #: day-of-year -> (model snapshot, history of the last LAG + 1 slots, energy of the night before)
-        self.states: dict = {}
-        self.next_index = 0  # index in the year's opening days of the next state to compute
-
-
-FORECAST_ERROR_PHI = 0.9  # -, lag-1 autocorrelation of the forecast error per 15 minutes
-START_SLOT = int(round((cal.OPEN_HOUR - cal.START_BEFORE_OPEN) * 4))  # 07:30 -> slot 30
-LAG = 4
-
-
+#: the default simulated year
+DEFAULT_YEAR = 2017
 #: The environment's own keyword arguments (everything else is a simulator parameter override).
 ENV_ARGUMENTS = (
     "zone",
@@ -230,6 +158,10 @@ FORECAST_ERROR_STD_RANGE = Range(0.0, 5.0)
 
 class HVACSupermarketEnv(gym.Env):
     """Supermarket HVAC retrofitting environment of thesis section 5.2 (see the module docstring).
+
+    The building is simulated by an engine (:class:`hvac_gym.engine.Engine`, built by :meth:`make_engine`): the
+    RC model here (:class:`hvac_gym.rc_engine.RCEngine`), EnergyPlus in
+    :class:`hvac_gym.energyplus.env.HVACSupermarketEplusEnv`.
 
     Parameters
     ----------
@@ -255,7 +187,7 @@ class HVACSupermarketEnv(gym.Env):
     def __init__(
         self,
         zone: str = "E",
-        year: int = 2017,
+        year: int = DEFAULT_YEAR,
         weather=None,
         prices=None,
         params=None,
@@ -306,14 +238,7 @@ class HVACSupermarketEnv(gym.Env):
         self.render_mode = render_mode
         self.forecast_error_std = float(forecast_error_std)
         self.data = _year_data(zone, year, weather, prices_t, sp)
-        d0 = cal.parse_date(start_date, year, "start_date") if start_date is not None else dt.date(year, 1, 1)
-        d1 = cal.parse_date(end_date, year, "end_date") if end_date is not None else dt.date(year, 12, 31)
-        if d1 < d0:
-            raise ValueError(f"end_date {d1} is before start_date {d0}")
-        lo, hi = (d0 - dt.date(year, 1, 1)).days, (d1 - dt.date(year, 1, 1)).days
-        self.episode_days = tuple(d for d in self.data.opening if lo <= d <= hi)
-        if not self.episode_days:
-            raise ValueError(f"no opening day between {d0} and {d1}")
+        self.episode_days = cal.period_days(year, start_date, end_date)
         if not isinstance(night_cost, bool | np.bool_):
             raise TypeError(f"night_cost must be a bool, got {type(night_cost).__name__} {night_cost!r}")
         if start_day_offset != "random" and (
@@ -326,11 +251,6 @@ class HVACSupermarketEnv(gym.Env):
         self.action_names = ACTION_NAMES
         self.observation_space = spaces.Box(_OBS_LOW, _OBS_HIGH, dtype=np.float32)
         self.action_space = spaces.Discrete(N_ACTIONS)
-        self.model = SupermarketModel(sp, self.data.t_ground[0])
-        self._sched = {h: _schedules(h) for h in (cal.CLOSE_HOUR, cal.EARLY_CLOSE_HOUR)}
-        self._lights_closed = sp.building.lights_closed
-        self._night_setback = sp.building.night_setback_heat
-        self._n_sub = sp.ahu.substeps
         self._lam = sp.reward.lam
         self._bands = (sp.reward.summer_band, sp.reward.winter_band)
         self._building_cost = sp.reward.cost_scope == "building"
@@ -338,154 +258,39 @@ class HVACSupermarketEnv(gym.Env):
         self._obs = np.zeros(OBS_DIM, dtype=np.float32)
         self._fe = None
         self._pos = -1  # position in episode_days of the current episode
-        self._sim_slot = None  # absolute slot the model state refers to
-        self._hist = collections.deque(maxlen=LAG + 1)
+        self._hist = collections.deque(maxlen=LAG + 1)  # the engine's readings of the last LAG + 1 slots
         self._day = None
         self._t = 0
         self._n_steps = 0
-        self._opening_set = frozenset(self.data.opening)
         self._date = None
-        self._setpoint_actions = [(HEAT, s) for s in WINTER_SETPOINTS] + [(VENT, 0.0)]
-        self._setpoint_actions += [(COOL, s) for s in SUMMER_SETPOINTS] + [(VENT_ECO, 0.0), (OFF, 0.0)]
-        self._night = _NO_ENERGY
+        self._night = NO_ENERGY
         self._steps_log: list = []
+        #: the building engine (:class:`hvac_gym.engine.Engine`)
+        self.engine: Engine = self.make_engine(EngineSetup(zone, year, sp, self.data, self.episode_days))
+
+    def make_engine(self, setup: EngineSetup) -> Engine:
+        """The building engine of this env (called once, at the end of the constructor): the RC model."""
+        return RCEngine(setup)
+
+    @property
+    def model(self):
+        """The RC engine's :class:`~hvac_gym.physics.SupermarketModel` (``None`` on an engine without one)."""
+        return getattr(self.engine, "model", None)
+
+    @property
+    def _sim_slot(self) -> int | None:
+        """Absolute slot the engine's state refers to (``None``: the next day starts cold)."""
+        return self.engine.slot
 
     # ------------------------------------------------------------------ helpers
-    def _draw_forecast_error(self) -> None:
-        n = len(self.data.t_out)
-        e = self.np_random.standard_normal(n)
-        phi = FORECAST_ERROR_PHI
-        # stationary AR(1): x_i = phi x_(i-1) + sqrt(1 - phi^2) e_i, unit variance
-        out = lfilter([math.sqrt(1.0 - phi * phi)], [1.0, -phi], e)
-        self._fe = (out * self.forecast_error_std).tolist()
-
-    def _slot_inputs(self, i: int):
-        day = i // SLOTS_PER_DAY
-        date = self.data.dates[day]
-        s = i % SLOTS_PER_DAY
-        open_day = day in self._opening_set
-        if open_day:
-            occ, lights, zopen = self._sched[cal.closing_hour(date)]
-            o, lt, zo = occ[s], lights[s], zopen[s]
-            if lt is None:
-                lt = self._lights_closed
-        else:
-            o, lt, zo = 0.0, self._lights_closed, False
-        return o, lt, zo
-
-    def _record(self) -> None:
-        m = self.model
-        self._hist.append((tuple(m.t_z), relative_humidity(m.t_a, m.w), m.t_send, m.t_a))
-
-    def _simulate_free(self, m: SupermarketModel, hist, i0: int, i1: int, warm_control: bool) -> tuple:
-        """Simulate slots [i0, i1) outside the agent's control (night, closed days, warm-up) on model ``m``,
-        recording the last LAG + 1 slots in ``hist``.
-
-        :return: energy of the slots ``(el_sales, gas_sales, el_building, gas_building)`` kWh and their cost
-            ``(cost_sales, cost_building)`` EUR
-        """
-        d = self.data
-        tg = d.t_ground
-        fine_from = i1 - LAG - 1  # the last slots run at 15 minutes to record the lagged features
-        el_s = gas_s = el_o = gas_o = c_s = c_o = 0.0
-        i = i0
-        while i < i1:
-            m.t_ground = tg[i // SLOTS_PER_DAY]
-            o, lt, zo = self._slot_inputs(i)
-            # night / closed: the building's own set-back thermostat (not the agent's actions)
-            mode, sp = (NIGHT, self._night_setback) if m.t_a < self._night_setback + 0.5 else (OFF, 0.0)
-            if warm_control and o > 0.0:
-                winter = d.winter[i // SLOTS_PER_DAY]
-                mode, sp = self._setpoint_actions[REFERENCE_WINTER_ACTION if winter else REFERENCE_SUMMER_ACTION]
-            n_sub = self._n_sub if o > 0.0 else 1
-            g1, e1, g2, e2 = m.advance(
-                STEP_SECONDS, n_sub, mode, sp, d.t_out[i], d.w_out[i], d.ghi[i], d.poa[i], o, lt, zo
-            )
-            pe, pg = d.elec[i], d.gas[i]
-            el_s += e1
-            gas_s += g1
-            el_o += e2
-            gas_o += g2
-            c_s += e1 * pe + g1 * pg
-            c_o += e2 * pe + g2 * pg
-            i += 1
-            if i > fine_from:
-                hist.append((tuple(m.t_z), relative_humidity(m.t_a, m.w), m.t_send, m.t_a))
-        return el_s, gas_s, el_s + el_o, gas_s + gas_o, c_s, c_s + c_o
-
-    def _advance_open(self, m: SupermarketModel, i: int, sched, mode: int, sp: float) -> tuple:
-        """One agent slot ``i`` on model ``m`` (the opening-hours schedules ``sched`` of the day).
-
-        :return: ``(gas_sales, el_sales, gas_other, el_other)`` kWh (:meth:`SupermarketModel.advance`)
-        """
-        d = self.data
-        s = i % SLOTS_PER_DAY
-        occ, lights, zopen = sched
-        lt = lights[s]
-        if lt is None:
-            lt = self._lights_closed
-        return m.advance(
-            STEP_SECONDS, self._n_sub, mode, sp, d.t_out[i], d.w_out[i], d.ghi[i], d.poa[i], occ[s], lt, zopen[s]
-        )
-
-    def _reference_state(self, day: int) -> tuple:
-        """``(model snapshot, history, night energy)`` at 07:30 of opening day ``day`` in the year's
-        :class:`ReferenceRun` (computed up to ``day`` on first use, then cached with the year data)."""
-        runs = self.data.reference_runs
-        ref = runs.get(self.params)
-        if ref is None:
-            ref = runs[self.params] = ReferenceRun(self.params, self.data.t_ground[0])
-        opening = self.data.opening
-        d = self.data
-        m, hist = ref.model, ref.hist
-        while day not in ref.states:
-            k = ref.next_index
-            target = opening[k] * SLOTS_PER_DAY + START_SLOT
-            if k == 0:  # cold start: as every run of the year before this state existed
-                m.reset_state(18.0 if d.winter[opening[0]] else 24.0, 50.0)
-                night = self._simulate_free(m, hist, max(0, target - 2 * SLOTS_PER_DAY), target, warm_control=True)
-            else:  # the previous opening day under the PI-CONST rule, then its night
-                prev = opening[k - 1]
-                date = d.dates[prev]
-                n_steps = cal.episode_steps(date)
-                sched = self._sched[cal.closing_hour(date)]
-                winter = d.winter[prev]
-                on = self._setpoint_actions[REFERENCE_WINTER_ACTION if winter else REFERENCE_SUMMER_ACTION]
-                off = self._setpoint_actions[TURN_OFF]
-                i0 = prev * SLOTS_PER_DAY + START_SLOT
-                m.t_ground = d.t_ground[prev]
-                for t in range(n_steps):
-                    in_window = t + 1 <= cal.OFF_WINDOW_STEPS or n_steps - t <= cal.OFF_WINDOW_STEPS
-                    mode, sp = off if in_window else on
-                    self._advance_open(m, i0 + t, sched, mode, sp)
-                hist.clear()
-                night = self._simulate_free(m, hist, i0 + n_steps, target, warm_control=False)
-            ref.states[opening[k]] = (_snapshot(m), tuple(hist), night)
-            ref.next_index = k + 1
-        return ref.states[day]
-
     def _start_day(self, pos: int, cold: bool) -> None:
-        day = self.episode_days[pos]
-        target = day * SLOTS_PER_DAY + START_SLOT
+        """Let the engine bring the building to episode ``pos`` and set its calendar (its first step next)."""
+        start = self.engine.start_day(self.episode_days[pos], cold)
         self._hist.clear()
-        if cold or self._sim_slot is None or self._sim_slot > target:
-            snap, hist, night = self._reference_state(day)
-            m = vars(self.model)
-            for k, v in snap.items():
-                m[k] = v.copy() if hasattr(v, "copy") else v
-            self._hist.extend(hist)
-        else:
-            night = self._simulate_free(self.model, self._hist, self._sim_slot, target, warm_control=False)
-        while len(self._hist) < LAG + 1:
-            self._hist.appendleft(self._hist[0])
-        self._begin_day(pos, night)
-        self.model.t_ground = self.data.t_ground[day]
-
-    def _begin_day(self, pos: int, night: tuple) -> None:
-        """Set the calendar of episode ``pos`` (its first step next) and start its KPIs; ``night``: energy of the
-        closed hours before it ``(el_s, gas_s, el_b, gas_b, cost_s, cost_b)``."""
+        self._hist.extend(start.history)
+        pad_history(self._hist)
         day = self.episode_days[pos]
-        self._night = night
+        self._night = start.night  # energy of the closed hours before it (el_s, gas_s, el_b, gas_b, cost_s, cost_b)
         self._pos = pos
         self._day = day
         self._date = self.data.dates[day]
@@ -494,72 +299,17 @@ class HVACSupermarketEnv(gym.Env):
         self._winter = self.data.winter[day]
         self._n_steps = cal.episode_steps(self._date)
         self._t = 0
-        self._slot = self._sim_slot = day * SLOTS_PER_DAY + START_SLOT
-        self._sched_today = self._sched[cal.closing_hour(self._date)]
+        self._slot = self.engine.slot
         self._band = self._bands[1 if self._winter else 0]
         self._steps_log = []  # per step: (p K, el_s, gas_s, el_b, gas_b, cost, night cost, r_energy, comfort, r_inf)
 
-    def _night_info(self) -> dict:
-        n = self._night
-        return {
-            "night_electric_kwh": n[0],
-            "night_gas_kwh": n[1],
-            "night_building_electric_kwh": n[2],
-            "night_building_gas_kwh": n[3],
-            "night_cost_eur": n[5] if self._building_cost else n[4],
-        }
-
     def _fill_obs(self) -> np.ndarray:
-        d = self.data
-        i = self._slot
-        h_now = self._hist[-1]
-        h_lag = self._hist[0]
-        tz, tzl = h_now[0], h_lag[0]
-        ts = self._t + 1
-        vals = [
-            1.0 if self._winter else 0.0,
-            self._weekday,
-            ts,
-            d.elec[i],
-            d.elec[i - LAG],
-            d.ghi[i],
-            d.ghi[i - LAG],
-            d.gas[i],
-            d.gas[i - LAG],
-            d.t_out[i],
-            d.t_out[min(i + LAG, len(d.t_out) - 1)] + self._fe[i],
-            tz[0],
-            tzl[0],
-            tz[1],
-            tzl[1],
-            tz[2],
-            tzl[2],
-            tz[3],
-            tzl[3],
-            tz[4],
-            tzl[4],
-            h_now[1],
-            h_lag[1],
-            h_now[2],
-            h_lag[2],
-            h_now[3],
-            h_lag[3],
-            self._n_steps - self._t,
-        ]
-        obs = self._obs
-        obs[:] = vals
-        # The exogenous features (calendar, prices, weather) are validated on construction; the simulated
-        # state is checked here. The lagged values were checked when they were "now", and at the start of
-        # a day the whole history (warm-up) is checked.
-        if self._t == 0 or not (_state_in_bounds(h_now) and _FC_LO <= vals[I_FORECAST] <= _FC_HI):
-            check_observation(obs, f"on {self._date_iso} at step {ts}")
-            for h in self._hist:
-                if not _state_in_bounds(h):
-                    raise SimulationError(
-                        f"simulated state out of its physical range before {self._date_iso} step {ts}: T_in of the "
-                        f"passive zones {h[0]}, RH {h[1]!r}, T_send {h[2]!r}, T_sales {h[3]!r}"
-                    )
-        return obs.copy()
+        clock = (self._t, self._n_steps, self._winter, self._weekday)
+        return fill_observation(self._obs, self.data, self._slot, self._hist, *clock, self._fe, self._date_iso)
+
+    def _t_in(self) -> dict:
+        h = self._hist[-1]
+        return dict(zip(ZONES, (h[3], *h[0]), strict=True))
 
     # ------------------------------------------------------------------ API
     @property
@@ -576,7 +326,7 @@ class HVACSupermarketEnv(gym.Env):
     def rewind(self) -> None:
         """Make the next plain ``reset()`` start again from the first day of the period (cold)."""
         self._pos = -1
-        self._sim_slot = None
+        self.engine.rewind()
 
     def _first_pos(self) -> int:
         """Position in ``episode_days`` of the period's first episode (``start_day_offset``)."""
@@ -592,7 +342,7 @@ class HVACSupermarketEnv(gym.Env):
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: ['day', 'random_day']")
         if self._fe is None or seed is not None:
-            self._draw_forecast_error()
+            self._fe = forecast_error(self.np_random, len(self.data.t_out), self.forecast_error_std)
         cold = False
         if "day" in options and options["day"] is not None:
             d = cal.parse_date(options["day"], self.year, "options['day']")
@@ -600,7 +350,7 @@ class HVACSupermarketEnv(gym.Env):
             if doy not in self.episode_days:
                 raise ValueError(f"options['day'] {d} is not an opening day of the configured period")
             pos = self.episode_days.index(doy)
-            cold = pos != self._pos + 1 or self._sim_slot is None
+            cold = pos != self._pos + 1 or self.engine.slot is None
         elif options.get("random_day"):
             pos = int(self.np_random.integers(len(self.episode_days)))
             cold = True
@@ -610,34 +360,11 @@ class HVACSupermarketEnv(gym.Env):
             pos = self._pos + 1
             if pos >= len(self.episode_days):
                 pos, cold = 0, True
-        if cold:
-            self._sim_slot = None
         self._start_day(pos, cold)
         obs = self._fill_obs()
         info = {"date": self._date_iso, "action_mask": self.action_masks(), "T_in": self._t_in()}
-        info.update(self._night_info())
+        info.update(night_info(self._night, self._building_cost))
         return obs, info
-
-    def _t_in(self) -> dict:
-        m = self.model
-        return dict(zip(ZONES, (m.t_a, *m.t_z), strict=True))
-
-    def _t_send(self) -> float:
-        return self.model.t_send
-
-    # ------------------------------------------------------------------ engine hooks of the step
-    def _advance(self, mode: int, sp: float) -> tuple:
-        """Run the current slot with the Sales unit in ``mode`` at set point ``sp`` and record the sensors.
-
-        :return: energy of the slot ``(el_sales, gas_sales, el_building, gas_building)`` kWh
-        """
-        gas_s, el_s, gas_o, el_o = self._advance_open(self.model, self._slot, self._sched_today, mode, sp)
-        self._record()
-        return el_s, gas_s, el_s + el_o, gas_s + gas_o
-
-    def _after_step(self, truncated: bool) -> None:
-        """Called after the clocks moved on and before the observation is read (the EnergyPlus backend waits
-        for its next slot here)."""
 
     def step(self, action):
         if self._day is None:
@@ -647,13 +374,13 @@ class HVACSupermarketEnv(gym.Env):
         a = validate_action(action)
         feasible = self._mask_now()[a]
         applied = a if feasible else (VENT_WINTER if self._winter else VENT_SUMMER)
-        mode, sp = self._setpoint_actions[applied]
+        mode, sp = ACTION_COMMANDS[applied]
         i = self._slot
-        el_s, gas_s, el_b, gas_b = self._advance(mode, sp)
+        truncated = self._t + 1 >= self._n_steps
+        reading, (el_s, gas_s, el_b, gas_b) = self.engine.advance(mode, sp, truncated)
+        self._hist.append(reading)
         self._t += 1
-        self._slot = self._sim_slot = i + 1
-        truncated = self._t >= self._n_steps
-        self._after_step(truncated)
+        self._slot = i + 1
         d = self.data
         pe, pg = d.elec[i], d.gas[i]
         cost_sales = el_s * pe + gas_s * pg
@@ -690,7 +417,7 @@ class HVACSupermarketEnv(gym.Env):
             "reward_comfort": -comfort,
             "reward_infeasible": r_infeasible,
             "T_in": t_in,
-            "T_send": self._t_send(),
+            "T_send": reading[2],
             "rh_sales": obs[OBS_INDEX["rh_sales"]].item(),
             "T_out": d.t_out[i + 1] if i + 1 < len(d.t_out) else d.t_out[i],
             "timestep": self._t,
@@ -704,41 +431,21 @@ class HVACSupermarketEnv(gym.Env):
 
     def episode_kpis(self) -> dict:
         """KPIs of the current episode so far (:data:`KPI_NAMES`; in ``info["kpis"]`` at its end)."""
-        cols = list(zip(*self._steps_log, strict=True)) if self._steps_log else [()] * 10
-        pen, el_s, gas_s, el_b, gas_b, cost, night_cost, r_energy, comfort, r_inf = cols
-        n = self._night
-        h = cal.STEP_HOURS
-        r_e, r_c, r_i = sum(r_energy), -sum(comfort), sum(r_inf)
-        return {
-            "discomfort_kh": sum(pen) * h,
-            "electric_kwh": sum(el_s),
-            "gas_kwh": sum(gas_s),
-            "building_electric_kwh": sum(el_b),
-            "building_gas_kwh": sum(gas_b),
-            "night_electric_kwh": n[0],
-            "night_gas_kwh": n[1],
-            "night_building_electric_kwh": n[2],
-            "night_building_gas_kwh": n[3],
-            "cost_eur": sum(cost),
-            "night_cost_eur": sum(night_cost),
-            "peak_electric_kw": max(el_s, default=0.0) / h,
-            "peak_gas_kw": max(gas_s, default=0.0) / h,
-            "building_peak_electric_kw": max(el_b, default=0.0) / h,
-            "building_peak_gas_kw": max(gas_b, default=0.0) / h,
-            "return": r_e + r_c + r_i,
-            "return_energy": r_e,
-            "return_comfort": r_c,
-            "return_infeasible": r_i,
-        }
+        return episode_kpis(self._steps_log, self._night)
 
     def render(self):
-        if self.render_mode == "ansi":
-            m = self.model
-            return (
-                f"{self.current_date} step {self._t}/{self._n_steps} T_sales={m.t_a:.2f}C "
-                f"T_send={m.t_send:.1f}C RH={relative_humidity(m.t_a, m.w):.0f}%"
-            )
-        return None
+        r = self.engine.reading() if self.render_mode == "ansi" else None
+        if r is None:
+            return None
+        return (
+            f"{self.current_date} step {self._t}/{self._n_steps} T_sales={r[3]:.2f}C "
+            f"T_send={r[2]:.1f}C RH={r[1]:.0f}%{self.engine.label}"
+        )
+
+    def close(self) -> None:
+        """Close the engine (EnergyPlus: stop the run and remove its folder; the env can be reset again)."""
+        self.engine.close()
+        super().close()
 
     @property
     def site(self):
@@ -748,6 +455,7 @@ class HVACSupermarketEnv(gym.Env):
 #: the public names (the schema and year-data names are re-exported from :mod:`.schema` / :mod:`.yeardata`)
 __all__ = [
     "ACTION_NAMES",
+    "DEFAULT_YEAR",
     "ENV_ARGUMENTS",
     "FORECAST_ERROR_PHI",
     "FORECAST_ERROR_STD_RANGE",

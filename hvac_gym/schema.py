@@ -122,6 +122,42 @@ def validate_action(action) -> int:
     return a
 
 
+#: the PI-CONST rule's constant seasonal set points (thesis section 5.2.3): one heating and one cooling set point of
+#: the action set, tracked by the AHU's PI loop
+PI_CONST_WINTER_ACTION = 4  # winter setpoint 17.0 C
+PI_CONST_SUMMER_ACTION = 10  # summer setpoint 25.0 C
+
+
+def pi_const_action(
+    winter: bool,
+    timestep: float | None = None,
+    steps_left: float | None = None,
+    winter_action: int = PI_CONST_WINTER_ACTION,
+    summer_action: int = PI_CONST_SUMMER_ACTION,
+) -> int:
+    """The PI-CONST rule, the one place it is written: the unit off in the 30-minute windows at the start and the
+    end of the day, else the season's constant set point. Used by :class:`hvac_gym.controllers.PIConstController`,
+    :func:`hvac_gym.evaluation.pi_const` and the engines' warm-ups and reference runs.
+
+    :param winter: the day is in the heating season
+    :param timestep: time-step of the day (1 = 07:30); ``None`` (with ``steps_left``): the season's set point
+        action without the turn-off windows (warm-ups, the occupied hours of a free-running day)
+    :param steps_left: steps until closing including the current one
+    :param winter_action: the winter set point action (0-6)
+    :param summer_action: the summer set point action (8-12)
+    """
+    if timestep is not None and (timestep <= cal.OFF_WINDOW_STEPS or steps_left <= cal.OFF_WINDOW_STEPS):
+        return TURN_OFF
+    return winter_action if winter else summer_action
+
+
+def pi_const_policy(
+    obs, winter_action: int = PI_CONST_WINTER_ACTION, summer_action: int = PI_CONST_SUMMER_ACTION
+) -> int:
+    """:func:`pi_const_action` of an observation (its season, time-step and steps left)."""
+    return pi_const_action(obs[I_SEASON] > 0.5, obs[I_TIMESTEP], obs[I_STEPS_LEFT], winter_action, summer_action)
+
+
 def comfort_penalty(t_in: float, band: tuple[float, float]) -> tuple[float, float]:
     """Comfort term of the reward (thesis section 5.2.1) for the Sales temperature ``t_in``.
 

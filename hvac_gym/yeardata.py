@@ -80,7 +80,7 @@ class _YearData:
             raise ValueError(f"weather for {year} has {w.n_days} days, expected {self.n_days}")
         self.opening = cal.opening_days(year)
         self.winter = [cal.is_winter(zone, d) for d in self.dates]
-        #: SimParams -> :class:`hvac_gym.env.ReferenceRun` (the building state of a continuous PI-CONST run
+        #: SimParams -> :class:`hvac_gym.rc_engine.ReferenceRun` (the building state of a continuous PI-CONST run
         #: at the start of each opening day), filled by the envs that use this year's data
         self.reference_runs: dict = {}
 

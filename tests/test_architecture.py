@@ -36,6 +36,10 @@ SIMULATOR = (
     "hvac_gym.env",
     "hvac_gym.schema",
     "hvac_gym.yeardata",
+    "hvac_gym.engine",
+    "hvac_gym.rc_engine",
+    "hvac_gym.observation",
+    "hvac_gym.kpis",
 )
 
 #: top-level packages that may be imported inside a function body: optional extras (setup.cfg) whose

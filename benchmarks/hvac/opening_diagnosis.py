@@ -162,11 +162,11 @@ def run_days(env, pol, rec: list | None) -> dict:
             n_night = len(rec) if rec is not None else 0
             obs, _ = env.reset()
             if rec is not None:
-                first = env._slot - (len(rec) - n_night)
-                slots_rc.extend(range(first, env._slot))
+                first = env.engine.slot - (len(rec) - n_night)
+                slots_rc.extend(range(first, env.engine.slot))
         done = False
         while not done:
-            slot = env._slot
+            slot = env.engine.slot
             obs, r, term, trunc, info = env.step(pol(obs))
             if rec is not None:
                 slots_rc.append(slot)
@@ -193,8 +193,8 @@ def run_energyplus(zone: str, cache: str | None) -> dict:
         with np.load(path, allow_pickle=False) as f:
             return {k: f[k] for k in f.files}
     env = HVACSupermarketEplusEnv(zone=zone, year=YEAR)
-    surf = sales_surfaces(env._idf)
-    areas = surface_areas(env._idf)
+    surf = sales_surfaces(env.engine.idf)
+    areas = surface_areas(env.engine.idf)
     var = [(v, "SALES") for v in ZONE_VARS]
     for s in surf:
         var += [("Surface Inside Face Temperature", s), ("Surface Inside Face Convection Heat Transfer Coefficient", s)]

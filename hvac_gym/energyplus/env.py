@@ -1,49 +1,17 @@
 """``HVACSupermarketEplus-v0``: HVACSupermarket-v0 with EnergyPlus as the building engine.
 
 Same observation (:data:`hvac_gym.env.OBSERVATION_NAMES`), actions and masks (:func:`hvac_gym.action_mask`),
-reward, calendar, prices and ``info`` keys as the RC backend (:class:`hvac_gym.env.HVACSupermarketEnv`, whose
-episode logic this class inherits); the building is the DOE reference supermarket simulated by EnergyPlus
-(:mod:`hvac_gym.energyplus.idf`, :mod:`hvac_gym.energyplus.runner`). See ``docs/energyplus.md``.
+reward, calendar, prices and ``info`` keys as the RC backend: the env is :class:`hvac_gym.env.HVACSupermarketEnv`
+with :class:`hvac_gym.energyplus.engine.EnergyPlusEngine` as its engine; the building is the DOE reference
+supermarket simulated by EnergyPlus (:mod:`hvac_gym.energyplus.idf`, :mod:`hvac_gym.energyplus.runner`). See
+``docs/energyplus.md``.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
-import os
-import shutil
-import tempfile
-import weakref
-
-from .. import calendar as cal
-from ..env import (
-    OCCUPANCY_BY_HOUR,
-    REFERENCE_SUMMER_ACTION,
-    REFERENCE_WINTER_ACTION,
-    START_SLOT,
-    HVACSupermarketEnv,
-)
-from ..params import RHO_AIR, ZONES
-from ..physics import COOL, HEAT, MIXED_AIR_LOW_LIMIT, OFF, VENT_ECO
-from ..weather import SLOTS_PER_DAY
-from .epw import write_epw
-from .idf import build_idf, sales_air_loop, set_run_period
-from .runner import HIGH_COOL_SETPOINT, LOW_HEAT_SETPOINT, Command, Energy, EnergyPlusError, EnergyPlusRunner
-
-#: days simulated under the PI-CONST rule before a jump target, after EnergyPlus's own warm-up days (which
-#: repeat the first day until the zone temperatures converge). Measured, zone E 2017-04-20 under PI-CONST:
-#: jump vs a sequential run from 2 January -355.79 vs -356.85 with 2 days (0.30 %), -356.80 with 7 (0.01 %).
-WARMUP_DAYS = 7
-
-
-def _cleanup(resources: dict) -> None:
-    """Close the runner and remove the temporary folder (also called by the garbage collector)."""
-    runner = resources.pop("runner", None)
-    if runner is not None:
-        runner.close()
-    root = resources.pop("root", None)
-    if root is not None:
-        shutil.rmtree(root, ignore_errors=True)
+from ..engine import EngineSetup
+from ..env import HVACSupermarketEnv
+from .engine import WARMUP_DAYS, EnergyPlusEngine
 
 
 class HVACSupermarketEplusEnv(HVACSupermarketEnv):
@@ -60,213 +28,18 @@ class HVACSupermarketEplusEnv(HVACSupermarketEnv):
     """
 
     def __init__(self, *args, tmp_dir: str | None = None, extra_variables: tuple = (), **kwargs):
-        super().__init__(*args, **kwargs)
+        self.tmp_dir = tmp_dir
         self.extra_variables = tuple(extra_variables)
-        self.extra_trace: list = []
-        if tmp_dir is not None and not os.path.isdir(tmp_dir):
-            raise ValueError(f"tmp_dir {tmp_dir!r} is not a directory")
-        self._tmp_parent = tmp_dir
-        d = self.data
-        self._period_end = d.dates[self.episode_days[-1]]
-        self._idf = build_idf(
-            self.zone,
-            self.year,
-            d.weather.t_out,
-            d.weather.rh_out,
-            d.dates[self.episode_days[0]],
-            self._period_end,
-            OCCUPANCY_BY_HOUR,
-            self.params.building.lights_closed,
-            self.params.building.night_setback_heat,
-        )
-        self._sales_loop = sales_air_loop(self._idf)
-        a = self.params.ahu
-        # minimum outdoor-air fraction of the Sales unit, as in the RC backend (1.5 L/(s m2) of the supply)
-        self._x_min = min(1.0, a.oa_per_area * self.params.building.sales_area * RHO_AIR / a.supply_flow)
-        self._res: dict = {}
-        self._finalizer = weakref.finalize(self, _cleanup, self._res)
-        self._runner: EnergyPlusRunner | None = None
-        self._n_runs = 0
-        self._last = None
-        self._night = Energy()
-        self._awaiting = False  # the worker waits for the action of slot self._slot
+        super().__init__(*args, **kwargs)
 
-    # ------------------------------------------------------------------ runs
-    def _root(self) -> str:
-        root = self._res.get("root")
-        if root is None or not os.path.isdir(root):
-            root = tempfile.mkdtemp(prefix="hvac_gym_eplus_", dir=self._tmp_parent)
-            self._res["root"] = root
-            write_epw(self.data.weather, os.path.join(root, "weather.epw"))
-        return root
+    def make_engine(self, setup: EngineSetup) -> EnergyPlusEngine:
+        """The EnergyPlus engine (``tmp_dir``, ``extra_variables``)."""
+        return EnergyPlusEngine(setup, self.tmp_dir, self.extra_variables)
 
-    def _stop_run(self) -> None:
-        runner = self._res.pop("runner", None)
-        self._runner = None
-        if runner is not None:
-            runner.close()
+    @property
+    def extra_trace(self) -> list:
+        """The ``extra_variables`` records ``(slot, values)`` of all runs so far."""
+        return self.engine.extra_trace
 
-    def _new_run(self, day: int) -> None:
-        """Start EnergyPlus ``WARMUP_DAYS`` before day-of-year ``day``; the agent controls from ``day`` on."""
-        self._stop_run()
-        root = self._root()
-        d = self.data
-        first = max(0, day - WARMUP_DAYS)
-        set_run_period(self._idf, d.dates[first], self._period_end)
-        self._n_runs += 1
-        work = os.path.join(root, f"run{self._n_runs}")
-        os.makedirs(work)
-        idf_path = os.path.join(work, "in.idf")
-        self._idf.write(idf_path)
-        agent = set()
-        for e in self.episode_days:
-            if e >= day:
-                s0 = e * SLOTS_PER_DAY + START_SLOT
-                agent.update(range(s0, s0 + cal.episode_steps(d.dates[e])))
-        free = {}
-        for e in range(first, day):
-            if e in self._opening_set:
-                s0 = e * SLOTS_PER_DAY + START_SLOT
-                cmd = self._pi_const(d.winter[e])
-                free.update(dict.fromkeys(range(s0, s0 + cal.episode_steps(d.dates[e])), cmd))
-        agent_slots = frozenset(agent)
-        # the night before ``day`` starts at the closing of the last warm-up day (as on the RC backend)
-        warm_days = [e for e in range(first, day) if e in self._opening_set]
-        night_from = -1
-        if warm_days:
-            night_from = warm_days[-1] * SLOTS_PER_DAY + START_SLOT + cal.episode_steps(d.dates[warm_days[-1]])
-        self._night_from = max(night_from, first * SLOTS_PER_DAY)
-        runner = EnergyPlusRunner(
-            idf_path,
-            os.path.join(root, "weather.epw"),
-            work,
-            agent_slots.__contains__,
-            free.get,
-            self._sales_loop,
-            energy_from=night_from,
-            extra_variables=self.extra_variables,
-            extra_trace=self.extra_trace,
-        )
-        self._res["runner"] = runner
-        self._runner = runner
-        self._awaiting = False
-        self._run_first_day = day
-        self._sim_slot = None
 
-    def _pi_const(self, winter: bool) -> Command:
-        """The PI-CONST rule's set point of the season (warm-up days, the rest of a day left by a reset)."""
-        return self._command(*self._setpoint_actions[REFERENCE_WINTER_ACTION if winter else REFERENCE_SUMMER_ACTION])
-
-    def _command(self, mode: int, sp: float) -> Command:
-        # as the RC backend: heating coil only for winter set points, DX coil only for summer set points
-        if mode == HEAT:
-            return Command(sp, HIGH_COOL_SETPOINT, True, cool_coil=False)
-        if mode == COOL:
-            return Command(LOW_HEAT_SETPOINT, sp, True, heat_coil=False)
-        if mode == OFF:
-            return Command(LOW_HEAT_SETPOINT, HIGH_COOL_SETPOINT, False, heat_coil=False, cool_coil=False)
-        frac = None
-        if mode == VENT_ECO:
-            t_a = self._last.t_zones[0]
-            t_out = self.data.t_out[self._slot]
-            if t_out < t_a:  # economizer to the mixed-air low limit, as the RC backend
-                x = (MIXED_AIR_LOW_LIMIT - t_a) / (t_out - t_a)
-                frac = min(1.0, max(self._x_min, x))
-        return Command(LOW_HEAT_SETPOINT, HIGH_COOL_SETPOINT, True, frac, heat_coil=False, cool_coil=False)
-
-    # ------------------------------------------------------------------ base-class hooks
-    def _record_sensors(self, s) -> None:
-        tz = s.t_zones
-        self._hist.append((tuple(tz[1:]), s.rh_sales, s.t_send, tz[0]))
-        self._last = s
-
-    def _start_day(self, pos: int, cold: bool) -> None:
-        day = self.episode_days[pos]
-        target = day * SLOTS_PER_DAY + START_SLOT
-        r = self._runner
-        first = self._sim_slot
-        if cold or r is None or not r.alive or self._sim_slot is None or self._sim_slot > target:
-            self._new_run(day)
-            first = self._night_from
-        night = Energy()
-        if self._awaiting:  # reset in the middle of a day: the rest of it runs under the PI-CONST rule
-            self._runner.send(self._pi_const(self._winter))
-            self._awaiting = False
-        while True:
-            msg = self._runner.receive()
-            kind = msg[0]
-            if kind == "done":
-                self._stop_run()
-                raise EnergyPlusError(f"the EnergyPlus run ended before {self.data.dates[day]}")
-            e = msg[2]
-            for f in dataclasses.fields(Energy):
-                setattr(night, f.name, getattr(night, f.name) + getattr(e, f.name))
-            if kind == "end":
-                continue
-            hist = msg[1]
-            slot = hist[-1].slot
-            if slot == target:
-                self._awaiting = True
-                break
-            if slot > target:  # pragma: no cover - guarded by the run start above
-                raise EnergyPlusError(f"EnergyPlus is at slot {slot}, past the requested start {target}")
-            # the rest of an unfinished day: the PI-CONST rule
-            self._runner.send(self._pi_const(self.data.winter[slot // SLOTS_PER_DAY]))
-        self._hist.clear()
-        for s in hist:
-            self._record_sensors(s)
-        while len(self._hist) < len(hist) or len(self._hist) < self._hist.maxlen:
-            self._hist.appendleft(self._hist[0])
-        # EnergyPlus sums the energy, not its cost: the night is costed at the mean prices of its slots
-        d = self.data
-        n = max(1, target - first)
-        pe = math.fsum(d.elec[first:target]) / n
-        pg = math.fsum(d.gas[first:target]) / n
-        cost_s = night.sales_electric * pe + night.sales_gas * pg
-        cost_b = night.building_electric * pe + night.building_gas * pg
-        self._begin_day(
-            pos, (night.sales_electric, night.sales_gas, night.building_electric, night.building_gas, cost_s, cost_b)
-        )
-
-    def _t_in(self) -> dict:
-        return dict(zip(ZONES, self._last.t_zones, strict=True))
-
-    def _t_send(self) -> float:
-        return self._last.t_send
-
-    # ------------------------------------------------------------------ engine hooks of the step
-    def _advance(self, mode: int, sp: float) -> tuple:
-        r = self._runner
-        r.send(self._command(mode, sp))
-        self._awaiting = False
-        msg = r.receive()
-        if msg[0] != "end":
-            raise EnergyPlusError(f"unexpected EnergyPlus message {msg[0]!r} after an action")
-        s, e = msg[1], msg[2]
-        self._record_sensors(s)
-        return e.sales_electric, e.sales_gas, e.building_electric, e.building_gas
-
-    def _after_step(self, truncated: bool) -> None:
-        if not truncated:
-            nxt = self._runner.receive()  # the worker now waits for the next action
-            if nxt[0] != "start":
-                raise EnergyPlusError(f"unexpected EnergyPlus message {nxt[0]!r} inside an episode")
-            self._awaiting = True
-
-    # ------------------------------------------------------------------ API
-    def render(self):
-        if self.render_mode == "ansi" and self._last is not None:
-            s = self._last
-            return (
-                f"{self.current_date} step {self._t}/{self._n_steps} T_sales={s.t_zones[0]:.2f}C "
-                f"T_send={s.t_send:.1f}C RH={s.rh_sales:.0f}% (EnergyPlus)"
-            )
-        return None
-
-    def close(self) -> None:
-        """Stop EnergyPlus and remove the temporary folder (the env can be reset again afterwards)."""
-        _cleanup(self._res)
-        self._runner = None
-        self._awaiting = False
-        self._sim_slot = None
-        super().close()
+__all__ = ["WARMUP_DAYS", "HVACSupermarketEplusEnv"]
