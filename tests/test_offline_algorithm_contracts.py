@@ -24,9 +24,11 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from sb3_offline import TD3BC, TD4BC, DatasetError
+from sb3_offline.common import finetuning, offline_data, saving
 from sb3_offline.common import offline_algorithm as oa
 from sb3_offline.common.callbacks import GradientStepProgressBar
-from sb3_offline.common.offline_algorithm import DEFAULT_OFFLINE_LOG_INTERVAL, RESUME_STATE_KEY, OfflineAlgorithm
+from sb3_offline.common.offline_algorithm import DEFAULT_OFFLINE_LOG_INTERVAL, OfflineAlgorithm
+from sb3_offline.common.saving import RESUME_STATE_KEY
 from tests._toy import MaskedEnv, masked_env_data, random_continuous_data, random_discrete_data
 
 TINY = dict(policy_kwargs=dict(net_arch=[8]), batch_size=8)
@@ -356,7 +358,7 @@ def test_resume_state_keeps_a_buffer_generator():
 
 def test_export_passes_path_and_format(monkeypatch, tmp_path):
     calls = []
-    monkeypatch.setattr(oa, "export_policy", lambda *a, **kw: calls.append((a, kw)) or pathlib.Path("x"))
+    monkeypatch.setattr(saving, "export_policy", lambda *a, **kw: calls.append((a, kw)) or pathlib.Path("x"))
     model = _td3()
     assert model.export(tmp_path / "p", format="onnx") == pathlib.Path("x")
     assert calls == [((model, tmp_path / "p"), {"format": "onnx"})]
@@ -416,7 +418,8 @@ def test_attach_dataset_keeps_the_normalisation_unless_asked():
 
 def test_attach_dataset_remembers_a_dataset_id(tmp_path, monkeypatch):
     data = random_continuous_data(32)
-    monkeypatch.setattr(oa, "as_dataset", lambda d, **kw: _as_dataset(data, **kw))
+    for module in (oa, offline_data):  # construction and attach_dataset both resolve ids
+        monkeypatch.setattr(module, "as_dataset", lambda d, **kw: _as_dataset(data, **kw))
     model = TD3BC("MlpPolicy", observation_space=OBS4, action_space=BOX2, **TINY)
     model.attach_dataset("some/registered-v0")
     assert model.dataset_source == "some/registered-v0"
@@ -972,7 +975,8 @@ def _spy_progress_bars(monkeypatch) -> list:
         def _on_step(self) -> bool:
             return True
 
-    monkeypatch.setattr(oa, "GradientStepProgressBar", Spy)
+    for module in (oa, finetuning):  # learn_offline's bar and finetune's
+        monkeypatch.setattr(module, "GradientStepProgressBar", Spy)
     return made
 
 
@@ -1007,7 +1011,7 @@ def test_finetune_keeps_only_the_infos_that_storing_reads():
     assert set(kept[2]["infos"][0]) == {"is_success", "terminal_observation", "TimeLimit.truncated", "episode"}
     assert kept[2]["dones"].tolist() == [True] and set(kept[0]["acting_state"]) == set(model._acting_state())
     np.testing.assert_array_equal(kept[1]["new_obs"], kept[1]["new_obs"])
-    assert oa._STORED_INFO_KEYS == ("terminal_observation", "TimeLimit.truncated", "episode", "is_success")
+    assert finetuning._STORED_INFO_KEYS == ("terminal_observation", "TimeLimit.truncated", "episode", "is_success")
 
 
 def test_td3bc_finetune_restores_its_action_noise():
@@ -1350,7 +1354,7 @@ def test_validation_td_error_uses_masks_the_device_and_one_row(monkeypatch):
     monkeypatch.setattr(oa.TensorReplayBuffer, "from_dataset", classmethod(spy))
     got = model.validation_td_error(data)
     assert seen[-1]["device"] == model.device and seen[-1]["action_mask_fn"] is not None
-    buffer = real(oa.TensorReplayBuffer, oa.as_dataset(data, observation_space=model.observation_space,
+    buffer = real(oa.TensorReplayBuffer, offline_data.as_dataset(data, observation_space=model.observation_space,
                   action_space=model.action_space), model.observation_space, model.action_space,
                   action_mask_fn=model._dataset_mask_fn())  # fmt: skip
     f = buffer.fields()

@@ -84,7 +84,7 @@ def _torn_write(path, *args, **kwargs):
 
 _CRASHING_SAVE = """
 import sys
-import sb3_offline.common.offline_algorithm as oa
+import sb3_offline.common.saving as oa
 from sb3_offline import TD4BC
 from tests.test_save_resume import _torn_write
 
@@ -99,7 +99,7 @@ def _save_in_a_dying_process(model, target: Path) -> int:
     if hasattr(os, "fork"):  # fast: no new interpreter
         pid = os.fork()
         if pid == 0:  # pragma: no cover - the child never returns
-            import sb3_offline.common.offline_algorithm as oa
+            import sb3_offline.common.saving as oa
 
             oa.save_to_zip_file = _torn_write
             model.save(target)
@@ -150,7 +150,7 @@ def test_sigkill_at_random_moments_of_repeated_saves_never_leaves_an_unloadable_
 
 
 def test_failed_save_leaves_previous_file_and_next_save_cleans_up(tmp_path, monkeypatch):
-    import sb3_offline.common.offline_algorithm as oa
+    import sb3_offline.common.saving as oa
 
     model = _model(TD3BC).learn_offline(5)
     model.save(tmp_path / "m")  # SB3's rule: .zip appended

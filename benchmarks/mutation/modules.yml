@@ -49,6 +49,84 @@ offline_algorithm:
           tests/test_training_edges.py::test_finetune_space_mismatch_names_the_shapes_in_one_short_line,
           tests/test_training_edges.py::test_predict_on_a_wrong_shaped_observation_says_expected_and_got,
           -k, "not compiled and not zoo and not sigkill"]
+offline_saving:
+  file: sb3_offline/common/saving.py
+  # save / load, resume state, export, replay buffers (split out of offline_algorithm, issue 27); the base class's test selection
+  tests: [tests/test_deprecations.py, 
+          tests/test_offline_algorithm_contracts.py,
+          tests/test_save_resume.py,
+          tests/test_algorithms.py::test_save_load_predicts_identically_without_dataset,
+          tests/test_algorithms.py::test_save_load_with_dataset_continues_offline,
+          tests/test_algorithms.py::test_normalisation_statistics_come_from_dataset,
+          tests/test_algorithms.py::test_learn_offline_drives_sb3_callbacks_once_per_gradient_step,
+          tests/test_algorithms.py::test_logger_records_thesis_quantities,
+          tests/test_algorithms.py::test_finetune_epsilon_decays_linearly_then_holds,
+          tests/test_algorithms.py::test_naive_finetune_drops_bc_term,
+          tests/test_algorithms.py::test_no_env_no_dataset_is_a_clear_error,
+          tests/test_algorithms.py::test_finetune_adopts_env_spaces_when_built_from_data_alone,
+          tests/test_algorithms.py::test_learn_offline_eval_env_and_early_stopping,
+          tests/test_algorithms.py::test_sb3_progress_bar_callback_counts_gradient_steps_offline,
+          tests/test_training_edges.py::test_custom_features_extractor_is_rejected,
+          tests/test_training_edges.py::test_discrete_action_space_must_start_at_zero,
+          tests/test_training_edges.py::test_targets_are_polyak_averaged_at_rate_tau,
+          tests/test_training_edges.py::test_actor_and_targets_update_every_policy_delay_critic_steps,
+          tests/test_training_edges.py::test_progress_bar_logs_plain_lines_with_rate_and_eta_when_not_a_tty,
+          tests/test_training_edges.py::test_progress_bar_is_a_rich_bar_on_a_terminal,
+          tests/test_training_edges.py::test_finetune_space_mismatch_names_the_shapes_in_one_short_line,
+          tests/test_training_edges.py::test_predict_on_a_wrong_shaped_observation_says_expected_and_got,
+          -k, "not compiled and not zoo and not sigkill"]
+offline_data:
+  file: sb3_offline/common/offline_data.py
+  # the frozen dataset, normalisation, held-out TD error (split out of offline_algorithm, issue 27); the base class's test selection
+  tests: [tests/test_deprecations.py, 
+          tests/test_offline_algorithm_contracts.py,
+          tests/test_save_resume.py,
+          tests/test_algorithms.py::test_save_load_predicts_identically_without_dataset,
+          tests/test_algorithms.py::test_save_load_with_dataset_continues_offline,
+          tests/test_algorithms.py::test_normalisation_statistics_come_from_dataset,
+          tests/test_algorithms.py::test_learn_offline_drives_sb3_callbacks_once_per_gradient_step,
+          tests/test_algorithms.py::test_logger_records_thesis_quantities,
+          tests/test_algorithms.py::test_finetune_epsilon_decays_linearly_then_holds,
+          tests/test_algorithms.py::test_naive_finetune_drops_bc_term,
+          tests/test_algorithms.py::test_no_env_no_dataset_is_a_clear_error,
+          tests/test_algorithms.py::test_finetune_adopts_env_spaces_when_built_from_data_alone,
+          tests/test_algorithms.py::test_learn_offline_eval_env_and_early_stopping,
+          tests/test_algorithms.py::test_sb3_progress_bar_callback_counts_gradient_steps_offline,
+          tests/test_training_edges.py::test_custom_features_extractor_is_rejected,
+          tests/test_training_edges.py::test_discrete_action_space_must_start_at_zero,
+          tests/test_training_edges.py::test_targets_are_polyak_averaged_at_rate_tau,
+          tests/test_training_edges.py::test_actor_and_targets_update_every_policy_delay_critic_steps,
+          tests/test_training_edges.py::test_progress_bar_logs_plain_lines_with_rate_and_eta_when_not_a_tty,
+          tests/test_training_edges.py::test_progress_bar_is_a_rich_bar_on_a_terminal,
+          tests/test_training_edges.py::test_finetune_space_mismatch_names_the_shapes_in_one_short_line,
+          tests/test_training_edges.py::test_predict_on_a_wrong_shaped_observation_says_expected_and_got,
+          -k, "not compiled and not zoo and not sigkill"]
+offline_finetuning:
+  file: sb3_offline/common/finetuning.py
+  # fine-tuning and its mid-step resume (split out of offline_algorithm, issue 27); the base class's test selection
+  tests: [tests/test_deprecations.py, 
+          tests/test_offline_algorithm_contracts.py,
+          tests/test_save_resume.py,
+          tests/test_algorithms.py::test_save_load_predicts_identically_without_dataset,
+          tests/test_algorithms.py::test_save_load_with_dataset_continues_offline,
+          tests/test_algorithms.py::test_normalisation_statistics_come_from_dataset,
+          tests/test_algorithms.py::test_learn_offline_drives_sb3_callbacks_once_per_gradient_step,
+          tests/test_algorithms.py::test_logger_records_thesis_quantities,
+          tests/test_algorithms.py::test_finetune_epsilon_decays_linearly_then_holds,
+          tests/test_algorithms.py::test_naive_finetune_drops_bc_term,
+          tests/test_algorithms.py::test_no_env_no_dataset_is_a_clear_error,
+          tests/test_algorithms.py::test_finetune_adopts_env_spaces_when_built_from_data_alone,
+          tests/test_algorithms.py::test_learn_offline_eval_env_and_early_stopping,
+          tests/test_algorithms.py::test_sb3_progress_bar_callback_counts_gradient_steps_offline,
+          tests/test_training_edges.py::test_custom_features_extractor_is_rejected,
+          tests/test_training_edges.py::test_discrete_action_space_must_start_at_zero,
+          tests/test_training_edges.py::test_targets_are_polyak_averaged_at_rate_tau,
+          tests/test_training_edges.py::test_actor_and_targets_update_every_policy_delay_critic_steps,
+          tests/test_training_edges.py::test_progress_bar_logs_plain_lines_with_rate_and_eta_when_not_a_tty,
+          tests/test_training_edges.py::test_progress_bar_is_a_rich_bar_on_a_terminal,
+          tests/test_training_edges.py::test_finetune_space_mismatch_names_the_shapes_in_one_short_line,
+          tests/test_training_edges.py::test_predict_on_a_wrong_shaped_observation_says_expected_and_got,
+          -k, "not compiled and not zoo and not sigkill"]
 buffers:
   file: sb3_offline/common/buffers.py
   # the buffer's own contract tests, plus the training-level tests that state a buffer behaviour (every buffer function

@@ -127,10 +127,6 @@ class TD3BC(OfflineAlgorithm):
             dim = int(np.prod(self.action_space.shape))
             self.action_noise = NormalActionNoise(np.zeros(dim), 0.1 * np.ones(dim))  # TD3's default std 0.1
 
-    def _excluded_save_params(self) -> list[str]:
-        heads = ["pi_net", "pi_target_net", "q_nets", "q_target_nets"]  # re-created from the policy
-        return super()._excluded_save_params() + heads
-
     def _create_heads(self) -> None:
         """The networks on normalised states: ``pi_net`` s -> tanh action (B, act_dim), ``q_nets[i]``
         [s, a] -> Q_i(s, a) (B, 1)."""

@@ -157,8 +157,7 @@ class TD4BC(OfflineAlgorithm):
         )
 
     def _excluded_save_params(self) -> list[str]:
-        heads = ["pi_net", "pi_target_net", "q_nets", "q_target_nets"]  # re-created from the policy
-        return super()._excluded_save_params() + heads + ["_last_action_masks"]
+        return super()._excluded_save_params() + ["_last_action_masks"]  # acting state, re-made by the next step
 
     def _create_heads(self) -> None:
         """The networks on normalised states: ``pi_net`` s -> logits (B, n), ``q_nets[i]`` s -> Q_i(s, .) (B, n)."""
