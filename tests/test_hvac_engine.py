@@ -197,3 +197,25 @@ def test_the_energyplus_env_builds_no_rc_model(monkeypatch):
         assert env.render() is None
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("scope", ["sales", "building"])
+@pytest.mark.parametrize("night_cost", [False, True])
+def test_the_reward_terms_sum_to_the_reward_and_the_night_is_charged_once(scope, night_cost):
+    """On the fake engine's known energy: reward = energy + comfort + infeasible terms at every step, the energy
+    term is -lambda x the step's cost in the chosen scope, and with ``night_cost`` the first step (only) carries
+    the night's cost of that scope (the fake night: 5 EUR for Sales, 6 EUR for the building)."""
+    env = FakeEnv(night_cost=night_cost, params={"cost_scope": scope}, **SHORT)
+    obs, _ = env.reset(seed=0)
+    rows = _day(env, obs)
+    lam = env.params.reward.lam
+    for t, (_, r, info) in enumerate(rows):
+        assert r == pytest.approx(info["reward_energy"] + info["reward_comfort"] + info["reward_infeasible"])
+        assert info["reward_comfort"] == -info["comfort_penalty"] <= 0.0
+        step_cost = info["building_cost_eur"] if scope == "building" else info["sales_cost_eur"]
+        night = (6.0 if scope == "building" else 5.0) if night_cost and t == 0 else 0.0
+        assert info["night_cost_eur"] == night
+        assert info["cost_eur"] == pytest.approx(step_cost + night)
+        assert info["reward_energy"] == pytest.approx(-lam * (step_cost + night))
+    kpis = rows[-1][2]["kpis"]
+    assert kpis["return"] == pytest.approx(sum(r for _, r, _ in rows))

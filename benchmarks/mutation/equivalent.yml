@@ -50,11 +50,11 @@ datasets_validation:
   sb3_offline.datasets.validation.x__check_finite__mutmut_18: "0-d arrays loop over range(0, 2, 65536) instead of range(0, 1, 65536): both are [0]"
   sb3_offline.datasets.validation.x__check_finite__mutmut_20: "the whole array instead of the chunk: the first chunk (start 0) then checks everything and finds the same first index (only slower)"
 hvac_env_step:
-  # re-keyed after the RC and EnergyPlus step were merged into one step() (mutant numbers moved); each diff re-read
-  hvac_gym.env.xǁHVACSupermarketEnvǁstep__mutmut_139: "the T_out guard i + 1 < len(t_out) forced true: it is always true in step, whose last slot (19:00 on 31 December at the latest) is hours before the year's last slot"
-  hvac_gym.env.xǁHVACSupermarketEnvǁstep__mutmut_142: "guard i - 1 < len(t_out): true like i + 1 < len(t_out) for every slot step reaches (never within a day of the year's end)"
-  hvac_gym.env.xǁHVACSupermarketEnvǁstep__mutmut_143: "guard i + 2 < len(t_out): true like i + 1 < len(t_out) for every slot step reaches (never within a day of the year's end)"
-  hvac_gym.env.xǁHVACSupermarketEnvǁstep__mutmut_144: "guard i + 1 <= len(t_out): true like i + 1 < len(t_out) for every slot step reaches (never within a day of the year's end)"
+  # re-keyed after step() moved onto the engine protocol (issue 27; mutant numbers moved); each diff re-read
+  hvac_gym.env.xǁHVACSupermarketEnvǁstep__mutmut_144: "the T_out guard i + 1 < len(t_out) forced true: it is always true in step, whose last slot (19:00 on 31 December at the latest) is hours before the year's last slot"
+  hvac_gym.env.xǁHVACSupermarketEnvǁstep__mutmut_147: "guard i - 1 < len(t_out): true like i + 1 < len(t_out) for every slot step reaches (never within a day of the year's end)"
+  hvac_gym.env.xǁHVACSupermarketEnvǁstep__mutmut_148: "guard i + 2 < len(t_out): true like i + 1 < len(t_out) for every slot step reaches (never within a day of the year's end)"
+  hvac_gym.env.xǁHVACSupermarketEnvǁstep__mutmut_149: "guard i + 1 <= len(t_out): true like i + 1 < len(t_out) for every slot step reaches (never within a day of the year's end)"
 
 datasets_registry:
   sb3_offline.datasets.registry.x__load_cached__mutmut_14: "warnings.warn(msg, None, ...): a None category is UserWarning, the category given"

@@ -173,7 +173,9 @@ hvac_env_step:
   file: hvac_gym/env.py
   functions: [HVACSupermarketEnv.action_masks, HVACSupermarketEnv._mask_now, HVACSupermarketEnv.step]
   # test_hvac_kpis.py states the reward split, the night cost and the episode KPIs that step() now writes
-  tests: [tests/test_hvac_env.py, tests/test_hvac_properties.py, tests/test_hvac_schema_contracts.py, tests/test_hvac_kpis.py]
+  # test_hvac_engine.py drives step() on a fake engine of known energy (night cost, cost scope, the last-step flag)
+  tests: [tests/test_hvac_env.py, tests/test_hvac_properties.py, tests/test_hvac_schema_contracts.py, tests/test_hvac_kpis.py,
+          tests/test_hvac_engine.py]
 # The losses both update paths share (issue 27): the shape tests, the closed-form-gradient tests, the single-run
 # contract tests and the batched-equals-single tests state every term.
 common_losses:
