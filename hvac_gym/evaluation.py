@@ -40,10 +40,8 @@ import inspect
 import json
 import logging
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -453,18 +451,3 @@ def _evaluate_finetune(model, env: HVACSupermarketEnv, finetune: dict, seed: int
     progress.close()
     log.dates = log.dates[: len(log.returns)]
     return year_result(env.zone, env.year, log, steps, backend)
-
-
-def __getattr__(name: str) -> Any:
-    """``plot_action_heatmaps`` moved to the bridge (it draws with sb3_offline's panel plotter): the old path
-    still works, with a ``DeprecationWarning``; importing this module alone never imports sb3_offline."""
-    if name == "plot_action_heatmaps":
-        from .offline import plots  # deprecated alias: the bridge is imported only on this old path
-
-        warnings.warn(
-            "hvac_gym.evaluation.plot_action_heatmaps moved to hvac_gym.offline.plots.plot_action_heatmaps",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        return plots.plot_action_heatmaps
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

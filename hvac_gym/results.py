@@ -34,7 +34,8 @@ class YearResult:
     :param returns_energy: per-episode energy part of the return (``-lambda * cost``)
     :param returns_comfort: per-episode comfort part of the return (``-sum exp(p)``)
     :param episode_kpis: per-episode KPI dicts
-    :param controllable: the policy against the constant policies (:func:`hvac_gym.evaluation.constant_policy_baselines`), or ``{}``
+    :param controllable: the policy against the constant policies
+        (:func:`hvac_gym.evaluation.constant_policy_baselines`), or ``{}``
     :param backend: ``"rc"`` or ``"energyplus"``
     """
 

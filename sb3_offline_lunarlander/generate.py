@@ -27,7 +27,8 @@ from stable_baselines3.common.env_util import make_vec_env
 from sb3_offline.common.atomic import atomic_write_text
 from sb3_offline.datasets.cache import verify_checksum, write_checksum
 from sb3_offline.datasets.collect import collect_dataset
-from sb3_offline.datasets.core import DatasetError, OfflineDataset, d4rl_score
+from sb3_offline.datasets.core import OfflineDataset, d4rl_score
+from sb3_offline.datasets.errors import DatasetError
 from sb3_offline.datasets.io import load_npz
 
 from .agents import (

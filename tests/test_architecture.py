@@ -25,22 +25,14 @@ PACKAGES = ("sb3_offline", "hvac_gym", "sb3_offline_lunarlander")
 #: benchmark-data packages outside the library core: ``sb3_offline`` must not import them (entry points instead)
 BENCHMARK_PACKAGES = ("hvac_gym", "sb3_offline_lunarlander")
 
-#: hvac_gym modules that make up the simulator: they must not import sb3_offline
-SIMULATOR = (
-    "hvac_gym",
-    "hvac_gym.params",
-    "hvac_gym.weather",
-    "hvac_gym.prices",
-    "hvac_gym.calendar",
-    "hvac_gym.physics",
-    "hvac_gym.env",
-    "hvac_gym.schema",
-    "hvac_gym.yeardata",
-    "hvac_gym.engine",
-    "hvac_gym.rc_engine",
-    "hvac_gym.observation",
-    "hvac_gym.kpis",
-)
+#: the only part of hvac_gym that may import sb3_offline: the bridge (datasets, registry, plots, fine-tuning); every
+#: other hvac_gym module is the simulator and its baselines (a prefix rule, so a new simulator module is covered)
+BRIDGE_PREFIX = "hvac_gym.offline"
+
+
+def _is_simulator(module: str) -> bool:
+    return _top(module) == "hvac_gym" and not (module == BRIDGE_PREFIX or module.startswith(BRIDGE_PREFIX + "."))
+
 
 #: top-level packages that may be imported inside a function body: optional extras (setup.cfg) whose
 #: absence must not break ``import sb3_offline`` / ``import hvac_gym``
@@ -82,11 +74,6 @@ LAZY_BRIDGE_EXPORTS: set[tuple[str, str, str]] = {
     ("hvac_gym", "hvac_gym.offline.plots", "function"),
 }
 
-#: Deprecated aliases of moved modules (removed with the alias): they re-export the new home and warn.
-DEPRECATED_ALIASES: set[tuple[str, str, str]] = {
-    ("hvac_gym.evaluation", "hvac_gym.offline.plots", "function")  # old path of plot_action_heatmaps
-}
-
 
 @dataclass(frozen=True)
 class Edge:
@@ -122,13 +109,14 @@ def _is_type_checking(node: ast.If) -> bool:
     )
 
 
-def _imports(tree: ast.AST) -> list[tuple[ast.Import | ast.ImportFrom, bool]]:
-    """Every import statement executed at run time, with whether it is inside a function body."""
+def _imports(tree: ast.AST, type_checking: bool = False) -> list[tuple[ast.Import | ast.ImportFrom, bool]]:
+    """Every import statement executed at run time (and, with ``type_checking``, those under ``if TYPE_CHECKING:``
+    too), with whether it is inside a function body."""
     found: list[tuple[ast.Import | ast.ImportFrom, bool]] = []
 
     def visit(node: ast.AST, in_function: bool) -> None:
         for child in ast.iter_child_nodes(node):
-            if isinstance(child, ast.If) and _is_type_checking(child):
+            if isinstance(child, ast.If) and _is_type_checking(child) and not type_checking:
                 for sub in child.orelse:
                     visit(sub, in_function)
                 continue
@@ -140,14 +128,15 @@ def _imports(tree: ast.AST) -> list[tuple[ast.Import | ast.ImportFrom, bool]]:
     return found
 
 
-def build_graph() -> tuple[set[str], list[Edge]]:
-    """The modules of :data:`PACKAGES` and every import edge out of them (to any module)."""
+def build_graph(type_checking: bool = False) -> tuple[set[str], list[Edge]]:
+    """The modules of :data:`PACKAGES` and every import edge out of them (to any module); ``type_checking``: also
+    the imports under ``if TYPE_CHECKING:``."""
     sources = _sources()
     modules = set(sources)
     edges: list[Edge] = []
     for mod, path in sources.items():
         package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
-        for node, in_function in _imports(ast.parse(path.read_text(), str(path))):
+        for node, in_function in _imports(ast.parse(path.read_text(), str(path)), type_checking):
             if isinstance(node, ast.Import):
                 targets = [alias.name for alias in node.names]
             else:
@@ -177,7 +166,7 @@ def _violations() -> set[tuple[str, str, str]]:
             found.add((e.src, e.dst, "function"))
         if _top(e.src) == "sb3_offline" and _top(e.dst) in BENCHMARK_PACKAGES:
             found.add((e.src, e.dst, "library->env"))
-        if e.src in SIMULATOR and _top(e.dst) == "sb3_offline":
+        if _is_simulator(e.src) and _top(e.dst) == "sb3_offline":
             found.add((e.src, e.dst, "simulator->library"))
     return found
 
@@ -235,17 +224,25 @@ def test_graph_sees_relative_function_level_and_submodule_imports():
 
 def test_one_way_rules_hold_except_known_violations():
     found = _violations()
-    new = sorted(found - KNOWN_VIOLATIONS - LAZY_BRIDGE_EXPORTS - DEPRECATED_ALIASES)
+    new = sorted(found - KNOWN_VIOLATIONS - LAZY_BRIDGE_EXPORTS)
     assert not new, "import rule broken (src, dst, kind):\n" + "\n".join(map(str, new))
-    gone = sorted((KNOWN_VIOLATIONS | LAZY_BRIDGE_EXPORTS | DEPRECATED_ALIASES) - found)
+    gone = sorted((KNOWN_VIOLATIONS | LAZY_BRIDGE_EXPORTS) - found)
     assert not gone, "fixed; remove from KNOWN_VIOLATIONS:\n" + "\n".join(map(str, gone))
 
 
 def test_no_import_cycles():
-    modules, edges = build_graph()
+    """Not even through a function-level import or one only a type checker follows (``if TYPE_CHECKING:``)."""
+    modules, edges = build_graph(type_checking=True)
     assert _cycles(modules, edges) == []
 
 
 def test_cycle_finder_finds_a_planted_cycle():
     edges = [Edge("a", "b", 1, False), Edge("b", "c", 1, True), Edge("c", "a", 1, False), Edge("c", "d", 1, False)]
     assert _cycles({"a", "b", "c", "d"}, edges) == [["a", "b", "c"]]
+
+
+def test_the_bridge_prefix_is_the_only_part_of_hvac_gym_that_may_import_the_library():
+    assert _is_simulator("hvac_gym") and _is_simulator("hvac_gym.env") and _is_simulator("hvac_gym.a_new_module")
+    assert _is_simulator("hvac_gym.offlinex")  # a name that only starts like the bridge
+    assert not _is_simulator("hvac_gym.offline") and not _is_simulator("hvac_gym.offline.datasets")
+    assert not _is_simulator("sb3_offline.datasets")

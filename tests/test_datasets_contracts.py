@@ -14,9 +14,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from sb3_offline.datasets import errors
 from sb3_offline.datasets import validation as v
 from sb3_offline.datasets.core import OfflineDataset, d4rl_score
-from sb3_offline.datasets.validation import DatasetError
+from sb3_offline.datasets.errors import DatasetError
 
 PROPS = settings(max_examples=30, deadline=None)
 #: mutmut's trampolines add stack frames, so a warning's ``stacklevel`` cannot be checked on a mutant
@@ -52,7 +53,7 @@ KNOWN = ("observations", "timeouts", "rewards")
 
 
 def test_a_misspelled_key_is_an_error_naming_the_intended_key():
-    err = _raises(v.check_keys, "f.h5", ["observations", "timeout"], KNOWN, what="HDF5 dataset")
+    err = _raises(errors.check_keys, "f.h5", ["observations", "timeout"], KNOWN, what="HDF5 dataset")
     assert _parts(err) == (
         "f.h5",
         "timeout",
@@ -65,9 +66,9 @@ def test_a_misspelled_key_is_an_error_naming_the_intended_key():
 def test_only_keys_close_to_a_known_one_are_errors_others_are_listed_in_one_warning():
     # "rewardz" is close (ratio 0.86 >= 0.8) to "rewards"; "rwd" is not (0.6): a warning, not an error
     with pytest.raises(DatasetError, match="did you mean 'rewards'"):
-        v.check_keys("<dict>", ["rewardz"], KNOWN)
+        errors.check_keys("<dict>", ["rewardz"], KNOWN)
     with pytest.warns(UserWarning) as record:
-        v.check_keys("<dict>", ["zeta", "observations", "rwd", 5, "infos/qpos", "metadata/algo"], KNOWN)
+        errors.check_keys("<dict>", ["zeta", "observations", "rwd", 5, "infos/qpos", "metadata/algo"], KNOWN)
     assert len(record) == 1
     assert str(record[0].message) == (
         "<dict>: ignoring unknown keys ['5', 'rwd', 'zeta'] (understood: ['observations', 'timeouts', 'rewards'])"
@@ -77,8 +78,8 @@ def test_only_keys_close_to_a_known_one_are_errors_others_are_listed_in_one_warn
 def test_known_and_prefixed_keys_pass_silently():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        v.check_keys("<dict>", ["observations", "rewards", "infos/anything", "metadata/x"], KNOWN)
-        v.check_keys("<dict>", [], KNOWN)
+        errors.check_keys("<dict>", ["observations", "rewards", "infos/anything", "metadata/x"], KNOWN)
+        errors.check_keys("<dict>", [], KNOWN)
 
 
 @NOT_UNDER_MUTMUT
@@ -175,25 +176,25 @@ def test_bool_fields_accept_exactly_0_and_1_and_name_the_first_other_value(value
     arr = np.array(values)[:, None] if column else np.array(values)
     n = len(values)
     if set(values) <= {0, 1}:
-        out = v._to_bool("s", "terminals", arr, n)
+        out = v.coerce_flags("s", "terminals", arr, n)
         assert out.dtype == np.bool_ and out.shape == (n,) and out.tolist() == [x == 1 for x in values]
     else:
         i = next(k for k, x in enumerate(values) if x not in (0, 1))
-        err = _raises(v._to_bool, "s", "terminals", arr, n)
+        err = _raises(v.coerce_flags, "s", "terminals", arr, n)
         assert err.index == i and err.expected == "boolean values (bool, or 0/1)" and err.field == "terminals"
         assert err.source == "s" and err.got == repr(np.array(values)[i])
 
 
 def test_bool_fields_keep_bools_and_a_column_of_one():
     b = np.array([True, False, True])
-    assert v._to_bool("s", "t", b, 3).tolist() == [True, False, True]
-    assert v._to_bool("s", "t", b[:, None], 3).tolist() == [True, False, True]
-    assert v._to_bool("s", "t", np.array([0.0, 1.0, 1.0]), 3).tolist() == [False, True, True]
+    assert v.coerce_flags("s", "t", b, 3).tolist() == [True, False, True]
+    assert v.coerce_flags("s", "t", b[:, None], 3).tolist() == [True, False, True]
+    assert v.coerce_flags("s", "t", np.array([0.0, 1.0, 1.0]), 3).tolist() == [False, True, True]
 
 
 @pytest.mark.parametrize("shape", [(4,), (3, 2), (3, 1, 1), (1, 3)])
 def test_bool_fields_of_a_wrong_shape_name_both_shapes(shape):
-    err = _raises(v._to_bool, "f.npz", "timeouts", np.zeros(shape, dtype=bool), 3)
+    err = _raises(v.coerce_flags, "f.npz", "timeouts", np.zeros(shape, dtype=bool), 3)
     assert _parts(err) == ("f.npz", "timeouts", None, "shape (3,)", f"shape {shape}")
 
 
@@ -215,24 +216,24 @@ def test_masks_of_a_wrong_shape_name_both_shapes(shape):
 # ------------------------------------------------------------------------------------------------ metadata
 def test_metadata_is_copied_through_json():
     meta = {"a": (1, 2), "b": {"c": None}}
-    out = v._json_check("s", meta)
+    out = v.coerce_metadata("s", meta)
     assert out == {"a": [1, 2], "b": {"c": None}} and out is not meta
-    assert v._json_check("s", None) == {}
+    assert v.coerce_metadata("s", None) == {}
 
 
 @pytest.mark.parametrize(("meta", "got"), [([1, 2], "list"), ("x", "str"), (3, "int")])
 def test_metadata_that_is_not_a_dict_is_refused(meta, got):
-    assert _parts(_raises(v._json_check, "s.npz", meta)) == ("s.npz", "metadata", None, "a dict", got)
+    assert _parts(_raises(v.coerce_metadata, "s.npz", meta)) == ("s.npz", "metadata", None, "a dict", got)
 
 
 @pytest.mark.parametrize(("meta", "got"), [({"x": float("nan")}, "Out of range float values are not JSON compliant")])
 def test_metadata_with_nan_is_refused(meta, got):
-    err = _raises(v._json_check, "s.npz", meta)
+    err = _raises(v.coerce_metadata, "s.npz", meta)
     assert _parts(err)[:4] == ("s.npz", "metadata", None, "a JSON-serialisable dict") and got in err.got
 
 
 def test_metadata_that_json_cannot_write_is_refused_naming_the_problem():
-    err = _raises(v._json_check, "s.npz", {"x": object()})
+    err = _raises(v.coerce_metadata, "s.npz", {"x": object()})
     assert _parts(err)[:4] == ("s.npz", "metadata", None, "a JSON-serialisable dict")
     assert "not JSON serializable" in err.got
 
@@ -770,7 +771,7 @@ def test_from_dict_passes_every_optional_key_and_merges_metadata():
     assert (err.field, err.expected) == ("infos", "a dict of arrays")
 
 
-@pytest.mark.parametrize(("convert", "field"), [(v._to_masks, "action_masks"), (v._to_bool, "terminals")])
+@pytest.mark.parametrize(("convert", "field"), [(v._to_masks, "action_masks"), (v.coerce_flags, "terminals")])
 def test_non_numeric_bools_and_masks_name_the_source_and_the_field(convert, field):
     err = _raises(convert, "m.npz", field, np.array([["a", "b"]] * 2), 2)
     assert _parts(err) == ("m.npz", field, None, "a numeric or boolean array", "dtype <U1")
@@ -782,7 +783,7 @@ def test_unknown_key_warning_is_not_attributed_to_the_validation_module():
     data.update(next_observations=np.array([[1.0], [2.0]]), terminals=[0, 1], unrelated_stuff=[1, 2])
     with pytest.warns(UserWarning, match="unrelated_stuff") as record:
         OfflineDataset.from_dict(data)
-    assert record[0].filename != v.__file__
+    assert record[0].filename != errors.__file__
 
 
 def test_masks_are_checked_against_a_shifted_env_space_column_by_column():

@@ -1,4 +1,4 @@
-"""Names that changed: the one deprecated path left (hvac_gym's plot_action_heatmaps) warns; removed ones are gone."""
+"""Names that changed: one step-count name, and the removed shims are gone."""
 
 import numpy as np
 import pytest
@@ -27,13 +27,17 @@ def test_learn_offline_takes_total_timesteps_like_learn():
         _model().learn_offline(total_steps=5)
 
 
-def test_hvac_heatmaps_old_path_warns_and_gives_the_bridge_function():
-    import hvac_gym
-    from hvac_gym.offline import plots
+def test_removed_shims_are_gone():
+    """The library's and the simulator's moved-name shims were removed (issue 27): the old paths fail loudly."""
+    import importlib
 
-    with pytest.warns(DeprecationWarning, match=r"moved to hvac_gym\.offline\.plots\.plot_action_heatmaps"):
-        from hvac_gym.evaluation import plot_action_heatmaps
-    assert plot_action_heatmaps is plots.plot_action_heatmaps is hvac_gym.plot_action_heatmaps
+    import hvac_gym.evaluation
+
+    for old in ("sb3_offline.datasets.lunarlander", "hvac_gym.datasets", "sb3_offline.common.deprecation"):
+        with pytest.raises(ModuleNotFoundError):
+            importlib.import_module(old)
+    with pytest.raises(AttributeError):
+        _ = hvac_gym.evaluation.plot_action_heatmaps
 
 
 def test_count_panels_reject_counts_of_the_wrong_shape():

@@ -7,9 +7,9 @@ import pytest
 
 import hvac_gym
 from hvac_gym.controllers import FQIController, PIConstController
-from hvac_gym.datasets import cache_path, dataset_action_counts, dataset_path, generate_dataset, main, rollout
 from hvac_gym.env import N_ACTIONS, OBS_DIM, HVACSupermarketEnv, action_mask
 from hvac_gym.evaluation import YearResult, evaluate_year
+from hvac_gym.offline.datasets import cache_path, dataset_action_counts, generate_dataset, main, rollout
 from hvac_gym.offline.plots import plot_action_heatmaps
 
 SHORT = {"start_date": "2016-04-10", "end_date": "2016-04-20"}  # spans E's end of heating season
@@ -238,12 +238,6 @@ def test_simulator_modules_do_not_import_sb3_offline():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
-
-
-def test_old_dataset_path_name_warns_and_gives_the_cache_path(tmp_path):
-    with pytest.warns(DeprecationWarning, match="cache_path"):
-        old = dataset_path("E", "fqi", 2017, 1, str(tmp_path))
-    assert old == cache_path("E", "fqi", 2017, 1, str(tmp_path))
 
 
 def _synthetic_bandit(n: int, seed: int):

@@ -11,7 +11,7 @@ from sb3_offline import TD4BC
 
 
 def test_td4bc_trains_on_hvac_data_and_never_requests_an_infeasible_action(tmp_path):
-    from hvac_gym.datasets import generate_dataset
+    from hvac_gym.offline.datasets import generate_dataset
 
     dataset = generate_dataset("B", "pi-const", year=2016, cache_dir=str(tmp_path), end_date="2016-01-31")
     assert dataset.action_masks is not None and dataset.n_episodes >= 20
@@ -55,7 +55,7 @@ def test_td4bc_trains_on_hvac_data_and_never_requests_an_infeasible_action(tmp_p
 
 
 def test_evaluate_year_fine_tunes_a_real_td4bc_model(tmp_path):
-    from hvac_gym.datasets import generate_dataset
+    from hvac_gym.offline.datasets import generate_dataset
 
     dataset = generate_dataset("E", "pi-const", year=2016, cache_dir=str(tmp_path), end_date="2016-01-15")
     model = TD4BC.load_dataset(

@@ -27,8 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from _output import output_folder  # noqa: E402
 
-from hvac_gym.datasets import generate_dataset  # noqa: E402
 from hvac_gym.evaluation import evaluate_year  # noqa: E402
+from hvac_gym.offline.datasets import generate_dataset  # noqa: E402
 from hvac_gym.offline.plots import plot_action_heatmaps  # noqa: E402
 
 THESIS = {

@@ -51,7 +51,8 @@ from hvac_gym.evaluation import N_DAY_STEPS, register_policy, run_episodes, seas
 from hvac_gym.fqi_io import FQIFileError
 from sb3_offline.common.atomic import atomic_write
 from sb3_offline.datasets.cache import cache_lock, cache_root, verify_checksum, write_checksum
-from sb3_offline.datasets.core import DatasetError, OfflineDataset
+from sb3_offline.datasets.core import OfflineDataset
+from sb3_offline.datasets.errors import DatasetError
 
 CONTROLLERS = ("pi-const", "fqi")
 #: the HVAC files' folder inside the sb3_offline cache (shared with the registry ids: one copy)
@@ -118,16 +119,6 @@ def cache_path(
         env_kwargs = {**env_kwargs, "fqi_kwargs": dict(fqi_kwargs)}
     d = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     return d / f"hvac-{zone}-{c}-{year}-seed{seed}{_kwargs_tag(env_kwargs)}-v{DATASET_VERSION}.npz"
-
-
-def dataset_path(zone: str, controller: str, year: int = 2016, seed: int = 0, cache_dir=None, **env_kwargs) -> Path:
-    """Deprecated name of :func:`cache_path` (the registry has its own ``dataset_path(id)``)."""
-    warnings.warn(
-        "hvac_gym.datasets.dataset_path is deprecated: use cache_path (same arguments)",
-        DeprecationWarning,
-        stacklevel=2,
-    )
-    return cache_path(zone, controller, year, seed, cache_dir, **env_kwargs)
 
 
 def rollout(
@@ -458,7 +449,6 @@ __all__ = [
     "N_DAY_STEPS",
     "cache_path",
     "dataset_action_counts",
-    "dataset_path",
     "default_cache_dir",
     "generate_dataset",
     "half_year_means",

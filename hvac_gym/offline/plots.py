@@ -11,8 +11,8 @@ from sb3_offline.datasets.plots import plot_count_panels
 
 from ..env import ACTION_NAMES
 
-if TYPE_CHECKING:  # only for the annotation: evaluation's old name for this function imports this module
-    from ..evaluation import YearResult
+if TYPE_CHECKING:  # only for the annotation
+    from ..results import YearResult
 
 __all__ = ["plot_action_heatmaps"]
 

@@ -16,7 +16,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
-from sb3_offline.datasets.core import DatasetError
+from sb3_offline.datasets.errors import DatasetError
 
 #: rows per chunk in whole-dataset passes (action scaling, statistics): 65,536 rows of 17 float64 values are
 #: ~9 MB, small next to a dataset of millions of rows and large enough that the Python loop costs nothing

@@ -14,7 +14,8 @@ separate package :mod:`sb3_offline_lunarlander` (registered through an entry poi
 """
 
 from sb3_offline.datasets.collect import collect_dataset
-from sb3_offline.datasets.core import DatasetError, OfflineDataset, d4rl_score
+from sb3_offline.datasets.core import OfflineDataset, d4rl_score
+from sb3_offline.datasets.errors import DatasetError
 from sb3_offline.datasets.formats import load_minari, load_replay_buffer, to_minari
 from sb3_offline.datasets.io import load_hdf5, load_npz, save_hdf5, save_npz
 from sb3_offline.datasets.loading import as_dataset, load, save

@@ -26,7 +26,8 @@ from tqdm.auto import tqdm
 
 from sb3_offline.common.progress import ProgressLog
 from sb3_offline.common.rollout import ActFn, rollout
-from sb3_offline.datasets.core import DatasetError, OfflineDataset
+from sb3_offline.datasets.core import OfflineDataset
+from sb3_offline.datasets.errors import DatasetError
 
 Policy = BaseAlgorithm | Callable[[np.ndarray], Any] | str
 

@@ -27,16 +27,15 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from sb3_offline.datasets.errors import DatasetError, check_keys
 from sb3_offline.datasets.space_json import space_to_json
 from sb3_offline.datasets.validation import (
-    DatasetError,
-    _json_check,
-    _to_bool,
     check_fits_spaces,
-    check_keys,
     coerce_actions,
+    coerce_flags,
     coerce_infos,
     coerce_masks,
+    coerce_metadata,
     coerce_observations,
     coerce_rewards,
     infer_action_space,
@@ -95,15 +94,15 @@ class OfflineDataset:
     ) -> None:
         self.source = str(source)
         src = self.source
-        self.metadata: dict = _json_check(src, metadata)
+        self.metadata: dict = coerce_metadata(src, metadata)
         obs, nobs = coerce_observations(src, observations, next_observations)
         n = obs.shape[0]
         self.observations: np.ndarray = obs
         self.next_observations: np.ndarray = nobs
         self.rewards: np.ndarray = coerce_rewards(src, rewards, n)
-        self.terminals: np.ndarray = _to_bool(src, "terminals", terminals, n)
+        self.terminals: np.ndarray = coerce_flags(src, "terminals", terminals, n)
         self.timeouts: np.ndarray = (
-            np.zeros(n, dtype=bool) if timeouts is None else _to_bool(src, "timeouts", timeouts, n)
+            np.zeros(n, dtype=bool) if timeouts is None else coerce_flags(src, "timeouts", timeouts, n)
         )
         masks, next_masks = coerce_masks(src, action_masks, next_action_masks, n)
         self.action_masks: np.ndarray | None = masks
@@ -168,7 +167,13 @@ class OfflineDataset:
         Raises :class:`DatasetError` on the first problem.
         """
         check_fits_spaces(
-            self,
+            self.source,
+            self.observations,
+            self.next_observations,
+            self.actions,
+            self.terminals,
+            self.action_masks,
+            self.next_action_masks,
             observation_space if observation_space is not None else self.observation_space,
             action_space if action_space is not None else self.action_space,
             check_observation_bounds,
@@ -503,9 +508,6 @@ __all__ = [
     "KNOWN_EXTRA_KEYS",
     "OPTIONAL_KEYS",
     "REQUIRED_KEYS",
-    "DatasetError",
     "OfflineDataset",
-    "check_keys",
     "d4rl_score",
-    "space_to_json",
 ]

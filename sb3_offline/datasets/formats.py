@@ -16,7 +16,8 @@ from stable_baselines3.common.save_util import load_from_pkl
 
 from sb3_offline.common.atomic import TMP_MARKER
 from sb3_offline.datasets.cache import writer_alive
-from sb3_offline.datasets.core import DatasetError, OfflineDataset
+from sb3_offline.datasets.core import OfflineDataset
+from sb3_offline.datasets.errors import DatasetError
 from sb3_offline.datasets.headers import decode_header
 from sb3_offline.datasets.space_json import space_from_json
 

@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from sb3_offline.datasets.core import DatasetError, OfflineDataset
+from sb3_offline.datasets.core import OfflineDataset
+from sb3_offline.datasets.errors import DatasetError
 from sb3_offline.datasets.space_json import space_from_json
 
 #: key of the JSON header in ``.npz`` files and HDF5 attributes

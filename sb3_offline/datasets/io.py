@@ -17,7 +17,8 @@ import h5py
 import numpy as np
 
 from sb3_offline.datasets.cache import clean_interrupted, dataset_write
-from sb3_offline.datasets.core import ARRAY_KEYS, KNOWN_EXTRA_KEYS, DatasetError, OfflineDataset, check_keys
+from sb3_offline.datasets.core import ARRAY_KEYS, KNOWN_EXTRA_KEYS, OfflineDataset
+from sb3_offline.datasets.errors import DatasetError, check_keys
 from sb3_offline.datasets.headers import HEADER_KEY, decode_header, from_parts
 
 INFO_PREFIX = "infos/"

@@ -16,7 +16,8 @@ import pandas as pd
 from gymnasium import spaces
 
 from sb3_offline.datasets import formats, registry, tabular
-from sb3_offline.datasets.core import FILE_IO, DatasetError, OfflineDataset
+from sb3_offline.datasets.core import FILE_IO, OfflineDataset
+from sb3_offline.datasets.errors import DatasetError
 from sb3_offline.datasets.io import load_hdf5, load_npz, save_hdf5, save_npz
 
 __all__ = ["SAVERS", "as_dataset", "load", "load_any", "save"]

@@ -33,7 +33,8 @@ from typing import Any
 
 from sb3_offline.common.progress import ProgressLog
 from sb3_offline.datasets.cache import cache_lock, cache_root, checksum_path, verify_checksum, write_checksum
-from sb3_offline.datasets.core import DatasetError, OfflineDataset
+from sb3_offline.datasets.core import OfflineDataset
+from sb3_offline.datasets.errors import DatasetError
 from sb3_offline.datasets.io import load_npz
 
 __all__ = [

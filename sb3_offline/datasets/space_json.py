@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from sb3_offline.datasets.validation import DatasetError
+from sb3_offline.datasets.errors import DatasetError
 
 
 def _float_list(a: np.ndarray) -> list:

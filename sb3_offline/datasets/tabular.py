@@ -37,7 +37,8 @@ from gymnasium import spaces
 
 from sb3_offline.common.atomic import fsync_file, temporary_path
 from sb3_offline.datasets.cache import clean_interrupted, dataset_write, sha256_file, temporaries, writer_alive
-from sb3_offline.datasets.core import DatasetError, OfflineDataset, check_keys
+from sb3_offline.datasets.core import OfflineDataset
+from sb3_offline.datasets.errors import DatasetError, check_keys
 from sb3_offline.datasets.headers import decode_header, from_parts
 
 PARQUET_META_KEY = b"sb3_offline"

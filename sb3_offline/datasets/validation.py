@@ -1,81 +1,25 @@
-"""Validation and coercion of dataset fields: the one exception type loaders raise (:class:`DatasetError`),
-key checks, the coercion of each constructor argument of :class:`~.core.OfflineDataset` to its canonical dtype
-and shape, and the inference of its spaces from the data.
+"""Validation and coercion of dataset fields: the coercion of each constructor argument of
+:class:`~.core.OfflineDataset` to its canonical dtype and shape, the inference of its spaces from the data, and the
+check of the arrays against spaces. Every function takes arrays and spaces (never the dataset), and raises
+:class:`~.errors.DatasetError`.
 """
 
 from __future__ import annotations
 
-import difflib
 import json
-import warnings
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
-if TYPE_CHECKING:  # the dataset is only read here: validation is imported by core, not the other way
-    from sb3_offline.datasets.core import OfflineDataset
+from sb3_offline.datasets.errors import DatasetError
 
 #: ``n_actions`` inferred as ``actions.max() + 1`` is trusted up to this many actions ...
 MAX_FREE_N_ACTIONS = 64
 #: ... and beyond it only when at least 1/this of the inferred actions occur in the data
 #: (a single corrupt action of 1e6 would otherwise build a model with a million outputs)
 UNSEEN_ACTIONS_FACTOR = 4
-
-#: prefixes of flattened D4RL keys (``infos/qpos``, ``metadata/algorithm``) that are understood
-KNOWN_PREFIXES = ("infos/", "metadata/")
-
-
-def check_keys(source: str, keys: Any, known: tuple[str, ...], what: str = "key") -> None:
-    """Refuse misspelled keys, warn about other unknown ones.
-
-    A key close to a known one (``timeout`` for ``timeouts``) raises :class:`DatasetError` naming the
-    intended key; any other unknown key (not under ``infos/`` or ``metadata/``) is ignored with a
-    ``UserWarning`` that lists them all.
-
-    :param source: file or object name used in messages
-    :param keys: the keys found
-    :param known: the keys that are understood
-    :param what: "key", "HDF5 group/dataset", ... for messages
-    """
-    unknown = [str(k) for k in keys if str(k) not in known and not str(k).startswith(KNOWN_PREFIXES)]
-    for k in unknown:
-        close = difflib.get_close_matches(k, known, n=1, cutoff=0.8)
-        if close:
-            raise DatasetError(source, k, f"a known {what} (did you mean '{close[0]}'?)", f"unknown {what} '{k}'")
-    if unknown:
-        warnings.warn(
-            f"{source}: ignoring unknown {what}s {sorted(unknown)} (understood: {list(known)})",
-            UserWarning,
-            stacklevel=3,
-        )
-
-
-class DatasetError(ValueError):
-    """The one exception raised for bad offline data, on every loading and validation path.
-
-    The message names the source (a file path, ``"<dict>"`` or ``"<memory>"``), the field, the
-    first bad index (``-`` when not applicable), what was expected and what was found. The same
-    pieces are available as attributes ``source``, ``field``, ``index``, ``expected``, ``got``.
-    """
-
-    def __init__(
-        self,
-        source: str,
-        field: str,
-        expected: str,
-        got: str,
-        index: int | tuple | None = None,
-    ) -> None:
-        self.source = str(source)
-        self.field = str(field)
-        self.index = index
-        self.expected = str(expected)
-        self.got = str(got)
-        idx = "-" if index is None else str(index)
-        super().__init__(f"{self.source}: field '{self.field}', index {idx}: expected {self.expected}, got {self.got}")
-
 
 # --------------------------------------------------------------------------------------------
 # Spaces <-> JSON (never pickles)
@@ -131,7 +75,7 @@ def _zero_one(source: str, field: str, arr: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=bool)
 
 
-def _to_bool(source: str, field: str, value: Any, n: int) -> np.ndarray:
+def coerce_flags(source: str, field: str, value: Any, n: int) -> np.ndarray:
     """Bool ``(n,)`` flags (``(n, 1)`` accepted) from bool or 0/1 values."""
     arr = _as_numeric(source, field, value)
     if arr.ndim == 2 and arr.shape[1] == 1:
@@ -149,7 +93,7 @@ def _to_masks(source: str, field: str, value: Any, n: int) -> np.ndarray:
     return _zero_one(source, field, masks)
 
 
-def _json_check(source: str, metadata: Any) -> dict:
+def coerce_metadata(source: str, metadata: Any) -> dict:
     if metadata is None:
         return {}
     if not isinstance(metadata, Mapping):
@@ -383,34 +327,36 @@ def infer_action_space(
 # The data against its spaces
 # --------------------------------------------------------------------------------------------
 def check_fits_spaces(
-    data: OfflineDataset,
+    source: str,
+    observations: np.ndarray,
+    next_observations: np.ndarray,
+    actions: np.ndarray,
+    terminals: np.ndarray,
+    action_masks: np.ndarray | None,
+    next_action_masks: np.ndarray | None,
     observation_space: spaces.Space,
     action_space: spaces.Space,
     check_observation_bounds: bool = False,
 ) -> None:
-    """Raise :class:`DatasetError` on the first place where a dataset's coerced arrays leave the given spaces.
+    """Raise :class:`DatasetError` on the first place where coerced arrays (as ``coerce_*`` left them) leave the
+    given spaces.
 
     Checks: the observation shape (and bounds when ``check_observation_bounds``), actions inside the action space,
     masks of its width that allow every logged action and one action in every non-terminal next state, no masks
     for a Box.
 
-    :param data: the dataset (its arrays as ``coerce_*`` left them, and its ``source`` for messages)
+    :param source: file or object name used in messages
     :param observation_space: a Box
     :param action_space: a Discrete or a Box
     :param check_observation_bounds: also check that every observation lies inside the Box
     """
-    source = data.source
-    _check_observations_fit(
-        source, observation_space, data.observations, data.next_observations, check_observation_bounds
-    )
+    _check_observations_fit(source, observation_space, observations, next_observations, check_observation_bounds)
     if isinstance(action_space, spaces.Discrete):
-        _check_discrete_actions_fit(
-            source, action_space, data.actions, data.terminals, data.action_masks, data.next_action_masks
-        )
+        _check_discrete_actions_fit(source, action_space, actions, terminals, action_masks, next_action_masks)
     elif isinstance(action_space, spaces.Box):
-        _check_box_actions_fit(source, action_space, data.actions)
-        for name in ("action_masks", "next_action_masks"):
-            if getattr(data, name) is not None:
+        _check_box_actions_fit(source, action_space, actions)
+        for name, masks in (("action_masks", action_masks), ("next_action_masks", next_action_masks)):
+            if masks is not None:
                 raise DatasetError(source, name, "no masks for a continuous action space", "masks")
     else:
         raise DatasetError(source, "action_space", "a Discrete or Box space", repr(action_space))
