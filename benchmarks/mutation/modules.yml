@@ -156,6 +156,11 @@ datasets_validation:
   file: sb3_offline/datasets/validation.py
   tests: [tests/test_datasets_core.py, tests/test_datasets_properties.py, tests/test_datasets_validation.py,
           tests/test_datasets_contracts.py]
+datasets_errors:
+  file: sb3_offline/datasets/errors.py
+  # DatasetError and check_keys (split out of validation.py, issue 27): the loaders' and the validators' tests
+  tests: [tests/test_datasets_core.py, tests/test_datasets_properties.py, tests/test_datasets_validation.py,
+          tests/test_datasets_contracts.py, tests/test_datasets_formats.py]
 datasets_registry:
   file: sb3_offline/datasets/registry.py
   # test_datasets_collect.py: only its registry tests (the others do not reach the registry and take minutes;
