@@ -478,7 +478,7 @@ def test_missing_dataset_path_fails_before_creating_the_run(tmp_path: Path) -> N
 def test_without_conf_file_the_package_hyperparams_are_used(
     lunar_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from sb3_offline.zoo.exp_manager import PACKAGE_HYPERPARAMS
+    from sb3_offline.zoo.options import PACKAGE_HYPERPARAMS
 
     argv = _train_argv(None, tmp_path / "logs", "-params", f"dataset:'{lunar_dataset}'", "batch_size:32")
     assert main([*argv, "policy_kwargs:dict(net_arch=[16])"]) == 0

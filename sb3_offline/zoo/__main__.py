@@ -20,7 +20,8 @@ import torch as th
 
 from sb3_offline.common.threads import set_num_threads
 from sb3_offline.zoo import register
-from sb3_offline.zoo.exp_manager import OfflineExperimentManager, ZooOptions
+from sb3_offline.zoo.exp_manager import OfflineExperimentManager
+from sb3_offline.zoo.options import ZooOptions
 
 SCRIPTS: tuple[str, ...] = ("train", "enjoy", "plot_train", "plot_from_file", "all_plots")
 SAMPLERS: tuple[str, ...] = ("random", "tpe", "auto", "grid")

@@ -18,18 +18,15 @@ What changes with respect to rl-zoo3, for ``td3bc`` and ``td4bc`` only:
 
 from __future__ import annotations
 
-import difflib
 import os
 import pickle as pkl
 import socket
 import sys
 import time
 import warnings
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import optuna
 import yaml
 from huggingface_sb3 import EnvironmentName
@@ -38,175 +35,21 @@ from optuna.trial import TrialState
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
 from rl_zoo3.utils import ALGOS
-from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_offline.datasets import as_dataset, registry
+from sb3_offline.zoo.callbacks import TrialId, ValidationTDErrorCallback
 from sb3_offline.zoo.multiseed import dataset_label, multiseed_objective
+from sb3_offline.zoo.options import (
+    NORMALIZE_ERROR,
+    OBJECTIVES,
+    OFFLINE_ALGOS,
+    PACKAGE_HYPERPARAMS,
+    ZooOptions,
+    check_dataset_reference,
+    closest_names,
+    load_dataset,
+)
 from sb3_offline.zoo.samplers import grid_sampler
 from sb3_offline.zoo.storage import make_storage
-
-#: rl-zoo3 names of the algorithms this package registers.
-OFFLINE_ALGOS: tuple[str, ...] = ("td3bc", "td4bc")
-
-OBJECTIVES: tuple[str, ...] = ("online", "offline", "fqe")
-
-#: the YAMLs shipped with the package (package data), read when ``--conf-file`` is not given
-PACKAGE_HYPERPARAMS = Path(__file__).resolve().parent / "hyperparams"
-
-#: file suffixes that mark a ``dataset`` value as a path to a data file (see ``sb3_offline.datasets.io``)
-DATA_SUFFIXES: tuple[str, ...] = (".npz", ".h5", ".hdf5", ".csv", ".parquet", ".pkl", ".pickle")
-
-NORMALIZE_ERROR = (
-    "hyperparameter 'normalize: {value!r}' asks rl-zoo3 to wrap the environment in VecNormalize, which is "
-    "wrong for {algo}: the policy is trained from a frozen dataset and the algorithm already normalises "
-    "observations with the dataset's mean/std (normalize_observations=True, the same statistics are "
-    "applied at prediction time). VecNormalize would add running statistics of the evaluation "
-    "environment on top and silently shift every observation. Remove 'normalize' from the YAML entry "
-    "(or set it to false); use 'normalize_observations: false' to turn the dataset normalisation off."
-)
-
-
-@dataclass
-class ZooOptions:
-    """Options of ``sb3-offline-zoo train`` that rl-zoo3's own parser does not know."""
-
-    #: ``"grid"`` to enumerate :data:`~sb3_offline.zoo.samplers.THESIS_GRID`; ``None`` keeps rl-zoo3's.
-    sampler: str | None = None
-    #: ``"online"``: mean evaluation return (rl-zoo3's); ``"offline"``: minus the validation TD error; ``"fqe"``:
-    #: the mean over seeds of the lower end of the 95 % FQE interval of each policy's value on held-out episodes.
-    objective: str = "online"
-    #: ``--objective fqe``: gradient steps of each FQE fit, and fits per policy
-    fqe_steps: int = 5_000
-    fqe_ensemble: int = 3
-    #: share of the dataset's episodes held out for the offline objective.
-    val_fraction: float = 0.1
-    #: RDB storages: seconds between heartbeats (0 disables heartbeat and retries).
-    heartbeat_interval: int = 60
-    #: RDB storages: seconds without heartbeat before a running trial is declared dead.
-    grace_period: int | None = None
-    #: how many times a dead trial is re-queued.
-    max_retry: int | None = 3
-    #: seed of the grid order; identical for all workers of a study (see ``grid_sampler``).
-    grid_seed: int = 0
-    #: YAML entry to read instead of the one named after ``--env`` (e.g. ``HVACSupermarket-v0-B-fqi``).
-    conf_key: str | None = None
-    #: seeds per trial, trained in one batch; the trial's value is the mean over them (see ``multiseed``).
-    n_seeds: int = 1
-    #: datasets whose objectives are summed (``--datasets a,b,c``); empty: the ``dataset`` hyperparameter.
-    datasets: tuple[str, ...] = ()
-    #: online objective: each seed's score is the mean of its last ``final_evals`` evaluations.
-    final_evals: int = 1
-    #: folder where every seed's final model of every trial is saved (``--save-models``); None: not saved.
-    save_models: str | None = None
-    #: seconds after which no new trial is started (Optuna's ``timeout``; a running trial finishes); None: no limit.
-    timeout: float | None = None
-
-    @property
-    def batched(self) -> bool:
-        """Whether trials run through :func:`~sb3_offline.zoo.multiseed.multiseed_objective` (rl-zoo3's and
-        the single-model offline objective know none of these options)."""
-        return (
-            self.n_seeds > 1
-            or bool(self.datasets)
-            or self.final_evals != 1
-            or self.save_models is not None
-            or self.objective == "fqe"  # FQE's critics of a trial's seeds are fitted in one graph
-        )
-
-
-def _closest(name: str, choices: list[str], n: int = 3) -> str:
-    """``"; closest: a, b"`` for the ``n`` choices most similar to ``name`` (empty when none is close)."""
-    close = difflib.get_close_matches(name, choices, n=n, cutoff=0.5)
-    return f"; closest: {', '.join(close)}" if close else ""
-
-
-def _minari_root() -> Path:
-    """Minari's local dataset folder (``MINARI_DATASETS_PATH`` or ``~/.minari/datasets``), not created."""
-    root = os.environ.get("MINARI_DATASETS_PATH")
-    return Path(root) if root else Path.home() / ".minari" / "datasets"
-
-
-def check_dataset_reference(value: Any, where: str) -> None:
-    """Fail early (before rl-zoo3 creates a run folder) on a ``dataset`` hyperparameter that cannot be found.
-
-    Accepted without loading anything: an existing file or folder, a registered dataset id
-    (``sb3_offline.datasets.registry``, generated on first use), a Minari dataset already downloaded, and
-    values that are not strings (a dict of arrays, an ``OfflineDataset``).
-
-    :param value: the hyperparameter's value
-    :param where: where it comes from, for the message (e.g. ``"hyperparams/td4bc.yml, entry LunarLander-v3"``)
-    :raises FileNotFoundError: for a path to a data file that does not exist
-    :raises ValueError: for a string that is none of the above (the closest registered ids are suggested)
-    """
-    if not isinstance(value, str | os.PathLike):
-        return
-    name = os.fspath(value)
-    if Path(name).expanduser().exists():
-        return
-    registered = registry.list_datasets()
-    if name in registered:
-        return
-    if Path(name).suffix.lower() in DATA_SUFFIXES or name.startswith((".", "/", "~")):  # a path, not an id
-        raise FileNotFoundError(
-            f"dataset {name!r} ({where}): no such file (relative paths start from {os.getcwd()}). "
-            "Give an existing file, or -params dataset:\"'path/to/data.npz'\" on the command line."
-        )
-    if (_minari_root() / name).is_dir():
-        return
-    raise ValueError(
-        f"dataset {name!r} ({where}): unknown dataset id{_closest(name, registered)}. It is not a file, not a "
-        f"registered id (registered: {', '.join(registered)}) and not a Minari dataset in {_minari_root()} "
-        f"(download one first: minari download {name})."
-    )
-
-
-def load_dataset(value: Any) -> Any:
-    """Resolve a ``dataset`` hyperparameter once (path, registry id, ...) with ``sb3_offline.datasets``."""
-    return as_dataset(value)
-
-
-class ValidationTDErrorCallback(BaseCallback):
-    """Reports ``-validation_td_error(val)`` to an Optuna trial every ``eval_freq`` gradient steps.
-
-    The negative sign turns the error into a score to maximise (the study's direction). A trial whose
-    error is not finite, or that the pruner stops, ends training early and is marked pruned.
-    """
-
-    def __init__(self, trial: optuna.Trial, val_dataset: Any, eval_freq: int, verbose: int = 0) -> None:
-        super().__init__(verbose)
-        self.trial = trial
-        self.val_dataset = val_dataset
-        self.eval_freq = max(int(eval_freq), 1)
-        self.eval_idx = 0
-        self.last_score = -np.inf
-        self.is_pruned = False
-
-    def evaluate(self) -> float:
-        error = float(self.model.validation_td_error(self.val_dataset))  # type: ignore[attr-defined]
-        self.last_score = -error if np.isfinite(error) else -np.inf
-        return self.last_score
-
-    def _on_step(self) -> bool:
-        if self.n_calls % self.eval_freq != 0:
-            return True
-        score = self.evaluate()
-        self.eval_idx += 1
-        if not np.isfinite(score):
-            self.is_pruned = True
-            return False
-        self.trial.report(score, self.eval_idx)
-        if self.trial.should_prune():
-            self.is_pruned = True
-            return False
-        return True
-
-
-class _TrialId(int):
-    """A trial id that is true even when 0: rl-zoo3 tests ``if ... and self.trial_id`` and so would
-    silently ignore ``--trial-id 0``."""
-
-    def __bool__(self) -> bool:
-        return True
 
 
 class OfflineExperimentManager(ExperimentManager):
@@ -226,7 +69,7 @@ class OfflineExperimentManager(ExperimentManager):
         if self.zoo_options.sampler is not None:
             self.sampler = self.zoo_options.sampler
         if self.trial_id is not None:
-            self.trial_id = _TrialId(self.trial_id)
+            self.trial_id = TrialId(self.trial_id)
         if self.zoo_options.objective in ("offline", "fqe") and self.algo not in OFFLINE_ALGOS:
             raise ValueError(
                 f"--objective {self.zoo_options.objective} needs an offline algorithm ({OFFLINE_ALGOS}), "
@@ -278,7 +121,7 @@ class OfflineExperimentManager(ExperimentManager):
         if key not in entries and "default" not in entries and not self._is_atari:
             names = [str(k) for k in entries]
             raise ValueError(
-                f"--conf-file {config}: no entry {key!r}{_closest(key, names)}. Entries: {', '.join(names)}"
+                f"--conf-file {config}: no entry {key!r}{closest_names(key, names)}. Entries: {', '.join(names)}"
                 + ("" if self.zoo_options.conf_key else " (pick one with --conf-key KEY)")
             )
         entry = entries.get(key, entries.get("default"))
