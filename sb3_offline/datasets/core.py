@@ -20,7 +20,6 @@ field                  shape                       dtype
 from __future__ import annotations
 
 import hashlib
-import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -40,6 +39,7 @@ from sb3_offline.datasets.validation import (
     coerce_rewards,
     infer_action_space,
     infer_observation_space,
+    warn_feature_scales,
 )
 
 REQUIRED_KEYS = ("observations", "actions", "rewards", "next_observations", "terminals")
@@ -50,12 +50,6 @@ ARRAY_KEYS = REQUIRED_KEYS + ("timeouts", "action_masks", "next_action_masks")
 KNOWN_EXTRA_KEYS = ("infos", "metadata")
 #: the constructor arguments of :class:`OfflineDataset`, each kept as the attribute of the same name
 CONSTRUCTOR_FIELDS = ARRAY_KEYS + KNOWN_EXTRA_KEYS + ("observation_space", "action_space", "source")
-
-#: a feature whose standard deviation exceeds this is reported: no observation of the shipped envs
-#: (HVACSupermarket-v0, LunarLander-v3) comes near it, and beyond it float32 squares of normalised
-#: differences lose all precision (one corrupt 1e30 value makes the std ~1e29)
-EXTREME_STD = 1e6
-
 
 #: ``save(ds, path)`` and ``load(path, **kw)`` by file suffix, installed by :mod:`sb3_offline.datasets.loading`
 #: (imported with the package): this module knows no file format, the formats know this module
@@ -119,39 +113,7 @@ class OfflineDataset:
             else infer_action_space(src, self.actions, self.metadata, masks, next_masks)
         )
         self.validate()
-        self._warn_feature_scales()
-
-    # ---------------------------------------------------------------- feature scales
-    def _feature_name(self, j: int) -> str:
-        names = self.metadata.get("observation_names")
-        if isinstance(names, list) and len(names) == self.observations[0].size and isinstance(names[j], str):
-            return f"observation feature {j} ('{names[j]}')"
-        return f"observation feature {j}"
-
-    def _warn_feature_scales(self) -> None:
-        """Warn about observation features that normalisation cannot handle: constant ones (std 0, divided
-        by the normalisation epsilon only) and ones with an extreme spread (std > :data:`EXTREME_STD`)."""
-        if len(self) < 2:
-            return
-        flat = self.observations.reshape(len(self), -1)
-        std = flat.std(axis=0, dtype=np.float64)
-        constant = np.flatnonzero(std == 0.0)
-        if constant.size:
-            names = ", ".join(f"{self._feature_name(int(j))} = {float(flat[0, j])!r}" for j in constant)
-            warnings.warn(
-                f"{self.source}: {constant.size} constant observation feature(s) (std 0 over {len(self)} rows; "
-                f"they carry no information and normalisation leaves them unscaled): {names}",
-                UserWarning,
-                stacklevel=3,
-            )
-        for j in np.flatnonzero(~(std <= EXTREME_STD)):
-            i = int(np.argmax(np.abs(flat[:, j] - np.median(flat[:, j]))))
-            warnings.warn(
-                f"{self.source}: {self._feature_name(int(j))} has an extreme std {float(std[j]):.3g} "
-                f"(> {EXTREME_STD:g}); most extreme value {float(flat[i, j])!r} at index {i} (corrupt data?)",
-                UserWarning,
-                stacklevel=3,
-            )
+        warn_feature_scales(src, self.observations, self.metadata)
 
     # ---------------------------------------------------------------- validation
     def validate(

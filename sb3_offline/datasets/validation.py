@@ -7,6 +7,7 @@ check of the arrays against spaces. Every function takes arrays and spaces (neve
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -445,3 +446,51 @@ def _check_box_actions_fit(source: str, space: spaces.Box, actions: np.ndarray) 
     if bad.any():
         i = _first_bad(bad)
         raise DatasetError(source, "actions", f"actions within [{space.low}, {space.high}]", f"{actions[i]!r}", index=i)
+
+
+# --------------------------------------------------------------------------------------------
+# Feature scales
+# --------------------------------------------------------------------------------------------
+#: a feature whose standard deviation exceeds this is reported: no observation of the shipped envs
+#: (HVACSupermarket-v0, LunarLander-v3) comes near it, and beyond it float32 squares of normalised
+#: differences lose all precision (one corrupt 1e30 value makes the std ~1e29)
+EXTREME_STD = 1e6
+
+
+def _feature_name(metadata: Mapping[str, Any], n_features: int, j: int) -> str:
+    names = metadata.get("observation_names")
+    if isinstance(names, list) and len(names) == n_features and isinstance(names[j], str):
+        return f"observation feature {j} ('{names[j]}')"
+    return f"observation feature {j}"
+
+
+def warn_feature_scales(source: str, observations: np.ndarray, metadata: Mapping[str, Any]) -> None:
+    """Warn about observation features that normalisation cannot handle: constant ones (std 0, divided by the
+    normalisation epsilon only) and ones with an extreme spread (std > :data:`EXTREME_STD`). Called by the
+    dataset's constructor: the warnings point at its caller (``stacklevel=3``).
+
+    :param observations: coerced observations (N, *obs_shape)
+    :param metadata: the dataset's metadata (its ``observation_names`` name the features)
+    """
+    n = len(observations)
+    if n < 2:
+        return
+    flat = observations.reshape(n, -1)
+    std = flat.std(axis=0, dtype=np.float64)
+    constant = np.flatnonzero(std == 0.0)
+    if constant.size:
+        names = ", ".join(f"{_feature_name(metadata, flat.shape[1], int(j))} = {float(flat[0, j])!r}" for j in constant)
+        warnings.warn(
+            f"{source}: {constant.size} constant observation feature(s) (std 0 over {n} rows; "
+            f"they carry no information and normalisation leaves them unscaled): {names}",
+            UserWarning,
+            stacklevel=3,
+        )
+    for j in np.flatnonzero(~(std <= EXTREME_STD)):
+        i = int(np.argmax(np.abs(flat[:, j] - np.median(flat[:, j]))))
+        warnings.warn(
+            f"{source}: {_feature_name(metadata, flat.shape[1], int(j))} has an extreme std {float(std[j]):.3g} "
+            f"(> {EXTREME_STD:g}); most extreme value {float(flat[i, j])!r} at index {i} (corrupt data?)",
+            UserWarning,
+            stacklevel=3,
+        )
