@@ -18,9 +18,9 @@ from sb3_offline.common.buffers import (
     BUFFER_FORMAT,
     BUFFER_FORMAT_VERSION,
     TensorReplayBuffer,
-    dataset_masks,
     scale_box_actions,
 )
+from sb3_offline.common.dataset_masks import dataset_masks
 
 # the small datasets here end without a terminal: the buffer warns that the last row's next-state mask is unknown
 pytestmark = pytest.mark.filterwarnings("ignore:.*next-state mask is unknown:UserWarning")

@@ -21,8 +21,9 @@ from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_offline import TD3BC, TD4BC, DatasetError, OfflineDataset
-from sb3_offline.common.buffers import TensorReplayBuffer, dataset_masks, scale_box_actions
+from sb3_offline.common.buffers import TensorReplayBuffer, scale_box_actions
 from sb3_offline.common.callbacks import GradientStepProgressBar
+from sb3_offline.common.dataset_masks import dataset_masks
 from sb3_offline.common.policies import NormalizedFlattenExtractor, chunked_mean_std
 from sb3_offline.datasets import as_dataset
 from sb3_offline.datasets.collect import collect_dataset

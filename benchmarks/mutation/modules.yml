@@ -148,6 +148,26 @@ buffers:
           tests/test_algorithms.py::test_td3bc_maps_dataset_actions_to_scaled_space,
           tests/test_save_resume.py::test_replay_buffer_round_trip_samples_identically,
           tests/test_save_resume.py::test_load_replay_buffer_refuses_pickles]
+dataset_masks:
+  file: sb3_offline/common/dataset_masks.py
+  # the masks of s and s' of a dataset's rows (split out of buffers.py, issue 27); the buffer's test selection
+  tests: [tests/test_buffers_contracts.py,
+          tests/test_training_edges.py::test_next_masks_never_cross_a_seam_between_stitched_envs,
+          tests/test_training_edges.py::test_stored_next_action_masks_win_then_action_mask_fn,
+          tests/test_training_edges.py::test_next_masks_of_wrong_shape_are_a_dataset_error,
+          tests/test_training_edges.py::test_buffer_size_smaller_than_dataset_is_an_error,
+          tests/test_training_edges.py::test_action_mask_fn_must_allow_the_logged_actions,
+          tests/test_training_edges.py::test_offline_rows_share_memory_with_the_dataset,
+          tests/test_training_edges.py::test_eviction_never_writes_into_the_dataset,
+          tests/test_training_edges.py::test_chunked_statistics_and_action_scaling_match_the_reference,
+          tests/test_training_edges.py::test_truncation_bootstraps_online_and_offline,
+          tests/test_training_edges.py::test_target_stops_bootstrapping_exactly_at_terminals,
+          tests/test_training_edges.py::test_inferred_next_masks_follow_the_episodes,
+          tests/test_algorithms.py::test_dataset_masks_reach_buffer_and_next_state_masks,
+          tests/test_algorithms.py::test_buffer_cap_evicts_online_rows_only_unless_asked,
+          tests/test_algorithms.py::test_td3bc_maps_dataset_actions_to_scaled_space,
+          tests/test_save_resume.py::test_replay_buffer_round_trip_samples_identically,
+          tests/test_save_resume.py::test_load_replay_buffer_refuses_pickles]
 datasets_core:
   file: sb3_offline/datasets/core.py
   tests: [tests/test_datasets_core.py, tests/test_datasets_properties.py, tests/test_datasets_formats.py,

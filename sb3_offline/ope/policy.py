@@ -9,7 +9,7 @@ The policy is fixed during evaluation, so it is queried once per dataset, in bat
   (with ``action_masks=`` when its ``predict`` takes them); ``stochastic=True`` needs either an SB3 policy with
   ``get_distribution`` or an ``action_probabilities(obs) -> (B, n)`` method.
 
-Masks are those the training used (:func:`sb3_offline.common.buffers.dataset_masks`): the dataset's, else the
+Masks are those the training used (:func:`sb3_offline.common.dataset_masks.dataset_masks`): the dataset's, else the
 model's ``action_mask_fn``, and for ``s'`` the next row's mask of the same episode.
 """
 
@@ -24,7 +24,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
-from sb3_offline.common.buffers import dataset_masks
+from sb3_offline.common.dataset_masks import dataset_masks
 from sb3_offline.common.masks import apply_mask
 from sb3_offline.common.offline_algorithm import OfflineAlgorithm
 from sb3_offline.common.policies import describe_space, get_normalization

@@ -60,7 +60,7 @@ class TD4BC(OfflineAlgorithm):
     from ``action_mask_fn(raw_obs)``) get probability 0 in acting, in the target-action distribution and
     in ``E_pi Q``. Masks of ``s'`` for the dataset: its stored ``next_action_masks``, else
     ``action_mask_fn(next_obs)``, else the next row's mask within the same episode (see
-    :func:`~sb3_offline.common.buffers.dataset_masks`); masks from ``action_mask_fn`` must allow every
+    :func:`~sb3_offline.common.dataset_masks.dataset_masks`); masks from ``action_mask_fn`` must allow every
     logged action (checked at load time).
 
     :param alpha: weight of the RL term against BC (thesis-tuned 5.0, Tables 6.1-6.2)
