@@ -22,7 +22,7 @@ import functools
 import numpy as np
 from dateutil.easter import easter
 
-from .weather import SITES
+from .climate import SITES
 
 OPEN_HOUR = 8.0  # h
 CLOSE_HOUR = 20.0  # h

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 from . import calendar as cal
+from .climate import SLOTS_PER_DAY
 from .params import SimParams
 from .physics import COOL, HEAT, OFF, VENT, VENT_ECO
 from .schema import SUMMER_SETPOINTS, WINTER_SETPOINTS, pi_const_action
-from .weather import SLOTS_PER_DAY
 
 if TYPE_CHECKING:
     from .yeardata import _YearData

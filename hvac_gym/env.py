@@ -77,6 +77,7 @@ import numpy as np
 from gymnasium import spaces
 
 from . import calendar as cal
+from .climate import SITES, YEARS, check_zone_year
 from .engine import (
     ACTION_COMMANDS,
     LAG,
@@ -88,12 +89,11 @@ from .engine import (
 )
 from .kpis import KPI_NAMES, episode_kpis, night_info
 from .observation import FORECAST_ERROR_PHI, fill_observation, forecast_error
+from .param_ranges import Range, check_range
 from .params import (
     DEFAULT_PARAMS,
     ZONES,
-    Range,
     SimParams,
-    check_range,
     parameter_names,
     unknown_name_message,
     zone_params,
@@ -132,7 +132,6 @@ from .schema import (
 )
 from .schema import PI_CONST_SUMMER_ACTION as REFERENCE_SUMMER_ACTION
 from .schema import PI_CONST_WINTER_ACTION as REFERENCE_WINTER_ACTION
-from .weather import SITES, YEARS, check_zone_year
 from .yeardata import OCCUPANCY_BY_HOUR, PRICE_RANGE, _year_data
 
 #: the default simulated year

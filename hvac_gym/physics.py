@@ -42,7 +42,7 @@ import math
 
 import numpy as np
 
-from .params import (
+from .constants import (
     CP_AIR,
     H_FG,
     MAGNUS_A,
@@ -54,8 +54,8 @@ from .params import (
     TARP_STABLE,
     TARP_UNSTABLE,
     TARP_VERTICAL,
-    SimParams,
 )
+from .params import SimParams
 
 HEAT, COOL, VENT, VENT_ECO, OFF, NIGHT = 0, 1, 2, 3, 4, 5
 MIXED_AIR_LOW_LIMIT = 12.8  # C, DOE reference buildings economizer mixed-air low limit (55 F)

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .calendar import day_dates, italian_holidays
-from .weather import SLOTS_PER_DAY
+from .climate import SLOTS_PER_DAY
 
 # PUN monthly means, EUR/MWh (GME monthly reports, rounded); rescaled below so the yearly means
 # equal SPEC section 4 exactly (42.78 EUR/MWh in 2016, 53.95 in 2017).

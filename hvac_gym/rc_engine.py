@@ -6,6 +6,7 @@ year's :class:`ReferenceRun` that a jump to a day starts from.
 from __future__ import annotations
 
 from . import calendar as cal
+from .climate import SLOTS_PER_DAY, STEP_SECONDS
 from .engine import (
     ACTION_COMMANDS,
     LAG,
@@ -18,7 +19,6 @@ from .engine import (
 from .params import SimParams
 from .physics import NIGHT, OFF, SupermarketModel, relative_humidity
 from .schema import pi_const_action
-from .weather import SLOTS_PER_DAY, STEP_SECONDS
 from .yeardata import _schedules
 
 

@@ -23,7 +23,9 @@ Two sources:
   If the file covers the requested calendar year it is used as is; a one-year typical file (TMY /
   EPW of any year) is mapped onto the requested year by month, day and time.
 
-All times are local standard time (CET, UTC+1, no daylight saving), 96 slots per day.
+All times are local standard time (CET, UTC+1, no daylight saving), 96 slots per day. The sites, the time
+grid and the solar geometry are in :mod:`hvac_gym.climate`; the reading of a user source (columns,
+timestamps, typical-year mapping, gap runs) is in :mod:`hvac_gym.weather_io`.
 """
 
 from __future__ import annotations
@@ -31,65 +33,18 @@ from __future__ import annotations
 import functools
 import logging
 import math
-import os
 import warnings
 import zlib
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-import pvlib
 
-from .params import MAGNUS_A, MAGNUS_B, MAGNUS_C
+from .climate import SITES, SLOTS_PER_DAY, STEP_SECONDS, _solar, _south_poa, _times, check_zone_year
+from .constants import MAGNUS_A, MAGNUS_B, MAGNUS_C
+from .weather_io import REQUIRED_COLUMNS, _frame_with_time_index, _gaps, _map_onto_year, _read_source
 
 logger = logging.getLogger("hvac_gym.weather")
-
-SLOTS_PER_DAY = 96  # 15-minute resolution
-STEP_SECONDS = 900.0
-TZ = "Etc/GMT-1"  # CET without daylight saving (POSIX sign convention)
-YEARS = (2016, 2017)
-
-
-@dataclass(frozen=True)
-class Site:
-    name: str
-    latitude: float
-    longitude: float
-    altitude: float  # m
-    tx: tuple[float, ...]  # C, mean daily maximum per month (SPEC section 4)
-    tn: tuple[float, ...]  # C, mean daily minimum per month (SPEC section 4)
-    h: tuple[float, ...]  # MJ/m2, mean daily global horizontal irradiation per month (SPEC)
-    rh_winter: float  # %, mean relative humidity in mid-winter (SPEC: range of monthly means)
-    rh_summer: float  # %, mean relative humidity in mid-summer
-    heating_season: tuple[tuple[int, int], tuple[int, int]]  # ((month, day) start, end), DPR 412/93
-
-
-SITES = {
-    "E": Site(
-        "Bergamo",
-        45.7,
-        9.7,
-        249.0,
-        (6.1, 8.6, 13.2, 16.9, 21.6, 25.6, 28.6, 27.9, 23.7, 17.8, 10.9, 6.6),
-        (-2.0, -0.7, 2.7, 6.4, 10.9, 14.6, 17.3, 17.0, 13.4, 8.6, 3.4, -1.1),
-        (4.0, 6.8, 11.5, 15.5, 19.5, 21.8, 23.5, 19.3, 14.2, 8.8, 4.6, 3.4),
-        82.0,
-        70.0,
-        ((10, 15), (4, 15)),
-    ),
-    "B": Site(
-        "Catania",
-        37.5,
-        15.1,
-        10.0,
-        (15.6, 16.0, 18.1, 20.8, 25.3, 29.9, 32.9, 32.8, 29.6, 25.0, 20.2, 16.7),
-        (5.0, 5.2, 6.3, 8.3, 12.2, 16.1, 19.1, 19.7, 17.4, 13.9, 9.7, 6.6),
-        (8.0, 11.0, 15.3, 19.5, 23.3, 25.6, 26.0, 23.1, 17.8, 12.8, 8.8, 7.1),
-        76.0,
-        61.0,
-        ((12, 1), (3, 31)),
-    ),
-}
 
 # Statistical parameters of the generator (typical values for Italian stations, e.g. Brunetti et
 # al. 2006 on Italian temperature series; Aguiar & Collares-Pereira 1988 for daily clearness).
@@ -101,13 +56,6 @@ CLOUD_PERSISTENCE = 0.55  # -, lag-1 autocorrelation of the daily clearness inde
 CLOUD_STD = 0.18  # -, standard deviation of the daily clearness ratio
 RANGE_CLOUD_SENS = 0.6  # -, relative change of the daily range per unit clearness change
 T_MAX_HOUR = 15.0  # h, time of the daily maximum temperature
-
-
-def check_zone_year(zone, year) -> None:
-    if zone not in SITES:
-        raise ValueError(f"unknown climate zone {zone!r}: expected one of {sorted(SITES)} (E=Bergamo, B=Catania)")
-    if not isinstance(year, int | np.integer) or isinstance(year, bool):
-        raise TypeError(f"year must be an int, got {type(year).__name__} {year!r}")
 
 
 @dataclass(frozen=True)
@@ -127,54 +75,12 @@ class Weather:
         return len(self.t_out) // SLOTS_PER_DAY
 
 
-def _times(year: int) -> pd.DatetimeIndex:
-    n_days = 366 if (year % 4 == 0 and year % 100 != 0) or year % 400 == 0 else 365
-    return pd.date_range(f"{year}-01-01", periods=n_days * SLOTS_PER_DAY, freq="15min", tz=TZ)
-
-
 def _monthly_interp(values, doy: np.ndarray, n_days: int) -> np.ndarray:
     """Periodic linear interpolation of 12 monthly values placed at mid-month."""
     mids = (np.arange(12) + 0.5) * n_days / 12.0
     x = np.concatenate([mids - n_days, mids, mids + n_days])
     y = np.tile(np.asarray(values, dtype=float), 3)
     return np.interp(doy, x, y)
-
-
-def _south_poa(times, solpos, ghi, site: Site) -> np.ndarray:
-    zen = solpos["apparent_zenith"].to_numpy()
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*dayofyear.*")
-        erbs = pvlib.irradiance.erbs(ghi, zen, times)
-    poa = pvlib.irradiance.get_total_irradiance(
-        surface_tilt=90.0,
-        surface_azimuth=180.0,
-        solar_zenith=zen,
-        solar_azimuth=solpos["azimuth"].to_numpy(),
-        dni=erbs["dni"].to_numpy() if hasattr(erbs["dni"], "to_numpy") else erbs["dni"],
-        ghi=ghi,
-        dhi=erbs["dhi"].to_numpy() if hasattr(erbs["dhi"], "to_numpy") else erbs["dhi"],
-        albedo=0.2,
-    )
-    out = np.asarray(poa["poa_global"], dtype=float)
-    return np.nan_to_num(np.clip(out, 0.0, None))
-
-
-@functools.lru_cache(maxsize=4)
-def _solar(zone: str, year: int):
-    with warnings.catch_warnings():  # pvlib uses pandas' deprecated ``dayofyear`` internally
-        warnings.filterwarnings("ignore", message=".*dayofyear.*")
-        return _solar_uncached(zone, year)
-
-
-def _solar_uncached(zone: str, year: int):
-    site = SITES[zone]
-    times = _times(year)
-    loc = pvlib.location.Location(site.latitude, site.longitude, tz=TZ, altitude=site.altitude)
-    # Solar position at the middle of each 15-minute interval.
-    solpos = loc.get_solarposition(times + pd.Timedelta(minutes=7.5))
-    solpos.index = times
-    cs = pvlib.clearsky.haurwitz(solpos["apparent_zenith"]).to_numpy()[:, 0]
-    return times, solpos, np.nan_to_num(cs)
 
 
 def _seed(zone: str, year: int) -> int:
@@ -277,9 +183,6 @@ def saturation_pressure_np(t):
     return MAGNUS_A * np.exp(MAGNUS_B * t / (t + MAGNUS_C))
 
 
-REQUIRED_COLUMNS = ("temp_air", "relative_humidity", "ghi")
-OPTIONAL_COLUMNS = ("poa_south",)
-
 #: Accepted range of each user weather column, (low, high) in the column's unit. Values outside are an
 #: error naming the column, the first offending timestamp and the value.
 WEATHER_RANGES = {
@@ -315,70 +218,6 @@ class WeatherGapWarning(UserWarning):
     """Short gaps in a user weather source were filled by interpolation."""
 
 
-def _read_source(source) -> tuple[pd.DataFrame, str, bool]:
-    """(frame, name for messages, is_epw) of a weather source."""
-    if isinstance(source, pd.DataFrame):
-        return source.copy(), "DataFrame", False
-    if not isinstance(source, str | os.PathLike):
-        raise TypeError(f"weather must be None, a path (EPW/CSV) or a pandas DataFrame, got {type(source).__name__}")
-    path = os.fspath(source)
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"weather file {path!r} does not exist")
-    if path.lower().endswith(".epw"):
-        try:
-            df, _meta = pvlib.iotools.read_epw(path)
-        except Exception as exc:  # noqa: BLE001 - re-raised with the file name
-            raise ValueError(f"weather file {path!r} is not a readable EPW file: {exc}") from exc
-        return df, path, True
-    try:
-        df = pd.read_csv(path)
-    except Exception as exc:  # noqa: BLE001
-        raise ValueError(f"weather file {path!r} is not a readable CSV file: {exc}") from exc
-    return df, path, False
-
-
-def _frame_with_time_index(df: pd.DataFrame, name: str) -> pd.DataFrame:
-    """The weather columns, numeric, indexed by naive local standard time (validated, unsorted)."""
-    missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
-    if missing:
-        raise ValueError(
-            f"weather source {name!r} lacks column(s) {missing}; required columns are "
-            f"{list(REQUIRED_COLUMNS)} (optional 'poa_south'), found {list(df.columns)}"
-        )
-    if isinstance(df.index, pd.DatetimeIndex):
-        idx = df.index
-    else:
-        tcol = next((c for c in ("time", "timestamp", "datetime", "date") if c in df.columns), None)
-        if tcol is None:
-            raise ValueError(f"weather source {name!r} needs a DatetimeIndex or a 'time' column")
-        try:
-            idx = pd.DatetimeIndex(pd.to_datetime(df[tcol]))
-        except Exception as exc:  # noqa: BLE001
-            raise ValueError(f"weather source {name!r}: column {tcol!r} is not parseable as dates: {exc}") from exc
-    if idx.tz is not None:
-        idx = idx.tz_convert(TZ).tz_localize(None)
-    if idx.hasnans:
-        raise ValueError(f"weather source {name!r}: missing timestamp in row {int(np.flatnonzero(idx.isna())[0])}")
-    cols = [c for c in (*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS) if c in df.columns]
-    data = pd.DataFrame(index=idx)
-    for c in cols:
-        raw = pd.Series(df[c].to_numpy(), index=idx)
-        vals = pd.to_numeric(raw, errors="coerce")
-        bad = vals.isna() & raw.notna()
-        if bad.any():
-            raise ValueError(f"weather source {name!r}: column {c!r} has non-numeric values (first at {bad.idxmax()})")
-        data[c] = vals.astype(float)
-    dup = data.index.duplicated(keep=False)
-    if dup.any():
-        times = sorted(set(data.index[dup]))
-        shown = ", ".join(str(t) for t in times[:5]) + (", ..." if len(times) > 5 else "")
-        raise ValueError(
-            f"weather source {name!r}: {len(times)} duplicated timestamp(s) ({shown}); give one row per time "
-            "(local standard time, no daylight saving)"
-        )
-    return data
-
-
 def _check_ranges(data: pd.DataFrame, name: str) -> None:
     for c in data.columns:
         lo, hi = WEATHER_RANGES[c]
@@ -390,60 +229,6 @@ def _check_ranges(data: pd.DataFrame, name: str) -> None:
                 f"weather source {name!r}: column {c!r} has {int(bad.sum())} value(s) outside the physical "
                 f"range [{lo:g}, {hi:g}] (first at {first}: {float(v[first])!r})"
             )
-
-
-def _map_onto_year(data: pd.DataFrame, year: int, name: str) -> pd.DataFrame:
-    """A typical year (TMY/EPW, any source years) re-labelled onto ``year`` by month, day and time.
-
-    February 29 is dropped for a common year and copied from February 28 for a leap year.
-    """
-    src = data[~((data.index.month == 2) & (data.index.day == 29))]
-    new_idx = pd.DatetimeIndex(
-        pd.to_datetime(
-            {
-                "year": year,
-                "month": src.index.month,
-                "day": src.index.day,
-                "hour": src.index.hour,
-                "minute": src.index.minute,
-            }
-        )
-    )
-    if new_idx.duplicated().any():
-        years = sorted(set(data.index.year))
-        raise ValueError(
-            f"weather source {name!r} does not cover year {year} and is not a single typical year: it holds "
-            f"{len(data)} rows over the years {years}, several rows fall on the same time of year (first "
-            f"{new_idx[new_idx.duplicated()][0]:%m-%d %H:%M}); pass data of {year} or one typical year"
-        )
-    out = src.set_axis(new_idx).sort_index()
-    leap = (year % 4 == 0 and year % 100 != 0) or year % 400 == 0
-    if leap:
-        feb28 = out[(out.index.month == 2) & (out.index.day == 28)]
-        out = pd.concat([out, feb28.set_axis(feb28.index + pd.Timedelta(days=1))]).sort_index()
-    return out
-
-
-def _gaps(valid: pd.DatetimeIndex, start: pd.Timestamp, end: pd.Timestamp, step: pd.Timedelta) -> list:
-    """Runs of missing data, ``[(from, to, hours missing)]``, of the valid times over ``[start, end]``.
-
-    A run counts when consecutive valid times are more than 1.5 native steps apart; its missing time is
-    the spacing minus one step. Before the first and after the last valid time, the uncovered part of
-    ``[start, end]`` minus one step counts the same way.
-    """
-    if len(valid) == 0:
-        return [(start, end, (end - start) / pd.Timedelta(hours=1))]
-    pts = valid.to_numpy()
-    out = []
-    edges = [(start, pd.Timestamp(pts[0])), (pd.Timestamp(pts[-1]), end)]
-    inner = np.diff(pts)
-    for k in np.flatnonzero(inner > 1.5 * step.to_timedelta64()):
-        edges.append((pd.Timestamp(pts[k]), pd.Timestamp(pts[k + 1])))
-    for a, b in edges:
-        missing = (b - a - step) / pd.Timedelta(hours=1)
-        if (b - a) > 1.5 * step and missing > 0:
-            out.append((a, b, missing))
-    return sorted(out)
 
 
 def load_weather(source, zone: str, year: int, max_gap_hours: float = MAX_GAP_HOURS) -> Weather:

@@ -9,11 +9,9 @@ import math
 import numpy as np
 
 from . import calendar as cal
-from .params import (
-    CHICAGO_HALF_SWING,
-    DOE_SLAB_GROUND_TEMPERATURES,
-    SimParams,
-)
+from .climate import SLOTS_PER_DAY
+from .constants import CHICAGO_HALF_SWING, DOE_SLAB_GROUND_TEMPERATURES
+from .params import SimParams
 from .physics import (
     humidity_ratio,
     slab_ground_temperature,
@@ -21,7 +19,6 @@ from .physics import (
 from .prices import PriceTables, price_arrays
 from .schema import _OBS_HIGH
 from .weather import (
-    SLOTS_PER_DAY,
     Weather,
     check_weather,
     load_weather,

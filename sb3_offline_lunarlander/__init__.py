@@ -4,20 +4,14 @@
 Not part of the library core: ``sb3_offline`` knows no environment. This package is installed with it and adds
 its ids through the ``sb3_offline.datasets`` entry point ``lunarlander`` (``setup.cfg``), as any third-party
 package would. Modules: :mod:`.agents` (DDQN, the quality checkpoint callback, the agents' hyperparameters),
-:mod:`.generate` (collection, the thesis-matched medium datasets, summaries), :mod:`.registry` (the ids).
+:mod:`.collection` (the dataset ids and the collection of one dataset), :mod:`.generate` (reference scores, the
+thesis-matched medium datasets, summaries), :mod:`.registry` (the ids).
 User guide: ``docs/datasets.md`` and ``benchmarks/lunarlander/README.md``.
 """
 
 from .agents import DDQN, ENV_ID, THRESHOLDS, VARIANTS, QualityCheckpoint, make_agent, train_behaviour_agents
-from .generate import (
-    DEFAULT_N_TRANSITIONS,
-    QUALITIES,
-    THESIS_MEDIUM_D4RL,
-    THESIS_MEDIUM_EXPLORATION,
-    dataset_id,
-    make_datasets,
-    make_thesis_medium,
-)
+from .collection import DEFAULT_N_TRANSITIONS, QUALITIES, THESIS_MEDIUM_D4RL, THESIS_MEDIUM_EXPLORATION, dataset_id
+from .generate import make_datasets, make_thesis_medium
 from .registry import register
 
 __all__ = [

@@ -15,17 +15,16 @@ from pathlib import Path
 from sb3_offline.datasets.registry import Generator, load_registered, register_dataset
 
 from .agents import ENV_ID, VARIANTS
-from .generate import (
+from .collection import (
     COLLECTION_ENVS,
     DEFAULT_N_TRANSITIONS,
     QUALITIES,
     QUICK_COLLECTION_ENVS,
     THESIS_MEDIUM_D4RL,
     dataset_id,
-    make_datasets,
-    make_thesis_medium,
     thesis_medium_is_default,
 )
+from .generate import make_datasets, make_thesis_medium
 
 #: environment variable overriding the transitions per dataset of a registry generation (smoke tests)
 N_ENV = "SB3_OFFLINE_LUNAR_N"

@@ -14,7 +14,7 @@ import pytest
 
 import sb3_offline_lunarlander as lunar
 from sb3_offline.datasets import as_dataset, registry
-from sb3_offline_lunarlander import agents, generate
+from sb3_offline_lunarlander import agents, collection, generate
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -38,7 +38,7 @@ def test_thesis_ids_registered_and_sharing_the_default_files_where_the_data_is_t
     for variant in lunar.VARIANTS:  # both medium agents are near-expert at their training exploration
         own = registry.dataset_path(f"lunarlander-{variant}-medium-thesis-v0", quick=False)
         assert own.name == f"lunarlander-{variant}-medium-thesis-v0.npz"
-        assert generate.THESIS_MEDIUM_EXPLORATION[variant] is None  # calibrated for the agent at hand
+        assert collection.THESIS_MEDIUM_EXPLORATION[variant] is None  # calibrated for the agent at hand
 
 
 def test_thesis_medium_needs_the_default_family_first(tmp_path):

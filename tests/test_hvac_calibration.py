@@ -9,13 +9,11 @@ import sys
 import numpy as np
 import pytest
 
+from hvac_gym.constants import CP_AIR, DOE_SLAB_GROUND_TEMPERATURES, RHO_AIR
 from hvac_gym.env import HVACSupermarketEnv
 from hvac_gym.params import (
     AUTOSIZED,
-    CP_AIR,
     DEFAULT_PARAMS,
-    DOE_SLAB_GROUND_TEMPERATURES,
-    RHO_AIR,
     Autosized,
     comfort_bands,
     zone_params,

@@ -14,6 +14,8 @@ from hypothesis import strategies as st
 
 import hvac_gym
 from hvac_gym import calendar as cal
+from hvac_gym.climate import SLOTS_PER_DAY
+from hvac_gym.constants import P_ATM
 from hvac_gym.env import (
     ACTION_NAMES,
     ENV_ARGUMENTS,
@@ -27,10 +29,10 @@ from hvac_gym.env import (
     InvalidActionError,
     action_mask,
 )
-from hvac_gym.params import DEFAULT_PARAMS, P_ATM
+from hvac_gym.params import DEFAULT_PARAMS
 from hvac_gym.physics import OFF, SupermarketModel, p_sat
 from hvac_gym.prices import PUN_MONTHLY, PriceTables, price_arrays
-from hvac_gym.weather import MAX_GAP_HOURS, SLOTS_PER_DAY, WeatherGapWarning, load_weather, synthetic_weather
+from hvac_gym.weather import MAX_GAP_HOURS, WeatherGapWarning, load_weather, synthetic_weather
 
 
 def run_day(env, policy, **reset_kw):

@@ -11,6 +11,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from hvac_gym.constants import CP_AIR, RHO_AIR, TARP_H_MIN, TARP_STABLE, TARP_UNSTABLE, TARP_VERTICAL
 from hvac_gym.controllers import PIConstController
 from hvac_gym.env import (
     N_ACTIONS,
@@ -24,17 +25,8 @@ from hvac_gym.env import (
     step_reward,
     validate_action,
 )
-from hvac_gym.params import (
-    CP_AIR,
-    DEFAULT_PARAMS,
-    PARAM_RANGES,
-    RHO_AIR,
-    TARP_H_MIN,
-    TARP_STABLE,
-    TARP_UNSTABLE,
-    TARP_VERTICAL,
-    ZONE_PARAM_RANGES,
-)
+from hvac_gym.param_ranges import PARAM_RANGES, ZONE_PARAM_RANGES
+from hvac_gym.params import DEFAULT_PARAMS
 from hvac_gym.physics import COOL, HEAT, NIGHT, OFF, VENT, VENT_ECO, SupermarketModel, humidity_ratio
 from hvac_gym.weather import WEATHER_RANGES, load_weather, synthetic_weather
 

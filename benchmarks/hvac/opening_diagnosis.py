@@ -29,11 +29,11 @@ import os
 
 import numpy as np
 
+from hvac_gym.climate import SLOTS_PER_DAY
 from hvac_gym.controllers import PIConstController
 from hvac_gym.energyplus import HVACSupermarketEplusEnv
 from hvac_gym.env import HVACSupermarketEnv
 from hvac_gym.physics import OFF
-from hvac_gym.weather import SLOTS_PER_DAY
 
 ONE_THIRD = 1.0 / 3.0  # TARP exponent (as hvac_gym.physics; defined here so the script also runs on older models)
 YEAR = 2017

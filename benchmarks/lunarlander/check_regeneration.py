@@ -26,7 +26,7 @@ from sb3_offline.common.atomic import atomic_write_text
 from sb3_offline.datasets import as_dataset
 from sb3_offline.datasets.registry import dataset_path
 from sb3_offline_lunarlander.agents import install_shipped_agents
-from sb3_offline_lunarlander.generate import MEMBERS, SEED_OFFSETS, collect_member, member_id
+from sb3_offline_lunarlander.collection import MEMBERS, SEED_OFFSETS, collect_member, member_id
 
 
 def check(variant: str, member: str) -> dict:

@@ -33,13 +33,8 @@ import sb3_offline_lunarlander as lunarlander  # noqa: E402
 from sb3_offline.common.threads import add_threads_argument, set_num_threads  # noqa: E402
 from sb3_offline.datasets.registry import cache_dir  # noqa: E402
 from sb3_offline_lunarlander.agents import DDQN_EXPLORATION_STEPS, DEFAULT_MAX_TIMESTEPS, ship_agents  # noqa: E402
-from sb3_offline_lunarlander.generate import (  # noqa: E402
-    COLLECTION_ENVS,
-    MEMBERS,
-    collect_member,
-    finalize,
-    make_thesis_medium,
-)
+from sb3_offline_lunarlander.collection import COLLECTION_ENVS, MEMBERS, collect_member  # noqa: E402
+from sb3_offline_lunarlander.generate import finalize, make_thesis_medium  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,11 +13,11 @@ import tempfile
 import weakref
 
 from .. import calendar as cal
+from ..climate import SLOTS_PER_DAY
+from ..constants import RHO_AIR
 from ..engine import ACTION_COMMANDS, DayStart, EngineSetup, day_start_slot
-from ..params import RHO_AIR
 from ..physics import COOL, HEAT, MIXED_AIR_LOW_LIMIT, OFF, VENT_ECO
 from ..schema import pi_const_action
-from ..weather import SLOTS_PER_DAY
 from ..yeardata import OCCUPANCY_BY_HOUR
 from .epw import write_epw
 from .idf import build_idf, sales_air_loop, set_run_period

@@ -17,7 +17,8 @@ import warnings
 import numpy as np
 import pvlib
 
-from ..weather import SITES, SLOTS_PER_DAY, TZ, Weather, _solar
+from ..climate import SITES, SLOTS_PER_DAY, TZ, _solar
+from ..weather import Weather
 from .idf import TIME_ZONE, design_conditions, monthly_means
 
 MISSING = 9999  # EPW "missing" marker for the radiation / illuminance fields E+ recomputes

@@ -3,7 +3,7 @@
 The shipped ``pyenergyplus/data/model/RefBldgSuperMarketNew2004_Chicago.idf`` (EnergyPlus 25.2) is read
 and modified in code (never hand-edited):
 
-* ``Site:Location`` = Bergamo / Catania (:data:`hvac_gym.weather.SITES`), time zone UTC+1;
+* ``Site:Location`` = Bergamo / Catania (:data:`hvac_gym.climate.SITES`), time zone UTC+1;
 * the two ``SizingPeriod:DesignDay`` objects are replaced by design days derived from the weather in use
   (ASHRAE definition: 99.6 % annual heating dry bulb, 0.4 % annual cooling dry bulb with its mean
   coincident wet bulb, see :func:`design_conditions`);
@@ -31,14 +31,14 @@ import os
 import numpy as np
 
 from .. import calendar as cal
-from ..weather import SITES, SLOTS_PER_DAY
+from ..climate import SITES, SLOTS_PER_DAY
 
 SHIPPED_IDF = "RefBldgSuperMarketNew2004_Chicago.idf"
 SALES_AVAIL_SCHED = "Sales_HVACOperationSchd"
 SALES_MIN_OA_SCHED = "Sales_MinOA_Sched"
 SALES_HEAT_COIL_SCHED = "Sales_HeatC_Sched"  # availability of the Sales gas coil (actuated)
 SALES_COOL_COIL_SCHED = "Sales_CoolC_Sched"  # availability of the Sales DX coil system (actuated)
-TIME_ZONE = 1.0  # h, CET without daylight saving (hvac_gym.weather.TZ)
+TIME_ZONE = 1.0  # h, CET without daylight saving (hvac_gym.climate.TZ)
 
 # Values of the DOE reference supermarket schedules that are kept (fractions / C): plugs 0.9 while open
 # and 0.2 at night (BLDG_EQUIP_SCH, weekdays), thermostats 21 / 24 C occupied and 15.6 / 30 C set-back
