@@ -37,6 +37,12 @@ hvac_reward_masks_actions:
   hvac_gym.schema.x_validate_action__mutmut_18: "reshape(+1) instead of reshape(-1) on an array known to have size 1: the same 1-element array"
   hvac_gym.schema.x_validate_action__mutmut_19: "reshape(-2) instead of reshape(-1): numpy treats any negative size as the unknown dimension, same array"
 datasets_validation:
+  sb3_offline.datasets.validation.x_warn_feature_scales__mutmut_10: "reshape(len, -2) instead of (len, -1): numpy treats any negative size as the unknown dimension, the same array"
+  sb3_offline.datasets.validation.x_warn_feature_scales__mutmut_33: "flat[1, j] instead of flat[0, j] for a constant feature (2 or more rows here): both rows hold the same value"
+  sb3_offline.datasets.validation.x_warn_feature_scales__mutmut_35: "warnings.warn(msg, None, ...): a None category is UserWarning, the category given"
+  sb3_offline.datasets.validation.x_warn_feature_scales__mutmut_38: "warnings.warn without the category argument: the default category is UserWarning, the one given"
+  sb3_offline.datasets.validation.x_warn_feature_scales__mutmut_51: "warnings.warn(msg, None, ...): a None category is UserWarning, the category given"
+  sb3_offline.datasets.validation.x_warn_feature_scales__mutmut_54: "warnings.warn without the category argument: the default category is UserWarning, the one given"
   sb3_offline.datasets.validation.x__as_numeric__mutmut_15: "dtype kinds checked against 'XXbiufXX' instead of 'biuf': no numpy dtype has kind 'X', so the same kinds pass"
   sb3_offline.datasets.validation.x__f32__mutmut_2: "errstate(invalid=None): casting bool/int/float arrays to float32 never raises the 'invalid' FP flag (NaN, inf, overflow, underflow checked), so the setting is never consulted"
   sb3_offline.datasets.validation.x__f32__mutmut_4: "errstate without invalid=: casting bool/int/float arrays to float32 never raises the 'invalid' FP flag, so the setting is never consulted"
@@ -59,7 +65,6 @@ datasets_registry:
   sb3_offline.datasets.registry.x__load_cached__mutmut_27: "warnings.warn without the category argument: the default category is UserWarning, the one given"
   sb3_offline.datasets.registry.x_quick_mode__mutmut_6: "default 'XXXX' instead of '' for an unset variable: neither is one of the true words, so quick mode is off either way (checked)"
 datasets_core:
-  sb3_offline.datasets.core.xǁOfflineDatasetǁ_feature_name__mutmut_8: "observations[1].size instead of [0].size: every row has the same size, and _feature_name is only called with 2 or more rows (_warn_feature_scales returns below 2)"
   sb3_offline.datasets.core.xǁOfflineDatasetǁsummary__mutmut_78: "actions + start instead of - start: a dataset's own Discrete space always has start 0 (the constructor refuses another start and infers Discrete(n))"
   sb3_offline.datasets.core.xǁOfflineDatasetǁsummary__mutmut_92: "unseen action a - start instead of + start: a dataset's own Discrete space always has start 0 (the constructor refuses another start)"
   sb3_offline.datasets.core.xǁOfflineDatasetǁsummary__mutmut_136: "reshape(len, -2) instead of (len, -1): numpy treats any negative size as the unknown dimension, the same array"
@@ -67,12 +72,6 @@ datasets_core:
   sb3_offline.datasets.core.xǁOfflineDatasetǁepisode_bounds__mutmut_27: "reshape(n - 1, -2) instead of (n - 1, -1): numpy treats any negative size as the unknown dimension, the same array"
   sb3_offline.datasets.core.xǁOfflineDatasetǁepisode_bounds__mutmut_37: "reshape(n - 1, -2) instead of (n - 1, -1): numpy treats any negative size as the unknown dimension, the same array"
   sb3_offline.datasets.core.xǁOfflineDatasetǁsplit__mutmut_51: "rng.choice(replace=None): numpy tests replace for truth, None is false like False (distinct episodes, checked)"
-  sb3_offline.datasets.core.xǁOfflineDatasetǁ_warn_feature_scales__mutmut_9: "reshape(len, -2) instead of (len, -1): numpy treats any negative size as the unknown dimension, the same array"
-  sb3_offline.datasets.core.xǁOfflineDatasetǁ_warn_feature_scales__mutmut_26: "flat[1, j] instead of flat[0, j] for a constant feature (2 or more rows here): both rows hold the same value"
-  sb3_offline.datasets.core.xǁOfflineDatasetǁ_warn_feature_scales__mutmut_28: "warnings.warn(msg, None, ...): a None category is UserWarning, the category given"
-  sb3_offline.datasets.core.xǁOfflineDatasetǁ_warn_feature_scales__mutmut_31: "warnings.warn without the category argument: the default category is UserWarning, the one given"
-  sb3_offline.datasets.core.xǁOfflineDatasetǁ_warn_feature_scales__mutmut_44: "warnings.warn(msg, None, ...): a None category is UserWarning, the category given"
-  sb3_offline.datasets.core.xǁOfflineDatasetǁ_warn_feature_scales__mutmut_47: "warnings.warn without the category argument: the default category is UserWarning, the one given"
   sb3_offline.datasets.core.xǁOfflineDatasetǁfrom_dict__mutmut_46: "data.get('metadata', None) instead of {}: evaluated only when data['metadata'] is a Mapping, so the default is never used"
   sb3_offline.datasets.core.xǁOfflineDatasetǁfrom_dict__mutmut_48: "data.get('metadata') without a default: evaluated only when data['metadata'] is a Mapping, so the default is never used"
 buffers:
