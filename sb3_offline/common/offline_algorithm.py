@@ -17,7 +17,7 @@ from __future__ import annotations
 import sys
 import time
 from collections import deque
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
@@ -64,6 +64,8 @@ class OfflineAlgorithm(SavingMixin, OfflineDataMixin, FinetuneMixin, OffPolicyAl
     """
 
     replay_buffer: TensorReplayBuffer  # type: ignore[assignment]
+    #: hook: the algorithm's buffer stores action masks (of s and s'), a discrete algorithm's
+    uses_action_masks: ClassVar[bool] = False
     #: the behaviour-cloning term is on: set by each subclass (its own ``use_bc`` argument); ``finetune``
     #: switches it off while it runs in naive mode (``conservative=False``)
     use_bc: bool
@@ -178,14 +180,7 @@ class OfflineAlgorithm(SavingMixin, OfflineDataMixin, FinetuneMixin, OffPolicyAl
         return cls(policy, env, dataset=dataset, **kwargs)
 
     def _check_action_space(self, action_space: spaces.Space | None) -> None:
-        """Discrete actions are network output indices ``0 .. n-1``: a ``Discrete`` space with ``start != 0``
-        would train on shifted actions, so it is refused."""
-        if isinstance(action_space, spaces.Discrete) and int(action_space.start) != 0:
-            raise ValueError(
-                f"{type(self).__name__} needs a Discrete action space that starts at 0, got {action_space} "
-                f"(start={int(action_space.start)}): shift the actions to 0..n-1 (e.g. with a gymnasium "
-                "ActionWrapper and `a - start` in the dataset)."
-            )
+        """Hook: refuse an action space the algorithm cannot train on (beyond ``supported_action_spaces``)."""
 
     def _check_features_extractor(self) -> None:
         """Training runs the networks' MLP heads on states normalised once per batch (see ``_create_aliases``),
@@ -211,7 +206,6 @@ class OfflineAlgorithm(SavingMixin, OfflineDataMixin, FinetuneMixin, OffPolicyAl
         self._check_features_extractor()
         self._convert_train_freq()
         self._create_aliases()
-        discrete = isinstance(self.action_space, spaces.Discrete)
         capacity = 1024 if self._dataset is None else 1  # a dataset's rows are adopted as they are (add_dataset)
         self.replay_buffer = TensorReplayBuffer(
             self.observation_space,
@@ -220,7 +214,7 @@ class OfflineAlgorithm(SavingMixin, OfflineDataMixin, FinetuneMixin, OffPolicyAl
             capacity=capacity if self.buffer_size is None else min(capacity, self.buffer_size),
             max_size=self.buffer_size,
             evict_offline=self.evict_offline,
-            with_masks=discrete,
+            with_masks=self.uses_action_masks,
         )
         if self._dataset is not None:
             self._load_into_buffer(self._dataset)

@@ -77,6 +77,7 @@ class TD4BC(OfflineAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
     policy: TD4BCPolicy
+    uses_action_masks: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -155,6 +156,16 @@ class TD4BC(OfflineAlgorithm):
             supported_action_spaces=(spaces.Discrete,),
             _init_setup_model=_init_setup_model,
         )
+
+    def _check_action_space(self, action_space: spaces.Space | None) -> None:
+        """Discrete actions are network output indices ``0 .. n-1``: a ``Discrete`` space with ``start != 0``
+        would train on shifted actions, so it is refused."""
+        if isinstance(action_space, spaces.Discrete) and int(action_space.start) != 0:
+            raise ValueError(
+                f"{type(self).__name__} needs a Discrete action space that starts at 0, got {action_space} "
+                f"(start={int(action_space.start)}): shift the actions to 0..n-1 (e.g. with a gymnasium "
+                "ActionWrapper and `a - start` in the dataset)."
+            )
 
     def _excluded_save_params(self) -> list[str]:
         return super()._excluded_save_params() + ["_last_action_masks"]  # acting state, re-made by the next step
