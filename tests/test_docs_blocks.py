@@ -16,6 +16,7 @@ if str(REPO) not in sys.path:  # benchmarks/ is not an installed package
     sys.path.insert(0, str(REPO))
 
 from benchmarks.blocks import read_block, same_block, write_block  # noqa: E402
+from benchmarks.ope import report as ope_report  # noqa: E402
 from benchmarks.optuna import recheck  # noqa: E402
 from benchmarks.peers import report as peers_report  # noqa: E402
 from benchmarks.thesis.report import DOC_BEGIN, stale_blocks  # noqa: E402
@@ -66,4 +67,22 @@ def test_the_peers_block_is_what_the_rows_give():
     doc = REPO / "docs" / "thesis.md"
     assert same_block(doc, peers_report.BLOCK_BEGIN, peers_report.BLOCK_END, peers_report.markdown()), (
         "docs/thesis.md: rewrite with python benchmarks/peers/report.py --docs docs/thesis.md"
+    )
+
+
+OPE_DOCS = [doc for doc in DOCS if ope_report.BLOCK_BEGIN in doc.read_text()]
+
+
+def test_the_ope_benchmark_is_shown_in_docs_ope_and_summarised_in_the_readme():
+    assert {d.relative_to(REPO).as_posix() for d in OPE_DOCS} == {"docs/ope.md"}
+    readme = REPO / "README.md"
+    assert same_block(readme, ope_report.SUMMARY_BEGIN, ope_report.SUMMARY_END, ope_report.summary()), (
+        "README.md: rewrite with python -m benchmarks.ope.report --summary README.md"
+    )
+
+
+@pytest.mark.parametrize("doc", OPE_DOCS, ids=lambda p: p.relative_to(REPO).as_posix())
+def test_the_ope_benchmark_blocks_are_what_the_rows_give(doc):
+    assert same_block(doc, ope_report.BLOCK_BEGIN, ope_report.BLOCK_END, ope_report.markdown()), (
+        f"{doc.name}: rewrite with python -m benchmarks.ope.report --docs {doc.relative_to(REPO)}"
     )
