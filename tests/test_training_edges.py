@@ -123,8 +123,12 @@ def test_custom_features_extractor_is_rejected(algo, extractor):
 def test_discrete_action_space_must_start_at_zero():
     data = random_discrete_data()
     data["actions"] = data["actions"] + 1
-    with pytest.raises(ValueError, match=r"starts at 0, got Discrete\(3, start=1\)"):
+    with pytest.raises(ValueError) as err:
         TD4BC.load_dataset(data, action_space=spaces.Discrete(3, start=1), **TINY)
+    assert str(err.value) == (
+        "TD4BC needs a Discrete action space that starts at 0, got Discrete(3, start=1) (start=1): shift the actions "
+        "to 0..n-1 (e.g. with a gymnasium ActionWrapper and `a - start` in the dataset)."
+    )
 
     class Shifted(MaskedEnv):
         def __init__(self):
