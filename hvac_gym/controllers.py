@@ -27,6 +27,9 @@ class PIConstController:
     in the allowed 30-minute windows (start of day and before closing). Uses exactly three actions.
     """
 
+    #: the name progress lines and results give it (:func:`hvac_gym.evaluation.policy_label`)
+    label = "PI-CONST"
+
     def __init__(self, winter_action: int = PI_CONST_WINTER_ACTION, summer_action: int = PI_CONST_SUMMER_ACTION):
         if winter_action not in range(0, 7):
             raise ValueError(f"winter_action must be a winter setpoint action 0..6, got {winter_action}")
@@ -91,6 +94,9 @@ class FQIController:
     :param seed: seeds exploration and the trees
     :param n_jobs: scikit-learn jobs per ensemble
     """
+
+    #: the name progress lines and results give it (:func:`hvac_gym.evaluation.policy_label`)
+    label = "FQI"
 
     def __init__(
         self,

@@ -233,18 +233,19 @@ def _predictor(policy):
 
 
 def policy_label(policy) -> str:
-    """Short name of a policy for progress lines: ``"PI-CONST"``, ``"FQI"``, the model class or function name
-    (of the wrapped policy for a wrapper that keeps it as ``.model`` or ``.controller``)."""
+    """Short name of a policy for progress lines: its ``label`` attribute (the controllers': ``"PI-CONST"``,
+    ``"FQI"``), else the model class or function name (of the wrapped policy for a wrapper that keeps it as
+    ``.model`` or ``.controller``)."""
     for attr in ("model", "controller"):
         inner = getattr(policy, attr, None)
         if inner is not None and (hasattr(inner, "predict") or callable(inner)):
             policy = inner
             break
-    name = type(policy).__name__
-    if name == "PIConstController" or policy is pi_const:
+    if policy is pi_const:
         return "PI-CONST"
-    if name == "FQIController":
-        return "FQI"
+    label = getattr(type(policy), "label", None)
+    if isinstance(label, str):
+        return label
     if hasattr(policy, "predict"):
         return type(policy).__name__
     return getattr(policy, "__name__", type(policy).__name__)

@@ -219,3 +219,21 @@ def test_the_reward_terms_sum_to_the_reward_and_the_night_is_charged_once(scope,
         assert info["reward_energy"] == pytest.approx(-lam * (step_cost + night))
     kpis = rows[-1][2]["kpis"]
     assert kpis["return"] == pytest.approx(sum(r for _, r, _ in rows))
+
+
+def test_policy_labels_come_from_the_policies_not_from_their_class_names():
+    from hvac_gym.controllers import FQIController
+
+    class Renamed(PIConstController):  # a subclass keeps its parent's label
+        pass
+
+    assert evaluation.policy_label(PI) == evaluation.policy_label(Renamed()) == "PI-CONST"
+    assert evaluation.policy_label(evaluation.pi_const) == "PI-CONST"
+    assert evaluation.policy_label(FQIController.__new__(FQIController)) == "FQI"
+
+    class Wrapper:
+        def __init__(self, controller):
+            self.controller = controller
+
+    assert evaluation.policy_label(Wrapper(PI)) == "PI-CONST"
+    assert evaluation.policy_label(lambda obs: 0) == "<lambda>"
