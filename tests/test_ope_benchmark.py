@@ -59,6 +59,13 @@ def test_markdown_and_summary_read_the_rows_file(tmp_path):
     path = tmp_path / "policies.jsonl"
     path.write_text("".join(json.dumps(r) + "\n" for r in rows))
     text = report.markdown(path)
-    assert "6 policies" in text and "| discrete-medium | FQE | 6 | 1.00 [1.00, 1.00] | 0.00 |" in text
-    assert "**discrete-medium** (6 policies): FQE ρ 1.00" in report.summary(path)
+    assert "6 policies" in text and "| discrete-medium, FQE 0k | FQE | 6 | 1.00 [1.00, 1.00] | 0.00 |" in text
+    assert "**discrete-medium, FQE 0k** (6 policies): FQE ρ 1.00" in report.summary(path)
+    # a rerun with other FQE settings is scored as its own family, not mixed with the first
+    rerun = [{**r, "fqe_steps": 40_000, "estimates": {"fqe": {"value": -r["estimates"]["fqe"]["value"]}}} for r in rows]
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows + rerun))
+    text = report.markdown(path)
+    assert (
+        "| discrete-medium, FQE 0k | FQE | 6 | 1.00" in text and "| discrete-medium, FQE 40k | FQE | 6 | -1.00" in text
+    )
     assert report.markdown(tmp_path / "none.jsonl").startswith("No OPE benchmark rows yet")

@@ -203,7 +203,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--milestones", nargs="+", type=int, default=[2000, 5000, 10000, 20000])
     p.add_argument("--episodes", type=int, default=20, help="greedy simulator episodes per policy (the truth)")
-    p.add_argument("--fqe-steps", type=int, default=10_000)
+    p.add_argument("--fqe-steps", type=int, default=40_000,
+                   help="FQE fitting steps per policy (10,000 left the LunarLander fits unconverged)")  # fmt: skip
     p.add_argument("--fqe-ensemble", type=int, default=1,
                    help="FQE fits per policy (the library's default is 5; 1 keeps 36 policies x 3 datasets within "
                         "hours on one core: the intervals are then bootstrap only)")  # fmt: skip
@@ -238,11 +239,12 @@ def main(argv: list[str] | None = None) -> None:
     out = args.out / "policies.jsonl"
     done = set()
     if out.exists():
-        done = {json.loads(line)["dataset"] for line in out.read_text().splitlines() if line.strip()}
+        rows = [json.loads(line) for line in out.read_text().splitlines() if line.strip()]
+        done = {(r["dataset"], r["fqe_steps"], r.get("fqe_ensemble", 1)) for r in rows}
     for quality in args.qualities:
         dataset_id = f"lunarlander-{args.variant}-{quality}-thesis-v0"
-        if dataset_id in done:
-            LOG.info("%s: already in %s", dataset_id, out)
+        if (dataset_id, args.fqe_steps, args.fqe_ensemble) in done:
+            LOG.info("%s: already in %s with these FQE settings", dataset_id, out)
             continue
         run_dataset(args.variant, quality, args, out)
 

@@ -68,11 +68,16 @@ def regret_at_1(scores: np.ndarray, truth: np.ndarray) -> float:
     return (best - float(truth[int(np.argmax(scores))])) / max(best - median, 1e-12)
 
 
+def family(row: dict[str, Any]) -> str:
+    """The rows scored together: one dataset at one FQE setting (a rerun with other settings is another family)."""
+    return f"{row['dataset']}|{row['fqe_steps']}|{row.get('fqe_ensemble', 1)}"
+
+
 def estimator_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One summary per (dataset, estimator)."""
+    """One summary per (family, estimator)."""
     out = []
-    for dataset in sorted({r["dataset"] for r in rows}):
-        mine = [r for r in rows if r["dataset"] == dataset]
+    for dataset in sorted({family(r) for r in rows}):
+        mine = [r for r in rows if family(r) == dataset]
         for name in ESTIMATORS:
             scored = [r for r in mine if name in r["estimates"]]
             if len(scored) < 3:
@@ -101,15 +106,15 @@ def check_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     the held-out episodes' logged discounted return); ``false_better``: said ``better`` where the truth is worse
     by more than the seeds' std of the policy's (alpha, steps) configuration."""
     out = []
-    for dataset in sorted({r["dataset"] for r in rows}):
-        checked = [r for r in rows if r["dataset"] == dataset and r.get("check")]
+    for dataset in sorted({family(r) for r in rows}):
+        checked = [r for r in rows if family(r) == dataset and r.get("check")]
         counts: dict[str, dict[str, int]] = {}
         false_better = 0
         for r in checked:
             same = [
                 q["truth"]["discounted"]
                 for q in rows
-                if q["dataset"] == dataset and q["alpha"] == r["alpha"] and q["steps"] == r["steps"]
+                if family(q) == dataset and q["alpha"] == r["alpha"] and q["steps"] == r["steps"]
             ]
             truth_diff = r["truth"]["discounted"] - r["check"]["behaviour_value"]
             std = float(np.std(same)) if len(same) > 1 else 0.0
@@ -122,8 +127,11 @@ def check_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def _short(dataset: str) -> str:
-    return dataset.removeprefix("lunarlander-").removesuffix("-thesis-v0")
+def _short(key: str) -> str:
+    """``discrete-medium, FQE 10k`` for a :func:`family` key."""
+    dataset, steps, fits = key.split("|")
+    name = dataset.removeprefix("lunarlander-").removesuffix("-thesis-v0")
+    return f"{name}, FQE {int(steps) // 1000}k" + (f" x{fits}" if fits != "1" else "")
 
 
 def markdown(path: Path = ROWS) -> str:
@@ -138,7 +146,7 @@ def markdown(path: Path = ROWS) -> str:
         f"{rows[0]['episodes']} greedy simulator episodes per policy. Spearman's rho with its 95 % bootstrap "
         "interval over policies; regret@1 as a share of best − median (0: the best policy picked, 1: a median "
         "one); MAE against the true discounted return (value estimators only). DR ran on the last milestone's "
-        f"policies only. FQE {rows[0]['fqe_steps']:,} gradient steps x {rows[0].get('fqe_ensemble', 5)} fit(s). "
+        "policies only. The data column names FQE's fitting steps per policy (one fit unless marked). "
         f"Rows from {', '.join(commits)}.",
         "",
         "| data | estimator | n | Spearman ρ [95 %] | regret@1 | MAE (true spread) |",
@@ -176,7 +184,7 @@ def summary(path: Path = ROWS) -> str:
     if not rows:
         return "No OPE benchmark rows yet (`python -m benchmarks.ope.lunarlander`)."
     by_data: dict[str, list[str]] = {}
-    n = {d: sum(r["dataset"] == d for r in rows) for d in {r["dataset"] for r in rows}}
+    n = {d: sum(family(r) == d for r in rows) for d in {family(r) for r in rows}}
     for s in estimator_rows(rows):
         low, high = s["spearman_ci"]
         subset = f" (n={s['n']})" if s["n"] != n[s["dataset"]] else ""
